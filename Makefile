@@ -1,0 +1,50 @@
+# celldepth — developer entry points. Every target creates .venv itself on a fresh clone.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP_RUN := $(VENV)/.stamp-run
+STAMP_DEV := $(VENV)/.stamp-dev
+
+.PHONY: serve test test-slow test-container lint bench bench-fill proto clean
+
+$(BIN)/python:
+	$(shell command -v $(PY) >/dev/null 2>&1 && echo $(PY) || echo python3) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip setuptools wheel
+
+$(STAMP_RUN): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q -e .
+	$(BIN)/python -m service.grpc.build
+	touch $@
+
+$(STAMP_DEV): pyproject.toml | $(BIN)/python
+	$(BIN)/pip install -q "torch==2.13.0"
+	$(BIN)/pip install -q -e ".[train,dev]"
+	$(BIN)/python -m service.grpc.build
+	touch $@ $(STAMP_RUN)
+
+serve: $(STAMP_RUN)
+	$(BIN)/celldepth serve
+
+lint: $(STAMP_DEV)
+	$(BIN)/ruff check service training tests benchmarks
+	$(BIN)/ruff format --check service training tests benchmarks
+	$(BIN)/mypy service training benchmarks
+
+test: lint
+	$(BIN)/python -m pytest -m "not slow" -q
+
+test-slow: $(STAMP_DEV)
+	$(BIN)/python -m pytest -m slow -q
+
+test-container: $(STAMP_DEV)
+	bash docker/test-container.sh
+
+bench-fill: $(STAMP_DEV)
+	$(BIN)/python benchmarks/bench_global_fill.py
+
+bench: $(STAMP_DEV)
+	$(BIN)/python benchmarks/bench_global_fill.py
+	$(BIN)/celldepth bench --out benchmarks/results
+
+clean:
+	rm -rf $(VENV) build *.egg-info service/grpc/_gen .pytest_cache .mypy_cache .ruff_cache

@@ -1,0 +1,49 @@
+"""`celldepth-train`: simulate, show, train, export, evaluate.
+
+Each subcommand lives in its own module, which provides
+``add_arguments(parser: argparse.ArgumentParser) -> None`` and
+``run(args: argparse.Namespace) -> int``. Modules are imported lazily so that
+``celldepth-train simulate`` does not pay for importing torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("training.simulate_cli", "generate a synthetic dataset (images, contacts, depth)"),
+    "show": ("training.show", "draw image | true height | contacts for one sample"),
+    "train": ("training.train", "train the network from contacts only (weak supervision)"),
+    "export": ("training.export", "export a checkpoint to ONNX with the NSPN unrolled"),
+    "evaluate": ("training.evaluate", "Table I/II and baseline comparison on a dataset"),
+}
+
+
+def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.Namespace | None]:
+    parser = argparse.ArgumentParser(prog="celldepth-train", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (_, help_text) in COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)
+    if not argv or argv[0] not in COMMANDS:
+        return parser, None
+    module = importlib.import_module(COMMANDS[argv[0]][0])
+    cmd = argparse.ArgumentParser(prog=f"celldepth-train {argv[0]}", description=COMMANDS[argv[0]][1])
+    module.add_arguments(cmd)
+    return cmd, cmd.parse_args(argv[1:])
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser, args = build_parser(argv)
+    if args is None:
+        parser.print_help()
+        return 0 if not argv or argv[0] in ("-h", "--help") else 2
+    module = importlib.import_module(COMMANDS[argv[0]][0])
+    return int(module.run(args) or 0)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
