@@ -1,0 +1,135 @@
+"""Contact planning: where to touch the dish with the micropipette.
+
+``plan(image, count, strategy)`` returns integer pixel targets (x = column, y = row,
+origin top-left). Strategies:
+
+- ``uniform``: stratified random sampling on a jittered grid.
+- ``regions``: the paper's planner (4×4 sub-regions, ORB similarity groups that share a
+  budget); see :mod:`service.core.planner_regions`.
+- ``ellipse5``: five targets per detected cell for the ellipse baseline.
+
+Spacing rule (all strategies): no two targets closer than ``min_spacing_px`` =
+2 × the tip footprint width, where the footprint width is ``2·ceil(r) + 1`` pixels and
+``r = tip_diameter_um / pixel_size_um / 2`` (3 px, so 6 px spacing at 0.5 µm / 0.293 µm).
+When the image cannot hold ``count`` targets at that spacing, as many as fit are returned.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from service.core.errors import FieldError, InvalidInput
+
+STRATEGIES = ("regions", "uniform", "ellipse5")
+MAX_COUNT = 20000
+GRID = 4  # the paper's 4×4 sub-regions
+
+
+@dataclass(frozen=True)
+class Target:
+    """One planned contact: pixel column ``x``, row ``y`` and a ``region`` id.
+
+    ``region`` is the 4×4 sub-region index (row-major, 0..15) for ``uniform`` and
+    ``regions``; for ``ellipse5`` it is the cell label (1..n) or 0 for substrate.
+    """
+
+    x: int
+    y: int
+    region: int
+
+
+def min_spacing_px(tip_diameter_um: float = 0.5, pixel_size_um: float = 0.293) -> int:
+    """Minimum distance between two targets in pixels (2 × footprint width)."""
+    radius = tip_diameter_um / pixel_size_um / 2.0
+    footprint = 2 * math.ceil(radius) + 1
+    return 2 * footprint
+
+
+def region_index(x: np.ndarray, y: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """4×4 sub-region index (row-major) of integer pixels ``x``, ``y`` in an image ``shape``."""
+    h, w = shape
+    col = np.minimum(np.asarray(x) * GRID // w, GRID - 1)
+    row = np.minimum(np.asarray(y) * GRID // h, GRID - 1)
+    return (row * GRID + col).astype(np.int64)
+
+
+def _check(image: np.ndarray, count: int, strategy: str, tip: float, pixel: float) -> None:
+    if strategy not in STRATEGIES:
+        reason = f"unknown strategy {strategy!r}; valid: {', '.join(STRATEGIES)}"
+        raise InvalidInput(f"strategy: {reason}", [FieldError("strategy", reason)])
+    if isinstance(count, bool) or not isinstance(count, int | np.integer):
+        raise InvalidInput("count must be an integer", [FieldError("count", "must be an integer")])
+    if count < 1 or count > MAX_COUNT:
+        reason = f"must be between 1 and {MAX_COUNT}, got {count}"
+        raise InvalidInput(f"count: {reason}", [FieldError("count", reason)])
+    for name, value in (("tip_diameter_um", tip), ("pixel_size_um", pixel)):
+        if not (math.isfinite(value) and value > 0):
+            reason = f"must be a positive number, got {value}"
+            raise InvalidInput(f"{name}: {reason}", [FieldError(name, reason)])
+    if image.ndim not in (2, 3) or image.shape[0] < 1 or image.shape[1] < 1:
+        reason = f"must be (H,W) or (H,W,C), got shape {image.shape}"
+        raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
+
+
+def _axis_bounds(n: int, length: int) -> tuple[np.ndarray, np.ndarray]:
+    edges = np.floor(np.arange(n + 1) * length / n).astype(np.int64)
+    return edges[:-1], edges[1:] - 1
+
+
+def jittered_grid(
+    shape: tuple[int, int], count: int, spacing: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Stratified random integer points, (K,2) int64 columns x, y; K = min(count, capacity).
+
+    The image is cut into ``nx × ny`` integer cells (about square, at least ``count`` of them,
+    none narrower than ``spacing``); ``count`` cells are drawn at random and one pixel is drawn
+    in each, kept ``(spacing-1)//2`` from the cell's left/top edge and ``spacing-1-that`` from
+    its right/bottom edge, so points in different cells are at least ``spacing`` apart.
+    """
+    h, w = shape
+    nx = max(1, math.ceil(math.sqrt(count * w / h)))
+    nx = min(nx, max(1, w // spacing))
+    ny = min(max(1, math.ceil(count / nx)), max(1, h // spacing))
+    cells = rng.permutation(nx * ny)[: min(count, nx * ny)]
+    cx, cy = cells % nx, cells // nx
+    lo = (spacing - 1) // 2
+    hi = spacing - 1 - lo
+    pts = np.empty((cells.size, 2), np.int64)
+    for axis, (n, length, idx) in enumerate(((nx, w, cx), (ny, h, cy))):
+        a, b = _axis_bounds(n, length)
+        a, b = a[idx], b[idx]
+        start = np.minimum(a + lo, b)
+        stop = np.maximum(b - hi, start)
+        pts[:, axis] = start + np.floor(rng.random(idx.size) * (stop - start + 1)).astype(np.int64)
+    return pts
+
+
+def _to_targets(pts: np.ndarray, regions: np.ndarray) -> list[Target]:
+    return [Target(int(x), int(y), int(r)) for (x, y), r in zip(pts, regions, strict=True)]
+
+
+def plan(
+    image: np.ndarray,
+    count: int,
+    strategy: str = "regions",
+    seed: int = 0,
+    tip_diameter_um: float = 0.5,
+    pixel_size_um: float = 0.293,
+) -> list[Target]:
+    """Plan ``count`` contact targets on ``image`` ((H,W) or (H,W,C), any dtype).
+
+    Returns exactly ``count`` targets when the image can hold them at the spacing rule,
+    else as many as fit. Deterministic for a given ``seed``.
+    Raises InvalidInput (field ``strategy`` / ``count`` / ``image``).
+    """
+    image = np.asarray(image)
+    _check(image, count, strategy, tip_diameter_um, pixel_size_um)
+    shape = (int(image.shape[0]), int(image.shape[1]))
+    spacing = min_spacing_px(tip_diameter_um, pixel_size_um)
+    rng = np.random.default_rng(seed)
+    # regions and ellipse5 are completed in their own modules; uniform is the fallback.
+    pts = jittered_grid(shape, int(count), spacing, rng)
+    return _to_targets(pts, region_index(pts[:, 0], pts[:, 1], shape))
