@@ -1,0 +1,80 @@
+# celldepth inference service: REST (8080) + gRPC (50051) over one engine.
+# No torch in here: only the runtime dependencies of the `celldepth` distribution.
+#
+#   docker build -f docker/Dockerfile -t celldepth .
+#   docker run --rm -p 8080:8080 -p 50051:50051 celldepth
+#
+# BASE_IMAGE must be a Debian bookworm (or compatible) image with apt; both
+# stages use it so that the venv's interpreter path is the same in each.
+ARG BASE_IMAGE=debian:bookworm-slim
+
+# ---------------------------------------------------------------- build stage
+FROM ${BASE_IMAGE} AS build
+
+# Debian stable ships only the current patch release of each package, so exact
+# apt pins would break this build at the next security update.
+# hadolint ignore=DL3008
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends python3 python3-venv \
+ && rm -rf /var/lib/apt/lists/*
+
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PYTHONDONTWRITEBYTECODE=1
+RUN python3 -m venv /opt/venv
+WORKDIR /src
+
+# Sources only (see .dockerignore): no tests, no training data, no host venv.
+COPY pyproject.toml README.md ./
+COPY proto/ proto/
+COPY service/ service/
+COPY training/ training/
+
+# Generate the gRPC code from proto/ (service/grpc/_gen, never committed), then
+# install the package with its runtime dependencies only, non-editable.
+# grpcio-tools is a build tool: it does not stay in the runtime venv.
+RUN /opt/venv/bin/pip install "grpcio-tools>=1.66" \
+ && /opt/venv/bin/python -m service.grpc.build \
+ && /opt/venv/bin/pip install /src \
+ && /opt/venv/bin/pip uninstall -y grpcio-tools \
+ && /opt/venv/bin/python -c "import service.grpc._gen, service.serve"
+
+# -------------------------------------------------------------- runtime stage
+FROM ${BASE_IMAGE} AS runtime
+
+LABEL org.opencontainers.image.title="celldepth" \
+      org.opencontainers.image.description="Dense cell height maps (µm) from a microscope image and sparse pipette contacts; REST + gRPC" \
+      org.opencontainers.image.licenses="MIT"
+
+# tini forwards SIGTERM to the server (graceful drain) and reaps zombies.
+# hadolint ignore=DL3008
+RUN apt-get update \
+ && apt-get install -y --no-install-recommends python3 tini \
+ && rm -rf /var/lib/apt/lists/* \
+ && groupadd --system --gid 10001 celldepth \
+ && useradd --system --uid 10001 --gid celldepth --home-dir /var/lib/celldepth \
+      --create-home --shell /usr/sbin/nologin celldepth \
+ && install -d -o celldepth -g celldepth /var/lib/celldepth/capture
+
+COPY --from=build /opt/venv /opt/venv
+
+# Every setting is read from CELLDEPTH_* variables (see README); these are the
+# container defaults: listen on all interfaces, standard ports.
+ENV PATH=/opt/venv/bin:$PATH \
+    PYTHONUNBUFFERED=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    CELLDEPTH_HTTP_HOST=0.0.0.0 \
+    CELLDEPTH_HTTP_PORT=8080 \
+    CELLDEPTH_GRPC_HOST=0.0.0.0 \
+    CELLDEPTH_GRPC_PORT=50051
+
+USER 10001:10001
+WORKDIR /var/lib/celldepth
+EXPOSE 8080 50051
+
+# Liveness without curl: the image's own Python asks /healthz on the configured port.
+HEALTHCHECK --interval=30s --timeout=5s --start-period=60s --retries=3 \
+  CMD ["python", "-c", "import os, urllib.request as r; r.urlopen('http://127.0.0.1:%s/healthz' % os.environ.get('CELLDEPTH_HTTP_PORT', '8080'), timeout=4)"]
+
+ENTRYPOINT ["/usr/bin/tini", "--", "celldepth"]
+CMD ["serve"]
