@@ -1,0 +1,120 @@
+"""Training configuration: one dataclass, loadable from YAML/JSON and overridable by flags.
+
+Precedence: dataclass defaults < config file (``--config FILE``) < command-line flags.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+
+@dataclass
+class TrainConfig:
+    """Everything that defines a training run (all lengths in pixels, heights in µm).
+
+    Model: ``arch`` is ``"celldepth"`` (training/model.py, the paper's network) or
+    ``"unet"`` (training/unet.py, the plain image-guided U-Net baseline).
+    Data: crops of ``crop`` px (a multiple of 32); per sample the contacts are split
+    into input (1 - ``heldout_fraction``) / held-out, and the input set is subsampled
+    to a uniform random count in [``count_min``, ``count_max``] (capped by availability).
+    Loss weights: see training/losses.py.
+    """
+
+    # model
+    arch: str = "celldepth"
+    model_width: int = 16
+    nspn_iterations: int = 6
+    refine: bool = True
+    use_local: bool = True
+    use_global: bool = True
+    # optimisation
+    epochs: int = 40
+    batch_size: int = 8
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    schedule: str = "cosine"  # "cosine" | "onecycle" | "constant"
+    warmup_fraction: float = 0.03
+    grad_clip: float = 1.0
+    seed: int = 0
+    time_budget_min: float | None = None
+    # data
+    crop: int = 256
+    samples_per_epoch: int | None = None  # None: one sample per training scene
+    count_min: int = 30
+    count_max: int = 400
+    heldout_fraction: float = 0.3
+    val_fraction: float = 0.1
+    val_counts: list[int] = field(default_factory=lambda: [50, 300])
+    val_max_scenes: int = 24
+    num_workers: int = 1
+    jitter_gain: float = 0.15  # multiplicative gain drawn from 1 ± this
+    jitter_gamma: float = 0.2  # gamma drawn from exp(± this)
+    jitter_noise: float = 0.02  # Gaussian noise sigma up to this (image in [0, 1])
+    # loss weights
+    w_heldout: float = 1.0
+    w_init: float = 0.5
+    w_aux: float = 0.25
+    w_input: float = 0.1
+    w_smooth: float = 0.02
+    edge_alpha: float = 10.0
+    # overrides of the dataset's own metadata (None: take from dataset.json)
+    pixel_size_um: float | None = None
+    tip_diameter_um: float | None = None
+    # logging
+    plot_every: int = 1
+    threads: int | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def config_fields() -> set[str]:
+    """Names of every TrainConfig field."""
+    return {f.name for f in fields(TrainConfig)}
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    """Read a YAML (``.yaml``/``.yml``) or JSON config file into a dict of TrainConfig fields.
+
+    Raises ValueError naming unknown keys, so a typo does not silently do nothing.
+    """
+    path = Path(path)
+    text = path.read_text()
+    if path.suffix.lower() in (".yaml", ".yml"):
+        import yaml
+
+        data = yaml.safe_load(text) or {}
+    else:
+        data = json.loads(text)
+    if not isinstance(data, dict):
+        raise ValueError(f"{path}: expected a mapping of config keys, got {type(data).__name__}")
+    unknown = sorted(set(data) - config_fields())
+    if unknown:
+        raise ValueError(f"{path}: unknown config keys {unknown}")
+    return data
+
+
+def build_config(file_values: dict[str, Any], overrides: dict[str, Any]) -> TrainConfig:
+    """Defaults, then ``file_values``, then non-None ``overrides`` (flags)."""
+    merged: dict[str, Any] = dict(file_values)
+    merged.update({k: v for k, v in overrides.items() if v is not None and k in config_fields()})
+    cfg = TrainConfig(**merged)
+    validate_config(cfg)
+    return cfg
+
+
+def validate_config(cfg: TrainConfig) -> None:
+    """Raise ValueError for inconsistent settings."""
+    if cfg.crop % 32:
+        raise ValueError(f"crop must be a multiple of 32, got {cfg.crop}")
+    if not 0.0 < cfg.heldout_fraction < 1.0:
+        raise ValueError(f"heldout_fraction must be in (0, 1), got {cfg.heldout_fraction}")
+    if not 3 <= cfg.count_min <= cfg.count_max:
+        raise ValueError(f"need 3 <= count_min <= count_max, got {cfg.count_min}, {cfg.count_max}")
+    if cfg.schedule not in ("cosine", "onecycle", "constant"):
+        raise ValueError(f"schedule must be cosine, onecycle or constant, got {cfg.schedule!r}")
+    if cfg.arch not in ("celldepth", "unet"):
+        raise ValueError(f"arch must be celldepth or unet, got {cfg.arch!r}")

@@ -1,0 +1,64 @@
+"""PNG plots for training runs: loss curves and example panels (image | prediction | contacts)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+
+def plot_curves(history: list[dict[str, Any]], path: str | Path) -> None:
+    """Training loss parts and validation held-out MAE (µm) per epoch -> PNG at ``path``."""
+    if not history:
+        return
+    epochs = [h["epoch"] for h in history]
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for key in ("loss", "heldout_l1", "input_l1"):
+        ax0.plot(epochs, [h["train"][key] for h in history], label=key)
+    ax0.set_xlabel("epoch")
+    ax0.set_ylabel("train (µm)")
+    ax0.legend()
+    counts = sorted(history[-1].get("val", {}), key=int)
+    for c in counts:
+        ax1.plot(epochs, [h["val"][c] for h in history], label=f"net @ {c}")
+        ax1.plot(epochs, [h["val_delaunay"][c] for h in history], "--", label=f"delaunay @ {c}")
+    ax1.set_xlabel("epoch")
+    ax1.set_ylabel("validation held-out MAE (µm)")
+    ax1.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+
+
+def plot_examples(
+    examples: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]], path: str | Path
+) -> None:
+    """Rows of image | prediction (µm) | contacts over the image -> PNG at ``path``.
+
+    Each example: (image (H, W) float, prediction (H, W) µm, contacts (N, 3) x, y, µm, title).
+    """
+    if not examples:
+        return
+    fig, axes = plt.subplots(len(examples), 3, figsize=(11, 3.0 * len(examples)), squeeze=False)
+    for row, (image, pred, points, title) in zip(axes, examples, strict=True):
+        row[0].imshow(image, cmap="gray")
+        row[0].set_title(title, fontsize=9)
+        vmax = max(float(np.percentile(pred, 99.5)), 1e-3)
+        im = row[1].imshow(pred, cmap="viridis", vmin=0.0, vmax=vmax)
+        row[1].set_title("prediction (µm)", fontsize=9)
+        fig.colorbar(im, ax=row[1], fraction=0.035)
+        row[2].imshow(image, cmap="gray")
+        row[2].scatter(
+            points[:, 0], points[:, 1], c=points[:, 2], s=6, cmap="viridis", vmin=0.0, vmax=vmax
+        )
+        row[2].set_title(f"{len(points)} input contacts", fontsize=9)
+        for ax in row:
+            ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=70)
+    plt.close(fig)

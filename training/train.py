@@ -1,0 +1,383 @@
+"""`celldepth-train train`: weakly-supervised training from contacts only.
+
+Reads DATA (the on-disk dataset format; ``depth/`` is never read), writes into RUN:
+``last.pt`` (every epoch), ``best.pt`` (lowest validation held-out-contact MAE on a seeded
+validation split of the *training* folder), ``metrics.jsonl`` (one line per epoch),
+``config.json``, ``curves.png`` and ``examples.png``. Under ``torchrun`` (env RANK /
+WORLD_SIZE) it runs DDP: nccl on CUDA, gloo on CPU, a DistributedSampler, rank-0 logging.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+from torch.utils.data import DataLoader, DistributedSampler
+from tqdm import tqdm
+
+from training import plots
+from training.config import TrainConfig, build_config, load_config_file
+from training.data import ContactSamples, SampleSpec, collate, validation_items
+from training.losses import LossWeights, weak_supervision_loss
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--data", required=True, help="dataset folder (images/, contacts/)")
+    p.add_argument("--out", required=True, help="run folder for checkpoints, logs, plots")
+    p.add_argument("--config", help="YAML or JSON file of TrainConfig fields")
+    p.add_argument("--epochs", type=int)
+    p.add_argument("--batch-size", type=int)
+    p.add_argument("--lr", type=float)
+    p.add_argument("--seed", type=int)
+    p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
+    p.add_argument("--arch", choices=["celldepth", "unet"])
+    p.add_argument("--no-local-aug", action="store_true", help="ablation: no local spread input")
+    p.add_argument("--no-global-aug", action="store_true", help="ablation: no global fill input")
+    p.add_argument("--no-refine", action="store_true", help="ablation: no NSPN refinement")
+    p.add_argument("--model-width", type=int)
+    p.add_argument("--time-budget-min", type=float, help="stop (and decay LR) by this wall time")
+    p.add_argument("--val-fraction", type=float)
+    p.add_argument("--crop", type=int)
+    p.add_argument("--samples-per-epoch", type=int)
+    p.add_argument("--num-workers", type=int)
+    p.add_argument("--threads", type=int, help="torch intra-op threads")
+
+
+def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> TrainConfig:
+    """TrainConfig from defaults < ``base`` (checkpoint) < config file < flags."""
+    values = dict(base or {})
+    if args.config:
+        values.update(load_config_file(args.config))
+    flags = {k: getattr(args, k, None) for k in vars(args)}
+    for flag, key in (
+        ("no_local_aug", "use_local"),
+        ("no_global_aug", "use_global"),
+        ("no_refine", "refine"),
+    ):
+        flags[key] = False if flags.pop(flag, False) else None
+    return build_config(values, flags)
+
+
+def build_network(cfg: TrainConfig) -> tuple[nn.Module, dict[str, Any]]:
+    """The network named by ``cfg.arch`` and its config dict (stored in checkpoints)."""
+    from dataclasses import asdict
+
+    if cfg.arch == "unet":
+        from training.unet import UNetConfig, build_unet
+
+        ucfg = UNetConfig(width=cfg.model_width, use_local=cfg.use_local, use_global=cfg.use_global)
+        return build_unet(ucfg), {"arch": "unet", **asdict(ucfg)}
+    from training.model import ModelConfig, build_model
+
+    mcfg = ModelConfig(
+        width=cfg.model_width,
+        nspn_iterations=cfg.nspn_iterations,
+        refine=cfg.refine,
+        use_local=cfg.use_local,
+        use_global=cfg.use_global,
+    )
+    return build_model(mcfg), asdict(mcfg)
+
+
+def lr_factor(cfg: TrainConfig, progress: float) -> float:
+    """LR multiplier at ``progress`` in [0, 1] (max of step and wall-time fractions)."""
+    p = min(max(progress, 0.0), 1.0)
+    if cfg.schedule == "constant":
+        return 1.0
+    if p < cfg.warmup_fraction:
+        return max(p / cfg.warmup_fraction, 0.02)
+    q = (p - cfg.warmup_fraction) / max(1.0 - cfg.warmup_fraction, 1e-9)
+    if cfg.schedule == "onecycle":
+        return max(1.0 - q, 0.01)
+    return 0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * q))
+
+
+class Runner:
+    """State of one training run (rank-local); rank 0 writes everything."""
+
+    def __init__(self, args: argparse.Namespace) -> None:
+        from training.dataset import Dataset
+
+        self.rank, self.world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+        self.out = Path(args.out)
+        ckpt = self._load_last() if args.resume else None
+        self.cfg = config_from_args(args, ckpt["train_config"] if ckpt else None)
+        cfg = self.cfg
+        if cfg.threads:
+            torch.set_num_threads(cfg.threads)
+        self.device = self._init_distributed()
+        torch.manual_seed(cfg.seed + self.rank)
+        self.dataset = Dataset(args.data)
+        meta = self.dataset.meta
+        cfg.pixel_size_um = cfg.pixel_size_um or float(meta.pixel_size_um)
+        cfg.tip_diameter_um = cfg.tip_diameter_um or float(meta.tip_diameter_um)
+        self.spec = SampleSpec(
+            crop=cfg.crop,
+            count_min=cfg.count_min,
+            count_max=cfg.count_max,
+            heldout_fraction=cfg.heldout_fraction,
+            use_local=cfg.use_local,
+            use_global=cfg.use_global,
+            jitter_gain=cfg.jitter_gain,
+            jitter_gamma=cfg.jitter_gamma,
+            jitter_noise=cfg.jitter_noise,
+            pixel_size_um=cfg.pixel_size_um,
+            tip_diameter_um=cfg.tip_diameter_um,
+        )
+        self.train_names, self.val_names = split_validation(
+            list(self.dataset.names), cfg.val_fraction, cfg.seed
+        )
+        self.model, self.model_config = build_network(cfg)
+        self.model.to(self.device)
+        self.opt = torch.optim.AdamW(
+            self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
+        )
+        self.weights = LossWeights(
+            cfg.w_heldout, cfg.w_init, cfg.w_aux, cfg.w_input, cfg.w_smooth, cfg.edge_alpha
+        )
+        self.epoch, self.step, self.elapsed = 0, 0, 0.0
+        self.best = math.inf
+        self.history: list[dict[str, Any]] = []
+        if ckpt:
+            self._restore(ckpt)
+        self.net: nn.Module = self.model
+        if self.world > 1:
+            ids = [self.device.index] if self.device.type == "cuda" else None
+            self.net = nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
+
+    def _load_last(self) -> dict[str, Any] | None:
+        path = self.out / "last.pt"
+        return torch.load(path, map_location="cpu", weights_only=False) if path.exists() else None
+
+    def _init_distributed(self) -> torch.device:
+        cuda = torch.cuda.is_available()
+        if self.world > 1 and not dist.is_initialized():
+            dist.init_process_group("nccl" if cuda else "gloo")
+        if cuda:
+            local = int(os.environ.get("LOCAL_RANK", 0))
+            torch.cuda.set_device(local)
+            return torch.device("cuda", local)
+        return torch.device("cpu")
+
+    def _restore(self, ckpt: dict[str, Any]) -> None:
+        self.model.load_state_dict(ckpt["model"])
+        self.opt.load_state_dict(ckpt["optimizer"])
+        self.epoch, self.step = int(ckpt["epoch"]) + 1, int(ckpt["step"])
+        self.elapsed, self.best = float(ckpt["elapsed_s"]), float(ckpt["best"])
+        self.history = list(ckpt.get("history", []))
+        torch.set_rng_state(ckpt["rng"]["torch"])
+
+    def loader(self) -> tuple[DataLoader[dict[str, torch.Tensor]], ContactSamples]:
+        cfg = self.cfg
+        ds = ContactSamples(
+            self.dataset, self.train_names, self.spec, seed=cfg.seed, length=cfg.samples_per_epoch
+        )
+        ds.set_epoch(self.epoch)
+        sampler: DistributedSampler[dict[str, torch.Tensor]] | None = None
+        if self.world > 1:
+            sampler = DistributedSampler(ds, self.world, self.rank, shuffle=True, seed=cfg.seed)
+            sampler.set_epoch(self.epoch)
+        loader = DataLoader(
+            ds,
+            batch_size=cfg.batch_size,
+            shuffle=sampler is None,
+            sampler=sampler,
+            num_workers=cfg.num_workers,
+            collate_fn=collate,
+            drop_last=len(ds) >= cfg.batch_size * self.world,
+            generator=torch.Generator().manual_seed(cfg.seed + self.epoch),
+        )
+        return loader, ds
+
+    def progress(self, total_steps: int) -> float:
+        p = self.step / max(total_steps, 1)
+        if self.cfg.time_budget_min:
+            p = max(p, self.elapsed / (60.0 * self.cfg.time_budget_min))
+        return p
+
+    def out_of_time(self) -> bool:
+        over = bool(self.cfg.time_budget_min) and self.elapsed >= 60.0 * float(
+            self.cfg.time_budget_min or 0
+        )
+        if self.world > 1:
+            flag = torch.tensor([1.0 if over else 0.0], device=self.device)
+            dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+            over = bool(flag.item() > 0)
+        return over
+
+
+def split_validation(names: list[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
+    """Seeded (train, validation) split of scene names; at least one of each when possible."""
+    n_val = min(max(round(len(names) * fraction), 1 if fraction > 0 else 0), len(names) - 1)
+    rng = np.random.default_rng([seed, 104729])
+    val = set(rng.choice(sorted(names), size=max(n_val, 0), replace=False).tolist())
+    return [n for n in names if n not in val], sorted(val)
+
+
+def train_epoch(
+    r: Runner, loader: DataLoader[dict[str, torch.Tensor]], total_steps: int
+) -> dict[str, float]:
+    """One pass over ``loader``; returns the mean of each loss part."""
+    r.net.train()
+    sums: dict[str, float] = {}
+    n = 0
+    bar = tqdm(loader, desc=f"epoch {r.epoch}", disable=r.rank != 0, leave=False)
+    for batch in bar:
+        t0 = time.perf_counter()
+        for g in r.opt.param_groups:
+            g["lr"] = r.cfg.lr * lr_factor(r.cfg, r.progress(total_steps))
+        batch = {k: v.to(r.device) for k, v in batch.items()}
+        out = r.net(batch["image"], batch["sparse"], batch["weight"], batch["fill"])
+        loss, parts = weak_supervision_loss(out, batch, r.weights)
+        r.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        if r.cfg.grad_clip:
+            nn.utils.clip_grad_norm_(r.model.parameters(), r.cfg.grad_clip)
+        r.opt.step()
+        r.step += 1
+        r.elapsed += time.perf_counter() - t0
+        n += 1
+        for k, v in parts.items():
+            sums[k] = sums.get(k, 0.0) + v
+        bar.set_postfix(loss=f"{parts['loss']:.3f}", held=f"{parts['heldout_l1']:.3f}")
+        if r.out_of_time():
+            break
+    return {k: v / max(n, 1) for k, v in sums.items()}
+
+
+@torch.no_grad()
+def validate(model: nn.Module, items: list[dict[str, Any]], device: torch.device) -> dict[str, Any]:
+    """Held-out-contact MAE (µm) per count for the network and for the Delaunay fill input."""
+    from service.core import preprocess
+    from training.losses import sample_at
+
+    model.eval()
+    net: dict[str, list[float]] = {}
+    fill: dict[str, list[float]] = {}
+    examples: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] = []
+    for it in items:
+        x = {
+            k: torch.from_numpy(np.asarray(it["inputs"][k], np.float32)).to(device)
+            for k in ("image", "sparse", "weight", "fill")
+        }
+        depth = model(x["image"], x["sparse"], x["weight"], x["fill"])["depth"]
+        pred = preprocess.crop(depth.cpu().numpy(), it["shape"]).reshape(it["shape"])
+        base = preprocess.crop(it["inputs"]["fill"], it["shape"]).reshape(it["shape"])
+        held = torch.from_numpy(it["held_points"].astype(np.float32))[None]
+        for store, arr in ((net, pred), (fill, base)):
+            vals = sample_at(torch.from_numpy(np.ascontiguousarray(arr))[None, None], held)
+            err = (vals - held[..., 2]).abs().mean().item() if held.shape[1] else 0.0
+            store.setdefault(str(it["count"]), []).append(err)
+        if len(examples) < 2 and it["count"] == max(i["count"] for i in items):
+            img = preprocess.crop(it["inputs"]["image"], it["shape"]).reshape(it["shape"])
+            examples.append((img, pred, it["input_points"], it["name"]))
+    val = {c: float(np.mean(v)) for c, v in net.items()}
+    return {
+        "val": val,
+        "val_delaunay": {c: float(np.mean(v)) for c, v in fill.items()},
+        "val_mae": float(np.mean(list(val.values()))),
+        "examples": examples,
+    }
+
+
+def save_checkpoint(r: Runner, path: Path, record: dict[str, Any]) -> None:
+    """Checkpoint in the interface format (model, model_config, train_config, epoch, metrics…)."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(
+        {
+            "model": r.model.state_dict(),
+            "model_config": r.model_config,
+            "train_config": r.cfg.to_dict(),
+            "arch": r.cfg.arch,
+            "epoch": r.epoch,
+            "step": r.step,
+            "elapsed_s": r.elapsed,
+            "best": r.best,
+            "metrics": record,
+            "history": r.history,
+            "optimizer": r.opt.state_dict(),
+            "rng": {"torch": torch.get_rng_state()},
+            "val_names": r.val_names,
+        },
+        tmp,
+    )
+    tmp.replace(path)
+
+
+def finish_epoch(r: Runner, train_parts: dict[str, float], val_items: list[dict[str, Any]]) -> None:
+    """Rank 0: validate, log a metrics.jsonl line, save last/best, draw the plots."""
+    res: dict[str, Any] = {"val": {}, "val_delaunay": {}, "examples": []}
+    res["val_mae"] = train_parts.get("heldout_l1", math.inf)
+    if val_items:
+        res = validate(r.model, val_items, r.device)
+    record = {
+        "epoch": r.epoch,
+        "step": r.step,
+        "elapsed_s": round(r.elapsed, 1),
+        "lr": r.opt.param_groups[0]["lr"],
+        "train": train_parts,
+        "val": res["val"],
+        "val_delaunay": res["val_delaunay"],
+        "val_mae": res["val_mae"],
+    }
+    r.history.append(record)
+    with open(r.out / "metrics.jsonl", "a") as fh:
+        fh.write(json.dumps(record) + "\n")
+    improved = res["val_mae"] < r.best
+    if improved:
+        r.best = res["val_mae"]
+    save_checkpoint(r, r.out / "last.pt", record)
+    if improved:
+        save_checkpoint(r, r.out / "best.pt", record)
+    if r.cfg.plot_every and r.epoch % r.cfg.plot_every == 0:
+        plots.plot_curves(r.history, r.out / "curves.png")
+        plots.plot_examples(res["examples"], r.out / "examples.png")
+    tqdm.write(
+        f"epoch {r.epoch} step {r.step} {r.elapsed / 60:.1f} min "
+        f"train {train_parts.get('heldout_l1', math.nan):.4f} val {res['val']} "
+        f"delaunay {res['val_delaunay']}{' *' if improved else ''}"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    r = Runner(args)
+    cfg = r.cfg
+    if r.rank == 0:
+        r.out.mkdir(parents=True, exist_ok=True)
+        (r.out / "config.json").write_text(
+            json.dumps(
+                {
+                    "train_config": cfg.to_dict(),
+                    "model_config": r.model_config,
+                    "data": str(args.data),
+                    "val_names": r.val_names,
+                },
+                indent=1,
+            )
+        )
+    val_items = []
+    if r.rank == 0 and r.val_names:
+        val_names = r.val_names[: cfg.val_max_scenes]
+        val_items = validation_items(r.dataset, val_names, cfg.val_counts, r.spec, cfg.seed)
+    per_epoch = math.ceil((cfg.samples_per_epoch or len(r.train_names)) / cfg.batch_size / r.world)
+    total_steps = per_epoch * cfg.epochs
+    while r.epoch < cfg.epochs and not r.out_of_time():
+        loader, _ = r.loader()
+        parts = train_epoch(r, loader, total_steps)
+        if r.rank == 0:
+            finish_epoch(r, parts, val_items)
+        if r.world > 1:
+            dist.barrier()
+        r.epoch += 1
+    if r.world > 1:
+        dist.destroy_process_group()
+    return 0
