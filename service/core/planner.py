@@ -21,11 +21,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from service.core import sampling
 from service.core.errors import FieldError, InvalidInput
+from service.core.planner_regions import plan_regions
+from service.core.segment import cell_ellipses, segment_cells
 
 STRATEGIES = ("regions", "uniform", "ellipse5")
 MAX_COUNT = 20000
 GRID = 4  # the paper's 4×4 sub-regions
+# regions falls back to the jittered grid above capacity / DENSE_FRACTION targets: at that
+# density the grid samples every structure anyway and farthest-point sampling gets slow.
+DENSE_FRACTION = 4
 
 
 @dataclass(frozen=True)
@@ -130,6 +136,49 @@ def plan(
     shape = (int(image.shape[0]), int(image.shape[1]))
     spacing = min_spacing_px(tip_diameter_um, pixel_size_um)
     rng = np.random.default_rng(seed)
-    # regions and ellipse5 are completed in their own modules; uniform is the fallback.
-    pts = jittered_grid(shape, int(count), spacing, rng)
+    capacity = max(1, shape[0] // spacing) * max(1, shape[1] // spacing)
+    if strategy == "ellipse5":
+        pts, regions = plan_ellipse5(image, int(count), spacing, pixel_size_um, rng)
+        return _to_targets(pts, regions)
+    if strategy == "regions" and count <= capacity // DENSE_FRACTION:
+        pts = plan_regions(image, int(count), spacing, pixel_size_um, rng)
+    else:
+        pts = jittered_grid(shape, int(count), spacing, rng)
     return _to_targets(pts, region_index(pts[:, 0], pts[:, 1], shape))
+
+
+def plan_ellipse5(
+    image: np.ndarray, count: int, spacing: int, pixel_size_um: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Five targets per cell, largest cells first, then substrate fill.
+
+    Returns int64 (K,2) x, y and int64 (K,) regions (cell label, 0 = substrate). A point
+    closer than ``spacing`` to an earlier one (a tiny cell) is skipped and the next cell's
+    points are used instead; when cells run out the remainder is spread evenly (farthest-point)
+    on the substrate, then anywhere.
+    """
+    shape = (int(image.shape[0]), int(image.shape[1]))
+    labels = segment_cells(image, pixel_size_um)
+    fg = labels > 0
+    pts: list[tuple[int, int]] = []
+    regs: list[int] = []
+    for ell in cell_ellipses(labels):
+        for x, y in ell.five_points():
+            if len(pts) == count:
+                break
+            xi = int(np.clip(round(x), 0, shape[1] - 1))
+            yi = int(np.clip(round(y), 0, shape[0] - 1))
+            if not pts or np.hypot(*(np.array(pts) - (xi, yi)).T).min() >= spacing:
+                pts.append((xi, yi))
+                regs.append(ell.label)
+    placed = np.array(pts, np.int64).reshape(-1, 2)
+    for pool in (~fg, np.ones(shape, bool)):
+        k = count - len(placed)
+        if k <= 0 or not pool.any():
+            continue
+        cands = sampling.candidates(pool, min(sampling.MAX_CANDIDATES, max(1500, 30 * k)), rng)
+        cap = max(1.5 * float(np.sqrt(pool.sum() / k)), spacing)
+        new = sampling.spread(cands, np.ones(len(cands)), k, spacing, placed, cap)
+        placed = np.concatenate([placed, new])
+        regs.extend(int(labels[y, x]) for x, y in new)
+    return placed, np.asarray(regs, np.int64)
