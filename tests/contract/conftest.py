@@ -1,0 +1,183 @@
+"""Contract tests against a live celldepth server (REST + gRPC).
+
+The server is either the one at ``CELLDEPTH_BASE_URL`` (gRPC at ``CELLDEPTH_GRPC_TARGET``; used by
+``make test-container``), or ``celldepth serve`` started here as a real subprocess on free
+loopback ports, configured through the same ``CELLDEPTH_*`` variables a user would set.
+
+The tests read the server's relevant settings from the same variables the server reads
+(``CELLDEPTH_API_TOKEN``, ``CELLDEPTH_MAX_BODY_BYTES``, ``CELLDEPTH_QUEUE_SIZE``), so a caller
+that starts the server with them passes them to pytest too.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import urlsplit
+
+import httpx
+import pytest
+
+MIB = 1024 * 1024
+READY_TIMEOUT_S = 90.0
+# What a subprocess server gets: small limits so that 413 and 429 are cheap to provoke.
+SUBPROCESS_SETTINGS = {
+    "CELLDEPTH_MAX_BODY_BYTES": str(4 * MIB),
+    "CELLDEPTH_QUEUE_SIZE": "2",
+    "CELLDEPTH_WORKERS": "1",
+    "CELLDEPTH_THREADS": "1",
+}
+
+
+@dataclass(frozen=True)
+class Server:
+    """Where the server under test listens and what the tests may assume about it.
+
+    Attributes:
+        base_url: REST root, e.g. ``http://127.0.0.1:18080`` (no trailing slash).
+        grpc_target: ``host:port`` of the gRPC server.
+        token: bearer token the server requires, or None when authentication is off.
+        max_body_bytes: the server's request body limit (``CELLDEPTH_MAX_BODY_BYTES``).
+        queue_size: admitted requests (running + waiting), if known (``CELLDEPTH_QUEUE_SIZE``).
+    """
+
+    base_url: str
+    grpc_target: str
+    token: str | None
+    max_body_bytes: int
+    queue_size: int | None
+
+    @property
+    def auth_headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"} if self.token else {}
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark ``contract`` every test of this folder that talks to the server (``server`` fixture)."""
+    here = Path(__file__).parent
+    for item in items:
+        if here in item.path.parents and "server" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.contract)
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _env_int(name: str, default: int | None) -> int | None:
+    value = os.environ.get(name)
+    return int(value) if value else default
+
+
+def _wait_ready(base_url: str, proc: subprocess.Popen[bytes] | None, log: Path | None) -> None:
+    """Poll /readyz until 200; fail with the server's log if it exits or never gets ready."""
+    deadline = time.monotonic() + READY_TIMEOUT_S
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            break
+        try:
+            if httpx.get(f"{base_url}/readyz", timeout=2.0).status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        time.sleep(0.25)
+    tail = log.read_text(errors="replace")[-4000:] if log is not None and log.exists() else ""
+    pytest.fail(f"server at {base_url} not ready within {READY_TIMEOUT_S:.0f} s\n{tail}")
+
+
+def _serve_command() -> list[str]:
+    script = Path(sys.executable).with_name("celldepth")
+    if script.exists():
+        return [str(script), "serve"]
+    found = shutil.which("celldepth")
+    return [found, "serve"] if found else [sys.executable, "-m", "service.cli", "serve"]
+
+
+@pytest.fixture(scope="session")
+def server() -> Iterator[Server]:
+    """The server under test (external, or a ``celldepth serve`` subprocess we own)."""
+    base_url = os.environ.get("CELLDEPTH_BASE_URL", "").rstrip("/")
+    if base_url:
+        host = urlsplit(base_url).hostname or "127.0.0.1"
+        target = os.environ.get("CELLDEPTH_GRPC_TARGET") or f"{host}:50051"
+        _wait_ready(base_url, None, None)
+        yield Server(
+            base_url,
+            target,
+            os.environ.get("CELLDEPTH_API_TOKEN") or None,
+            _env_int("CELLDEPTH_MAX_BODY_BYTES", 64 * MIB) or 64 * MIB,
+            _env_int("CELLDEPTH_QUEUE_SIZE", None),
+        )
+        return
+    yield from _subprocess_server()
+
+
+def _subprocess_server() -> Iterator[Server]:
+    http_port, grpc_port = _free_port(), _free_port()
+    token = secrets.token_urlsafe(16)
+    env = {
+        **os.environ,
+        **SUBPROCESS_SETTINGS,
+        "CELLDEPTH_HTTP_HOST": "127.0.0.1",
+        "CELLDEPTH_HTTP_PORT": str(http_port),
+        "CELLDEPTH_GRPC_HOST": "127.0.0.1",
+        "CELLDEPTH_GRPC_PORT": str(grpc_port),
+        "CELLDEPTH_API_TOKEN": token,
+        "OMP_NUM_THREADS": "1",
+    }
+    env.pop("CELLDEPTH_CAPTURE_DIR", None)
+    base_url = f"http://127.0.0.1:{http_port}"
+    with tempfile.TemporaryDirectory(prefix="celldepth-contract-") as tmp:
+        log = Path(tmp) / "server.log"
+        with log.open("wb") as out:
+            proc = subprocess.Popen(
+                _serve_command(), env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp
+            )
+        try:
+            _wait_ready(base_url, proc, log)
+            yield Server(
+                base_url,
+                f"127.0.0.1:{grpc_port}",
+                token,
+                int(SUBPROCESS_SETTINGS["CELLDEPTH_MAX_BODY_BYTES"]),
+                int(SUBPROCESS_SETTINGS["CELLDEPTH_QUEUE_SIZE"]),
+            )
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture(scope="session")
+def base_url(server: Server) -> str:
+    """REST root of the server under test, e.g. ``http://127.0.0.1:18080``."""
+    return server.base_url
+
+
+@pytest.fixture(scope="session")
+def client(server: Server) -> Iterator[httpx.Client]:
+    """HTTP client that authenticates (when the server wants a token)."""
+    with httpx.Client(base_url=server.base_url, headers=server.auth_headers, timeout=60.0) as c:
+        yield c
+
+
+@pytest.fixture(scope="session")
+def anon_client(server: Server) -> Iterator[httpx.Client]:
+    """HTTP client without credentials."""
+    with httpx.Client(base_url=server.base_url, timeout=60.0) as c:
+        yield c
