@@ -62,3 +62,42 @@ def plot_examples(
     fig.tight_layout()
     fig.savefig(path, dpi=70)
     plt.close(fig)
+
+
+def plot_comparison(examples: list[dict[str, Any]], methods: list[str], path: str | Path) -> None:
+    """Fig. 5–7 style: per example, a row of image | truth | methods and a row of |error| maps.
+
+    Each example: {"name", "image" (H, W[, C]), "gt" (H, W) µm, "points" (N, 3), "preds":
+    {method: (H, W) µm}}. Written small (PNG well under 1 MB).
+    """
+    if not examples:
+        return
+    methods = [m for m in methods if m in examples[0]["preds"]]
+    ncol = 2 + len(methods)
+    fig, axes = plt.subplots(
+        2 * len(examples), ncol, figsize=(2.2 * ncol, 3.4 * len(examples)), squeeze=False
+    )
+    for e, ex in enumerate(examples):
+        top, bottom = axes[2 * e], axes[2 * e + 1]
+        gt = ex["gt"]
+        vmax = max(float(np.percentile(gt, 99.5)), 1e-3)
+        top[0].imshow(ex["image"], cmap="gray")
+        top[0].set_title(f"{ex['name']}\n{len(ex['points'])} contacts", fontsize=7)
+        bottom[0].imshow(ex["image"], cmap="gray")
+        bottom[0].scatter(ex["points"][:, 0], ex["points"][:, 1], s=1.5, c="r")
+        top[1].imshow(gt, cmap="viridis", vmin=0, vmax=vmax)
+        top[1].set_title("ground truth (µm)", fontsize=7)
+        bottom[1].set_title("|error| (0–2 µm)", fontsize=7)
+        bottom[1].imshow(np.zeros_like(gt), cmap="magma", vmin=0, vmax=2)
+        for j, m in enumerate(methods, start=2):
+            pred = ex["preds"][m]
+            err = np.abs(pred - gt)
+            top[j].imshow(pred, cmap="viridis", vmin=0, vmax=vmax)
+            top[j].set_title(m, fontsize=7)
+            bottom[j].imshow(err, cmap="magma", vmin=0, vmax=2.0)
+            bottom[j].set_title(f"MAE {err.mean():.3f} µm", fontsize=7)
+    for ax in axes.ravel():
+        ax.set_axis_off()
+    fig.tight_layout()
+    fig.savefig(path, dpi=60)
+    plt.close(fig)
