@@ -1,0 +1,219 @@
+"""Deformable convolution (DCNv1/DCNv2) without torchvision.
+
+Two implementations with one set of semantics:
+
+- ``impl="torch"``: pure-torch bilinear sampling (``grid_sample``), differentiable, for
+  training and as the reference.
+- ``impl="onnx"``: an ``autograd.Function`` whose forward is the torch reference and whose
+  ``symbolic`` emits the native ONNX ``DeformConv`` op (opset ≥ 19) for the TorchScript
+  exporter (``torch.onnx.export(..., dynamo=False)``).
+
+Semantics (the ONNX ``DeformConv`` / torchvision ``deform_conv2d`` convention):
+
+- ``offset`` is (B, 2·K, oH, oW) with K = kh·kw taps in row-major order; channel 2k is the
+  row (y) offset and 2k+1 the column (x) offset of tap k, in input pixels.
+- tap k = (i, j) of output pixel (oy, ox) samples the input at
+  y = oy·stride − pad + i·dilation + dy, x = ox·stride − pad + j·dilation + dx.
+- bilinear interpolation; neighbours outside the input contribute zero.
+- ``mask`` (B, K, oH, oW), optional (DCNv2 modulation), multiplies each tap's sample.
+
+Only ``group = offset_group = 1`` is supported (all this project needs).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+IMPLS = ("torch", "onnx")
+
+
+def _sampling_grid(
+    offset: Tensor,
+    size: tuple[int, int],
+    kernel: tuple[int, int],
+    stride: int,
+    padding: int,
+    dilation: int,
+) -> Tensor:
+    """Normalized grid_sample grid (B, K·oH, oW, 2) for all taps, (x, y) last."""
+    b, _, oh, ow = offset.shape
+    h, w = size
+    kh, kw = kernel
+    k = kh * kw
+    dev, dt = offset.device, offset.dtype
+    ty = (torch.arange(kh, device=dev, dtype=dt) * dilation).repeat_interleave(kw)  # (K,)
+    tx = (torch.arange(kw, device=dev, dtype=dt) * dilation).repeat(kh)
+    oy = torch.arange(oh, device=dev, dtype=dt) * stride - padding  # (oH,)
+    ox = torch.arange(ow, device=dev, dtype=dt) * stride - padding
+    off = offset.view(b, k, 2, oh, ow)
+    py = off[:, :, 0] + (ty.view(1, k, 1, 1) + oy.view(1, 1, oh, 1))  # (B, K, oH, oW)
+    px = off[:, :, 1] + (tx.view(1, k, 1, 1) + ox.view(1, 1, 1, ow))
+    gy = py * (2.0 / max(h - 1, 1)) - 1.0
+    gx = px * (2.0 / max(w - 1, 1)) - 1.0
+    return torch.stack((gx, gy), dim=-1).view(b, k * oh, ow, 2)
+
+
+def deform_conv2d_torch(
+    x: Tensor,
+    offset: Tensor,
+    weight: Tensor,
+    bias: Tensor | None = None,
+    mask: Tensor | None = None,
+    stride: int = 1,
+    padding: int = 0,
+    dilation: int = 1,
+) -> Tensor:
+    """Reference deformable convolution.
+
+    x (B, C, H, W); offset (B, 2K, oH, oW); weight (O, C, kh, kw); bias (O,) or None;
+    mask (B, K, oH, oW) or None. Returns (B, O, oH, oW), same dtype as x.
+    """
+    b, c, h, w = x.shape
+    o, _, kh, kw = weight.shape
+    k = kh * kw
+    oh, ow = offset.shape[-2:]
+    grid = _sampling_grid(offset, (h, w), (kh, kw), stride, padding, dilation)
+    cols = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    cols = cols.view(b, c, k, oh, ow)
+    if mask is not None:
+        cols = cols * mask.view(b, 1, k, oh, ow)
+    out = torch.einsum("bckhw,ock->bohw", cols, weight.reshape(o, c, k))
+    if bias is not None:
+        out = out + bias.view(1, o, 1, 1)
+    return out
+
+
+class _DeformConvOnnx(torch.autograd.Function):
+    """Forward = torch reference; ``symbolic`` = ONNX ``DeformConv`` (opset 19)."""
+
+    @staticmethod
+    def forward(
+        ctx: Any,
+        x: Tensor,
+        offset: Tensor,
+        weight: Tensor,
+        bias: Tensor,
+        mask: Tensor,
+        stride: int,
+        padding: int,
+        dilation: int,
+    ) -> Tensor:
+        return deform_conv2d_torch(x, offset, weight, bias, mask, stride, padding, dilation)
+
+    @staticmethod
+    def symbolic(
+        g: Any,
+        x: Any,
+        offset: Any,
+        weight: Any,
+        bias: Any,
+        mask: Any,
+        stride: int,
+        padding: int,
+        dilation: int,
+    ) -> Any:
+        kh, kw = _static_kernel(weight)
+        return g.op(
+            "DeformConv",
+            x,
+            weight,
+            offset,
+            bias,
+            mask,
+            dilations_i=[dilation, dilation],
+            group_i=1,
+            kernel_shape_i=[kh, kw],
+            offset_group_i=1,
+            pads_i=[padding] * 4,
+            strides_i=[stride, stride],
+        )
+
+
+def _static_kernel(weight: Any) -> tuple[int, int]:
+    """Kernel size from a traced weight value (its type carries the static shape)."""
+    sizes = weight.type().sizes()
+    return int(sizes[2]), int(sizes[3])
+
+
+def deform_conv2d(
+    x: Tensor,
+    offset: Tensor,
+    weight: Tensor,
+    bias: Tensor | None = None,
+    mask: Tensor | None = None,
+    stride: int = 1,
+    padding: int = 0,
+    dilation: int = 1,
+    impl: str = "torch",
+) -> Tensor:
+    """Deformable convolution with the chosen implementation (see module docstring)."""
+    if impl == "torch":
+        return deform_conv2d_torch(x, offset, weight, bias, mask, stride, padding, dilation)
+    if impl != "onnx":
+        raise ValueError(f"deform impl must be one of {IMPLS}, got {impl!r}")
+    o, _, kh, kw = weight.shape
+    if bias is None:
+        bias = weight.new_zeros(o)
+    if mask is None:
+        mask = offset.new_ones(offset.shape[0], kh * kw, *offset.shape[-2:])
+    out: Tensor = _DeformConvOnnx.apply(x, offset, weight, bias, mask, stride, padding, dilation)
+    return out
+
+
+class DeformConv2d(nn.Module):
+    """Deformable conv layer whose offsets (and DCNv2 mask) come from a small 3×3 conv.
+
+    The offset conv is zero-initialized and the mask is 2·sigmoid(·), so at initialization the
+    layer is exactly an ordinary convolution. Input (B, C, H, W) -> (B, O, oH, oW).
+    """
+
+    def __init__(
+        self,
+        in_ch: int,
+        out_ch: int,
+        kernel_size: int = 3,
+        stride: int = 1,
+        padding: int | None = None,
+        dilation: int = 1,
+        bias: bool = True,
+        modulated: bool = True,
+        impl: str = "torch",
+    ) -> None:
+        super().__init__()
+        if impl not in IMPLS:
+            raise ValueError(f"deform impl must be one of {IMPLS}, got {impl!r}")
+        self.k = kernel_size
+        self.stride = stride
+        self.padding = dilation * (kernel_size - 1) // 2 if padding is None else padding
+        self.dilation = dilation
+        self.modulated = modulated
+        self.impl = impl
+        taps = kernel_size * kernel_size
+        self.offset_conv = nn.Conv2d(in_ch, taps * (3 if modulated else 2), 3, stride, 1)
+        nn.init.zeros_(self.offset_conv.weight)
+        nn.init.zeros_(self.offset_conv.bias)  # type: ignore[arg-type]
+        self.weight = nn.Parameter(torch.empty(out_ch, in_ch, kernel_size, kernel_size))
+        nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
+        self.bias = nn.Parameter(torch.zeros(out_ch)) if bias else None
+
+    def forward(self, x: Tensor) -> Tensor:
+        taps = self.k * self.k
+        raw = self.offset_conv(x)
+        offset = raw[:, : 2 * taps]
+        mask = 2.0 * torch.sigmoid(raw[:, 2 * taps :]) if self.modulated else None
+        return deform_conv2d(
+            x,
+            offset,
+            self.weight,
+            self.bias,
+            mask,
+            self.stride,
+            self.padding,
+            self.dilation,
+            self.impl,
+        )
