@@ -77,10 +77,11 @@ def test_backward_reaches_every_parameter_group() -> None:
     out = model(*_inputs(2, 64, 64))
     loss = out["depth"].mean() + out["init"].mean() + sum(a.mean() for a in out["aux"])
     loss.backward()
-    heads = model.decoder.heads[-1]
-    assert heads.weight.grad is not None and float(heads.weight.grad.abs().sum()) > 0
-    enc = model.image_encoder.s0[0].weight.grad
-    assert enc is not None and torch.isfinite(enc).all()
+    missing = [n for n, p in model.named_parameters() if p.grad is None]
+    assert not missing
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+    head = dict(model.named_parameters())["decoder.heads.3.weight"]
+    assert head.grad is not None and float(head.grad.abs().sum()) > 0
 
 
 def test_negative_prediction_still_gets_gradient() -> None:
@@ -91,7 +92,7 @@ def test_negative_prediction_still_gets_gradient() -> None:
     out = model(image, sparse, weight, fill)["init"]
     assert float(out.detach().max()) == 0.0
     out.sum().backward()
-    grad = model.decoder.heads[-1].bias.grad
+    grad = dict(model.named_parameters())["decoder.heads.3.bias"].grad
     assert grad is not None and float(grad.abs().sum()) > 0
 
 
