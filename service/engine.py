@@ -1,0 +1,308 @@
+"""Transport-free inference: decode, validate, augment, ONNX Runtime, crop; plus the classical
+fills and the contact planner. REST and gRPC receive one Engine and only translate.
+
+All CPU work runs on the engine's own thread pool behind bounded admission (``submit``), so the
+event loop stays free and a full server refuses at once instead of queueing forever.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import numpy as np
+
+from service.admission import Admission
+from service.core import baselines, contacts, imageio, planner, preprocess, rescale
+from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
+from service.metrics import Metrics
+from service.modelcard import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard
+from service.settings import Settings
+
+log = logging.getLogger("celldepth.engine")
+T = TypeVar("T")
+CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
+METHODS = ("network", *CLASSICAL)
+PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
+ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
+
+
+@dataclass
+class CompleteRequest:
+    """image: encoded PNG/TIFF/JPEG/BMP; contacts: JSON/CSV text, Contacts or (N,3) x, y, µm."""
+
+    image: bytes
+    contacts: ContactsIn
+    pixel_size_um: float | None = None
+    method: str | None = None
+    request_id: str = ""
+
+
+@dataclass
+class CompleteResult:
+    """depth: float32 (H, W) µm, same size as the input image."""
+
+    depth: np.ndarray
+    method: str
+    contacts_used: int
+    contacts_merged: int
+    pixel_size_um: float
+    model: dict[str, str]
+    request_id: str
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass
+class PlanRequest:
+    image: bytes
+    count: int
+    strategy: str = "regions"
+    seed: int = 0
+    pixel_size_um: float | None = None
+    tip_diameter_um: float | None = None
+    request_id: str = ""
+
+
+@dataclass
+class PlanResult:
+    targets: list[planner.Target]
+    strategy: str
+    request_id: str
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@contextmanager
+def _stage(timings: dict[str, float], name: str) -> Iterator[None]:
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[name] = timings.get(name, 0.0) + (time.perf_counter() - start) * 1000.0
+
+
+class Engine:
+    """One ONNX Runtime session (if a model exists) shared by all requests of both transports."""
+
+    def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
+        self.settings = settings
+        self.metrics = metrics or Metrics()
+        self.admission = Admission(settings.queue_size, settings.retry_after_s)
+        self.metrics.track_inflight(lambda: float(self.admission.inflight))
+        self.card: ModelCard | None = None
+        self._session: Any = None
+        self._pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine")
+        self._warm = threading.Event()
+        self._draining = False
+        self.capture: Any = None
+        if settings.capture_dir is not None:
+            from service.capture import Capture
+
+            self.capture = Capture(settings.capture_dir, self.metrics)
+
+    # -- lifecycle ---------------------------------------------------------------------------
+    def load(self) -> None:
+        """Open the model (if the file exists) and check its interface; ModelError if broken."""
+        from service.onnx_session import open_session
+
+        path = self.settings.model
+        if not path.is_file():
+            log.warning("no network model at %s: method=network answers 503", path)
+            return
+        self._session, self.card = open_session(path, self.settings.threads)
+        log.info(
+            "model %s %s loaded (%s)", self.card.name, self.card.version, self.card.sha256[:12]
+        )
+
+    def warm_up(self) -> None:
+        """Run every code path once on a tiny input, then mark the engine ready."""
+        shape = (64, 80)
+        rng = np.random.default_rng(0)
+        image = (rng.random(shape) * 255).astype(np.uint8)
+        pts = np.array([[5, 5, 0.0], [70, 8, 1.0], [40, 60, 2.0], [10, 50, 0.5]], np.float64)
+        baselines.fill("delaunay", pts, shape, image)
+        if self._session is not None:
+            self._network(image, pts, self.pixel_size_default, {})
+        self._warm.set()
+        self.metrics.ready.set(1)
+
+    @property
+    def ready(self) -> bool:
+        """Warm and not draining: what /readyz and gRPC health report."""
+        return self._warm.is_set() and not self._draining
+
+    def begin_drain(self) -> None:
+        """Report not-ready from now on; admitted and arriving requests are still answered."""
+        self._draining = True
+        self.metrics.ready.set(0)
+
+    @property
+    def network_available(self) -> bool:
+        return self._session is not None
+
+    @property
+    def pixel_size_default(self) -> float:
+        return self.card.pixel_size_um if self.card else DEFAULT_PIXEL_SIZE_UM
+
+    def methods(self) -> list[str]:
+        return list(METHODS) if self.network_available else list(CLASSICAL)
+
+    def model_ref(self) -> dict[str, str]:
+        if self.card is None:
+            return {"name": "none", "version": "none", "sha256": ""}
+        return {"name": self.card.name, "version": self.card.version, "sha256": self.card.sha256}
+
+    def shutdown(self, grace_s: float) -> bool:
+        """Stop admitting, wait up to grace_s for admitted requests; True if all finished."""
+        self.begin_drain()
+        self.admission.close()
+        done = self.admission.wait_idle(grace_s)
+        self._pool.shutdown(wait=done, cancel_futures=not done)
+        if self.capture is not None:
+            self.capture.close()
+        return done
+
+    # -- admission ---------------------------------------------------------------------------
+    def submit(self, fn: Callable[..., T], *args: Any) -> Future[T]:
+        """Admit (or raise Overloaded / NotReady at once) and run fn(*args) on the engine pool."""
+        if not self._warm.is_set():
+            raise NotReady("engine is warming up; retry in a moment")
+        try:
+            slot = self.admission.try_acquire()
+        except Exception as exc:
+            self.metrics.rejected.labels(type(exc).__name__.lower()).inc()
+            raise
+        try:
+            fut = self._pool.submit(fn, *args)
+        except RuntimeError:
+            slot.release()
+            raise NotReady("server is shutting down") from None
+        fut.add_done_callback(lambda _f: slot.release())
+        return fut
+
+    # -- work (run on the pool) --------------------------------------------------------------
+    def complete(self, req: CompleteRequest) -> CompleteResult:
+        """Dense depth for one image + contacts; raises core errors naming the bad field."""
+        t: dict[str, float] = {}
+        method = self._method(req.method)
+        px = self._pixel_size(req.pixel_size_um)
+        with _stage(t, "decode"):
+            image = imageio.decode_image(
+                req.image,
+                max_bytes=self.settings.max_body_bytes,
+                max_pixels=self.settings.max_pixels,
+            )
+        with _stage(t, "validate"):
+            cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
+        if method == "network":
+            depth = self._network(image, cset.points, px, t)
+        else:
+            with _stage(t, "fill"):
+                depth = baselines.fill(method, cset.points, image.shape[:2], image)
+        depth = np.ascontiguousarray(depth, dtype=np.float32)
+        self.metrics.observe_stages(method, t)
+        if self.capture is not None:
+            self.capture.submit(req.image, cset.points, cset.kinds, px, req.request_id)
+        return CompleteResult(
+            depth,
+            method,
+            len(cset.points),
+            int(cset.merged),
+            px,
+            self.model_ref(),
+            req.request_id,
+            t,
+        )
+
+    def plan(self, req: PlanRequest) -> PlanResult:
+        """Contact targets for one image (x = column, y = row, integer pixels)."""
+        t: dict[str, float] = {}
+        if req.strategy not in planner.STRATEGIES:
+            raise InvalidInput(
+                f"unknown strategy {req.strategy!r}",
+                [FieldError("strategy", f"must be one of {', '.join(planner.STRATEGIES)}")],
+            )
+        if not 1 <= req.count <= self.settings.max_contacts:
+            reason = f"must be between 1 and {self.settings.max_contacts}"
+            raise InvalidInput(f"count {req.count} {reason}", [FieldError("count", reason)])
+        px = self._pixel_size(req.pixel_size_um)
+        tip = req.tip_diameter_um or (
+            self.card.tip_diameter_um if self.card else DEFAULT_TIP_DIAMETER_UM
+        )
+        with _stage(t, "decode"):
+            image = imageio.decode_image(
+                req.image,
+                max_bytes=self.settings.max_body_bytes,
+                max_pixels=self.settings.max_pixels,
+            )
+        with _stage(t, "plan"):
+            targets = planner.plan(image, req.count, req.strategy, req.seed, tip, px)
+        self.metrics.observe_stages("plan", t)
+        return PlanResult(list(targets), req.strategy, req.request_id, t)
+
+    def _network(
+        self, image: np.ndarray, points: np.ndarray, px: float, t: dict[str, float]
+    ) -> np.ndarray:
+        card = self.card
+        if self._session is None or card is None:
+            raise NotReady(
+                "no network model bundled; use method=delaunay (or nearest, bilinear, ellipse)",
+                [FieldError("method", "network model not available on this server")],
+            )
+        shape = image.shape[:2]
+        with _stage(t, "rescale"):
+            img_m, pts_m = rescale.to_model_scale(image, points, px, card.pixel_size_um)
+        if img_m.shape[0] * img_m.shape[1] > self.settings.max_pixels:
+            reason = (
+                f"is {img_m.shape[1]}x{img_m.shape[0]} at the model's pixel size, over max_pixels"
+            )
+            raise InvalidInput(f"image {reason}", [FieldError("pixel_size_um", reason)])
+        with _stage(t, "augment"):
+            inputs = preprocess.network_inputs(
+                img_m,
+                pts_m,
+                card.tip_diameter_um,
+                card.pixel_size_um,
+                card.use_local,
+                card.use_global,
+            )
+            padded, hw = preprocess.pad_inputs(inputs, card.pad_multiple)
+        with _stage(t, "infer"):
+            out = self._session.run(["depth"], padded)[0]
+        with _stage(t, "restore"):
+            depth = np.asarray(preprocess.crop(out, hw), dtype=np.float32).reshape(hw)
+            depth = rescale.from_model_scale(depth, shape)
+        return np.asarray(depth, dtype=np.float32)
+
+    # -- validation helpers ------------------------------------------------------------------
+    def _method(self, method: str | None) -> str:
+        name = (method or "network").strip().lower()
+        if name not in METHODS:
+            reason = f"must be one of {', '.join(METHODS)}"
+            raise InvalidInput(f"unknown method {method!r}", [FieldError("method", reason)])
+        return name
+
+    def _pixel_size(self, value: float | None) -> float:
+        if value is None:
+            return self.pixel_size_default
+        lo, hi = PIXEL_SIZE_RANGE_UM
+        if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
+            reason = f"must be a number between {lo} and {hi} µm"
+            raise InvalidInput(
+                f"pixel_size_um {value!r} {reason}", [FieldError("pixel_size_um", reason)]
+            )
+        return float(value)
+
+    def _contacts(self, raw: ContactsIn) -> Sequence[contacts.Contact] | np.ndarray:
+        parsed = contacts.parse_contacts(raw) if isinstance(raw, bytes | str) else raw
+        limit = self.settings.max_contacts
+        if len(parsed) > limit:
+            reason = f"too many contacts: {len(parsed)} > {limit}"
+            raise PayloadTooLarge(f"contacts: {reason}", [FieldError("contacts", reason)])
+        return parsed

@@ -1,0 +1,113 @@
+"""Model card: what the bundled (or ``--model``) ONNX file says about itself.
+
+The exporter stores ``metadata_props`` as JSON strings (name, version, pixel_size_um,
+tip_diameter_um, pad_multiple, normalization, nspn_iterations, training_config, metrics). A
+sibling ``NAME.json`` model card, when present, adds fields the ONNX file lacks.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+REQUIRED_INPUTS = ("image", "sparse", "weight", "fill")
+REQUIRED_OUTPUT = "depth"
+DEFAULT_PIXEL_SIZE_UM = 0.293
+DEFAULT_TIP_DIAMETER_UM = 0.5
+DEFAULT_PAD_MULTIPLE = 32
+
+
+class ModelError(Exception):
+    """The model file lacks what the engine relies on (raised at start, never per request)."""
+
+
+@dataclass
+class ModelCard:
+    """Identity and preprocessing parameters of one ONNX model."""
+
+    name: str
+    version: str
+    sha256: str
+    path: str
+    pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM
+    tip_diameter_um: float = DEFAULT_TIP_DIAMETER_UM
+    pad_multiple: int = DEFAULT_PAD_MULTIPLE
+    use_local: bool = True
+    use_global: bool = True
+    inputs: list[str] = field(default_factory=lambda: list(REQUIRED_INPUTS))
+    outputs: list[str] = field(default_factory=lambda: [REQUIRED_OUTPUT])
+    metrics: dict[str, Any] = field(default_factory=dict)
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def sha256_file(path: Path) -> str:
+    digest = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def _loads(value: str) -> Any:
+    try:
+        return json.loads(value)
+    except (ValueError, TypeError):
+        return value
+
+
+def _flag(meta: dict[str, Any], key: str) -> bool:
+    """Look for a boolean model option at top level or inside training_config[/model]."""
+    cfg = meta.get("training_config")
+    for source in (meta, cfg, cfg.get("model") if isinstance(cfg, dict) else None):
+        if isinstance(source, dict) and isinstance(source.get(key), bool):
+            return bool(source[key])
+    return True
+
+
+def _positive(meta: dict[str, Any], key: str, default: float) -> float:
+    value = meta.get(key, default)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0:
+        raise ModelError(f"model metadata {key!r} must be a positive number, got {value!r}")
+    return float(value)
+
+
+def build_card(
+    path: Path, raw_meta: dict[str, str], inputs: list[str], outputs: list[str]
+) -> ModelCard:
+    """Check an ONNX model's interface and metadata; raise ModelError naming what is wrong."""
+    missing = [n for n in REQUIRED_INPUTS if n not in inputs]
+    if missing:
+        raise ModelError(f"{path}: model inputs {inputs} lack {missing}")
+    if REQUIRED_OUTPUT not in outputs:
+        raise ModelError(f"{path}: model outputs {outputs} lack {REQUIRED_OUTPUT!r}")
+    meta = {k: _loads(v) for k, v in raw_meta.items()}
+    sidecar = path.with_suffix(".json")
+    if sidecar.is_file():
+        extra = json.loads(sidecar.read_text())
+        if isinstance(extra, dict):
+            meta = {**extra, **meta}
+    pad = _positive(meta, "pad_multiple", DEFAULT_PAD_MULTIPLE)
+    if pad != int(pad):
+        raise ModelError(f"model metadata 'pad_multiple' must be an integer, got {pad}")
+    metrics = meta.get("metrics")
+    return ModelCard(
+        name=str(meta.get("name", path.stem)),
+        version=str(meta.get("version", "0")),
+        sha256=sha256_file(path),
+        path=str(path),
+        pixel_size_um=_positive(meta, "pixel_size_um", DEFAULT_PIXEL_SIZE_UM),
+        tip_diameter_um=_positive(meta, "tip_diameter_um", DEFAULT_TIP_DIAMETER_UM),
+        pad_multiple=int(pad),
+        use_local=_flag(meta, "use_local"),
+        use_global=_flag(meta, "use_global"),
+        inputs=list(inputs),
+        outputs=list(outputs),
+        metrics=metrics if isinstance(metrics, dict) else {},
+        metadata={k: v for k, v in meta.items() if k != "metrics"},
+    )

@@ -1,0 +1,31 @@
+"""The one ONNX Runtime session of a service process (imported only when a model is loaded)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from service.modelcard import ModelCard, ModelError, build_card
+
+
+def open_session(path: Path, threads: int) -> tuple[Any, ModelCard]:
+    """Open ``path`` on the CPU with ``threads`` intra-op threads and all graph optimizations.
+
+    Returns (onnxruntime.InferenceSession, ModelCard); raises ModelError if the file is not a
+    usable celldepth model (wrong inputs/outputs, bad metadata, not ONNX at all).
+    """
+    import onnxruntime as ort
+
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    try:
+        session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # onnxruntime raises several unrelated types for bad files
+        raise ModelError(f"{path}: cannot load ONNX model: {exc}") from exc
+    meta = session.get_modelmeta().custom_metadata_map
+    inputs = [i.name for i in session.get_inputs()]
+    outputs = [o.name for o in session.get_outputs()]
+    return session, build_card(path, dict(meta), inputs, outputs)

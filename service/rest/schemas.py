@@ -1,0 +1,125 @@
+"""Pydantic shapes of the REST answers and JSON requests (also the OpenAPI components)."""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+
+class FieldErrorOut(BaseModel):
+    """One problem with one input field (RFC 9457 extension member)."""
+
+    field: str = Field(examples=["contacts.height_um"])
+    index: int | None = Field(None, description="position in a list field (contact, CSV row)")
+    reason: str = Field(examples=["is NaN"])
+
+
+class Problem(BaseModel):
+    """RFC 9457 problem details, served as application/problem+json."""
+
+    type: str = Field(examples=["urn:celldepth:problem:invalid-input"])
+    title: str
+    status: int
+    detail: str
+    instance: str = Field(examples=["urn:celldepth:request:3f2a…"])
+    request_id: str
+    errors: list[FieldErrorOut] = Field(default_factory=list)
+
+
+class ModelRef(BaseModel):
+    """Which model answered (name "none" when no network model is loaded)."""
+
+    name: str
+    version: str
+    sha256: str
+
+
+class ContactIn(BaseModel):
+    """One measured contact: pixel position (x = column, y = row) and height in µm."""
+
+    x: float
+    y: float
+    height_um: float
+    kind: Literal["cell", "substrate", "unknown"] = "unknown"
+
+
+class CompleteJSONRequest(BaseModel):
+    """application/json form of POST /v1/complete."""
+
+    image_b64: str = Field(description="the encoded image file (PNG, TIFF, JPEG, BMP), base64")
+    contacts: list[ContactIn] | str = Field(
+        description="a list of contacts, or the JSON/CSV text of one"
+    )
+    pixel_size_um: float | None = Field(None, description="µm per pixel; default: the model's")
+    method: str | None = Field(
+        None, description="network (default), delaunay, nearest, bilinear, ellipse"
+    )
+
+
+class CompleteResponse(BaseModel):
+    """Dense height map: ``depth_b64`` is little-endian float32, row-major, height × width, µm."""
+
+    width: int
+    height: int
+    units: Literal["um"] = "um"
+    dtype: Literal["float32"] = "float32"
+    depth_b64: str
+    model: ModelRef
+    method: str
+    pixel_size_um: float
+    contacts_used: int
+    contacts_merged: int
+    request_id: str
+    timings_ms: dict[str, float] = Field(description="engine time per stage, milliseconds")
+
+
+class PlanJSONRequest(BaseModel):
+    """application/json form of POST /v1/plan."""
+
+    image_b64: str
+    count: int = Field(300, ge=1)
+    strategy: str = "regions"
+    seed: int = 0
+    pixel_size_um: float | None = None
+    tip_diameter_um: float | None = None
+
+
+class TargetOut(BaseModel):
+    """Where to place one contact (integer pixel, x = column, y = row) and its region id."""
+
+    x: int
+    y: int
+    region: int
+
+
+class PlanResponse(BaseModel):
+    targets: list[TargetOut]
+    count: int
+    strategy: str
+    request_id: str
+    timings_ms: dict[str, float]
+
+
+class ModelCardOut(BaseModel):
+    """GET /v1/model: the loaded model and the methods this server answers."""
+
+    name: str
+    version: str
+    sha256: str
+    pixel_size_um: float
+    tip_diameter_um: float
+    pad_multiple: int
+    inputs: list[str]
+    outputs: list[str]
+    metrics: dict[str, Any]
+    metadata: dict[str, Any]
+    methods: list[str]
+    default_method: str
+    network_available: bool
+
+
+class Health(BaseModel):
+    status: Literal["ok", "ready"]
+    network_available: bool | None = None
+    methods: list[str] | None = None

@@ -1,0 +1,70 @@
+"""Service settings: environment variables ``CELLDEPTH_*``, overridden by ``celldepth serve`` flags.
+
+Defaults bind to loopback (127.0.0.1) so a rig PC does not expose an unauthenticated service to
+the lab network by accident; containers set ``CELLDEPTH_HTTP_HOST=0.0.0.0`` and
+``CELLDEPTH_GRPC_HOST=0.0.0.0`` explicitly. A port of 0 binds a free port (logged at start).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Literal
+
+from pydantic import Field, SecretStr
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+BUNDLED_MODEL = Path(__file__).resolve().parent / "models" / "celldepth-default.onnx"
+MIB = 1024 * 1024
+
+
+def available_cores() -> int:
+    """Number of CPU cores this process may run on (affinity mask, not the machine's count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class Settings(BaseSettings):
+    """Every knob of ``celldepth serve``; env var = ``CELLDEPTH_`` + upper-case field name."""
+
+    model_config = SettingsConfigDict(env_prefix="CELLDEPTH_", extra="ignore")
+
+    http_host: str = "127.0.0.1"
+    http_port: int = Field(8080, ge=0, le=65535)
+    grpc_host: str = "127.0.0.1"
+    grpc_port: int = Field(50051, ge=-1, le=65535, description="-1 disables gRPC")
+    model: Path = Field(
+        BUNDLED_MODEL, description="ONNX model; a missing file disables method=network"
+    )
+    api_token: SecretStr | None = Field(None, description="bearer token; unset = no authentication")
+    threads: int = Field(default_factory=available_cores, ge=1, description="ONNX Runtime intra-op")
+    workers: int = Field(2, ge=1, description="requests computed at the same time")
+    queue_size: int = Field(16, ge=1, description="requests admitted (running + waiting)")
+    retry_after_s: float = Field(1.0, gt=0, description="Retry-After sent with 429")
+    max_body_bytes: int = Field(64 * MIB, ge=1024)
+    max_pixels: int = Field(2048 * 2048, ge=1, description="decoded width × height limit")
+    max_contacts: int = Field(20_000, ge=3)
+    grpc_max_message_bytes: int = Field(64 * MIB, ge=1024)
+    body_timeout_s: float = Field(30.0, gt=0, description="max wait for the next body chunk")
+    shutdown_grace_s: float = Field(30.0, ge=0, description="time to finish admitted requests")
+    capture_dir: Path | None = Field(None, description="write each request as a training sample")
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    def token(self) -> str | None:
+        """The bearer token in clear, or None when authentication is off."""
+        if self.api_token is None or not self.api_token.get_secret_value():
+            return None
+        return self.api_token.get_secret_value()
+
+
+def settings_table() -> list[tuple[str, str, str]]:
+    """(env var, default, description) for every setting, for README and ``--help``."""
+    rows = []
+    for name, info in Settings.model_fields.items():
+        default = "cores available" if name == "threads" else repr(info.default)
+        if name == "model":
+            default = "service/models/celldepth-default.onnx"
+        rows.append((f"CELLDEPTH_{name.upper()}", default, info.description or ""))
+    return rows
