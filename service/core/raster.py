@@ -1,0 +1,175 @@
+"""Piecewise-planar fill of a Delaunay triangulation by scanline rasterization.
+
+Used by :func:`service.core.augment.global_fill`. The plane is partitioned into convex
+polygons: the Delaunay triangles, one outward strip per hull edge (bounded by the edge's
+outward normals at its two ends) and one wedge per hull vertex (between the normals of
+its two edges). On each polygon the fill is one plane ``z = a·x + b·y + c``: barycentric
+interpolation in a triangle; the linear interpolation along the edge, constant along the
+normal, in a strip; the vertex height in a wedge. That is exactly "the value at the
+nearest point of the hull boundary" outside the hull.
+
+Every pixel centre (integer x, y) is given to exactly one polygon by a half-open
+scanline rule (rows ``ymin <= r < ymax``, columns ``ceil(x_left) <= c < ceil(x_right)``,
+shared edges evaluated bit-identically from canonically ordered endpoints), so adjacent
+polygons neither overlap nor leave gaps. Any pixel claimed by no polygon or by two
+(floating-point corner cases, degenerate slivers) is recomputed exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import Delaunay
+
+_ID_BIAS = float(1 << 24)  # label encoding in the diff map: count * 2**24 + (id + 1)
+_DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
+
+
+def _spans(polys: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """Row spans of convex polygons (P, K, 2): (polygon id, row, first col, end col)."""
+    h, w = shape
+    x, y = polys[..., 0], polys[..., 1]
+    r0 = np.clip(np.ceil(y.min(axis=1)), 0, h).astype(np.int64)
+    r1 = np.clip(np.ceil(y.max(axis=1)), 0, h).astype(np.int64)
+    n = np.maximum(r1 - r0, 0)
+    pid = np.repeat(np.arange(polys.shape[0]), n)
+    rows = np.arange(pid.size) - np.repeat(np.cumsum(n) - n, n) + np.repeat(r0, n)
+    # Edges with canonical endpoint order (lower y first, then lower x), so an edge shared
+    # by two polygons yields bit-identical crossings in both.
+    xa, ya = x, y
+    xb, yb = np.roll(x, -1, axis=1), np.roll(y, -1, axis=1)
+    swap = (yb < ya) | ((yb == ya) & (xb < xa))
+    xa, xb = np.where(swap, xb, xa), np.where(swap, xa, xb)
+    ya, yb = np.where(swap, yb, ya), np.where(swap, ya, yb)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        slope = (xb - xa) / (yb - ya)
+    r = rows[:, None].astype(np.float64)
+    xa_r, ya_r, yb_r, slope_r = xa[pid], ya[pid], yb[pid], slope[pid]
+    active = (ya_r <= r) & (r < yb_r)
+    cross = xa_r + (r - ya_r) * slope_r
+    left = np.where(active, cross, np.inf).min(axis=1)
+    right = np.where(active, cross, -np.inf).max(axis=1)
+    c0 = np.clip(np.ceil(left), 0, w)
+    c1 = np.clip(np.ceil(right), 0, w)
+    keep = c1 > c0
+    return pid[keep], rows[keep], c0[keep].astype(np.int64), c1[keep].astype(np.int64)
+
+
+def label_map(polys: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """(H, W) int64 map of the polygon owning each pixel centre; -1 where none or several."""
+    h, w = shape
+    pid, rows, c0, c1 = _spans(polys, shape)
+    code = pid.astype(np.float64) + 1.0 + _ID_BIAS
+    size = h * (w + 1)
+    diff = np.bincount(rows * (w + 1) + c0, weights=code, minlength=size)
+    diff -= np.bincount(rows * (w + 1) + c1, weights=code, minlength=size)
+    acc = np.cumsum(diff.reshape(h, w + 1)[:, :w], axis=1)
+    lab = (acc - (_ID_BIAS + 1.0)).astype(np.int64)
+    lab[(acc <= _ID_BIAS) | (acc >= 2 * _ID_BIAS)] = -1
+    return lab
+
+
+def _hull_cycle(tri: Delaunay) -> tuple[np.ndarray, np.ndarray]:
+    """Hull vertices in order (M,) and, per vertex, the third vertex of its outgoing edge."""
+    simp, nbr = tri.simplices, tri.neighbors
+    s, k = np.nonzero(nbr == -1)
+    a, b, c = simp[s, (k + 1) % 3], simp[s, (k + 2) % 3], simp[s, k]
+    p = tri.points
+    cross = (p[b, 0] - p[a, 0]) * (p[c, 1] - p[a, 1]) - (p[b, 1] - p[a, 1]) * (p[c, 0] - p[a, 0])
+    start, end = np.where(cross > 0, a, b), np.where(cross > 0, b, a)
+    nxt = dict(zip(start.tolist(), end.tolist(), strict=True))
+    cycle = [int(start[0])]
+    for _ in range(len(nxt) - 1):
+        cycle.append(nxt[cycle[-1]])
+    return np.asarray(cycle, dtype=np.int64), start
+
+
+def _outside_polygons(
+    xy: np.ndarray, z: np.ndarray, cycle: np.ndarray, reach: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Strips (one per hull edge) and wedges (one per hull vertex) with their planes.
+
+    Returns polygons (2M, 4, 2) and planes (2M, 3) of (a, b, c).
+    """
+    p, q = xy[cycle], xy[np.roll(cycle, -1)]
+    zp, zq = z[cycle], z[np.roll(cycle, -1)]
+    d = q - p
+    length2 = (d**2).sum(axis=1)
+    normal = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.sqrt(length2)[:, None]
+    # Interior is to the left of p->q (cross > 0 in _hull_cycle), so (dy, -dx) points out.
+    far_p, far_q = p + reach * normal, q + reach * normal
+    strips = np.stack([p, q, far_q, far_p], axis=1)
+    slope = (zq - zp) / length2
+    strip_planes = np.stack(
+        [slope * d[:, 0], slope * d[:, 1], zp - slope * (d * p).sum(axis=1)], axis=1
+    )
+    # Wedge at q_i (= p_{i+1}) between normal_i and normal_{i+1}.
+    far_next = np.roll(far_p, -1, axis=0)
+    corner = q + reach * (normal + np.roll(normal, -1, axis=0))
+    wedges = np.stack([q, far_q, corner, far_next], axis=1)
+    wedge_planes = np.stack([np.zeros_like(zq), np.zeros_like(zq), zq], axis=1)
+    return np.concatenate([strips, wedges]), np.concatenate([strip_planes, wedge_planes])
+
+
+def _triangle_planes(xy: np.ndarray, z: np.ndarray, simp: np.ndarray) -> np.ndarray:
+    """(T, 3) plane coefficients (a, b, c) of each triangle; NaN for degenerate ones."""
+    p0, p1, p2 = xy[simp[:, 0]], xy[simp[:, 1]], xy[simp[:, 2]]
+    z0, z1, z2 = z[simp[:, 0]], z[simp[:, 1]], z[simp[:, 2]]
+    u, v = p1 - p0, p2 - p0
+    det = u[:, 0] * v[:, 1] - v[:, 0] * u[:, 1]
+    ok = np.abs(det) > 2 * _DEGENERATE_AREA
+    det = np.where(ok, det, 1.0)
+    a = ((z1 - z0) * v[:, 1] - (z2 - z0) * u[:, 1]) / det
+    b = (u[:, 0] * (z2 - z0) - v[:, 0] * (z1 - z0)) / det
+    c = z0 - a * p0[:, 0] - b * p0[:, 1]
+    planes = np.stack([a, b, c], axis=1)
+    planes[~ok] = np.nan
+    return planes
+
+
+def exact_fill(tri: Delaunay, z: np.ndarray, cycle: np.ndarray, query: np.ndarray) -> np.ndarray:
+    """Reference values at (K, 2) query points: barycentric inside, nearest hull point outside."""
+    xy = tri.points
+    out = np.empty(query.shape[0])
+    simplex = tri.find_simplex(query)
+    inside = simplex >= 0
+    if inside.any():
+        trans = tri.transform[simplex[inside]]
+        bary2 = np.einsum("kij,kj->ki", trans[:, :2], query[inside] - trans[:, 2])
+        bary = np.concatenate([bary2, 1.0 - bary2.sum(axis=1, keepdims=True)], axis=1)
+        out[inside] = (bary * z[tri.simplices[simplex[inside]]]).sum(axis=1)
+    if (~inside).any():
+        qo = query[~inside]
+        p, q = xy[cycle], xy[np.roll(cycle, -1)]
+        d = q - p
+        t = ((qo[:, None, :] - p[None]) * d[None]).sum(axis=2) / (d**2).sum(axis=1)[None]
+        t = np.clip(t, 0.0, 1.0)
+        near = p[None] + t[..., None] * d[None]
+        best = np.argmin(((qo[:, None, :] - near) ** 2).sum(axis=2), axis=1)
+        tb = t[np.arange(qo.shape[0]), best]
+        out[~inside] = z[cycle][best] * (1 - tb) + z[np.roll(cycle, -1)][best] * tb
+    return out
+
+
+def fill_planes(tri: Delaunay, z: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Rasterized piecewise-planar fill, float32 (H, W) (see the module docstring)."""
+    h, w = shape
+    xy = tri.points
+    cycle, _ = _hull_cycle(tri)
+    reach = 1e3 * (h + w + float(np.ptp(xy, axis=0).max()))
+    out_polys, out_planes = _outside_polygons(xy, z, cycle, reach)
+    tri_polys = xy[tri.simplices]
+    tri_polys = np.concatenate([tri_polys, tri_polys[:, 2:3]], axis=1)  # as quads
+    polys = np.concatenate([tri_polys, out_polys])
+    planes = np.concatenate([_triangle_planes(xy, z, tri.simplices), out_planes])
+    lab = label_map(polys, shape)
+    bad = lab < 0
+    lab[bad] = 0
+    bad |= np.isnan(planes[lab, 0])
+    xs = np.arange(w, dtype=np.float64)
+    ys = np.arange(h, dtype=np.float64)[:, None]
+    fill = planes[lab, 0] * xs + planes[lab, 1] * ys + planes[lab, 2]
+    if bad.any():
+        rr, cc = np.nonzero(bad)
+        query = np.stack([cc, rr], axis=1).astype(np.float64)
+        fill[rr, cc] = exact_fill(tri, z, cycle, query)
+    return fill.astype(np.float32)
