@@ -1,0 +1,1 @@
+"""Benchmark scripts (print numbers; never gate CI on wall-clock time)."""
