@@ -1,0 +1,33 @@
+"""celldepth client SDK: ``DepthClient(url).complete(image, contacts) -> DepthResult``.
+
+Imports neither onnxruntime nor torch (nor the server's engine).
+"""
+
+from __future__ import annotations
+
+from service.client.client import DepthClient
+from service.client.exceptions import (
+    CellDepthClientError,
+    FieldViolation,
+    InvalidInput,
+    NotReady,
+    Overloaded,
+    ServerError,
+    TransportError,
+    Unauthorized,
+)
+from service.client.types import DepthResult, Target
+
+__all__ = [
+    "CellDepthClientError",
+    "DepthClient",
+    "DepthResult",
+    "FieldViolation",
+    "InvalidInput",
+    "NotReady",
+    "Overloaded",
+    "ServerError",
+    "Target",
+    "TransportError",
+    "Unauthorized",
+]

@@ -1,0 +1,37 @@
+"""Flags shared by `celldepth complete` and `celldepth plan`."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+from service.client.client import DepthClient
+
+DEFAULT_URL = "http://127.0.0.1:8080"
+
+
+def add_connection_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--url",
+        default=os.environ.get("CELLDEPTH_URL", DEFAULT_URL),
+        help=f"server: http://HOST:PORT (REST) or HOST:PORT with --transport grpc "
+        f"(default $CELLDEPTH_URL or {DEFAULT_URL})",
+    )
+    parser.add_argument("--transport", choices=("rest", "grpc"), default="rest")
+    parser.add_argument(
+        "--token",
+        default=os.environ.get("CELLDEPTH_API_TOKEN"),
+        help="bearer token (default $CELLDEPTH_API_TOKEN)",
+    )
+    parser.add_argument("--timeout", type=float, default=60.0, help="seconds per attempt")
+    parser.add_argument("--retries", type=int, default=3, help="retries on 429/503")
+
+
+def client_from(args: argparse.Namespace) -> DepthClient:
+    return DepthClient(
+        args.url,
+        transport=args.transport,
+        token=args.token,
+        timeout=args.timeout,
+        retries=args.retries,
+    )

@@ -1,0 +1,125 @@
+"""DepthClient: the SDK rig software uses (REST or gRPC; no onnxruntime, no torch)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any, Literal, TypeVar
+
+from service.client.exceptions import RETRYABLE, CellDepthClientError, NotReady
+from service.client.types import (
+    ContactsIn,
+    DepthResult,
+    ImageIn,
+    Target,
+    contacts_payload,
+    image_bytes,
+)
+
+T = TypeVar("T")
+MIB = 1024 * 1024
+
+
+class DepthClient:
+    """Client of one celldepth server.
+
+    Args:
+        url: ``http://host:8080`` (REST) or ``host:50051`` / ``grpc://host:50051`` (gRPC).
+        transport: "rest" or "grpc".
+        token: bearer token, when the server sets CELLDEPTH_API_TOKEN.
+        timeout: seconds per attempt (gRPC deadline).
+        retries: extra attempts on 429 / 503 / UNAVAILABLE / RESOURCE_EXHAUSTED / connection
+            errors, waiting the server's Retry-After or else backoff_s · 2^attempt (max 10 s).
+    """
+
+    def __init__(
+        self,
+        url: str,
+        transport: Literal["rest", "grpc"] = "rest",
+        token: str | None = None,
+        timeout: float = 30.0,
+        retries: int = 3,
+        backoff_s: float = 0.25,
+        max_message_bytes: int = 64 * MIB,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.retries = max(0, retries)
+        self.backoff_s = backoff_s
+        self._sleep = sleep
+        self._transport: Any
+        if transport == "rest":
+            from service.client.rest import RestTransport
+
+            self._transport = RestTransport(url, token, timeout)
+        elif transport == "grpc":
+            from service.client.grpc_transport import GrpcTransport
+
+            self._transport = GrpcTransport(url, token, timeout, max_message_bytes)
+        else:
+            raise ValueError(f"transport must be 'rest' or 'grpc', got {transport!r}")
+
+    def _retrying(self, call: Callable[[], T]) -> T:
+        for attempt in range(self.retries + 1):
+            try:
+                return call()
+            except RETRYABLE as exc:
+                if attempt == self.retries:
+                    raise
+                assert isinstance(exc, CellDepthClientError)
+                wait = min(10.0, self.backoff_s * 2**attempt)
+                if exc.retry_after_s is not None:
+                    wait = min(60.0, max(wait, exc.retry_after_s))
+                self._sleep(wait)
+        raise AssertionError("unreachable")
+
+    def complete(
+        self,
+        image: ImageIn,
+        contacts: ContactsIn,
+        pixel_size_um: float | None = None,
+        method: str | None = None,
+    ) -> DepthResult:
+        """Dense height map (float32 (H, W) µm) of ``image`` from ``contacts``.
+
+        image: ndarray (H, W[, C]) uint8/uint16, encoded file bytes, or a path.
+        contacts: (N, 3) array x, y, height_um; dicts; (x, y, h[, kind]) tuples; JSON/CSV
+        bytes; or a path to a JSON/CSV file. x = column, y = row in pixels.
+        """
+        img = image_bytes(image)
+        body, _ = contacts_payload(contacts)
+        return self._retrying(lambda: self._transport.complete(img, body, pixel_size_um, method))
+
+    def plan(
+        self,
+        image: ImageIn,
+        count: int = 300,
+        strategy: str = "regions",
+        seed: int = 0,
+        pixel_size_um: float | None = None,
+    ) -> list[Target]:
+        """Where to place ``count`` contacts on ``image``."""
+        img = image_bytes(image)
+        return self._retrying(
+            lambda: self._transport.plan(img, count, strategy, seed, pixel_size_um)
+        )
+
+    def model(self) -> dict[str, Any]:
+        """The server's model card (name, version, sha256, pixel size, methods, metrics, ...)."""
+        return self._retrying(self._transport.model)
+
+    def wait_until_ready(self, timeout: float = 60.0, interval: float = 0.25) -> None:
+        """Poll readiness until the server answers ready; NotReady after ``timeout`` seconds."""
+        deadline = time.monotonic() + timeout
+        while not self._transport.ready():
+            if time.monotonic() >= deadline:
+                raise NotReady(f"server not ready after {timeout:g} s")
+            time.sleep(interval)
+
+    def close(self) -> None:
+        self._transport.close()
+
+    def __enter__(self) -> DepthClient:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,94 @@
+"""Plain data of the SDK and conversions of user inputs (no server-side imports)."""
+
+from __future__ import annotations
+
+import io
+import json
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ImageIn = np.ndarray | bytes | str | Path
+ContactsIn = np.ndarray | bytes | str | Path | Iterable[Any]
+
+
+@dataclass
+class DepthResult:
+    """depth: float32 (H, W) height map in µm, on the input image's pixel grid."""
+
+    depth: np.ndarray
+    model: dict[str, str]
+    request_id: str
+    method: str
+    contacts_used: int
+    contacts_merged: int
+    pixel_size_um: float
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Target:
+    """A planned contact position: integer pixel (x = column, y = row) and its region id."""
+
+    x: int
+    y: int
+    region: int
+
+
+def image_bytes(image: ImageIn) -> bytes:
+    """Encoded image file bytes: a path is read, bytes pass through, an array becomes a TIFF.
+
+    Arrays: (H, W) or (H, W, 3|4) uint8/uint16 (RGB order).
+    """
+    if isinstance(image, bytes | bytearray | memoryview):
+        return bytes(image)
+    if isinstance(image, str | Path):
+        return Path(image).read_bytes()
+    arr = np.asarray(image)
+    if arr.dtype not in (np.uint8, np.uint16) or arr.ndim not in (2, 3):
+        raise ValueError(
+            f"image array must be (H,W[,C]) uint8 or uint16, got {arr.dtype} {arr.shape}"
+        )
+    import tifffile
+
+    out = io.BytesIO()
+    photometric = "rgb" if arr.ndim == 3 and arr.shape[2] in (3, 4) else "minisblack"
+    tifffile.imwrite(out, arr, photometric=photometric)
+    return out.getvalue()
+
+
+def _contact(item: Any, index: int) -> dict[str, Any]:
+    if isinstance(item, Mapping):
+        out = {k: item[k] for k in ("x", "y", "height_um") if k in item}
+        if "kind" in item:
+            out["kind"] = item["kind"]
+        return out
+    if isinstance(item, Sequence) and not isinstance(item, str | bytes) and len(item) in (3, 4):
+        out = {"x": float(item[0]), "y": float(item[1]), "height_um": float(item[2])}
+        if len(item) == 4:
+            out["kind"] = str(item[3])
+        return out
+    raise ValueError(f"contact {index}: expected a dict or an (x, y, height_um[, kind]) tuple")
+
+
+def contacts_payload(contacts: ContactsIn) -> tuple[bytes, list[dict[str, Any]] | None]:
+    """(JSON or CSV bytes to send, the parsed list when the caller gave structured contacts).
+
+    A path is read as-is (JSON or CSV file), bytes are JSON/CSV text, an (N, 3) array or a
+    sequence of dicts / tuples becomes a JSON array of {"x","y","height_um"[,"kind"]}.
+    """
+    if isinstance(contacts, bytes | bytearray):
+        return bytes(contacts), None
+    if isinstance(contacts, str | Path):
+        return Path(contacts).read_bytes(), None
+    if isinstance(contacts, np.ndarray):
+        arr = np.asarray(contacts, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 3:
+            raise ValueError(f"contacts array must be (N, 3) x, y, height_um; got {arr.shape}")
+        items = [{"x": x, "y": y, "height_um": h} for x, y, h in arr.tolist()]
+    else:
+        items = [_contact(c, i) for i, c in enumerate(contacts)]
+    return json.dumps(items).encode(), items
