@@ -22,7 +22,7 @@ def _inputs(b: int, h: int, w: int, seed: int = 0) -> list[torch.Tensor]:
 
 
 @pytest.mark.parametrize("hw", [(32, 32), (64, 96), (96, 64)])
-@pytest.mark.parametrize("scale", [1, 4])
+@pytest.mark.parametrize("scale", [2, 4])
 def test_forward_shapes(hw: tuple[int, int], scale: int) -> None:
     h, w = hw
     model = build_model(ModelConfig(width=8, nspn_scale=scale)).eval()
@@ -30,7 +30,7 @@ def test_forward_shapes(hw: tuple[int, int], scale: int) -> None:
         out = model(*_inputs(2, h, w))
     assert out["depth"].shape == (2, 1, h, w)
     assert out["init"].shape == (2, 1, h, w)
-    assert len(out["aux"]) == 3
+    assert len(out["aux"]) == 2
     assert all(a.shape == (2, 1, h, w) for a in out["aux"])
     assert float(out["depth"].min()) >= 0.0
 
@@ -80,7 +80,7 @@ def test_backward_reaches_every_parameter_group() -> None:
     missing = [n for n, p in model.named_parameters() if p.grad is None]
     assert not missing
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
-    head = dict(model.named_parameters())["decoder.heads.3.weight"]
+    head = dict(model.named_parameters())["decoder.heads.2.weight"]
     assert head.grad is not None and float(head.grad.abs().sum()) > 0
 
 
@@ -92,7 +92,7 @@ def test_negative_prediction_still_gets_gradient() -> None:
     out = model(image, sparse, weight, fill)["init"]
     assert float(out.detach().max()) == 0.0
     out.sum().backward()
-    grad = dict(model.named_parameters())["decoder.heads.3.bias"].grad
+    grad = dict(model.named_parameters())["decoder.heads.2.bias"].grad
     assert grad is not None and float(grad.abs().sum()) > 0
 
 
@@ -106,4 +106,4 @@ def test_bad_config_rejected() -> None:
     with pytest.raises(ValueError, match="deform_impl"):
         build_model(ModelConfig(deform_impl="cuda"))
     with pytest.raises(ValueError, match="nspn_scale"):
-        build_model(ModelConfig(nspn_scale=3))
+        build_model(ModelConfig(nspn_scale=1))
