@@ -101,28 +101,62 @@ def smooth_noise(shape: tuple[int, int], sigma_px: float, rng: np.random.Generat
 
 
 def place_seeds(
-    n: int, shape: tuple[int, int], min_dist_px: float, clump: float, rng: np.random.Generator
+    n: int,
+    box: tuple[int, int, int, int],
+    min_dist_px: float,
+    density: np.ndarray,
+    rng: np.random.Generator,
+    existing: np.ndarray | None = None,
+    exclude: tuple[int, int, int, int] | None = None,
 ) -> np.ndarray:
-    """Up to ``n`` seeds (K, 2) x, y px by dart throwing, clustered by a smooth density field.
+    """Add up to ``n`` seeds inside ``box`` (x0, y0, x1, y1 px) by dart throwing.
 
-    ``clump`` ≥ 0 sets how strongly seeds gather into colonies (0 = uniform).
+    Candidates are accepted with probability ``density`` (values in [0, 1] on an 8-px grid
+    of the canvas) and kept ``min_dist_px`` from every seed. Returns all seeds (K, 2) x, y
+    px, ``existing`` first. Candidates inside the ``exclude`` box are dropped.
     """
-    h, w = shape
-    density = np.exp(clump * smooth_noise((h // 8 + 1, w // 8 + 1), 6.0, rng))
-    density /= density.max()
-    cand = rng.random((40 * n + 200, 2)) * np.array([w, h])
-    keep = (
-        rng.random(len(cand))
-        < density[(cand[:, 1] // 8).astype(int), (cand[:, 0] // 8).astype(int)]
-    )
-    seeds: list[np.ndarray] = []
-    for p in cand[keep]:
-        if len(seeds) >= n:
+    x0, y0, x1, y1 = box
+    cand = rng.random((60 * n + 200, 2)) * np.array([x1 - x0, y1 - y0]) + np.array([x0, y0])
+    grid = np.minimum((cand // 8).astype(int), np.array(density.shape[::-1]) - 1)
+    ok = rng.random(len(cand)) < density[grid[:, 1], grid[:, 0]]
+    if exclude is not None:
+        ex0, ey0, ex1, ey1 = exclude
+        ok &= ~((cand[:, 0] >= ex0) & (cand[:, 0] < ex1) & (cand[:, 1] >= ey0) & (cand[:, 1] < ey1))
+    cand = cand[ok]
+    seeds = [] if existing is None else list(existing)
+    start = len(seeds)
+    for p in cand:
+        if len(seeds) - start >= n:
             break
         if seeds and np.min(np.hypot(*(np.asarray(seeds) - p).T)) < min_dist_px:
             continue
         seeds.append(p)
     return np.asarray(seeds, dtype=np.float64).reshape(-1, 2)
+
+
+def seed_layout(
+    cfg: SceneConfig, shape: tuple[int, int], margin: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Cell centres (K, 2) x, y px on the padded canvas: frame first, then the margin.
+
+    About ``confluence · frame area / 750 µm²`` (± 15 %) seeds fall in the frame; lower
+    confluence gathers them more into colonies (a smooth density field), leaving gaps.
+    """
+    px = cfg.pixel_size_um
+    frame_cells = cfg.height * cfg.width * px * px / CONFLUENT_AREA_UM2
+    conf = min(cfg.confluence, 1.0)
+    n_frame = round(
+        min(cfg.confluence * rng.uniform(0.85, 1.15), max(1.0, cfg.confluence)) * frame_cells
+    )
+    n_all = round(n_frame * shape[0] * shape[1] / (cfg.height * cfg.width))
+    clump = 1.2 * (1.0 - conf) + 0.2
+    density = np.exp(clump * smooth_noise((shape[0] // 8 + 1, shape[1] // 8 + 1), 40 / px / 8, rng))
+    density /= density.max()
+    frame = (margin, margin, margin + cfg.width, margin + cfg.height)
+    seeds = place_seeds(max(n_frame, 1), frame, 16.0 / px, density, rng)
+    return place_seeds(
+        n_all - len(seeds), (0, 0, shape[1], shape[0]), 16.0 / px, density, rng, seeds, frame
+    )
 
 
 def draw_cells(seeds: np.ndarray, cfg: SceneConfig, rng: np.random.Generator) -> list[Cell]:
@@ -388,11 +422,7 @@ def simulate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
     px = cfg.pixel_size_um
     m = round(cfg.margin_um / px)
     shape = (cfg.height + 2 * m, cfg.width + 2 * m)
-    frame_cells = cfg.height * cfg.width * px * px / CONFLUENT_AREA_UM2
-    n_frame = min(cfg.confluence * rng.uniform(0.85, 1.15), max(1.0, cfg.confluence)) * frame_cells
-    n_wanted = max(1, round(n_frame * shape[0] * shape[1] / (cfg.height * cfg.width)))
-    clump = 1.6 * (1.0 - min(cfg.confluence, 1.0)) + 0.2
-    seeds = place_seeds(n_wanted, shape, 16.0 / px, clump, rng)
+    seeds = seed_layout(cfg, shape, m, rng)
     cells = draw_cells(seeds, cfg, rng)
     labels, dmin = label_cells(cells, shape, px, rng)
     labels = remove_fragments(labels, px)
