@@ -63,6 +63,7 @@ def test_failure_rates_and_effects() -> None:
     tg = _grid_targets(height.shape, step=2)
     rng = np.random.default_rng(2)
     pts, kinds, code, keep = simulate_contacts_detailed(height, tg, rng, z_step_um=0.1)
+    assert len(kinds) == len(pts)
     n = len(tg)
     assert len(pts) == keep.sum() == np.count_nonzero(code != MISSED)
     assert np.mean(code == MISSED) == pytest.approx(0.025, abs=0.006)
