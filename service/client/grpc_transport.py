@@ -53,8 +53,11 @@ def _violations(err: grpc.RpcError) -> list[FieldViolation]:
 def error_from(err: grpc.RpcError) -> CellDepthClientError:
     code = err.code()
     cls, status = CLASSES.get(code, (ServerError, 500))
-    if code == grpc.StatusCode.UNAVAILABLE and "connect" in str(err.details()).lower():
+    details = str(err.details())
+    if code == grpc.StatusCode.UNAVAILABLE and "connect" in details.lower():
         cls = TransportError
+    if code == grpc.StatusCode.RESOURCE_EXHAUSTED and "larger than max" in details:
+        cls, status = InvalidInput, 413  # message over the limit: retrying cannot help
     trailing = dict(err.trailing_metadata() or ())
     retry = trailing.get("retry-after")
     return cls(

@@ -1,0 +1,188 @@
+"""Fixtures of the service tests: tiny images, contacts, a tiny ONNX model, engines, apps and a
+live in-process server (uvicorn + gRPC on free loopback ports). ORT threads = 1 everywhere."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import pytest
+import uvicorn
+from fastapi.testclient import TestClient
+
+from service.engine import Engine
+from service.rest.app import create_app
+from service.settings import Settings
+
+H, W = 48, 64
+CONTACTS: list[dict[str, Any]] = [
+    {"x": 3.0, "y": 4.0, "height_um": 0.0, "kind": "substrate"},
+    {"x": 60.0, "y": 5.0, "height_um": 2.0},
+    {"x": 30.0, "y": 40.0, "height_um": 4.0, "kind": "cell"},
+    {"x": 10.0, "y": 30.0, "height_um": 1.0},
+]
+
+
+def make_image(h: int = H, w: int = W, seed: int = 0) -> np.ndarray:
+    """Random uint8 grey image (h, w)."""
+    return (np.random.default_rng(seed).random((h, w)) * 255).astype(np.uint8)
+
+
+def png(image: np.ndarray) -> bytes:
+    ok, buf = cv2.imencode(".png", image)
+    assert ok
+    return buf.tobytes()
+
+
+def contacts_json(items: list[dict[str, Any]] | None = None) -> bytes:
+    return json.dumps(CONTACTS if items is None else items).encode()
+
+
+def write_tiny_model(
+    path: Path, pixel_size_um: float = 0.293, drop_input: str | None = None
+) -> Path:
+    """ONNX graph with the bundled model's interface: depth = relu(fill + weight·(sparse − fill)).
+
+    Inputs image/sparse/weight/fill float32 (1, 1, H, W), output depth; metadata as the exporter's.
+    """
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    names = [n for n in ("image", "sparse", "weight", "fill") if n != drop_input]
+    inputs = [helper.make_tensor_value_info(n, TensorProto.FLOAT, [1, 1, "H", "W"]) for n in names]
+    output = helper.make_tensor_value_info("depth", TensorProto.FLOAT, [1, 1, "H", "W"])
+    src = "fill" if "fill" in names else names[0]
+    nodes = [
+        helper.make_node("Sub", ["sparse", src], ["diff"]),
+        helper.make_node("Mul", ["weight", "diff"], ["delta"]),
+        helper.make_node("Add", [src, "delta"], ["sum"]),
+        helper.make_node("Relu", ["sum"], ["depth"]),
+    ]
+    graph = helper.make_graph(nodes, "tiny", inputs, [output])
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    meta = {
+        "name": "tiny-test",
+        "version": "0.0.1",
+        "pixel_size_um": pixel_size_um,
+        "tip_diameter_um": 0.5,
+        "pad_multiple": 32,
+        "metrics": {"mae": 0.1},
+    }
+    for key, value in meta.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, json.dumps(value)
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_tiny_model(tmp_path_factory.mktemp("model") / "tiny.onnx")
+
+
+def make_settings(**overrides: Any) -> Settings:
+    base: dict[str, Any] = {
+        "model": Path("/nonexistent/celldepth.onnx"),
+        "threads": 1,
+        "workers": 1,
+        "queue_size": 4,
+        "http_port": 0,
+        "grpc_port": 0,
+    }
+    base.update(overrides)
+    return Settings(**base)
+
+
+def make_engine(**overrides: Any) -> Engine:
+    engine = Engine(make_settings(**overrides))
+    engine.load()
+    engine.warm_up()
+    return engine
+
+
+@pytest.fixture
+def engine_factory() -> Iterator[Callable[..., Engine]]:
+    made: list[Engine] = []
+
+    def factory(**overrides: Any) -> Engine:
+        made.append(make_engine(**overrides))
+        return made[-1]
+
+    yield factory
+    for engine in made:
+        engine.shutdown(5.0)
+
+
+@pytest.fixture
+def rest(engine_factory: Callable[..., Engine]) -> Callable[..., TestClient]:
+    """rest(**settings) -> TestClient over a fresh warm engine."""
+
+    def factory(**overrides: Any) -> TestClient:
+        engine = engine_factory(**overrides)
+        return TestClient(create_app(engine, engine.settings), raise_server_exceptions=False)
+
+    return factory
+
+
+@dataclass
+class Live:
+    engine: Engine
+    http_url: str
+    grpc_target: str
+
+
+class LiveServer:
+    """uvicorn (thread) + gRPC over one engine on free loopback ports; the real transports."""
+
+    def __init__(self, **overrides: Any) -> None:
+        from service.grpc.server import create_server
+        from service.serve import _Server
+
+        self.engine = make_engine(**overrides)
+        self.grpc, grpc_port = create_server(self.engine, self.engine.settings)
+        config = uvicorn.Config(
+            create_app(self.engine, self.engine.settings),
+            host="127.0.0.1",
+            port=0,
+            log_config=None,
+            access_log=False,
+            lifespan="off",
+        )
+        self.http = _Server(config)
+        self.thread = threading.Thread(target=self.http.run, daemon=True)
+        self.grpc.start()
+        self.grpc.set_serving()
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.http.started:
+            assert time.monotonic() < deadline, "uvicorn did not start"
+            time.sleep(0.02)
+        port = self.http.servers[0].sockets[0].getsockname()[1]
+        self.live = Live(self.engine, f"http://127.0.0.1:{port}", f"127.0.0.1:{grpc_port}")
+
+    def close(self) -> None:
+        self.http.should_exit = True
+        self.thread.join(10)
+        self.grpc.stop(1).wait(5)
+        self.engine.shutdown(5.0)
+
+
+@pytest.fixture
+def live_factory() -> Iterator[Callable[..., Live]]:
+    servers: list[LiveServer] = []
+
+    def factory(**overrides: Any) -> Live:
+        servers.append(LiveServer(**overrides))
+        return servers[-1].live
+
+    yield factory
+    for server in servers:
+        server.close()

@@ -1,0 +1,146 @@
+"""Engine: methods, network path with a tiny ONNX model, resampling, admission, model checks."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from service.admission import Admission
+from service.core import baselines, preprocess
+from service.core.errors import InvalidInput, NotReady, Overloaded
+from service.engine import CompleteRequest, Engine, PlanRequest
+from service.modelcard import ModelError
+from tests.service.conftest import (
+    CONTACTS,
+    contacts_json,
+    make_image,
+    make_settings,
+    png,
+    write_tiny_model,
+)
+
+
+def test_delaunay_matches_core_fill(engine_factory: Callable[..., Engine]) -> None:
+    engine = engine_factory()
+    image = make_image()
+    result = engine.complete(CompleteRequest(png(image), contacts_json(), method="delaunay"))
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
+    expected = baselines.fill("delaunay", pts, image.shape, image)
+    assert result.depth.dtype == np.float32 and result.depth.shape == image.shape
+    np.testing.assert_allclose(result.depth, expected, atol=1e-5)
+    assert result.contacts_used == 4 and result.method == "delaunay"
+    assert {"decode", "validate", "fill"} <= set(result.timings_ms)
+
+
+def test_network_without_model_is_not_ready(engine_factory: Callable[..., Engine]) -> None:
+    engine = engine_factory()
+    assert engine.methods() == ["delaunay", "nearest", "bilinear", "ellipse"]
+    with pytest.raises(NotReady, match="no network model"):
+        engine.complete(CompleteRequest(png(make_image()), contacts_json()))
+
+
+def test_network_runs_the_model_on_padded_inputs(
+    engine_factory: Callable[..., Engine], tiny_model: Path
+) -> None:
+    engine = engine_factory(model=tiny_model)
+    assert engine.network_available and engine.card is not None
+    assert engine.card.name == "tiny-test" and engine.card.pad_multiple == 32
+    image = make_image()
+    result = engine.complete(CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293))
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
+    x = preprocess.network_inputs(image, pts, 0.5, 0.293)
+    expected = np.maximum(x["fill"] + x["weight"] * (x["sparse"] - x["fill"]), 0)[0, 0]
+    np.testing.assert_allclose(result.depth, expected, atol=1e-4)
+    assert result.model["name"] == "tiny-test" and len(result.model["sha256"]) == 64
+    assert {"augment", "infer", "restore"} <= set(result.timings_ms)
+
+
+def test_other_pixel_size_resamples_and_returns_input_grid(
+    engine_factory: Callable[..., Engine], tiny_model: Path
+) -> None:
+    engine = engine_factory(model=tiny_model)
+    image = make_image(96, 128)
+    items = [{**c, "x": c["x"] * 2, "y": c["y"] * 2} for c in CONTACTS]
+    result = engine.complete(
+        CompleteRequest(png(image), contacts_json(items), pixel_size_um=0.1465)
+    )
+    assert result.depth.shape == (96, 128)
+    assert result.pixel_size_um == pytest.approx(0.1465)
+    assert float(result.depth.min()) >= 0.0 and float(result.depth.max()) <= 4.0 + 1e-3
+
+
+@pytest.mark.parametrize("method", ["magic", "network2"])
+def test_unknown_method_names_the_field(engine_factory: Callable[..., Engine], method: str) -> None:
+    engine = engine_factory()
+    req = CompleteRequest(png(make_image()), contacts_json(), method=method)
+    with pytest.raises(InvalidInput) as info:
+        engine.complete(req)
+    assert info.value.errors[0].field == "method"
+
+
+@pytest.mark.parametrize("px", [0.0, -1.0, float("nan"), 1e6])
+def test_bad_pixel_size(engine_factory: Callable[..., Engine], px: float) -> None:
+    engine = engine_factory()
+    with pytest.raises(InvalidInput) as info:
+        engine.complete(CompleteRequest(png(make_image()), contacts_json(), px, "delaunay"))
+    assert info.value.errors[0].field == "pixel_size_um"
+
+
+def test_plan_returns_targets_inside_the_image(engine_factory: Callable[..., Engine]) -> None:
+    engine = engine_factory()
+    result = engine.plan(PlanRequest(png(make_image(96, 128)), 20, "uniform"))
+    assert 0 < len(result.targets) <= 20
+    assert all(0 <= t.x < 128 and 0 <= t.y < 96 for t in result.targets)
+    with pytest.raises(InvalidInput):
+        engine.plan(PlanRequest(png(make_image()), 20, "spiral"))
+
+
+def test_submit_refuses_before_warm_up_and_when_full() -> None:
+    engine = Engine(make_settings(queue_size=1))
+    with pytest.raises(NotReady):
+        engine.submit(lambda: 1)
+    engine.warm_up()
+    gate = threading.Event()
+    first = engine.submit(gate.wait, 10)
+    with pytest.raises(Overloaded) as info:
+        engine.submit(lambda: 1)
+    assert info.value.retry_after_s == pytest.approx(1.0)
+    gate.set()
+    assert first.result(5) is True
+    assert engine.shutdown(5.0)
+    with pytest.raises(NotReady):
+        engine.submit(lambda: 1)
+
+
+def test_admission_close_and_wait_idle() -> None:
+    gate = Admission(2)
+    a, b = gate.try_acquire(), gate.try_acquire()
+    with pytest.raises(Overloaded):
+        gate.try_acquire()
+    a.release()
+    a.release()  # idempotent
+    assert gate.inflight == 1
+    gate.close()
+    with pytest.raises(NotReady):
+        gate.try_acquire()
+    assert not gate.wait_idle(0.01)
+    b.release()
+    assert gate.wait_idle(0.01)
+
+
+def test_model_without_fill_input_is_refused(tmp_path: Path) -> None:
+    path = write_tiny_model(tmp_path / "bad.onnx", drop_input="fill")
+    engine = Engine(make_settings(model=path))
+    with pytest.raises(ModelError, match="fill"):
+        engine.load()
+
+
+def test_not_an_onnx_file_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "junk.onnx"
+    path.write_bytes(b"not onnx at all")
+    with pytest.raises(ModelError, match="cannot load"):
+        Engine(make_settings(model=path)).load()

@@ -1,0 +1,195 @@
+"""gRPC: Complete/Plan/GetModel, health (NOT_SERVING until warm, drained at stop), reflection,
+auth, overload, deadlines, message limits."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import grpc
+import numpy as np
+import pytest
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+
+from service.engine import CompleteRequest, Engine
+from service.grpc.build import load
+from service.grpc.server import GrpcServer, create_server
+from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
+
+pb2, pb2_grpc = load()
+
+
+class Running:
+    def __init__(self, warm: bool = True, **overrides: Any) -> None:
+        self.engine = Engine(make_settings(**overrides))
+        self.engine.load()
+        self.server: GrpcServer
+        self.server, port = create_server(self.engine, self.engine.settings)
+        self.server.start()
+        if warm:
+            self.warm()
+        self.channel = grpc.insecure_channel(f"127.0.0.1:{port}")
+        self.stub = pb2_grpc.DepthCompletionStub(self.channel)
+        self.health = health_pb2_grpc.HealthStub(self.channel)
+
+    def warm(self) -> None:
+        self.engine.warm_up()
+        self.server.set_serving()
+
+    def close(self) -> None:
+        self.channel.close()
+        self.server.stop(0)
+        self.engine.shutdown(5)
+
+
+@pytest.fixture
+def running() -> Iterator[Any]:
+    made: list[Running] = []
+
+    def factory(**overrides: Any) -> Running:
+        made.append(Running(**overrides))
+        return made[-1]
+
+    yield factory
+    for r in made:
+        r.close()
+
+
+def complete_request(**kw: Any) -> Any:
+    contacts = [pb2.Contact(x=c["x"], y=c["y"], height_um=c["height_um"]) for c in CONTACTS]
+    return pb2.CompleteRequest(image=png(make_image()), contacts=contacts, **kw)
+
+
+def test_complete_matches_the_engine(running: Any) -> None:
+    r = running()
+    answer, call = r.stub.Complete.with_call(complete_request(method="delaunay"), timeout=30)
+    depth = np.frombuffer(answer.depth, "<f4").reshape(answer.height, answer.width)
+    direct = r.engine.complete(
+        CompleteRequest(png(make_image()), contacts_json(), method="delaunay")
+    ).depth
+    np.testing.assert_array_equal(depth, direct)
+    assert (answer.units, answer.dtype, answer.contacts_used) == ("um", "float32", 4)
+    assert "fill" in answer.timings_ms and answer.request_id
+    meta = dict(call.initial_metadata())
+    assert meta["x-request-id"] == answer.request_id and meta["x-model-version"] == "none"
+
+
+def test_network_model_and_get_model(running: Any, tiny_model: Path) -> None:
+    r = running(model=tiny_model)
+    card = r.stub.GetModel(pb2.GetModelRequest(), timeout=10)
+    assert card.name == "tiny-test" and card.network_available and card.methods[0] == "network"
+    answer = r.stub.Complete(complete_request(), timeout=30)
+    assert answer.method == "network" and answer.model.version == "0.0.1"
+
+
+def test_network_without_model_is_unavailable(running: Any) -> None:
+    r = running()
+    with pytest.raises(grpc.RpcError) as info:
+        r.stub.Complete(complete_request(), timeout=30)
+    assert info.value.code() == grpc.StatusCode.UNAVAILABLE
+    assert "no network model" in info.value.details()
+
+
+def test_plan(running: Any) -> None:
+    r = running()
+    req = pb2.PlanRequest(image=png(make_image(96, 128)), count=10, strategy="uniform")
+    answer = r.stub.Plan(req, timeout=30)
+    assert 0 < len(answer.targets) <= 10 and answer.strategy == "uniform"
+
+
+def test_health_not_serving_until_warm_then_draining(running: Any) -> None:
+    r = running(warm=False)
+    check = health_pb2.HealthCheckRequest(service="celldepth.v1.DepthCompletion")
+    assert r.health.Check(check, timeout=5).status == health_pb2.HealthCheckResponse.NOT_SERVING
+    with pytest.raises(grpc.RpcError) as info:
+        r.stub.Complete(complete_request(method="delaunay"), timeout=30)
+    assert info.value.code() == grpc.StatusCode.UNAVAILABLE
+    r.warm()
+    assert r.health.Check(check, timeout=5).status == health_pb2.HealthCheckResponse.SERVING
+    r.server.health.enter_graceful_shutdown()
+    assert r.health.Check(check, timeout=5).status == health_pb2.HealthCheckResponse.NOT_SERVING
+
+
+def test_reflection_lists_every_service(running: Any) -> None:
+    r = running()
+    stub = reflection_pb2_grpc.ServerReflectionStub(r.channel)
+    req = reflection_pb2.ServerReflectionRequest(list_services="")
+    answer = next(iter(stub.ServerReflectionInfo(iter([req]), timeout=10)))
+    names = {s.name for s in answer.list_services_response.service}
+    assert {
+        "celldepth.v1.DepthCompletion",
+        "grpc.health.v1.Health",
+        "grpc.reflection.v1alpha.ServerReflection",
+    } <= names
+    req = reflection_pb2.ServerReflectionRequest(
+        file_containing_symbol="celldepth.v1.DepthCompletion"
+    )
+    answer = next(iter(stub.ServerReflectionInfo(iter([req]), timeout=10)))
+    assert answer.file_descriptor_response.file_descriptor_proto
+
+
+def test_token_in_authorization_metadata(running: Any) -> None:
+    r = running(api_token="s3cret")
+    with pytest.raises(grpc.RpcError) as info:
+        r.stub.GetModel(pb2.GetModelRequest(), timeout=10)
+    assert info.value.code() == grpc.StatusCode.UNAUTHENTICATED
+    with pytest.raises(grpc.RpcError) as info:
+        r.stub.GetModel(
+            pb2.GetModelRequest(), timeout=10, metadata=(("authorization", "Bearer x"),)
+        )
+    assert info.value.code() == grpc.StatusCode.UNAUTHENTICATED
+    ok = r.stub.GetModel(
+        pb2.GetModelRequest(), timeout=10, metadata=(("authorization", "Bearer s3cret"),)
+    )
+    assert ok.name == "none"
+    check = health_pb2.HealthCheckRequest(service="")
+    assert r.health.Check(check, timeout=5).status == health_pb2.HealthCheckResponse.SERVING
+
+
+def test_full_queue_is_resource_exhausted_with_retry_after(running: Any) -> None:
+    r = running(queue_size=1)
+    gate = threading.Event()
+    held = r.engine.submit(gate.wait, 10)
+    try:
+        with pytest.raises(grpc.RpcError) as info:
+            r.stub.Complete(complete_request(method="delaunay"), timeout=30)
+        assert info.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+        assert dict(info.value.trailing_metadata())["retry-after"] == "1"
+    finally:
+        gate.set()
+        held.result(5)
+
+
+def test_deadline_is_honoured(running: Any) -> None:
+    r = running(workers=1)
+    gate = threading.Event()
+    held = r.engine.submit(gate.wait, 10)  # occupies the only worker
+    try:
+        with pytest.raises(grpc.RpcError) as info:
+            r.stub.Complete(complete_request(method="delaunay"), timeout=0.5)
+        assert info.value.code() == grpc.StatusCode.DEADLINE_EXCEEDED
+    finally:
+        gate.set()
+        held.result(5)
+
+
+def test_message_limit_is_configurable(running: Any) -> None:
+    r = running(grpc_max_message_bytes=64 * 1024)
+    req = complete_request(method="delaunay")
+    req.image = req.image + b"\0" * (100 * 1024)
+    with pytest.raises(grpc.RpcError) as info:
+        r.stub.Complete(req, timeout=10)
+    assert info.value.code() == grpc.StatusCode.RESOURCE_EXHAUSTED
+
+
+def test_structured_and_text_contacts_agree(running: Any) -> None:
+    r = running()
+    a = r.stub.Complete(complete_request(method="nearest"), timeout=30)
+    text = pb2.CompleteRequest(
+        image=png(make_image()), contacts_text=contacts_json().decode(), method="nearest"
+    )
+    b = r.stub.Complete(text, timeout=30)
+    assert a.depth == b.depth
