@@ -32,12 +32,15 @@ COPY training/ training/
 
 # Generate the gRPC code from proto/ (service/grpc/_gen, never committed), then
 # install the package with its runtime dependencies only, non-editable.
-# grpcio-tools is a build tool: it does not stay in the runtime venv.
+# Build tools (grpcio-tools, pip, setuptools) and the numpy/scipy test suites do
+# not go into the runtime venv; the installed package must import without /src.
 RUN /opt/venv/bin/pip install "grpcio-tools>=1.66" \
  && /opt/venv/bin/python -m service.grpc.build \
  && /opt/venv/bin/pip install /src \
- && /opt/venv/bin/pip uninstall -y grpcio-tools \
- && /opt/venv/bin/python -c "import service.grpc._gen, service.serve"
+ && /opt/venv/bin/pip uninstall -y grpcio-tools setuptools pip \
+ && find /opt/venv/lib/python3*/site-packages/numpy /opt/venv/lib/python3*/site-packages/scipy \
+      -type d -name tests -prune -exec rm -rf {} + \
+ && /opt/venv/bin/python -I -c "import service.grpc._gen, service.serve, service.rest.app"
 
 # -------------------------------------------------------------- runtime stage
 FROM ${BASE_IMAGE} AS runtime
@@ -52,7 +55,7 @@ RUN apt-get update \
  && apt-get install -y --no-install-recommends python3 tini \
  && rm -rf /var/lib/apt/lists/* \
  && groupadd --system --gid 10001 celldepth \
- && useradd --system --uid 10001 --gid celldepth --home-dir /var/lib/celldepth \
+ && useradd --system --no-log-init --uid 10001 --gid celldepth --home-dir /var/lib/celldepth \
       --create-home --shell /usr/sbin/nologin celldepth \
  && install -d -o celldepth -g celldepth /var/lib/celldepth/capture
 

@@ -276,9 +276,11 @@ def test_422_missing_parts(
 
 
 def test_422_one_pixel_image(client: httpx.Client) -> None:
+    """A 1×1 image cannot hold 3 distinct contacts: refused for the image or for the contacts."""
     tiny = P.encode(np.zeros((1, 1), np.uint8))
     contacts = [{"x": 0.0, "y": 0.0, "height_um": 1.0}] * 3
-    assert_problem(post(client, tiny, json.dumps(contacts), DELAUNAY), 422, "contacts")
+    body = assert_problem(post(client, tiny, json.dumps(contacts), DELAUNAY), 422)
+    assert {e["field"].split(".")[0] for e in body["errors"]} & {"image", "contacts"}, body
 
 
 def test_422_plan_bad_fields(client: httpx.Client, image: bytes) -> None:

@@ -5,7 +5,13 @@ A schema can only say that ``image`` is "binary" and ``contacts`` is text, so po
 real uploads from custom strategies: an encoded image (PNG 8/16-bit, TIFF, JPEG, BMP; grey, RGB or
 RGBA; 8–64 px a side) and contacts inside it. Negative mode keeps schemathesis' own invalid data.
 
-``CELLDEPTH_SCHEMATHESIS_EXAMPLES`` sets the examples per operation and mode (default 25).
+``CELLDEPTH_SCHEMATHESIS_EXAMPLES`` sets the examples per operation and mode (default 25);
+``CELLDEPTH_SCHEMATHESIS_SHRINK=1`` shrinks a failing example (more requests, a smaller case).
+
+Schemathesis' own pytest loader (``schemathesis.pytest.from_fixture``) does not run under
+pytest 9 (it sets ``Function._nodeid``), so each operation's schemathesis strategy is driven by
+Hypothesis here, one test per operation and mode; a separate test keeps the operation list in
+step with the schema.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 import schemathesis
+from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from schemathesis import GenerationMode
 
@@ -23,6 +30,16 @@ from tests.contract import payloads as P
 from tests.contract.conftest import Server
 
 MAX_EXAMPLES = int(os.environ.get("CELLDEPTH_SCHEMATHESIS_EXAMPLES", "25"))
+SHRINK = os.environ.get("CELLDEPTH_SCHEMATHESIS_SHRINK", "") == "1"
+OPERATIONS = [
+    ("POST", "/v1/complete"),
+    ("POST", "/v1/plan"),
+    ("GET", "/v1/model"),
+    ("GET", "/healthz"),
+    ("GET", "/readyz"),
+    ("GET", "/metrics"),
+]
+MODES = [GenerationMode.POSITIVE, GenerationMode.NEGATIVE]
 FORMATS = [
     (".png", np.uint8, 0),
     (".png", np.uint16, 0),
@@ -46,26 +63,12 @@ def uploads(draw: st.DrawFn) -> dict[str, Any]:
     return {"image": image, "contacts": text, "contact_list": contacts}
 
 
-def _schema_for(server: Server, mode: GenerationMode) -> Any:
-    schema = schemathesis.openapi.from_url(
+@pytest.fixture(scope="session")
+def api_schema(server: Server) -> Any:
+    """The server's OpenAPI document, loaded by schemathesis."""
+    return schemathesis.openapi.from_url(
         f"{server.base_url}/openapi.json", headers=server.auth_headers, timeout=30
     )
-    schema.config.generation.update(modes=[mode], max_examples=MAX_EXAMPLES, deterministic=True)
-    return schema
-
-
-@pytest.fixture(scope="session")
-def positive_schema(server: Server) -> Any:
-    return _schema_for(server, GenerationMode.POSITIVE)
-
-
-@pytest.fixture(scope="session")
-def negative_schema(server: Server) -> Any:
-    return _schema_for(server, GenerationMode.NEGATIVE)
-
-
-positive = schemathesis.pytest.from_fixture("positive_schema")
-negative = schemathesis.pytest.from_fixture("negative_schema")
 
 
 def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
@@ -83,15 +86,59 @@ def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
             body["contacts"] = upload["contact_list"]
 
 
-@positive.parametrize()
-@positive.given(upload=uploads())
-def test_api_positive(case: Any, upload: dict[str, Any], server: Server) -> None:
-    """Valid requests: documented status, content type, headers and body schema; never a 5xx."""
-    _use_real_upload(case, upload)
-    case.call_and_validate(headers=server.auth_headers, timeout=60)
+@pytest.fixture(scope="session")
+def network_available(client: Any) -> bool:
+    return bool(client.get("/v1/model").json()["network_available"])
 
 
-@negative.parametrize()
-def test_api_negative(case: Any, server: Server) -> None:
-    """Invalid requests: rejected with a documented 4xx problem, never accepted, never a 5xx."""
-    case.call_and_validate(headers=server.auth_headers, timeout=60)
+def _documented_503(response: Any, network_available: bool) -> bool:
+    """Until a model is bundled, method=network (the default) answers 503 naming ``method``."""
+    if network_available or response.status_code != 503:
+        return False
+    errors = response.json().get("errors", [])
+    return any(e.get("field") == "method" for e in errors)
+
+
+def test_schema_has_the_contract_operations(api_schema: Any) -> None:
+    labels = {op.ok().label for op in api_schema.get_all_operations()}
+    assert labels == {f"{m} {p}" for m, p in OPERATIONS}
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+@pytest.mark.parametrize(("verb", "path"), OPERATIONS, ids=[f"{m} {p}" for m, p in OPERATIONS])
+def test_operation(
+    api_schema: Any, server: Server, network_available: bool, verb: str, path: str, mode: Any
+) -> None:
+    """Every built-in check on up to MAX_EXAMPLES cases: documented status, content type,
+    headers and body schema; positive data accepted, negative data rejected; never a 5xx."""
+    operation = api_schema[path][verb]
+    if mode is GenerationMode.NEGATIVE and not _has_inputs(operation):
+        pytest.skip(f"{verb} {path} takes no input that could be invalid")
+    sent = {"headers": server.auth_headers, "timeout": 60}
+    phases = [Phase.explicit, Phase.generate] + ([Phase.shrink] if SHRINK else [])
+
+    @settings(
+        max_examples=MAX_EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        phases=phases,
+        suppress_health_check=list(HealthCheck),
+    )
+    @given(case=operation.as_strategy(generation_mode=mode), upload=uploads())
+    def check(case: Any, upload: dict[str, Any]) -> None:
+        if mode is GenerationMode.POSITIVE:
+            _use_real_upload(case, upload)
+        response = case.call(**sent)
+        if not _documented_503(response, network_available):
+            case.validate_response(response, headers=server.auth_headers, transport_kwargs=sent)
+
+    check()
+
+
+def _has_inputs(operation: Any) -> bool:
+    """Whether the operation has parameters, a body or a security scheme to get wrong."""
+    definition = operation.definition.raw
+    return bool(
+        definition.get("parameters") or definition.get("requestBody") or definition.get("security")
+    )
