@@ -183,7 +183,7 @@ def _csv_number(cell: str, name: str, index: int, errors: list[FieldError]) -> f
 def _csv_rows(text: str) -> list[list[str]]:
     rows: list[list[str]] = []
     try:
-        for row in csv.reader(io.StringIO(text, newline=""), skipinitialspace=True):
+        for row in csv.reader(io.StringIO(text, newline=""), skipinitialspace=True, strict=True):
             cells = [c.strip() for c in row]
             if not any(cells) or cells[0].startswith("#"):
                 continue

@@ -17,6 +17,7 @@ polygons neither overlap nor leave gaps. Any pixel claimed by no polygon or by t
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 from scipy.spatial import Delaunay
 
@@ -150,6 +151,97 @@ def exact_fill(tri: Delaunay, z: np.ndarray, cycle: np.ndarray, query: np.ndarra
     return out
 
 
+def _as_triangles(quads: np.ndarray) -> np.ndarray:
+    """Split convex quads (Q, 4, 2) into triangles (2Q, 3, 2) along the 0-2 diagonal."""
+    return np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+
+
+def _triangle_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
+    """Row spans of triangles (P, 3, 2): (triangle id, flat start r·W + c0, length), unsorted.
+
+    Each triangle is split at its middle vertex (by (y, x) order) into an upper and a lower
+    part with two edges each. Every edge is evaluated from its canonical lower endpoint as
+    x(r) = x_lo + (r - y_lo)·s (s computed once from that order), so the two triangles
+    sharing an edge see bit-identical crossings and the spans tile each row exactly.
+    """
+    h, w = shape
+    order = _sort3(tris[..., 0], tris[..., 1])
+    x = np.take_along_axis(tris[..., 0], order, axis=1).T
+    y = np.take_along_axis(tris[..., 1], order, axis=1).T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s02, s01, s12 = ((x[j] - x[i]) / (y[j] - y[i]) for i, j in ((0, 2), (0, 1), (1, 2)))
+    rr = np.clip(np.ceil(y), 0, h).astype(np.int64)  # (3, P) first row at/after each vertex
+    # Parts: upper rows [rr0, rr1) between edges 02 and 01; lower [rr1, rr2) between 02, 12.
+    # Edge e is (x_e, y_e, s_e): its lower endpoint and slope dx/dy.
+    n_tri = tris.shape[0]
+    part = np.concatenate([np.arange(n_tri), np.arange(n_tri)])
+    lo = np.concatenate([rr[0], rr[1]])
+    n = np.maximum(np.concatenate([rr[1], rr[2]]) - lo, 0)
+    ea = np.stack([np.tile(x[0], 2), np.tile(y[0], 2), np.tile(s02, 2)])
+    eb = np.stack(
+        [np.concatenate([x[0], x[1]]), np.concatenate([y[0], y[1]]), np.concatenate([s01, s12])]
+    )
+    idx = np.repeat(np.arange(part.size), n)
+    rows = np.arange(idx.size) - np.repeat(np.cumsum(n) - n - lo, n)
+    r = rows.astype(np.float64)
+    ga, gb = ea[:, idx], eb[:, idx]
+    xa = ga[0] + (r - ga[1]) * ga[2]  # exactly x_e on the vertex's own row
+    xb = gb[0] + (r - gb[1]) * gb[2]
+    c0 = np.clip(np.ceil(np.minimum(xa, xb)), 0, w).astype(np.int64)
+    c1 = np.clip(np.ceil(np.maximum(xa, xb)), 0, w).astype(np.int64)
+    keep = c1 > c0
+    return part[idx[keep]], rows[keep] * w + c0[keep], (c1 - c0)[keep]
+
+
+def _sort3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Per-row argsort (P, 3) of three points by (y, x)."""
+    idx = np.tile(np.arange(3), (x.shape[0], 1))
+    rows = np.arange(x.shape[0])
+    for i, j in ((0, 1), (1, 2), (0, 1)):
+        yi, yj = y[rows, idx[:, i]], y[rows, idx[:, j]]
+        xi, xj = x[rows, idx[:, i]], x[rows, idx[:, j]]
+        swap = (yj < yi) | ((yj == yi) & (xj < xi))
+        idx[swap, i], idx[swap, j] = idx[swap, j], idx[swap, i].copy()
+    return idx
+
+
+def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.ndarray | None:
+    """Piecewise-planar image float32 (H, W), or None when the spans do not tile the grid.
+
+    Spans sorted in raster order must be contiguous and cover the grid exactly once; then
+    the image is the prefix sum of per-pixel increments: the plane's x-slope inside a
+    span and the jump from the previous pixel at each span start.
+    """
+    h, w = shape
+    tid, start, length = _triangle_spans(tris, shape)
+    if start.size == 0 or start.size >= 1 << 24:
+        return None
+    order = np.sort((start << 24) | np.arange(start.size)) & ((1 << 24) - 1)
+    tid, start, length = tid[order], start[order], length[order]
+    if (
+        start[0] != 0
+        or start[-1] + length[-1] != h * w
+        or (start[1:] != (start + length)[:-1]).any()
+    ):
+        return None
+    a, b, c = planes[:, 0][tid], planes[:, 1][tid], planes[:, 2][tid]
+    rows = start // w
+    col0 = start - rows * w
+    base = b * rows + c
+    first = a * col0 + base
+    last = first + a * (length - 1)
+    diff = np.repeat(a, length)
+    diff[start] = first  # row starts restart from 0; other span starts get the jump
+    inner = col0 > 0
+    diff[start[inner]] -= last[np.nonzero(inner)[0] - 1]
+    # 2-D integral image of the per-row increments: column-wise sums of row prefix sums;
+    # consecutive rows differ by exactly one row's prefix sum, i.e. the image.
+    acc = cv2.integral(diff.reshape(h, w), sdepth=cv2.CV_64F)
+    out = np.empty((h, w), np.float32)
+    np.subtract(acc[1:, 1:], acc[:-1, 1:], out=out, casting="same_kind")
+    return out
+
+
 def fill_planes(tri: Delaunay, z: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Rasterized piecewise-planar fill, float32 (H, W) (see the module docstring)."""
     h, w = shape
@@ -157,10 +249,32 @@ def fill_planes(tri: Delaunay, z: np.ndarray, shape: tuple[int, int]) -> np.ndar
     cycle, _ = _hull_cycle(tri)
     reach = 1e3 * (h + w + float(np.ptp(xy, axis=0).max()))
     out_polys, out_planes = _outside_polygons(xy, z, cycle, reach)
+    tri_planes = _triangle_planes(xy, z, tri.simplices)
+    if not np.isnan(tri_planes).any():
+        tris = np.concatenate([xy[tri.simplices], _as_triangles(out_polys)])
+        planes = np.concatenate([tri_planes, out_planes, out_planes])
+        fast = _render(tris, planes, shape)
+        if fast is not None:
+            return fast
+    return _fill_robust(tri, z, shape, cycle, out_polys, out_planes, tri_planes)
+
+
+def _fill_robust(
+    tri: Delaunay,
+    z: np.ndarray,
+    shape: tuple[int, int],
+    cycle: np.ndarray,
+    out_polys: np.ndarray,
+    out_planes: np.ndarray,
+    tri_planes: np.ndarray,
+) -> np.ndarray:
+    """Label-map fill with an exact recomputation of unclaimed/ambiguous pixels."""
+    h, w = shape
+    xy = tri.points
     tri_polys = xy[tri.simplices]
     tri_polys = np.concatenate([tri_polys, tri_polys[:, 2:3]], axis=1)  # as quads
     polys = np.concatenate([tri_polys, out_polys])
-    planes = np.concatenate([_triangle_planes(xy, z, tri.simplices), out_planes])
+    planes = np.concatenate([tri_planes, out_planes])
     lab = label_map(polys, shape)
     bad = lab < 0
     lab[bad] = 0
