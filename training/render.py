@@ -9,7 +9,9 @@
      partial-coherence envelope;
    - phase contrast: g = (δ − airy) ∗ φ with the Zernike ring's low-pass (a soft disc in
      frequency, i.e. an Airy-like kernel) → I = C·exp(−κ g): dark cells, bright halo, shade-off;
-   - both through the incoherent OTF of the objective (NA 0.45: Airy radius ≈ 0.75 µm).
+   - bright field through the coherent pupil (cut-off NA/λ: the weak-object transfer at a
+     small condenser aperture), phase contrast through the incoherent OTF (NA 0.45: Airy
+     radius ≈ 0.75 µm, ~2.5 px at 20×).
 3. Illumination: vignetting I0(1 − a(r/rmax)²), linear gradient, out-of-focus dust discs.
 4. Camera (IMX249): PRNU, Poisson shot noise, read noise, gain, offset, 12-bit clip, → 8 bit.
 """
@@ -36,7 +38,7 @@ class RenderConfig:
     na: float = 0.45
     defocus_um: tuple[float, float] = (0.5, 3.0)
     defocus_sign: int = 0
-    coherence_na: tuple[float, float] = (0.08, 0.25)
+    coherence_na: tuple[float, float] = (0.05, 0.2)
     dn_cytoplasm: tuple[float, float] = (0.02, 0.04)
     background_fraction: tuple[float, float] = (0.4, 0.8)
     vignetting: tuple[float, float] = (0.05, 0.2)
@@ -51,6 +53,12 @@ def freq_grid(shape: tuple[int, int], px: float) -> np.ndarray:
     fy = np.fft.fftfreq(shape[0], d=px)[:, None]
     fx = np.fft.rfftfreq(shape[1], d=px)[None, :]
     return np.sqrt(fx * fx + fy * fy)
+
+
+def coherent_pupil(f: np.ndarray, na: float, wavelength: float, soft: float = 0.05) -> np.ndarray:
+    """Amplitude transfer of the objective: 1 inside NA/λ with a soft cosine roll-off."""
+    cut = na / wavelength
+    return np.clip(0.5 - (f - cut) / (2 * soft * cut), 0.0, 1.0)
 
 
 def objective_otf(f: np.ndarray, na: float, wavelength: float) -> np.ndarray:
@@ -168,7 +176,7 @@ def optical_path(
     own = (owner == labels) & (labels > 0)
     nuc = np.where(own, np.clip((1.15 - rho) / 0.3, 0.0, 1.0), 0.0)  # soft nuclear envelope
     dn_map = dn[labels] * (1.0 - nuc * rng.uniform(0.1, 0.25))
-    texture = 1.0 + 0.05 * _smooth(labels.shape, 1.0 / px, rng)
+    texture = 1.0 + 0.02 * _smooth(labels.shape, 0.6 / px, rng)
     opl = dn_map * height * texture
     opl += _nucleoli(nuclei, labels.shape, px, rng, dn)
     g_opl, g_abs = _granules(labels, rho, own, px, rng)
@@ -192,7 +200,7 @@ def brightfield(
     f = freq_grid(opl.shape, px)
     chi = np.pi * cfg.wavelength_um * dz * f * f / cfg.n_medium
     envelope = np.exp(-((np.pi * na_c / cfg.n_medium * dz * f) ** 2))
-    otf = objective_otf(f, cfg.na, cfg.wavelength_um) * envelope
+    otf = coherent_pupil(f, cfg.na, cfg.wavelength_um) * envelope  # weak-object transfer
     phi = np.fft.rfft2(2 * np.pi * opl / cfg.wavelength_um)
     mu = np.fft.rfft2(absorb)
     spec = otf * (2.0 * np.sin(chi) * phi - 2.0 * np.cos(chi) * mu)
@@ -209,18 +217,27 @@ def phase_contrast(
     rng: np.random.Generator,
     params: dict[str, Any],
 ) -> np.ndarray:
-    """Positive phase contrast, I = C·exp(−κ (δ − airy) ∗ φ)·(1 − 2μ), float32 (H, W)."""
-    f_halo = float(rng.uniform(0.12, 0.3))  # ring low-pass cut-off, cycles/µm (halo 3–8 µm)
-    kappa = float(rng.uniform(0.5, 0.9))
+    """Positive (dark) Zernike phase contrast, relative intensity float32 (H, W).
+
+    g = (δ − airy) ∗ φ (Yin et al. 2012), where the Zernike ring passes the low spatial
+    frequencies unconverted: ``airy`` is the ring's low-pass, a soft disc of radius
+    ``f_ring`` in frequency (an Airy-like kernel in space). I = C·(1 − A·tanh(κ g / A)):
+    linear for thin lamellae, saturating (at ±A) for nuclei and rounded cells; thick regions
+    are dark with a bright halo around them, and broad flat regions shade off to grey.
+    """
+    f_ring = float(rng.uniform(0.03, 0.08))  # cycles/µm: halo of ~12–35 µm
+    kappa = float(rng.uniform(0.8, 1.3))  # per radian
+    sat = float(rng.uniform(0.5, 0.7))
     f = freq_grid(opl.shape, px)
-    ring = 1.0 / (1.0 + np.exp((f - f_halo) / (0.15 * f_halo)))
+    ring = 1.0 / (1.0 + np.exp((f - f_ring) / (0.2 * f_ring)))
     ring /= ring.flat[0]
     otf = objective_otf(f, cfg.na, cfg.wavelength_um)
     phi = np.fft.rfft2(2 * np.pi * opl / cfg.wavelength_um)
     g = np.fft.irfft2(otf * (1.0 - ring) * phi, s=opl.shape)
     mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=opl.shape)
-    params.update(halo_cutoff_per_um=f_halo, phase_gain=kappa)
-    return (np.exp(-kappa * g) * np.clip(1.0 - 2.0 * mu, 0.02, None)).astype(np.float32)
+    out = (1.0 - sat * np.tanh(kappa * g / sat)) * np.clip(1.0 - 2.0 * mu, 0.02, None)
+    params.update(ring_cutoff_per_um=f_ring, phase_gain_per_rad=kappa, phase_saturation=sat)
+    return np.clip(out, 0.02, None).astype(np.float32)
 
 
 def illumination(

@@ -61,7 +61,8 @@ class Scene:
     ``image`` uint8 (H, W); ``height`` float32 (H, W) µm (0 on substrate); ``labels`` int32
     (H, W), 0 = substrate, 1..n = every cell visible in the frame (also those cut by its edge);
     ``n_cells`` counts the cells whose centre lies inside the frame (what a biologist counts);
-    ``params`` what was drawn (``n_visible`` = number of labels).
+    ``params`` what was drawn (``n_visible`` = number of labels); ``nucleus`` bool (H, W)
+    marks nuclei.
     """
 
     image: np.ndarray
@@ -70,6 +71,7 @@ class Scene:
     modality: str
     n_cells: int
     params: dict[str, Any] = field(default_factory=dict)
+    nucleus: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), bool))
 
 
 @dataclass
@@ -399,7 +401,7 @@ def height_map(
     dome = (peak - h_n)[labels] * u ** power[labels] * np.minimum(1.0, d_edge / 3.0)
     h = h + np.where(own, dome, 0.0)
     ruffle = smooth_noise(labels.shape, 0.6 / px, rng) * _per_cell(n, rng, 0.05, 0.2)[labels]
-    h = h + ruffle * (0.4 + 0.6 * np.exp(-d_edge / 4.0))
+    h = h + ruffle * (0.1 + 0.9 * np.exp(-d_edge / 3.0))
     h = np.where(labels > 0, np.maximum(h, 0.03), 0.0)
     mito = np.zeros(n + 1, bool)
     mito[1:] = [c.mitotic for c in cells]
@@ -449,8 +451,15 @@ def simulate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
         "max_height_um": float(h.max()),
         **rparams,
     }
+    nucleus = ((owner == labels) & (labels > 0) & (rho < 1.0))[crop]
     return Scene(
-        image=image, height=h, labels=lab, modality=cfg.modality, n_cells=n_cells, params=params
+        image=image,
+        height=h,
+        labels=lab,
+        modality=cfg.modality,
+        n_cells=n_cells,
+        params=params,
+        nucleus=np.ascontiguousarray(nucleus),
     )
 
 
