@@ -46,7 +46,8 @@ def _spans(polys: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
     r = rows[:, None].astype(np.float64)
     xa_r, ya_r, yb_r, slope_r = xa[pid], ya[pid], yb[pid], slope[pid]
     active = (ya_r <= r) & (r < yb_r)
-    cross = xa_r + (r - ya_r) * slope_r
+    with np.errstate(invalid="ignore"):  # inactive horizontal edges: 0 * inf
+        cross = xa_r + (r - ya_r) * slope_r
     left = np.where(active, cross, np.inf).min(axis=1)
     right = np.where(active, cross, -np.inf).max(axis=1)
     c0 = np.clip(np.ceil(left), 0, w)
