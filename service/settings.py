@@ -32,24 +32,32 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="CELLDEPTH_", extra="ignore")
 
     http_host: str = "127.0.0.1"
-    http_port: int = Field(8080, ge=0, le=65535)
+    http_port: int = Field(default=8080, ge=0, le=65535)
     grpc_host: str = "127.0.0.1"
-    grpc_port: int = Field(50051, ge=-1, le=65535, description="-1 disables gRPC")
+    grpc_port: int = Field(default=50051, ge=-1, le=65535, description="-1 disables gRPC")
     model: Path = Field(
-        BUNDLED_MODEL, description="ONNX model; a missing file disables method=network"
+        default=BUNDLED_MODEL, description="ONNX model; a missing file disables method=network"
     )
-    api_token: SecretStr | None = Field(None, description="bearer token; unset = no authentication")
+    api_token: SecretStr | None = Field(
+        default=None, description="bearer token; unset = no authentication"
+    )
     threads: int = Field(default_factory=available_cores, ge=1, description="ONNX Runtime intra-op")
-    workers: int = Field(2, ge=1, description="requests computed at the same time")
-    queue_size: int = Field(16, ge=1, description="requests admitted (running + waiting)")
-    retry_after_s: float = Field(1.0, gt=0, description="Retry-After sent with 429")
-    max_body_bytes: int = Field(64 * MIB, ge=1024)
-    max_pixels: int = Field(2048 * 2048, ge=1, description="decoded width × height limit")
-    max_contacts: int = Field(20_000, ge=3)
-    grpc_max_message_bytes: int = Field(64 * MIB, ge=1024)
-    body_timeout_s: float = Field(30.0, gt=0, description="max wait for the next body chunk")
-    shutdown_grace_s: float = Field(30.0, ge=0, description="time to finish admitted requests")
-    capture_dir: Path | None = Field(None, description="write each request as a training sample")
+    workers: int = Field(default=2, ge=1, description="requests computed at the same time")
+    queue_size: int = Field(default=16, ge=1, description="requests admitted (running + waiting)")
+    retry_after_s: float = Field(default=1.0, gt=0, description="Retry-After sent with 429")
+    max_body_bytes: int = Field(default=64 * MIB, ge=1024)
+    max_pixels: int = Field(default=2048 * 2048, ge=1, description="decoded width × height limit")
+    max_contacts: int = Field(default=20_000, ge=3)
+    grpc_max_message_bytes: int = Field(default=64 * MIB, ge=1024)
+    body_timeout_s: float = Field(
+        default=30.0, gt=0, description="max wait for the next body chunk"
+    )
+    shutdown_grace_s: float = Field(
+        default=30.0, ge=0, description="time to finish admitted requests"
+    )
+    capture_dir: Path | None = Field(
+        default=None, description="write each request as a training sample"
+    )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     def token(self) -> str | None:

@@ -1,0 +1,115 @@
+"""`celldepth serve`: settings from env and flags; one process, both transports; SIGTERM drains."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import grpc
+import httpx
+import pytest
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+
+from service.serve import add_arguments, settings_from
+from service.settings import Settings, available_cores
+from tests.service.conftest import CONTACTS, make_image, png
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_env_then_flags(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CELLDEPTH_HTTP_PORT", "9000")
+    monkeypatch.setenv("CELLDEPTH_GRPC_HOST", "0.0.0.0")
+    monkeypatch.setenv("CELLDEPTH_API_TOKEN", "env-token")
+    s = settings_from(parse(["--http-port", "9100", "--capture-dir", "/tmp/c"]))
+    assert (s.http_port, s.grpc_host, s.token()) == (9100, "0.0.0.0", "env-token")
+    assert s.capture_dir == Path("/tmp/c") and s.grpc_max_message_bytes == 64 * 1024 * 1024
+
+
+def test_defaults() -> None:
+    s = Settings()
+    assert (s.http_host, s.http_port, s.grpc_port) == ("127.0.0.1", 8080, 50051)
+    assert s.threads == available_cores() and s.token() is None and s.capture_dir is None
+
+
+def test_broken_model_exits_2(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(b"junk")
+    cmd = [sys.executable, "-m", "service.cli", "serve", "--model", str(bad), "--http-port", "0"]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "cannot load ONNX model" in done.stderr
+
+
+def _start(extra: list[str]) -> tuple[subprocess.Popen[str], str, str, list[str]]:
+    cmd = [sys.executable, "-m", "service.cli", "serve", "--http-port", "0", "--grpc-port", "0"]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "CELLDEPTH_MODEL": "/nonexistent.onnx"}
+    proc = subprocess.Popen([*cmd, *extra], stderr=subprocess.PIPE, text=True, env=env)
+    assert proc.stderr is not None
+    log: list[str] = []
+    while True:
+        line = proc.stderr.readline()
+        assert line, "server exited: " + "".join(log)
+        log.append(line)
+        found = re.search(r'"http_port": (\d+), "grpc_port": (\d+)', line)
+        if found:
+            break
+    threading.Thread(target=lambda: log.extend(proc.stderr), daemon=True).start()  # type: ignore[arg-type]
+    http, grpc_port = found.groups()
+    url = f"http://127.0.0.1:{http}"
+    deadline = time.monotonic() + 60
+    while httpx.get(url + "/readyz").status_code != 200:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    return proc, url, f"127.0.0.1:{grpc_port}", log
+
+
+def test_sigterm_finishes_admitted_requests_then_exits_0() -> None:
+    proc, url, target, log = _start(["--workers", "1", "--threads", "1"])
+    try:
+        with grpc.insecure_channel(target) as channel:
+            check = health_pb2.HealthCheckRequest(service="celldepth.v1.DepthCompletion")
+            status = health_pb2_grpc.HealthStub(channel).Check(check, timeout=5).status
+            assert status == health_pb2.HealthCheckResponse.SERVING
+        image = png(make_image(1024, 1024))
+        contacts = json.dumps(
+            [{**c, "x": c["x"] * 16, "y": c["y"] * 16} for c in CONTACTS]
+        ).encode()
+        codes: list[int] = []
+
+        def call() -> None:
+            files: dict[str, tuple[str, bytes]] = {
+                "image": ("a.png", image),
+                "contacts": ("c.json", contacts),
+            }
+            r = httpx.post(
+                url + "/v1/complete", files=files, data={"method": "nearest"}, timeout=60
+            )
+            codes.append(r.status_code)
+
+        threads = [threading.Thread(target=call) for _ in range(3)]
+        for t in threads:
+            t.start()
+        deadline = time.monotonic() + 30
+        while "celldepth_inflight_requests 3.0" not in httpx.get(url + "/metrics").text:
+            assert time.monotonic() < deadline, "requests never admitted"
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGTERM)
+        for t in threads:
+            t.join(60)
+        assert proc.wait(60) == 0
+    finally:
+        proc.kill()
+    assert codes == [200, 200, 200]
+    assert any('"all_requests_finished": true' in line for line in log), "".join(log[-5:])
