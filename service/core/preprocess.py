@@ -69,6 +69,21 @@ def _scale_float(img: np.ndarray) -> np.ndarray:
     return ((img - lo) / (hi - lo if hi > lo else 1.0)).astype(np.float32)
 
 
+def _block_medians(grey: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Medians of ~BACKGROUND_BLOCK_PX blocks (every 4th pixel) and block centres in [-0.5, 0.5]."""
+    h, w = grey.shape
+    step = 4 if min(h, w) >= 4 * BACKGROUND_BLOCK_PX else 1
+    sub = grey[step // 2 :: step, step // 2 :: step]
+    k = max(BACKGROUND_BLOCK_PX // step, 1)
+    bh, bw = max(sub.shape[0] // k, 1), max(sub.shape[1] // k, 1)
+    ky, kx = sub.shape[0] // bh, sub.shape[1] // bw
+    blocks = sub[: bh * ky, : bw * kx].reshape(bh, ky, bw, kx).transpose(0, 2, 1, 3)
+    med = np.median(blocks.reshape(bh, bw, ky * kx), axis=2)
+    cy = ((np.arange(bh) + 0.5) * ky * step) / h - 0.5
+    cx = ((np.arange(bw) + 0.5) * kx * step) / w - 0.5
+    return med, cy, cx
+
+
 def _background(grey: np.ndarray) -> np.ndarray:
     """Smooth illumination estimate (H, W): a quadratic surface robustly fitted to block medians.
 
@@ -77,27 +92,15 @@ def _background(grey: np.ndarray) -> np.ndarray:
     Two refits drop blocks whose residual is over 3 robust sigmas (cells, debris, dust).
     """
     h, w = grey.shape
-    b = BACKGROUND_BLOCK_PX
-    bh, bw = max(h // b, 1), max(w // b, 1)
-    blocks = grey[: bh * b, : bw * b] if h >= b and w >= b else grey
-    bs_y, bs_x = blocks.shape[0] // bh, blocks.shape[1] // bw
-    med = np.median(
-        blocks[: bh * bs_y, : bw * bs_x]
-        .reshape(bh, bs_y, bw, bs_x)
-        .transpose(0, 2, 1, 3)
-        .reshape(bh, bw, -1),
-        axis=2,
-    )
-    cy = (np.arange(bh) + 0.5) * bs_y / max(h, 1) - 0.5
-    cx = (np.arange(bw) + 0.5) * bs_x / max(w, 1) - 0.5
+    med, cy, cx = _block_medians(grey)
     yy, xx = np.meshgrid(cy, cx, indexing="ij")
     design = np.stack([np.ones_like(xx), xx, yy, xx * xx, xx * yy, yy * yy], -1).reshape(-1, 6)
-    target = med.ravel()
+    target = med.ravel().astype(np.float64)
     keep = np.ones(target.size, dtype=bool)
     coef = np.zeros(6)
     coef[0] = float(np.median(target))
     for _ in range(3):
-        if keep.sum() < 6:
+        if keep.sum() < 12:
             break
         coef = np.linalg.lstsq(design[keep], target[keep], rcond=None)[0]
         resid = target - design @ coef
@@ -107,8 +110,7 @@ def _background(grey: np.ndarray) -> np.ndarray:
     x = (np.arange(w, dtype=np.float32) + 0.5) / w - 0.5
     c = coef.astype(np.float32)
     rows = c[0] + c[2] * y + c[5] * y * y
-    bg = rows[:, None] + (c[1] + c[4] * y)[:, None] * x[None, :] + (c[3] * x * x)[None, :]
-    return bg
+    return rows[:, None] + (c[1] + c[4] * y)[:, None] * x[None, :] + (c[3] * x * x)[None, :]
 
 
 def normalize_image(image: np.ndarray) -> np.ndarray:
