@@ -27,6 +27,7 @@ import numpy as np
 FULL_WELL_E = 32000.0
 READ_NOISE_E = 7.0
 ADC_MAX = 4095
+REFERENCE_FIELD_UM2 = 640 * 480 * 0.293**2  # the rig's 20× field
 
 
 @dataclass
@@ -55,8 +56,9 @@ def freq_grid(shape: tuple[int, int], px: float) -> np.ndarray:
     return np.sqrt(fx * fx + fy * fy)
 
 
-def coherent_pupil(f: np.ndarray, na: float, wavelength: float, soft: float = 0.05) -> np.ndarray:
-    """Amplitude transfer of the objective: 1 inside NA/λ with a soft cosine roll-off."""
+def coherent_pupil(f: np.ndarray, na: float, wavelength: float, soft: float = 0.3) -> np.ndarray:
+    """Amplitude transfer: 1 well inside NA/λ, a linear roll-off of ±``soft``·NA/λ around it
+    (a partially coherent condenser smooths the coherent cut-off and its ringing)."""
     cut = na / wavelength
     return np.clip(0.5 - (f - cut) / (2 * soft * cut), 0.0, 1.0)
 
@@ -132,7 +134,7 @@ def _granules(
     pick = pick[keep]
     sigma = 0.25 / px
     area = 2 * np.pi * sigma * sigma
-    np.add.at(out_opl.ravel(), pick, rng.uniform(0.005, 0.03, pick.size) * area)
+    np.add.at(out_opl.ravel(), pick, rng.uniform(0.008, 0.04, pick.size) * area)
     np.add.at(out_abs.ravel(), pick, rng.exponential(0.01, pick.size) * area)
     blur_opl = np.asarray(cv2.GaussianBlur(out_opl, (0, 0), sigma), np.float32)
     blur_abs = np.asarray(cv2.GaussianBlur(out_abs, (0, 0), sigma), np.float32)
@@ -142,20 +144,24 @@ def _granules(
 def _debris(
     shape: tuple[int, int], px: float, cfg: RenderConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """0–max_debris particles of 1–10 µm: (OPL µm, absorbance, count); they have no height."""
-    k = int(rng.integers(0, cfg.max_debris + 1))
-    parts = int(k * 2)
+    """Debris of 1–10 µm: (OPL µm, absorbance, count); it has no height.
+
+    0–``max_debris`` particles per 640×480 field at 20× (26 370 µm²), scaled by area; each is
+    a main blob with two satellites, absorbance 0.02–0.15 and OPL 0.02–0.15 µm at its core.
+    """
+    field = shape[0] * shape[1] * px * px / REFERENCE_FIELD_UM2
+    k = int(rng.poisson(rng.uniform(0, cfg.max_debris) * field))
     centres = rng.random((k, 2)) * np.array([shape[1], shape[0]])
     size = np.exp(rng.uniform(np.log(0.5), np.log(5.0), k)) / px  # radius px
-    owner = rng.integers(0, max(k, 1), parts)
-    if k:  # irregular particles: a main blob plus satellites
-        sat = centres[owner] + rng.normal(0, 0.5, (parts, 2)) * size[owner, None]
-        centres = np.concatenate([centres, sat])
-        size = np.concatenate([size, size[owner] * rng.uniform(0.3, 0.7, parts)])
-    shape_ = _blobs(shape, centres, size, np.ones(len(size)))
-    shape_ = np.minimum(shape_, 1.0)
-    mu, opl = rng.uniform(0.05, 0.35), rng.uniform(0.05, 0.3)
-    return opl * shape_, mu * shape_, k
+    mu, opl = rng.uniform(0.02, 0.15, k), rng.uniform(0.02, 0.15, k)
+    owner = np.repeat(np.arange(k), 2)
+    sat = centres[owner] + rng.normal(0, 0.5, (2 * k, 2)) * size[owner, None]
+    centres = np.concatenate([centres, sat])
+    size = np.concatenate([size, size[owner] * rng.uniform(0.3, 0.7, 2 * k)])
+    mu, opl = np.concatenate([mu, mu[owner]]), np.concatenate([opl, opl[owner]])
+    mu_map = np.minimum(_blobs(shape, centres, size, mu), 0.3)
+    opl_map = np.minimum(_blobs(shape, centres, size, opl), 0.3)
+    return opl_map, mu_map, k
 
 
 def optical_path(

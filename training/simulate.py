@@ -242,7 +242,7 @@ def label_cells(
     """
     h, w = shape
     noise = [
-        smooth_noise(shape, 3.0 / px, rng) + 0.4 * smooth_noise(shape, 0.8 / px, rng)
+        smooth_noise(shape, 3.0 / px, rng) + 0.25 * smooth_noise(shape, 0.8 / px, rng)
         for _ in range(3)
     ]
     best = np.full(shape, 1.0, np.float32)
