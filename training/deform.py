@@ -2,7 +2,7 @@
 
 Two implementations with one set of semantics:
 
-- ``impl="torch"``: pure-torch bilinear sampling (``grid_sample``), differentiable, for
+- ``impl="torch"``: pure-torch bilinear sampling (gather of the 4 corners), differentiable, for
   training and as the reference.
 - ``impl="onnx"``: an ``autograd.Function`` whose forward is the torch reference and whose
   ``symbolic`` emits the native ONNX ``DeformConv`` op (opset ≥ 19) for the TorchScript
@@ -26,23 +26,16 @@ import math
 from typing import Any
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 IMPLS = ("torch", "onnx")
 
 
-def _sampling_grid(
-    offset: Tensor,
-    size: tuple[int, int],
-    kernel: tuple[int, int],
-    stride: int,
-    padding: int,
-    dilation: int,
-) -> Tensor:
-    """Normalized grid_sample grid (B, K·oH, oW, 2) for all taps, (x, y) last."""
+def _sampling_points(
+    offset: Tensor, kernel: tuple[int, int], stride: int, padding: int, dilation: int
+) -> tuple[Tensor, Tensor]:
+    """Absolute sampling rows and columns (B, K, oH, oW) of every tap, in input pixels."""
     b, _, oh, ow = offset.shape
-    h, w = size
     kh, kw = kernel
     k = kh * kw
     dev, dt = offset.device, offset.dtype
@@ -51,11 +44,32 @@ def _sampling_grid(
     oy = torch.arange(oh, device=dev, dtype=dt) * stride - padding  # (oH,)
     ox = torch.arange(ow, device=dev, dtype=dt) * stride - padding
     off = offset.view(b, k, 2, oh, ow)
-    py = off[:, :, 0] + (ty.view(1, k, 1, 1) + oy.view(1, 1, oh, 1))  # (B, K, oH, oW)
+    py = off[:, :, 0] + (ty.view(1, k, 1, 1) + oy.view(1, 1, oh, 1))
     px = off[:, :, 1] + (tx.view(1, k, 1, 1) + ox.view(1, 1, 1, ow))
-    gy = py * (2.0 / max(h - 1, 1)) - 1.0
-    gx = px * (2.0 / max(w - 1, 1)) - 1.0
-    return torch.stack((gx, gy), dim=-1).view(b, k * oh, ow, 2)
+    return py, px
+
+
+def bilinear_sample(x: Tensor, py: Tensor, px: Tensor) -> Tensor:
+    """Bilinear samples of x (B, C, H, W) at rows py, columns px (B, *S) -> (B, C, *S).
+
+    Corners outside the image contribute zero (ONNX DeformConv semantics). Indices come from
+    floor() of the absolute coordinates, so integer positions are sampled exactly (no
+    normalize/unnormalize round trip as with grid_sample).
+    """
+    b, c, h, w = x.shape
+    flat = x.reshape(b, c, h * w)
+    y0, x0 = torch.floor(py), torch.floor(px)
+    fy, fx = py - y0, px - x0
+    out = x.new_zeros(b, c, py[0].numel())
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        yi = y0 + dy
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            xi = x0 + dx
+            inside = (yi >= 0) & (yi <= h - 1) & (xi >= 0) & (xi <= w - 1)
+            idx = (yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1)).long().view(b, 1, -1)
+            vals = torch.gather(flat, 2, idx.expand(b, c, -1))
+            out = out + vals * (wy * wx * inside).view(b, 1, -1)
+    return out.view(b, c, *py.shape[1:])
 
 
 def deform_conv2d_torch(
@@ -73,13 +87,12 @@ def deform_conv2d_torch(
     x (B, C, H, W); offset (B, 2K, oH, oW); weight (O, C, kh, kw); bias (O,) or None;
     mask (B, K, oH, oW) or None. Returns (B, O, oH, oW), same dtype as x.
     """
-    b, c, h, w = x.shape
+    b, c = x.shape[:2]
     o, _, kh, kw = weight.shape
     k = kh * kw
     oh, ow = offset.shape[-2:]
-    grid = _sampling_grid(offset, (h, w), (kh, kw), stride, padding, dilation)
-    cols = F.grid_sample(x, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
-    cols = cols.view(b, c, k, oh, ow)
+    py, px = _sampling_points(offset, (kh, kw), stride, padding, dilation)
+    cols = bilinear_sample(x, py, px)  # (B, C, K, oH, oW)
     if mask is not None:
         cols = cols * mask.view(b, 1, k, oh, ow)
     out = torch.einsum("bckhw,ock->bohw", cols, weight.reshape(o, c, k))

@@ -1,13 +1,21 @@
 """Non-local spatial propagation (NSPN), after NLSPN (Park et al., ECCV 2020).
 
 Per pixel the guidance features predict 8 neighbour offsets (added to the 3×3 ring), 8
-affinities and a confidence map. Affinities use the learnable normalization
-aff = tanh(a)/γ (γ learnable, initially 8), times the confidence sampled at the same offset
-points as the depth, divided by max(1, Σ|aff|) so that Σ|aff| ≤ 1. The centre weight is
-1 − Σ_k aff_k·valid_k, where valid_k is the in-image fraction of tap k's bilinear footprint:
-samples falling outside the image read zero, and this keeps a constant map constant up to
-the borders. One propagation step is a single modulated deformable conv with an all-ones 3×3
-weight and the 9 affinities as the mask, i.e. the ONNX ``DeformConv`` op on export.
+affinities and a confidence map. Affinities use a learnable normalization of NLSPN's
+tanh/γ form, aff = (1 + tanh(a))/(2γ) (γ learnable, initially 8), times the confidence
+sampled at the same offset points as the depth, divided by max(1, Σ|aff|) so that
+Σ|aff| ≤ 1. The centre weight is 1 − Σ_k aff_k·valid_k, where valid_k is the in-image
+fraction of tap k's bilinear footprint: samples outside the image read zero, and this keeps
+a constant map constant up to the borders.
+
+Why non-negative: with NLSPN's signed aff = tanh(a)/γ the row sums stay 1 but
+|centre| + Σ|aff| reaches 1 + 2·Σ|negative aff|, so a step can amplify a checkerboard up to
+3×; measured here with random guidance: ×10³ after 18 steps. With aff ≥ 0 every step is a
+convex combination (maximum principle): the output stays within the range of the initial map
+and the contacts for any number of iterations.
+
+One propagation step is a single modulated deformable conv with an all-ones 3×3 weight and the
+9 affinities as the mask, i.e. the ONNX ``DeformConv`` op on export.
 
 The iteration count is fixed and the loop is plain Python, so export unrolls it. Contacts are
 re-injected before each step and once more after the last: d ← (1 − w)·d + w·sparse, with w
@@ -23,6 +31,7 @@ from training.deform import deform_conv2d
 
 NEIGHBOURS = 8
 CENTRE = 4  # index of the centre tap in the row-major 3×3 ring
+AFFINITY_BIAS = -0.7  # initial logit: (1 + tanh(-0.7))/2 ≈ 0.2
 
 
 def insert_centre(ring: Tensor, centre: Tensor, per_tap: int) -> Tensor:
@@ -86,6 +95,8 @@ class NSPN(nn.Module):
         with torch.no_grad():
             self.head.weight.mul_(0.1)
             self.head.bias.zero_()  # type: ignore[union-attr]
+        with torch.no_grad():  # start close to identity: each aff ≈ 0.2/8, Σ aff ≈ 0.2
+            self.head.bias[2 * NEIGHBOURS : 3 * NEIGHBOURS] = AFFINITY_BIAS  # type: ignore[index]
         self.gamma = nn.Parameter(torch.tensor(float(NEIGHBOURS)))
 
     def coefficients(self, guide: Tensor) -> tuple[Tensor, Tensor]:
@@ -99,7 +110,7 @@ class NSPN(nn.Module):
         ring_offsets = offsets9.detach()  # as NLSPN: no offset gradient through the confidence
         conf_k = sample_ring(conf, ring_offsets, self.impl)
         valid_k = sample_ring(torch.ones_like(conf), ring_offsets, self.impl)
-        aff = torch.tanh(logits) / (self.gamma + 1e-8) * conf_k
+        aff = (1.0 + torch.tanh(logits)) / (2.0 * self.gamma.abs() + 1e-6) * conf_k
         scale = torch.clamp(aff.abs().sum(dim=1, keepdim=True) + 1e-4, min=1.0)
         aff = aff / scale
         centre = 1.0 - (aff * valid_k).sum(dim=1, keepdim=True)

@@ -1,0 +1,146 @@
+"""`celldepth-train export`: ONNX with dynamic H, W, metadata, parity gate, failure path."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+
+from training import export
+from training.model import ModelConfig, build_model
+from training.perf import inputs_for
+
+torch.set_num_threads(1)
+
+
+def _randomize_heads(net: torch.nn.Module, seed: int) -> None:
+    """Give the zero-initialized residual heads and BN statistics non-trivial values."""
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for name, p in net.named_parameters():
+            if "heads" in name:
+                p.copy_(0.05 * torch.randn(p.shape, generator=gen))
+        for name, b in net.named_buffers():
+            if name.endswith("running_mean"):
+                b.copy_(0.1 * torch.randn(b.shape, generator=gen))
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    torch.manual_seed(0)
+    cfg = ModelConfig(width=8, nspn_iterations=3)
+    net = build_model(cfg)
+    _randomize_heads(net, 1)
+    path = tmp_path_factory.mktemp("run") / "best.pt"
+    torch.save(
+        {
+            "model": net.state_dict(),
+            "model_config": asdict(cfg),
+            "train_config": {"pixel_size_um": 0.293, "tip_diameter_um": 0.5, "seed": 7},
+            "epoch": 3,
+            "metrics": {"val_mae": 0.25},
+        },
+        path,
+    )
+    return path
+
+
+def _args(ckpt: Path, out: Path, *extra: str) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    export.add_arguments(parser)
+    return parser.parse_args([str(ckpt), "--out", str(out), "--no-bench", *extra])
+
+
+@pytest.fixture(autouse=True)
+def small_parity(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(export, "PARITY_SIZES", ((64, 64), (64, 96)))
+
+
+def test_export_writes_checked_model_with_metadata(checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "model.onnx"
+    assert export.run(_args(checkpoint, out, "--iterations", "2")) == 0
+    model = onnx.load(str(out))
+    onnx.checker.check_model(model)
+    props = {p.key: json.loads(p.value) for p in model.metadata_props}
+    for key in (
+        "name",
+        "version",
+        "training_config",
+        "model_config",
+        "pixel_size_um",
+        "tip_diameter_um",
+        "pad_multiple",
+        "normalization",
+        "nspn_iterations",
+        "metrics",
+        "created",
+        "torch_version",
+    ):
+        assert key in props, key
+    assert props["pad_multiple"] == 32
+    assert props["nspn_iterations"] == 2
+    assert props["metrics"] == {"val_mae": 0.25}
+    assert props["normalization"]["function"] == "service.core.preprocess.normalize_image"
+    assert any(n.op_type == "DeformConv" for n in model.graph.node)
+    assert [i.name for i in model.graph.input] == ["image", "sparse", "weight", "fill"]
+    assert [o.name for o in model.graph.output] == ["depth"]
+
+
+def test_exported_model_has_dynamic_size_and_matches_torch(
+    checkpoint: Path, tmp_path: Path
+) -> None:
+    out = tmp_path / "model.onnx"
+    assert export.run(_args(checkpoint, out)) == 0
+    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    ckpt = torch.load(checkpoint, weights_only=False)
+    reference, _ = export.build_from_checkpoint(ckpt, "torch")
+    for size in ((32, 64), (96, 64)):
+        feeds = inputs_for(size, np.random.default_rng(size[0]))
+        got = session.run(None, feeds)[0]
+        with torch.no_grad():
+            ref = reference(*(torch.from_numpy(feeds[n]) for n in export.INPUT_NAMES))["depth"]
+        assert got.shape == (1, 1, *size)
+        assert float(got.min()) >= 0.0
+        assert float(np.abs(got - ref.numpy()).max()) <= 1e-3
+
+
+def test_parity_failure_deletes_output(
+    checkpoint: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setattr(export, "PARITY_TOL_UM", -1.0)  # no model can pass
+    out = tmp_path / "model.onnx"
+    assert export.run(_args(checkpoint, out)) == 1
+    assert not out.exists()
+    assert "EXPORT FAILED" in capsys.readouterr().err
+
+
+def test_unet_baseline_exports(tmp_path: Path) -> None:
+    from training.unet import UNetConfig, build_unet
+
+    cfg = UNetConfig(width=4)
+    path = tmp_path / "unet.pt"
+    torch.save(
+        {
+            "model": build_unet(cfg).state_dict(),
+            "arch": "unet",
+            "model_config": {"arch": "unet", **asdict(cfg)},
+        },
+        path,
+    )
+    out = tmp_path / "unet.onnx"
+    assert export.run(_args(path, out)) == 0
+    assert out.exists()
+
+
+def test_old_opset_rejected(checkpoint: Path, tmp_path: Path) -> None:
+    assert export.run(_args(checkpoint, tmp_path / "m.onnx", "--opset", "17")) == 2

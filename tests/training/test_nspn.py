@@ -1,0 +1,123 @@
+"""NSPN refinement: keeps contacts, identity without affinities, stable, ONNX parity."""
+
+from __future__ import annotations
+
+import io
+import warnings
+
+import numpy as np
+import onnxruntime as ort
+import torch
+
+from training.nspn import NSPN, insert_centre, propagate
+
+torch.set_num_threads(1)
+
+
+def _scene(seed: int, h: int = 24, w: int = 28) -> tuple[torch.Tensor, ...]:
+    """init (1,1,H,W) µm in [0, 5], guide (1,8,H,W), sparse/weight with ~5 % pinned pixels."""
+    gen = torch.Generator().manual_seed(seed)
+    init = 5.0 * torch.rand(1, 1, h, w, generator=gen)
+    guide = torch.randn(1, 8, h, w, generator=gen)
+    weight = (torch.rand(1, 1, h, w, generator=gen) < 0.05).float()
+    weight[0, 0, 3, 4] = 0.5  # a partial (footprint-edge) weight too
+    sparse = weight.clone().bool().float() * (1.0 + 3.0 * torch.rand(1, 1, h, w, generator=gen))
+    return init, guide, sparse, weight
+
+
+def _aggressive(seed: int, iterations: int) -> NSPN:
+    """An NSPN whose head produces large offsets and saturated affinities."""
+    net = NSPN(8, iterations=iterations).eval()
+    with torch.no_grad():
+        net.head.weight.normal_(0.0, 3.0, generator=torch.Generator().manual_seed(seed))
+    return net
+
+
+def test_output_equals_contacts_where_weight_is_one() -> None:
+    init, guide, sparse, weight = _scene(0)
+    with torch.no_grad():
+        out = _aggressive(1, 6)(init, guide, sparse, weight)
+    pinned = weight == 1.0
+    assert int(pinned.sum()) > 5
+    torch.testing.assert_close(out[pinned], sparse[pinned])
+
+
+def test_zero_affinities_are_identity() -> None:
+    init, _, _, _ = _scene(2)
+    gen = torch.Generator().manual_seed(3)
+    offsets9 = insert_centre(
+        4.0 * torch.randn(1, 16, 24, 28, generator=gen), torch.zeros(1, 2, 24, 28), per_tap=2
+    )
+    mask9 = insert_centre(torch.zeros(1, 8, 24, 28), torch.ones(1, 1, 24, 28), per_tap=1)
+    zero = torch.zeros_like(init)
+    out = propagate(init, offsets9, mask9, zero, zero, iterations=6)
+    torch.testing.assert_close(out, init)
+
+
+def test_constant_map_stays_constant_up_to_the_border() -> None:
+    """Off-image samples read zero; the centre weight compensates, so constants survive."""
+    init = torch.full((1, 1, 24, 28), 2.5)
+    _, guide, _, _ = _scene(4)
+    zero = torch.zeros_like(init)
+    with torch.no_grad():
+        out = _aggressive(5, 6)(init, guide, zero, zero)
+    torch.testing.assert_close(out, init, atol=1e-4, rtol=1e-5)
+
+
+def test_stable_over_many_iterations() -> None:
+    """Convex steps: the output never leaves the range of the initial map and the contacts."""
+    init, guide, sparse, weight = _scene(6)
+    lo = min(float(init.min()), float(sparse[weight > 0].min()))
+    hi = max(float(init.max()), float(sparse[weight > 0].max()))
+    for seed in range(3):
+        with torch.no_grad():
+            out = _aggressive(seed, 18)(init, guide, sparse, weight)
+        assert torch.isfinite(out).all()
+        assert lo - 1e-4 <= float(out.min()) and float(out.max()) <= hi + 1e-4
+
+
+def test_propagation_spreads_contact_information() -> None:
+    """A zero map with one pinned contact: neighbours move toward it, far pixels stay 0."""
+    init = torch.zeros(1, 1, 24, 28)
+    sparse, weight = torch.zeros_like(init), torch.zeros_like(init)
+    sparse[0, 0, 12, 14], weight[0, 0, 12, 14] = 4.0, 1.0
+    net = NSPN(8, iterations=6).eval()
+    with torch.no_grad():
+        out = net(init, torch.zeros(1, 8, 24, 28), sparse, weight)
+    assert float(out[0, 0, 12, 15]) > 0.01
+    assert float(out[0, 0, 0, 0]) == 0.0
+
+
+def test_gradients_reach_head_and_gamma() -> None:
+    init, guide, sparse, weight = _scene(7)
+    net = NSPN(8, iterations=3).train()
+    net(init, guide, sparse, weight).square().sum().backward()
+    assert net.head.weight.grad is not None and float(net.head.weight.grad.abs().sum()) > 0
+    assert net.gamma.grad is not None and float(net.gamma.grad.abs()) > 0
+
+
+def test_onnx_export_matches_torch() -> None:
+    init, guide, sparse, weight = _scene(8)
+    net = _aggressive(9, 6)
+    net.impl = "onnx"
+    buf = io.BytesIO()
+    names = ["init", "guide", "sparse", "weight"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            net,
+            (init, guide, sparse, weight),
+            buf,  # type: ignore[arg-type]
+            dynamo=False,
+            opset_version=19,
+            input_names=names,
+            output_names=["depth"],
+            autograd_inlining=False,
+        )
+    sess = ort.InferenceSession(buf.getvalue(), providers=["CPUExecutionProvider"])
+    feeds = {n: t.numpy() for n, t in zip(names, (init, guide, sparse, weight), strict=True)}
+    got = sess.run(None, feeds)[0]
+    net.impl = "torch"
+    with torch.no_grad():
+        ref = net(init, guide, sparse, weight).numpy()
+    assert float(np.abs(got - ref).max()) < 1e-4
