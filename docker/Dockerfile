@@ -24,19 +24,22 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN python3 -m venv /opt/venv
 WORKDIR /src
 
-# Sources only (see .dockerignore): no tests, no training data, no host venv.
-COPY pyproject.toml README.md ./
-COPY proto/ proto/
-COPY service/ service/
-COPY training/ training/
+# Runtime dependencies first, read from pyproject.toml alone: this layer stays
+# cached until the dependencies change. grpcio-tools is for the build only.
+COPY pyproject.toml /src/
+RUN python3 -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies'], sep='\n')" > /tmp/requirements.txt \
+ && /opt/venv/bin/pip install -r /tmp/requirements.txt "grpcio-tools>=1.66"
+
+# The context is a whitelist (.dockerignore): pyproject.toml, README.md, proto/,
+# service/, training/ -- no tests, no data, no host venv, no generated code.
+COPY . /src/
 
 # Generate the gRPC code from proto/ (service/grpc/_gen, never committed), then
-# install the package with its runtime dependencies only, non-editable.
-# Build tools (grpcio-tools, pip, setuptools) and the numpy/scipy test suites do
-# not go into the runtime venv; the installed package must import without /src.
-RUN /opt/venv/bin/pip install "grpcio-tools>=1.66" \
- && /opt/venv/bin/python -m service.grpc.build \
- && /opt/venv/bin/pip install /src \
+# install the package itself, non-editable. Build tools (grpcio-tools, pip,
+# setuptools) and the numpy/scipy test suites do not go into the runtime venv;
+# the installed package must import without /src on the path.
+RUN /opt/venv/bin/python -m service.grpc.build \
+ && /opt/venv/bin/pip install --no-deps /src \
  && /opt/venv/bin/pip uninstall -y grpcio-tools setuptools pip \
  && find /opt/venv/lib/python3*/site-packages/numpy /opt/venv/lib/python3*/site-packages/scipy \
       -type d -name tests -prune -exec rm -rf {} + \

@@ -89,6 +89,7 @@ port_free() {
   "$PY" - "$1" <<'EOF'
 import socket, sys
 s = socket.socket()
+s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as the server does: TIME_WAIT is fine
 try:
     s.bind(("127.0.0.1", int(sys.argv[1])))
 except OSError:
@@ -134,7 +135,7 @@ check_image() {
 check_graceful_stop() {
   # SIGTERM (via tini) must drain and exit 0, well within the grace period.
   local start=$SECONDS code
-  podman stop -t 30 "$NAME" >/dev/null
+  podman stop -t 30 "$NAME" >/dev/null 2> >(grep -v 'systemd connection' >&2)
   code=$(podman inspect -f '{{.State.ExitCode}}' "$NAME")
   echo "stopped in $((SECONDS - start)) s, exit code $code"
   [ "$code" -eq 0 ] || die "container exit code $code after SIGTERM (expected 0: graceful shutdown)"
@@ -165,19 +166,23 @@ main() {
     -e CELLDEPTH_GRPC_HOST=127.0.0.1 -e CELLDEPTH_GRPC_PORT="$GRPC_PORT" \
     -e CELLDEPTH_API_TOKEN="$TOKEN" -e CELLDEPTH_MAX_BODY_BYTES="$MAX_BODY_BYTES" \
     -e CELLDEPTH_QUEUE_SIZE="$QUEUE_SIZE" -e CELLDEPTH_WORKERS="$WORKERS" \
-    "$IMAGE" >/dev/null
+    "$IMAGE" >/dev/null 2> >(grep -v 'systemd connection' >&2)
+  # (podman cannot schedule the HEALTHCHECK timer without systemd; check_image runs it by hand)
   wait_ready 180
   step "image checks"
   check_image
 
   step "contract tests against the container"
+  local tests_rc=0
   CELLDEPTH_BASE_URL="http://127.0.0.1:$HTTP_PORT" CELLDEPTH_GRPC_TARGET="127.0.0.1:$GRPC_PORT" \
     CELLDEPTH_API_TOKEN="$TOKEN" CELLDEPTH_MAX_BODY_BYTES="$MAX_BODY_BYTES" \
     CELLDEPTH_QUEUE_SIZE="$QUEUE_SIZE" CELLDEPTH_WORKERS="$WORKERS" OMP_NUM_THREADS=1 \
-    "$PY" -m pytest tests/contract -m contract -q -p no:cacheprovider
+    "$PY" -m pytest tests/contract -m contract -q -p no:cacheprovider || tests_rc=$?
 
+  # Also after failed tests: the shutdown path is part of what the container must do right.
   step "graceful stop (SIGTERM)"
   check_graceful_stop
+  [ "$tests_rc" -eq 0 ] || die "contract tests failed (pytest exit code $tests_rc)"
 }
 
 main "$@"
