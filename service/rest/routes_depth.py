@@ -9,6 +9,7 @@ from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
+from service.core.planner import STRATEGIES
 from service.engine import METHODS, CompleteResult
 from service.rest import parsing
 from service.rest.deps import EngineDep
@@ -17,6 +18,7 @@ from service.rest.representations import ENCODERS, JSON, NPY, PNG, TIFF, choose,
 from service.rest.schemas import CompleteResponse, ModelRef, PlanResponse, TargetOut
 
 router = APIRouter(prefix="/v1", tags=["depth"])
+PIXEL_SIZE = {"type": "number", "minimum": 0.01, "maximum": 10.0, "description": "µm per pixel"}
 BINARY = {"schema": {"type": "string", "format": "binary"}}
 CONTACTS_DOC = (
     'JSON array of {"x","y","height_um"[,"kind"]} or CSV with header x,y,height_um[,kind]; '
@@ -36,7 +38,7 @@ COMPLETE_BODY: dict[str, Any] = {
                         "description": "PNG/TIFF/JPEG/BMP",
                     },
                     "contacts": {"type": "string", "format": "binary", "description": CONTACTS_DOC},
-                    "pixel_size_um": {"type": "number", "exclusiveMinimum": 0},
+                    "pixel_size_um": PIXEL_SIZE,
                     "method": {"type": "string", "enum": list(METHODS)},
                 },
             }
@@ -53,11 +55,11 @@ PLAN_BODY: dict[str, Any] = {
                 "required": ["image"],
                 "properties": {
                     "image": {"type": "string", "format": "binary"},
-                    "count": {"type": "integer", "minimum": 1, "default": 300},
-                    "strategy": {"type": "string", "default": "regions"},
-                    "seed": {"type": "integer", "default": 0},
-                    "pixel_size_um": {"type": "number", "exclusiveMinimum": 0},
-                    "tip_diameter_um": {"type": "number", "exclusiveMinimum": 0},
+                    "count": {"type": "integer", "minimum": 1, "maximum": 20000, "default": 300},
+                    "strategy": {"type": "string", "enum": list(STRATEGIES), "default": "regions"},
+                    "seed": {"type": "integer", "minimum": 0, "default": 0},
+                    "pixel_size_um": PIXEL_SIZE,
+                    "tip_diameter_um": {"type": "number", "exclusiveMinimum": 0, "maximum": 50},
                 },
             }
         },

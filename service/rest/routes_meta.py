@@ -39,7 +39,13 @@ def read_model(engine: EngineDep) -> ModelCardOut:
     )
 
 
-@router.get("/healthz", tags=["health"], response_model=Health, summary="Liveness")
+@router.get(
+    "/healthz",
+    tags=["health"],
+    response_model=Health,
+    response_model_exclude_none=True,
+    summary="Liveness: the process answers",
+)
 def read_health() -> Health:
     return Health(status="ok")
 

@@ -6,6 +6,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
+Method = Literal["network", "delaunay", "nearest", "bilinear", "ellipse"]
+Strategy = Literal["regions", "uniform", "ellipse5"]
+
 
 class FieldErrorOut(BaseModel):
     """One problem with one input field (RFC 9457 extension member)."""
@@ -51,10 +54,10 @@ class CompleteJSONRequest(BaseModel):
     contacts: list[ContactIn] | str = Field(
         description="a list of contacts, or the JSON/CSV text of one"
     )
-    pixel_size_um: float | None = Field(None, description="µm per pixel; default: the model's")
-    method: str | None = Field(
-        None, description="network (default), delaunay, nearest, bilinear, ellipse"
+    pixel_size_um: float | None = Field(
+        None, ge=0.01, le=10.0, description="µm per pixel; default: the model's"
     )
+    method: Method | None = Field(None, description="default: network")
 
 
 class CompleteResponse(BaseModel):
@@ -78,11 +81,11 @@ class PlanJSONRequest(BaseModel):
     """application/json form of POST /v1/plan."""
 
     image_b64: str
-    count: int = Field(300, ge=1)
-    strategy: str = "regions"
-    seed: int = 0
-    pixel_size_um: float | None = None
-    tip_diameter_um: float | None = None
+    count: int = Field(300, ge=1, le=20_000)
+    strategy: Strategy = "regions"
+    seed: int = Field(0, ge=0, le=2**63 - 1)
+    pixel_size_um: float | None = Field(None, ge=0.01, le=10.0)
+    tip_diameter_um: float | None = Field(None, gt=0.0, le=50.0)
 
 
 class TargetOut(BaseModel):
