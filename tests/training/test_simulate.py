@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -9,11 +12,11 @@ from training.simulate import Scene, SceneConfig, simulate_scene
 
 # A 320×240 frame at 0.586 µm/px covers the same 187.5 × 140.6 µm field as 640×480 at
 # 0.293 µm/px (so cell counts match the rig's) at a quarter of the cost.
-FIELD = {"width": 320, "height": 240, "pixel_size_um": 0.586}
+FIELD: dict[str, Any] = {"width": 320, "height": 240, "pixel_size_um": 0.586}
 
 
-def _scene(seed: int, **kw: object) -> Scene:
-    cfg = SceneConfig(**{**FIELD, **kw})  # type: ignore[arg-type]
+def _scene(seed: int, **kw: Any) -> Scene:
+    cfg = SceneConfig(**{**FIELD, **kw})
     return simulate_scene(cfg, np.random.default_rng(seed))
 
 
@@ -111,3 +114,56 @@ def test_bad_config() -> None:
         SceneConfig(modality="fluorescence")
     with pytest.raises(ValueError, match="confluence"):
         SceneConfig(confluence=3.0)
+
+
+def _cli_args(out: object, workers: int) -> argparse.Namespace:
+    from training import simulate_cli
+
+    parser = argparse.ArgumentParser()
+    simulate_cli.add_arguments(parser)
+    return parser.parse_args(
+        [
+            "--out",
+            str(out),
+            "--count",
+            "2",
+            "--seed",
+            "9",
+            "--contacts",
+            "40",
+            "--strategy",
+            "uniform",
+            "--width",
+            "96",
+            "--height",
+            "64",
+            "--workers",
+            str(workers),
+            "--modality",
+            "mixed",
+        ]
+    )
+
+
+def test_cli_writes_readable_dataset_independent_of_workers(tmp_path: object) -> None:
+    from pathlib import Path
+
+    from training import show, simulate_cli
+    from training.dataset import Dataset
+
+    root = Path(str(tmp_path))
+    assert simulate_cli.run(_cli_args(root / "a", 1)) == 0
+    assert simulate_cli.run(_cli_args(root / "b", 2)) == 0
+    a, b = Dataset(root / "a"), Dataset(root / "b")
+    assert a.names == b.names == ["scene_0000", "scene_0001"]
+    assert a.meta.source == "synthetic" and a.meta.modality == "mixed"
+    assert a.meta.extra["generator_settings"]["seed"] == 9
+    for name in a.names:
+        np.testing.assert_array_equal(a.image(name), b.image(name))
+        np.testing.assert_array_equal(a.contacts(name).points, b.contacts(name).points)
+        depth = a.depth(name)
+        assert depth is not None and depth.shape == (64, 96)
+        assert len(a.contacts(name)) >= 30
+    assert simulate_cli.run(_cli_args(root / "a", 1)) == 2  # refuses to overwrite
+    show.draw(a, "scene_0000", root / "fig.png")
+    assert (root / "fig.png").stat().st_size > 10_000
