@@ -34,6 +34,13 @@ PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
 ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
 
 
+class NoNetworkModel(NotReady):
+    """method=network on a server without a model: 503 like NotReady, but permanent, so it is
+    sent without Retry-After (clients do not retry it)."""
+
+    title = "No network model"
+
+
 @dataclass
 class CompleteRequest:
     """image: encoded PNG/TIFF/JPEG/BMP; contacts: JSON/CSV text, Contacts or (N,3) x, y, µm."""
@@ -251,7 +258,7 @@ class Engine:
     ) -> np.ndarray:
         card = self.card
         if self._session is None or card is None:
-            raise NotReady(
+            raise NoNetworkModel(
                 "no network model bundled; use method=delaunay (or nearest, bilinear, ellipse)",
                 [FieldError("method", "network model not available on this server")],
             )

@@ -30,6 +30,7 @@ class DepthClient:
         timeout: seconds per attempt (gRPC deadline).
         retries: extra attempts on 429 / 503 / UNAVAILABLE / RESOURCE_EXHAUSTED / connection
             errors, waiting the server's Retry-After or else backoff_s · 2^attempt (max 10 s).
+            A 503 without Retry-After (no network model on the server) is not retried.
     """
 
     def __init__(
@@ -63,9 +64,10 @@ class DepthClient:
             try:
                 return call()
             except RETRYABLE as exc:
-                if attempt == self.retries:
-                    raise
                 assert isinstance(exc, CellDepthClientError)
+                permanent = isinstance(exc, NotReady) and exc.retry_after_s is None
+                if attempt == self.retries or permanent:
+                    raise
                 wait = min(10.0, self.backoff_s * 2**attempt)
                 if exc.retry_after_s is not None:
                     wait = min(60.0, max(wait, exc.retry_after_s))

@@ -34,6 +34,7 @@ from service.core.errors import (
     Unauthorized,
     UnsupportedMediaType,
 )
+from service.engine import NoNetworkModel
 from service.metrics import Metrics
 
 log = logging.getLogger("celldepth.grpc")
@@ -104,7 +105,7 @@ def to_status(exc: CellDepthError) -> RpcStatus:
     metadata: list[tuple[str, str | bytes]] = [(DETAILS_KEY, rich.SerializeToString())]
     if isinstance(exc, Overloaded):
         metadata.append(("retry-after", str(max(1, math.ceil(exc.retry_after_s)))))
-    elif code == grpc.StatusCode.UNAVAILABLE:
+    elif code == grpc.StatusCode.UNAVAILABLE and not isinstance(exc, NoNetworkModel):
         metadata.append(("retry-after", "1"))
     return RpcStatus(code, message, tuple(metadata))
 

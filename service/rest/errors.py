@@ -28,6 +28,7 @@ from service.core.errors import (
     Unauthorized,
     UnsupportedMediaType,
 )
+from service.engine import NoNetworkModel
 
 log = logging.getLogger("celldepth.rest")
 PROBLEM_JSON = "application/problem+json"
@@ -108,7 +109,7 @@ def problem_from_error(request: Request, exc: CellDepthError) -> JSONResponse:
     headers: dict[str, str] = {}
     if isinstance(exc, Overloaded):
         headers["Retry-After"] = str(max(1, math.ceil(exc.retry_after_s)))
-    elif status == 503:
+    elif status == 503 and not isinstance(exc, NoNetworkModel):
         headers["Retry-After"] = "1"
     elif status == 401:
         headers["WWW-Authenticate"] = 'Bearer realm="celldepth"'

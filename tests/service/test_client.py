@@ -88,10 +88,15 @@ class FlakyTransport:
 def test_retries_honour_retry_after_then_give_up() -> None:
     waits: list[float] = []
     client = DepthClient("http://127.0.0.1:9", retries=3, backoff_s=0.1, sleep=waits.append)
-    flaky = FlakyTransport([Overloaded("busy", 429, retry_after_s=2.0), NotReady("warming", 503)])
+    flaky = FlakyTransport(
+        [Overloaded("busy", 429, retry_after_s=2.0), NotReady("warming", 503, retry_after_s=0.1)]
+    )
     client._transport = flaky
     assert client.model() == {"name": "ok"}
     assert waits == [2.0, 0.2] and flaky.calls == 3
+    client._transport = FlakyTransport([NotReady("no network model", 503)])
+    with pytest.raises(NotReady):
+        client.model()  # 503 without Retry-After is permanent
     client._transport = FlakyTransport([TransportError("down")] * 5)
     waits.clear()
     with pytest.raises(TransportError):

@@ -154,6 +154,12 @@ def test_model_card_and_readiness(rest: Rest, tiny_model: Path) -> None:
     assert r.headers["x-model-version"] == "0.0.1"
 
 
+def test_no_network_model_is_a_permanent_503(rest: Rest) -> None:
+    r = post(rest(), data={})
+    assert r.status_code == 503 and "retry-after" not in r.headers
+    assert r.json()["title"] == "No network model" and r.json()["errors"][0]["field"] == "method"
+
+
 def test_readyz_503_while_draining(rest: Rest) -> None:
     client = rest()
     client.app.state.engine.begin_drain()  # type: ignore[attr-defined]
