@@ -129,7 +129,13 @@ check_image() {
     || die "torch is installed in the image"
   [ -n "$(podman image inspect -f '{{.Config.Healthcheck}}' "$IMAGE")" ] || die "image has no HEALTHCHECK"
   podman healthcheck run "$NAME" || die "HEALTHCHECK failed"
-  echo "uid=$uid, no torch, HEALTHCHECK ok"
+  # A model in the source tree must be in the image too (package data survives the install).
+  local network
+  network=$("$PY" -c "import json, urllib.request as r; print(json.load(r.urlopen('http://127.0.0.1:$HTTP_PORT/readyz'))['network_available'])")
+  if [ -f service/models/celldepth-default.onnx ] && [ "$network" != True ]; then
+    die "service/models/celldepth-default.onnx exists but the container has no network model"
+  fi
+  echo "uid=$uid, no torch, HEALTHCHECK ok, network model: $network"
 }
 
 check_graceful_stop() {

@@ -253,7 +253,8 @@ def test_complete_default_method_is_network_or_documented_503(
             assert resp.status_code == 503, resp.text
             problem = resp.json()
             assert any(e["field"] == "method" for e in problem["errors"])
-            assert "Retry-After" in resp.headers
+            # permanent on this server: no Retry-After, so clients do not retry in vain
+            assert "retry-after" not in resp.headers
 
 
 def test_request_id_is_echoed_or_generated(
