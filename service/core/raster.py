@@ -158,12 +158,12 @@ def _as_triangles(quads: np.ndarray) -> np.ndarray:
 
 
 def _triangle_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
-    """Row spans of triangles (P, 3, 2): (triangle id, flat start r·W + c0, length), unsorted.
+    """Row spans of triangles (P, 3, 2): (triangle id, row, first col, length), unsorted.
 
     Each triangle is split at its middle vertex (by (y, x) order) into an upper and a lower
-    part with two edges each. Every edge is evaluated from its canonical lower endpoint as
-    x(r) = x_lo + (r - y_lo)·s (s computed once from that order), so the two triangles
-    sharing an edge see bit-identical crossings and the spans tile each row exactly.
+    part, each between a left and a right edge. Every edge is evaluated from its canonical
+    lower endpoint as x(r) = x_lo + (r - y_lo)·s (s computed once from that order), so the
+    two triangles sharing an edge see bit-identical crossings and the spans tile each row.
     """
     h, w = shape
     order = _sort3(tris[..., 0], tris[..., 1])
@@ -171,27 +171,29 @@ def _triangle_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarra
     y = np.take_along_axis(tris[..., 1], order, axis=1).T
     with np.errstate(divide="ignore", invalid="ignore"):
         s02, s01, s12 = ((x[j] - x[i]) / (y[j] - y[i]) for i, j in ((0, 2), (0, 1), (1, 2)))
+        mid_left = np.tile(x[1] < x[0] + (y[1] - y[0]) * s02, 2)
     rr = np.clip(np.ceil(y), 0, h).astype(np.int64)  # (3, P) first row at/after each vertex
     # Parts: upper rows [rr0, rr1) between edges 02 and 01; lower [rr1, rr2) between 02, 12.
-    # Edge e is (x_e, y_e, s_e): its lower endpoint and slope dx/dy.
-    n_tri = tris.shape[0]
-    part = np.concatenate([np.arange(n_tri), np.arange(n_tri)])
-    lo = np.concatenate([rr[0], rr[1]])
-    n = np.maximum(np.concatenate([rr[1], rr[2]]) - lo, 0)
-    ea = np.stack([np.tile(x[0], 2), np.tile(y[0], 2), np.tile(s02, 2)])
-    eb = np.stack(
-        [np.concatenate([x[0], x[1]]), np.concatenate([y[0], y[1]]), np.concatenate([s01, s12])]
-    )
-    idx = np.repeat(np.arange(part.size), n)
+    # An edge is (x_lo, y_lo, slope dx/dy); the middle vertex's side says which is left.
+    long_edge = np.stack([np.tile(x[0], 2), np.tile(y[0], 2), np.tile(s02, 2)])
+    short_edge = np.stack([np.r_[x[0], x[1]], np.r_[y[0], y[1]], np.r_[s01, s12]])
+    left = np.where(mid_left, short_edge, long_edge)
+    right = np.where(mid_left, long_edge, short_edge)
+    lo = np.r_[rr[0], rr[1]]
+    n = np.maximum(np.r_[rr[1], rr[2]] - lo, 0)
+    idx = np.repeat(np.arange(lo.size), n)
     rows = np.arange(idx.size) - np.repeat(np.cumsum(n) - n - lo, n)
     r = rows.astype(np.float64)
-    ga, gb = ea[:, idx], eb[:, idx]
-    xa = ga[0] + (r - ga[1]) * ga[2]  # exactly x_e on the vertex's own row
-    xb = gb[0] + (r - gb[1]) * gb[2]
-    c0 = np.clip(np.ceil(np.minimum(xa, xb)), 0, w).astype(np.int64)
-    c1 = np.clip(np.ceil(np.maximum(xa, xb)), 0, w).astype(np.int64)
-    keep = c1 > c0
-    return part[idx[keep]], rows[keep] * w + c0[keep], (c1 - c0)[keep]
+    gl, gr = np.repeat(left, n, axis=1), np.repeat(right, n, axis=1)
+    c0 = np.ceil(gl[0] + (r - gl[1]) * gl[2])  # exactly x_lo on the vertex's own row
+    c1 = np.ceil(gr[0] + (r - gr[1]) * gr[2])
+    np.clip(c0, 0, w, out=c0)
+    np.clip(c1, 0, w, out=c1)
+    length = (c1 - c0).astype(np.int64)
+    keep = length > 0
+    tid = idx[keep]
+    tid[tid >= tris.shape[0]] -= tris.shape[0]
+    return tid, rows[keep], c0[keep].astype(np.int64), length[keep]
 
 
 def _sort3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -214,11 +216,18 @@ def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.
     span and the jump from the previous pixel at each span start.
     """
     h, w = shape
-    tid, start, length = _triangle_spans(tris, shape)
+    tid, rows, col0, length = _triangle_spans(tris, shape)
+    start = rows * w + col0
     if start.size == 0 or start.size >= 1 << 24:
         return None
     order = np.sort((start << 24) | np.arange(start.size)) & ((1 << 24) - 1)
-    tid, start, length = tid[order], start[order], length[order]
+    tid, rows, col0, start, length = (
+        tid[order],
+        rows[order],
+        col0[order],
+        start[order],
+        length[order],
+    )
     if (
         start[0] != 0
         or start[-1] + length[-1] != h * w
@@ -226,20 +235,21 @@ def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.
     ):
         return None
     a, b, c = planes[:, 0][tid], planes[:, 1][tid], planes[:, 2][tid]
-    rows = start // w
-    col0 = start - rows * w
     base = b * rows + c
     first = a * col0 + base
     last = first + a * (length - 1)
+    # Increments: the slope inside a span; at a span start the jump from the previous
+    # pixel (from 0 at a row start).
+    prev_last = np.empty_like(last)
+    prev_last[0] = 0.0
+    prev_last[1:] = last[:-1]
+    prev_last[col0 == 0] = 0.0
     diff = np.repeat(a, length)
-    diff[start] = first  # row starts restart from 0; other span starts get the jump
-    inner = col0 > 0
-    diff[start[inner]] -= last[np.nonzero(inner)[0] - 1]
-    # 2-D integral image of the per-row increments: column-wise sums of row prefix sums;
-    # consecutive rows differ by exactly one row's prefix sum, i.e. the image.
+    diff[start] = first - prev_last
+    # 2-D integral image of the increments: column sums of row prefix sums, so consecutive
+    # rows differ by exactly one row's prefix sum, i.e. the image.
     acc = cv2.integral(diff.reshape(h, w), sdepth=cv2.CV_64F)
-    out = np.empty((h, w), np.float32)
-    np.subtract(acc[1:, 1:], acc[:-1, 1:], out=out, casting="same_kind")
+    out: np.ndarray = cv2.subtract(acc[1:, 1:], acc[:-1, 1:], dtype=cv2.CV_32F)
     return out
 
 
