@@ -28,15 +28,20 @@ from service.core.augment import global_fill
 HEIGHT, WIDTH = 480, 640
 
 
-def _median_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> float:
+def _median_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> tuple[float, float]:
+    """Median wall-clock and median CPU (process) time of ``fn`` in ms.
+
+    CPU time is less disturbed by other processes on a shared machine; both are printed.
+    """
     for _ in range(warmup):
         fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        start = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - start)
-    return 1e3 * statistics.median(times)
+        wall.append(time.perf_counter() - w0)
+        cpu.append(time.process_time() - c0)
+    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def _contacts(n: int, rng: np.random.Generator, integer: bool) -> np.ndarray:
@@ -61,14 +66,17 @@ def run_case(n: int, seed: int, repeats: int, integer: bool) -> dict[str, float 
     fill = global_fill(points, (HEIGHT, WIDTH))
     ref = _reference(points, grid)
     inside = np.isfinite(ref)
-    t_fill = _median_ms(lambda: global_fill(points, (HEIGHT, WIDTH)), repeats)
-    t_ref = _median_ms(lambda: _reference(points, grid), max(repeats // 3, 5))
+    t_fill, c_fill = _median_ms(lambda: global_fill(points, (HEIGHT, WIDTH)), repeats)
+    t_ref, c_ref = _median_ms(lambda: _reference(points, grid), max(repeats // 3, 5))
     return {
         "contacts": n,
         "positions": "integer" if integer else "float",
         "global_fill_ms": round(t_fill, 3),
         "linearnd_ms": round(t_ref, 3),
         "ratio": round(t_ref / t_fill, 2),
+        "global_fill_cpu_ms": round(c_fill, 3),
+        "linearnd_cpu_ms": round(c_ref, 3),
+        "cpu_ratio": round(c_ref / c_fill, 2),
         "max_abs_diff_inside_um": float(np.abs(fill[inside] - ref[inside]).max()),
         "inside_fraction": round(float(inside.mean()), 4),
         "finite_outside": bool(np.isfinite(fill).all()),
@@ -91,12 +99,18 @@ def main(argv: list[str] | None = None) -> int:
         f"median of {args.repeats} runs; {platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
     )
-    print("| contacts | positions | global_fill ms | LinearND ms | ratio | max |diff| µm |")
-    print("|---:|---|---:|---:|---:|---:|")
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(
+        "| contacts | positions | global_fill ms | LinearND ms | ratio "
+        "| CPU ms fill / LinearND | CPU ratio | max abs diff in hull (µm) |"
+    )
+    print("|---:|---|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
             f"| {r['contacts']} | {r['positions']} | {r['global_fill_ms']:.2f} | "
-            f"{r['linearnd_ms']:.2f} | {r['ratio']:.1f}x | {r['max_abs_diff_inside_um']:.2e} |"
+            f"{r['linearnd_ms']:.2f} | {r['ratio']:.1f}x | "
+            f"{r['global_fill_cpu_ms']:.2f} / {r['linearnd_cpu_ms']:.2f} | "
+            f"{r['cpu_ratio']:.1f}x | {r['max_abs_diff_inside_um']:.1e} |"
         )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))
