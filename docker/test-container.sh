@@ -167,7 +167,9 @@ main() {
   echo "image size: $(podman image inspect -f '{{.Size}}' "$IMAGE" | awk '{printf "%.0f MB", $1 / 1e6}')"
 
   step "podman run $IMAGE (REST 127.0.0.1:$HTTP_PORT, gRPC 127.0.0.1:$GRPC_PORT)"
+  # Locked down as in docker/k8s/deployment.yaml: read-only root, writable /tmp only, no capabilities.
   podman run -d --name "$NAME" --network host \
+    --read-only --tmpfs /tmp --cap-drop ALL --security-opt no-new-privileges \
     -e CELLDEPTH_HTTP_HOST=127.0.0.1 -e CELLDEPTH_HTTP_PORT="$HTTP_PORT" \
     -e CELLDEPTH_GRPC_HOST=127.0.0.1 -e CELLDEPTH_GRPC_PORT="$GRPC_PORT" \
     -e CELLDEPTH_API_TOKEN="$TOKEN" -e CELLDEPTH_MAX_BODY_BYTES="$MAX_BODY_BYTES" \

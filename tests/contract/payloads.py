@@ -15,6 +15,7 @@ from collections.abc import Sequence
 
 import cv2
 import numpy as np
+import tifffile
 
 # A tilted plane (µm) over the image: linear interpolation reproduces it exactly inside the hull.
 PLANE = (1.0, 0.01, 0.02)  # height_um = a + b·x + c·y
@@ -53,7 +54,14 @@ def make_image(
 
 
 def encode(image: np.ndarray, ext: str = ".png") -> bytes:
-    """Encode an array as an image file (``.png``, ``.tif``, ``.jpg``, ``.bmp``) with OpenCV."""
+    """Encode an array as an image file (``.png``, ``.tif``, ``.jpg``, ``.bmp``) with OpenCV.
+
+    OpenCV writes TIFF LZW-compressed; ``ext=".tif-raw"`` writes an uncompressed TIFF (tifffile).
+    """
+    if ext == ".tif-raw":
+        out = io.BytesIO()
+        tifffile.imwrite(out, image, photometric="rgb" if image.ndim == 3 else "minisblack")
+        return out.getvalue()
     ok, buf = cv2.imencode(ext, image)
     assert ok, f"cv2.imencode({ext}) failed"
     return buf.tobytes()

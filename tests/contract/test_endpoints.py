@@ -197,6 +197,8 @@ def test_complete_application_json_with_image_b64(
         (".png", np.uint8, 4),
         (".tif", np.uint16, 0),
         (".tif", np.uint8, 3),
+        (".tif-raw", np.uint16, 0),
+        (".tif-raw", np.uint8, 3),
         (".jpg", np.uint8, 0),
         (".bmp", np.uint8, 3),
     ],
