@@ -23,7 +23,7 @@ from service.admission import Admission
 from service.core import baselines, contacts, imageio, planner, preprocess, rescale
 from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
 from service.metrics import Metrics
-from service.modelcard import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard
+from service.modelcard import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard, ModelError
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
@@ -128,14 +128,22 @@ class Engine:
         )
 
     def warm_up(self) -> None:
-        """Run every code path once on a tiny input, then mark the engine ready."""
+        """Run every code path once on a tiny input, then mark the engine ready.
+
+        Raises ModelError if the model cannot run or answers with the wrong shape.
+        """
         shape = (64, 80)
         rng = np.random.default_rng(0)
         image = (rng.random(shape) * 255).astype(np.uint8)
         pts = np.array([[5, 5, 0.0], [70, 8, 1.0], [40, 60, 2.0], [10, 50, 0.5]], np.float64)
         baselines.fill("delaunay", pts, shape, image)
         if self._session is not None:
-            self._network(image, pts, self.pixel_size_default, {})
+            try:
+                depth = self._network(image, pts, self.pixel_size_default, {})
+            except Exception as exc:
+                raise ModelError(f"{self.settings.model}: warm-up inference failed: {exc}") from exc
+            if depth.shape != shape:
+                raise ModelError(f"{self.settings.model}: output {depth.shape} for input {shape}")
         self._warm.set()
         self.metrics.ready.set(1)
 

@@ -92,6 +92,7 @@ class Service:
         self.http = _Server(config)
         self._stopping = threading.Event()
         self._grpc_stopped = threading.Event()
+        self.failed = False
 
     def stop(self, *_args: object) -> None:
         """Signal handler: begin a graceful shutdown of both transports (idempotent)."""
@@ -123,7 +124,14 @@ class Service:
             raise SystemExit(1)
         fields = {"http_port": self.http_port(), "grpc_port": self.grpc_port}
         log.info("listening", extra={"fields": fields})
-        await asyncio.get_running_loop().run_in_executor(None, self.engine.warm_up)
+        try:
+            await asyncio.get_running_loop().run_in_executor(None, self.engine.warm_up)
+        except ModelError as exc:
+            log.error("cannot start: %s", exc)
+            self.failed = True
+            self.stop()
+            await task
+            return
         if self.grpc is not None and not self._stopping.is_set():
             self.grpc.set_serving()
         log.info("ready", extra={"fields": {"methods": self.engine.methods()}})
@@ -139,7 +147,7 @@ class Service:
         self._grpc_stopped.wait(self.settings.shutdown_grace_s + 5)
         finished = self.engine.shutdown(self.settings.shutdown_grace_s)
         log.info("stopped", extra={"fields": {"all_requests_finished": finished}})
-        return 0
+        return 2 if self.failed else 0
 
 
 def run(args: argparse.Namespace) -> int:

@@ -46,11 +46,12 @@ def contacts_json(items: list[dict[str, Any]] | None = None) -> bytes:
 
 
 def write_tiny_model(
-    path: Path, pixel_size_um: float = 0.293, drop_input: str | None = None
+    path: Path, pixel_size_um: float = 0.293, drop_input: str | None = None, transpose: bool = False
 ) -> Path:
     """ONNX graph with the bundled model's interface: depth = relu(fill + weight·(sparse − fill)).
 
     Inputs image/sparse/weight/fill float32 (1, 1, H, W), output depth; metadata as the exporter's.
+    ``transpose=True`` makes a broken model whose output is (1, 1, W, H).
     """
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
@@ -63,7 +64,10 @@ def write_tiny_model(
         helper.make_node("Sub", ["sparse", src], ["diff"]),
         helper.make_node("Mul", ["weight", "diff"], ["delta"]),
         helper.make_node("Add", [src, "delta"], ["sum"]),
-        helper.make_node("Relu", ["sum"], ["depth"]),
+        helper.make_node("Relu", ["sum"], ["relu"]),
+        helper.make_node("Transpose", ["relu"], ["depth"], perm=[0, 1, 3, 2])
+        if transpose
+        else helper.make_node("Identity", ["relu"], ["depth"]),
     ]
     graph = helper.make_graph(nodes, "tiny", inputs, [output])
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])

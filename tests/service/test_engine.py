@@ -144,3 +144,12 @@ def test_not_an_onnx_file_is_refused(tmp_path: Path) -> None:
     path.write_bytes(b"not onnx at all")
     with pytest.raises(ModelError, match="cannot load"):
         Engine(make_settings(model=path)).load()
+
+
+def test_model_with_wrong_output_shape_fails_warm_up(tmp_path: Path) -> None:
+    path = write_tiny_model(tmp_path / "t.onnx", transpose=True)
+    engine = Engine(make_settings(model=path))
+    engine.load()
+    with pytest.raises(ModelError, match="warm-up"):
+        engine.warm_up()
+    assert not engine.ready
