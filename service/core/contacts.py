@@ -249,23 +249,24 @@ def _check_values(points: np.ndarray, kinds: list[str], shape: tuple[int, int]) 
         "y": (-EDGE_TOLERANCE_PX, h - 1 + EDGE_TOLERANCE_PX),
         "height_um": (HEIGHT_MIN_UM, HEIGHT_MAX_UM),
     }
+    lo = np.array([v[0] for v in limits.values()])
+    hi = np.array([v[1] for v in limits.values()])
+    with np.errstate(invalid="ignore"):
+        ok = (points >= lo) & (points <= hi)  # False for NaN
+    bad_kind = [i for i, k in enumerate(kinds) if k not in KINDS]
+    bad_rows = sorted(set(np.nonzero(~ok.all(axis=1))[0].tolist()) | set(bad_kind))
     errors: list[FieldError] = []
-    for i, row in enumerate(points):
-        if bool(np.all(np.isfinite(row))) and all(
-            lo <= v <= hi for v, (lo, hi) in zip(row, limits.values(), strict=True)
-        ):
-            if kinds[i] not in KINDS:
-                errors.append(FieldError("contacts.kind", f"unknown kind {kinds[i]!r}", i))
-            continue
-        for value, (name, (lo, hi)) in zip(row, limits.items(), strict=True):
-            what = "height" if name == "height_um" else "outside the image"
+    for i in bad_rows[:MAX_REPORTED_ERRORS]:
+        for value, (name, (low, high)) in zip(points[i], limits.items(), strict=True):
             if not math.isfinite(value):
                 errors.append(FieldError(f"contacts.{name}", f"is not finite ({value})", i))
-            elif not lo <= value <= hi:
-                reason = f"{value:g} is {what}: allowed range [{lo:g}, {hi:g}]"
+            elif not low <= value <= high:
+                reason = f"{value:g} is outside the image: allowed range [{low:g}, {high:g}]"
                 if name == "height_um":
-                    reason = f"{value:g} µm is implausible: allowed range [{lo:g}, {hi:g}] µm"
+                    reason = f"{value:g} µm is implausible: allowed range [{low:g}, {high:g}] µm"
                 errors.append(FieldError(f"contacts.{name}", reason, i))
+        if kinds[i] not in KINDS:
+            errors.append(FieldError("contacts.kind", f"unknown kind {kinds[i]!r}", i))
     return errors
 
 

@@ -102,7 +102,11 @@ def _background(grey: np.ndarray) -> np.ndarray:
     for _ in range(3):
         if keep.sum() < 12:
             break
-        coef = np.linalg.lstsq(design[keep], target[keep], rcond=None)[0]
+        a = design[keep]
+        try:
+            coef = np.linalg.solve(a.T @ a, a.T @ target[keep])
+        except np.linalg.LinAlgError:
+            break
         resid = target - design @ coef
         mad = np.median(np.abs(resid[keep] - np.median(resid[keep])))
         keep = np.abs(resid) <= 3.0 * 1.4826 * mad + 1e-12
@@ -120,15 +124,17 @@ def normalize_image(image: np.ndarray) -> np.ndarray:
     2. Flat-field: divide by :func:`_background` (floored at 5 % of its median) to remove
        vignetting and illumination gradients (multiplicative, as in bright field and phase
        contrast alike); a background of ~0 (dark image) leaves the image unchanged.
-    3. ``(x - median) / (1.4826 · MAD)`` over all pixels, clipped to ±8. A constant image
-       becomes all zeros. Same function for training and serving.
+    3. ``(x - median) / (1.4826 · MAD)``, median and MAD over a regular grid of ~16 000
+       pixels (every ``H // 128``-th row and ``W // 128``-th column), clipped to ±8. A
+       constant image becomes all zeros. Same function for training and serving.
     """
     grey = to_gray(image)
     bg = _background(grey)
-    level = float(np.median(bg))
+    step = (max(grey.shape[0] // 128, 1), max(grey.shape[1] // 128, 1))
+    level = float(np.median(bg[:: step[0], :: step[1]]))
     if level > 1e-6:
         grey = grey / np.maximum(bg, np.float32(0.05 * level))
-    sample = grey[:: max(grey.shape[0] // 128, 1), :: max(grey.shape[1] // 128, 1)]
+    sample = grey[:: step[0], :: step[1]]
     centre = float(np.median(sample))
     mad = float(np.median(np.abs(sample - centre)))
     scale = 1.4826 * mad
