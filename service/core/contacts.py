@@ -122,9 +122,14 @@ def _json_number(obj: dict[str, Any], name: str, index: int, errors: list[FieldE
         return math.nan
     value = obj[name]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        errors.append(FieldError(f"contacts.{name}", f"expected a number, got {value!r}", index))
+        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+        errors.append(FieldError(f"contacts.{name}", f"expected a number, got {shown}", index))
         return math.nan
-    return float(value)
+    try:
+        return float(value)
+    except OverflowError:
+        errors.append(FieldError(f"contacts.{name}", "is not finite (too large)", index))
+        return math.nan
 
 
 def parse_json(data: bytes | str) -> list[Contact]:
@@ -176,7 +181,8 @@ def _csv_number(cell: str, name: str, index: int, errors: list[FieldError]) -> f
     try:
         return float(cell)
     except ValueError:
-        errors.append(FieldError(f"contacts.{name}", f"expected a number, got {cell!r}", index))
+        shown = repr(cell) if len(cell) <= 40 else repr(cell[:37] + "...")
+        errors.append(FieldError(f"contacts.{name}", f"expected a number, got {shown}", index))
         return math.nan
 
 

@@ -117,6 +117,25 @@ def test_parse_json_nan_literal_parses_and_validate_rejects_it() -> None:
     assert math.isnan(contacts[0].x) and math.isinf(contacts[0].height_um)
 
 
+def test_parse_json_huge_integer_and_long_strings() -> None:
+    with pytest.raises(InvalidInput) as info:
+        parse_json('[{"x": 1' + "0" * 400 + ', "y": 2, "height_um": 3}]')
+    assert _only_error(info.value) == ("contacts.x", "is not finite (too large)", 0)
+    with pytest.raises(InvalidInput) as info:
+        parse_json('[{"x": "' + "a" * 1000 + '", "y": 2, "height_um": 3}]')
+    assert len(info.value.errors[0].reason) < 80
+
+
+def test_parse_json_deeply_nested() -> None:
+    with pytest.raises(MalformedInput, match="not valid JSON"):
+        parse_json("[" * 100000 + "]" * 100000)
+
+
+def test_parse_json_wrapped_non_list() -> None:
+    with pytest.raises(MalformedInput, match="expected a JSON list of contact objects, got str"):
+        parse_json('{"contacts": "1,2,3"}')
+
+
 def test_parse_json_too_many() -> None:
     doc = json.dumps([{"x": 1, "y": 1, "height_um": 1}] * (MAX_CONTACTS + 1))
     with pytest.raises(PayloadTooLarge, match=f"too many contacts: {MAX_CONTACTS + 1} > 20000"):
@@ -395,3 +414,20 @@ def test_garbage_raises_only_celldepth_errors(data: str | bytes) -> None:
 def test_json_shaped_garbage_raises_only_celldepth_errors(doc: list[dict[str, object]]) -> None:
     with contextlib.suppress(CellDepthError):
         validate(parse_json(json.dumps(doc)), SHAPE)
+
+
+_json_values = st.recursive(
+    st.none() | st.booleans() | st.floats() | st.integers() | st.text(max_size=5),
+    lambda children: (
+        st.lists(children, max_size=4)
+        | st.dictionaries(st.sampled_from(["x", "y", "height_um", "kind", "contacts"]), children)
+    ),
+    max_leaves=12,
+)
+
+
+@settings(max_examples=150, deadline=None)
+@given(_json_values)
+def test_any_json_document_raises_only_celldepth_errors(doc: object) -> None:
+    with contextlib.suppress(CellDepthError):
+        validate(parse_contacts(json.dumps(doc)), SHAPE)
