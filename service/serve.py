@@ -12,12 +12,14 @@ import asyncio
 import contextlib
 import logging
 import signal
+import sys
 import threading
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import uvicorn
+from pydantic import ValidationError
 
 from service import logs
 from service.engine import Engine
@@ -40,6 +42,8 @@ FLAGS: dict[str, tuple[Any, str]] = {
     "max_pixels": (int, "decoded image width*height limit (default 2048*2048)"),
     "max_contacts": (int, "contacts per request limit (default 20000)"),
     "grpc_max_message_bytes": (int, "gRPC message limit (default 64 MiB)"),
+    "retry_after_s": (float, "Retry-After seconds sent with 429 (default 1)"),
+    "body_timeout_s": (float, "408 when the client sends no body data for this long (default 30)"),
     "capture_dir": (Path, "write each successful request as a training sample into DIR"),
     "shutdown_grace_s": (float, "seconds to finish admitted requests on SIGTERM (default 30)"),
     "log_level": (str, "debug, info, warning or error"),
@@ -151,7 +155,11 @@ class Service:
 
 
 def run(args: argparse.Namespace) -> int:
-    settings = settings_from(args)
+    try:
+        settings = settings_from(args)
+    except ValidationError as exc:
+        print(f"celldepth serve: invalid settings:\n{exc}", file=sys.stderr)
+        return 2
     logs.configure(settings.log_level)
     try:
         service = Service(settings)

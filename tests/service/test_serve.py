@@ -44,6 +44,13 @@ def test_defaults() -> None:
     assert s.threads == available_cores() and s.token() is None and s.capture_dir is None
 
 
+def test_invalid_setting_exits_2(monkeypatch: pytest.MonkeyPatch) -> None:
+    from service.serve import run
+
+    monkeypatch.setenv("CELLDEPTH_QUEUE_SIZE", "0")
+    assert run(parse([])) == 2
+
+
 def test_broken_model_exits_2(tmp_path: Path) -> None:
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"junk")
