@@ -12,6 +12,8 @@ import yaml
 
 DOCKER = Path(__file__).resolve().parents[2] / "docker"
 HTTP_PORT, GRPC_PORT = 8080, 50051
+# The oldest Kubernetes the manifests promise to work on (autoscaling/v2 is GA since 1.23).
+K8S_VERSION = "1.27.0"
 
 
 def load_yaml(name: str) -> Any:
@@ -86,3 +88,10 @@ def test_compose_builds_the_dockerfile_and_publishes_both_ports() -> None:
     published = {p.split(":")[-1] for p in service["ports"]}
     assert published == {str(HTTP_PORT), str(GRPC_PORT)}
     assert service["environment"]["CELLDEPTH_HTTP_HOST"] == "0.0.0.0"
+
+
+@pytest.mark.parametrize("name", ["deployment.yaml", "service.yaml", "hpa.yaml"])
+def test_manifests_validate_against_the_kubernetes_schema(name: str) -> None:
+    """Strict: an unknown or misspelt field (``readinesProbe``) fails, as kubectl would."""
+    kubernetes_validate = pytest.importorskip("kubernetes_validate")
+    kubernetes_validate.validate(load_yaml(f"k8s/{name}"), K8S_VERSION, strict=True)
