@@ -113,7 +113,7 @@ class DepthEncoder(nn.Module):
         c1, c2, c3, c4 = ch
         self.s1 = conv_bn_relu(3, c1, kernel=7, stride=2)
         self.s2 = conv_bn_relu(c1, c2, kernel=5, stride=2)
-        self.s3 = nn.Sequential(conv_bn_relu(c2, c3, kernel=5, stride=2), ResBlock(c3))
+        self.s3 = conv_bn_relu(c2, c3, kernel=5, stride=2)
         self.s4 = nn.Sequential(
             conv_bn_relu(c3, c4, stride=2), ResBlock(c4, True, impl), SPPBlock(c4)
         )
@@ -153,7 +153,7 @@ class Decoder(nn.Module):
         self.bottleneck = conv_bn_relu(2 * c4, c4, kernel=1)
         self.up = nn.ModuleList([up_bn_relu(c4, c3), up_bn_relu(c3, c2), up_bn_relu(c2, c1)])
         self.fuse = nn.ModuleList([_fuse(3 * c3, c3), _fuse(3 * c2, c2), _fuse(3 * c1, c1)])
-        self.heads = nn.ModuleList([_head(c3), _head(c2), _head(c1)])
+        self.heads = nn.ModuleList([_head(c3, 1), _head(c2, 1), _head(c1, 1)])
 
     def forward(self, img: list[Tensor], dep: list[Tensor]) -> tuple[list[Tensor], list[Tensor]]:
         x = self.bottleneck(torch.cat((img[3], dep[3]), dim=1))
@@ -183,7 +183,7 @@ class CellDepthNet(nn.Module):
         self.depth_encoder = DepthEncoder(ch, cfg.deform_impl)
         self.decoder = Decoder(ch)
         guide_ch = ch[2 - _GUIDE_LEVEL[cfg.nspn_scale]]
-        self.nspn = NSPN(guide_ch, cfg.nspn_iterations, cfg.deform_impl) if cfg.refine else None
+        self.nspn = NSPN(guide_ch, cfg.nspn_iterations) if cfg.refine else None
 
     def forward(
         self, image: Tensor, sparse: Tensor, weight: Tensor, fill: Tensor

@@ -14,8 +14,13 @@ Why non-negative: with NLSPN's signed aff = tanh(a)/γ the row sums stay 1 but
 convex combination (maximum principle): the output stays within the range of the initial map
 and the contacts for any number of iterations.
 
-One propagation step is a single modulated deformable conv with an all-ones 3×3 weight and the
-9 affinities as the mask, i.e. the ONNX ``DeformConv`` op on export.
+Sampling is bilinear with ONNX DeformConv semantics (corners outside the image read zero),
+formulated for speed: the 8×4 corner indices and weights of every pixel are computed once
+(the offsets do not change between iterations), so one step is a gather (ONNX
+``GatherElements``), a multiply and a sum, identical in training and in the exported graph.
+Measured single-thread on this machine, 6 steps at 160×120: 6.6 ms with GatherElements vs
+12.7 ms with the DeformConv op and an all-ones 3×3 weight (which recomputes the bilinear
+footprint every step) — the NSPN would otherwise be a quarter of the model's latency.
 
 The iteration count is fixed and the loop is plain Python, so export unrolls it. Contacts are
 re-injected before each step and once more after the last: d ← (1 − w)·d + w·sparse, with w
@@ -24,33 +29,63 @@ the local-spread weight, so where w = 1 the output equals the contact heights.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor, nn
 
-from training.deform import deform_conv2d
-
 NEIGHBOURS = 8
-CENTRE = 4  # index of the centre tap in the row-major 3×3 ring
 AFFINITY_BIAS = -0.7  # initial logit: (1 + tanh(-0.7))/2 ≈ 0.2
+_RING = ((-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1))  # (dy, dx)
 
 
-def insert_centre(ring: Tensor, centre: Tensor, per_tap: int) -> Tensor:
-    """(B, 8·per_tap, H, W) ring values + (B, per_tap, H, W) centre -> (B, 9·per_tap, H, W)."""
-    cut = CENTRE * per_tap
-    return torch.cat((ring[:, :cut], centre, ring[:, cut:]), dim=1)
+@dataclass
+class Ring:
+    """Bilinear footprints of the 8 ring taps of every pixel, computed once per forward.
+
+    idx (B, 32·H·W) int64 flat pixel index of each tap's 4 corners (tap-major, corner-minor,
+    then pixel); w (B, 32, H·W) the bilinear corner weights, 0 for corners outside the image.
+    """
+
+    idx: Tensor
+    w: Tensor
 
 
-def _one_hot_ring(device: torch.device, dtype: torch.dtype) -> Tensor:
-    """Weight (8, 1, 3, 3) whose output channel k picks ring tap k (centre skipped)."""
-    eye = torch.eye(9, device=device, dtype=dtype)
-    keep = [i for i in range(9) if i != CENTRE]
-    return eye[keep].view(NEIGHBOURS, 1, 3, 3)
+def ring_footprint(offsets: Tensor) -> Ring:
+    """offsets (B, 16, H, W): (dy, dx) of each ring tap relative to its 3×3 position, pixels."""
+    b, _, h, w = offsets.shape
+    dev, dt = offsets.device, offsets.dtype
+    base = torch.tensor(_RING, device=dev, dtype=dt)  # (8, 2)
+    off = offsets.reshape(b, NEIGHBOURS, 2, h, w)
+    rows = torch.arange(h, device=dev, dtype=dt).view(1, 1, h, 1)
+    cols = torch.arange(w, device=dev, dtype=dt).view(1, 1, 1, w)
+    py = off[:, :, 0] + base[:, 0].view(1, NEIGHBOURS, 1, 1) + rows  # (B, 8, H, W)
+    px = off[:, :, 1] + base[:, 1].view(1, NEIGHBOURS, 1, 1) + cols
+    y0, x0 = torch.floor(py), torch.floor(px)
+    fy, fx = py - y0, px - x0
+    idx, wts = [], []
+    for dy, wy in ((0, 1.0 - fy), (1, fy)):
+        yi = y0 + dy
+        for dx, wx in ((0, 1.0 - fx), (1, fx)):
+            xi = x0 + dx
+            inside = (yi >= 0) & (yi <= h - 1) & (xi >= 0) & (xi <= w - 1)
+            idx.append(yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1))
+            wts.append(wy * wx * inside.to(dt))
+    flat_idx = torch.stack(idx, dim=2).reshape(b, -1).long()  # (B, 8·4·H·W)
+    return Ring(flat_idx, torch.stack(wts, dim=2).reshape(b, 4 * NEIGHBOURS, h * w))
 
 
-def sample_ring(x: Tensor, offsets9: Tensor, impl: str = "torch") -> Tensor:
-    """Bilinear samples of x (B, 1, H, W) at the 8 ring points -> (B, 8, H, W), zero outside."""
-    weight = _one_hot_ring(x.device, x.dtype)
-    return deform_conv2d(x, offsets9, weight, None, None, 1, 1, 1, impl)
+def gather_corners(x: Tensor, ring: Ring) -> Tensor:
+    """x (B, 1, H, W) -> its values at every tap corner (B, 32, H·W)."""
+    b = x.shape[0]
+    flat = x.reshape(b, -1)
+    return torch.gather(flat, 1, ring.idx).view(b, 4 * NEIGHBOURS, -1)
+
+
+def sample_ring(x: Tensor, ring: Ring) -> Tensor:
+    """Bilinear samples of x (B, 1, H, W) at the 8 ring points -> (B, 8, H·W), zero outside."""
+    b = x.shape[0]
+    return (gather_corners(x, ring) * ring.w).view(b, NEIGHBOURS, 4, -1).sum(dim=2)
 
 
 def reinject(d: Tensor, sparse: Tensor, weight: Tensor) -> Tensor:
@@ -60,22 +95,25 @@ def reinject(d: Tensor, sparse: Tensor, weight: Tensor) -> Tensor:
 
 def propagate(
     d: Tensor,
-    offsets9: Tensor,
-    mask9: Tensor,
+    ring: Ring,
+    aff: Tensor,
+    centre: Tensor,
     sparse: Tensor,
     weight: Tensor,
     iterations: int,
-    impl: str = "torch",
 ) -> Tensor:
-    """Run ``iterations`` propagation steps with contacts re-injected before each and after.
+    """Run ``iterations`` steps d ← centre·d + Σ_k aff_k·d(ring point k), contacts re-injected
+    before each step and once after the last.
 
-    d, sparse, weight (B, 1, H, W); offsets9 (B, 18, H, W) (dy, dx) per tap relative to the 3×3
-    ring; mask9 (B, 9, H, W) tap weights (centre included). Returns (B, 1, H, W).
+    d, sparse, weight (B, 1, H, W); aff (B, 8, H·W) ring affinities; centre (B, 1, H·W).
+    Returns (B, 1, H, W).
     """
-    ones = torch.ones(1, 1, 3, 3, device=d.device, dtype=d.dtype)
+    b = d.shape[0]
+    coef = (aff.unsqueeze(2) * ring.w.view(b, NEIGHBOURS, 4, -1)).view(b, 4 * NEIGHBOURS, -1)
     for _ in range(iterations):
         d = reinject(d, sparse, weight)
-        d = deform_conv2d(d, offsets9, ones, None, mask9, 1, 1, 1, impl)
+        step = (gather_corners(d, ring) * coef).sum(dim=1, keepdim=True) + centre * d.view(b, 1, -1)
+        d = step.view_as(d)
     return reinject(d, sparse, weight)
 
 
@@ -86,12 +124,11 @@ class NSPN(nn.Module):
     (B,1,H,W) in [0,1]) -> refined depth (B,1,H,W) µm (not clamped).
     """
 
-    def __init__(self, guide_ch: int, iterations: int = 6, impl: str = "torch") -> None:
+    def __init__(self, guide_ch: int, iterations: int = 6) -> None:
         super().__init__()
         self.iterations = iterations
-        self.impl = impl
         # 16 offsets (dy, dx per ring tap), 8 affinity logits, 1 confidence logit
-        self.head = nn.Conv2d(guide_ch, 2 * NEIGHBOURS + NEIGHBOURS + 1, 3, 1, 1)
+        self.head = nn.Conv2d(guide_ch, 2 * NEIGHBOURS + NEIGHBOURS + 1, 1)
         with torch.no_grad():
             self.head.weight.mul_(0.1)
             self.head.bias.zero_()  # type: ignore[union-attr]
@@ -99,23 +136,23 @@ class NSPN(nn.Module):
             self.head.bias[2 * NEIGHBOURS : 3 * NEIGHBOURS] = AFFINITY_BIAS  # type: ignore[index]
         self.gamma = nn.Parameter(torch.tensor(float(NEIGHBOURS)))
 
-    def coefficients(self, guide: Tensor) -> tuple[Tensor, Tensor]:
-        """Guidance (B, C, H, W) -> offsets9 (B, 18, H, W) and mask9 (B, 9, H, W)."""
+    def coefficients(self, guide: Tensor) -> tuple[Ring, Tensor, Tensor]:
+        """Guidance (B, C, H, W) -> ring footprints, affinities (B, 8, H·W), centre (B, 1, H·W)."""
         raw = self.head(guide)
-        off8 = raw[:, : 2 * NEIGHBOURS]
-        logits = raw[:, 2 * NEIGHBOURS : 3 * NEIGHBOURS]
+        b = raw.shape[0]
+        ring = ring_footprint(raw[:, : 2 * NEIGHBOURS])
+        logits = raw[:, 2 * NEIGHBOURS : 3 * NEIGHBOURS].reshape(b, NEIGHBOURS, -1)
         conf = torch.sigmoid(raw[:, 3 * NEIGHBOURS :])
-        zero2 = torch.zeros_like(off8[:, :2])
-        offsets9 = insert_centre(off8, zero2, per_tap=2)
-        ring_offsets = offsets9.detach()  # as NLSPN: no offset gradient through the confidence
-        conf_k = sample_ring(conf, ring_offsets, self.impl)
-        valid_k = sample_ring(torch.ones_like(conf), ring_offsets, self.impl)
+        # as NLSPN: no offset gradient through the confidence sampling
+        conf_ring = Ring(ring.idx, ring.w.detach())
+        conf_k = sample_ring(conf, conf_ring)
+        valid_k = ring.w.detach().view(b, NEIGHBOURS, 4, -1).sum(dim=2)
         aff = (1.0 + torch.tanh(logits)) / (2.0 * self.gamma.abs() + 1e-6) * conf_k
         scale = torch.clamp(aff.abs().sum(dim=1, keepdim=True) + 1e-4, min=1.0)
         aff = aff / scale
         centre = 1.0 - (aff * valid_k).sum(dim=1, keepdim=True)
-        return offsets9, insert_centre(aff, centre, per_tap=1)
+        return ring, aff, centre
 
     def forward(self, init: Tensor, guide: Tensor, sparse: Tensor, weight: Tensor) -> Tensor:
-        offsets9, mask9 = self.coefficients(guide)
-        return propagate(init, offsets9, mask9, sparse, weight, self.iterations, self.impl)
+        ring, aff, centre = self.coefficients(guide)
+        return propagate(init, ring, aff, centre, sparse, weight, self.iterations)

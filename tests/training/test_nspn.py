@@ -9,7 +9,8 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from training.nspn import NSPN, insert_centre, propagate
+from training.deform import deform_conv2d_torch
+from training.nspn import NSPN, propagate, ring_footprint, sample_ring
 
 torch.set_num_threads(1)
 
@@ -44,14 +45,24 @@ def test_output_equals_contacts_where_weight_is_one() -> None:
 
 def test_zero_affinities_are_identity() -> None:
     init, _, _, _ = _scene(2)
-    gen = torch.Generator().manual_seed(3)
-    offsets9 = insert_centre(
-        4.0 * torch.randn(1, 16, 24, 28, generator=gen), torch.zeros(1, 2, 24, 28), per_tap=2
-    )
-    mask9 = insert_centre(torch.zeros(1, 8, 24, 28), torch.ones(1, 1, 24, 28), per_tap=1)
+    offsets = 4.0 * torch.randn(1, 16, 24, 28, generator=torch.Generator().manual_seed(3))
+    ring = ring_footprint(offsets)
     zero = torch.zeros_like(init)
-    out = propagate(init, offsets9, mask9, zero, zero, iterations=6)
-    torch.testing.assert_close(out, init)
+    aff = torch.zeros(1, 8, 24 * 28)
+    out = propagate(init, ring, aff, torch.ones(1, 1, 24 * 28), zero, zero, iterations=6)
+    torch.testing.assert_close(out, init, rtol=0, atol=0)
+
+
+def test_ring_sampling_matches_deformable_conv_semantics() -> None:
+    """The precomputed ring sampler reads what DeformConv's ring taps read (zero outside)."""
+    gen = torch.Generator().manual_seed(11)
+    x = torch.randn(2, 1, 9, 13, generator=gen)
+    offsets = 3.0 * torch.randn(2, 16, 9, 13, generator=gen)
+    got = sample_ring(x, ring_footprint(offsets)).view(2, 8, 9, 13)
+    off9 = torch.cat((offsets[:, :8], torch.zeros(2, 2, 9, 13), offsets[:, 8:]), dim=1)
+    pick = torch.eye(9)[[0, 1, 2, 3, 5, 6, 7, 8]].view(8, 1, 3, 3)  # ring taps, centre skipped
+    ref = deform_conv2d_torch(x, off9, pick, None, None, 1, 1, 1)
+    torch.testing.assert_close(got, ref, atol=1e-5, rtol=1e-5)
 
 
 def test_constant_map_stays_constant_up_to_the_border() -> None:
@@ -99,7 +110,6 @@ def test_gradients_reach_head_and_gamma() -> None:
 def test_onnx_export_matches_torch() -> None:
     init, guide, sparse, weight = _scene(8)
     net = _aggressive(9, 6)
-    net.impl = "onnx"
     buf = io.BytesIO()
     names = ["init", "guide", "sparse", "weight"]
     with warnings.catch_warnings():
@@ -117,7 +127,6 @@ def test_onnx_export_matches_torch() -> None:
     sess = ort.InferenceSession(buf.getvalue(), providers=["CPUExecutionProvider"])
     feeds = {n: t.numpy() for n, t in zip(names, (init, guide, sparse, weight), strict=True)}
     got = sess.run(None, feeds)[0]
-    net.impl = "torch"
     with torch.no_grad():
         ref = net(init, guide, sparse, weight).numpy()
     assert float(np.abs(got - ref).max()) < 1e-4
