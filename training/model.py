@@ -6,13 +6,12 @@ network_inputs`` — image (normalized grey), sparse (local-spread contact heigh
 with H, W multiples of 32 (the engine pads and crops; the model does not pad).
 
 - depth encoder on (sparse, weight, fill): large-kernel convs 7×7, 5×5, 5×5 (stride 2 each,
-  to 1/8), a residual block at 1/8, then at 1/16 a 3×3 conv, a deformable residual block and
-  SPP;
+  to 1/8), then at 1/16 a 3×3 conv, a deformable residual block and SPP;
 - image encoder: six 3×3 convs (two at 1/2, one at 1/4, 1/8, two at 1/16) with residual
   blocks at 1/4 and 1/8, a deformable residual block and SPP at 1/16;
 - the branches are concatenated at every scale (skip connections) and at 1/16 (bottleneck);
 - decoder: transposed conv + BN + ReLU per level, 1/16 → 1/8 → 1/4 → 1/2, each level fused
-  with the concatenated skip; a 3×3 head per level predicts a residual over the global fill,
+  with the concatenated skip; a 1×1 head per level predicts a residual over the global fill,
   upsampled (bilinear) to full size: 1/8 and 1/4 are the deep-supervision outputs ("aux"),
   1/2 the initial map ("init"); heads start at zero, so an untrained network returns the
   Delaunay fill;
@@ -104,8 +103,8 @@ class ImageEncoder(nn.Module):
 class DepthEncoder(nn.Module):
     """(B, 3, H, W) sparse/weight/fill -> features at 1/2, 1/4, 1/8, 1/16 (c1, c2, c3, c4).
 
-    Large-kernel convs 7×7, 5×5, 5×5 (stride 2 each), a residual block at 1/8, a stride-2 3×3
-    conv, a deformable residual block and SPP at 1/16.
+    Large-kernel convs 7×7, 5×5, 5×5 (stride 2 each), a stride-2 3×3 conv, a deformable
+    residual block and SPP at 1/16.
     """
 
     def __init__(self, ch: tuple[int, ...], impl: str) -> None:
