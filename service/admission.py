@@ -65,6 +65,11 @@ class Admission:
             self._inflight += 1
         return Slot(self)
 
+    def check(self) -> None:
+        """Raise what try_acquire would, without admitting: lets a transport refuse before it
+        reads a large body (the real admission still happens in try_acquire)."""
+        self.try_acquire().release()
+
     def _release(self) -> None:
         with self._cond:
             self._inflight -= 1

@@ -62,9 +62,10 @@ def _loads(value: str) -> Any:
 
 
 def _flag(meta: dict[str, Any], key: str) -> bool:
-    """Look for a boolean model option at top level or inside training_config[/model]."""
+    """Look for a boolean model option at top level, in model_config or in training_config."""
     cfg = meta.get("training_config")
-    for source in (meta, cfg, cfg.get("model") if isinstance(cfg, dict) else None):
+    nested = cfg.get("model") if isinstance(cfg, dict) else None
+    for source in (meta, meta.get("model_config"), cfg, nested):
         if isinstance(source, dict) and isinstance(source.get(key), bool):
             return bool(source[key])
     return True

@@ -96,6 +96,7 @@ def _headers(result: CompleteResult) -> dict[str, str]:
 )
 async def complete_depth(request: Request, engine: EngineDep) -> Response:
     media = choose(request.headers.get("accept"))
+    engine.admission.check()  # full: 429 before reading the body
     rid = request.state.request_id
     req = await parsing.complete_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.complete, req))
@@ -127,6 +128,7 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
     responses=problem_responses(400, 401, 408, 413, 415, 422, 429, 503),
 )
 async def plan_contacts(request: Request, engine: EngineDep) -> PlanResponse:
+    engine.admission.check()
     rid = request.state.request_id
     req = await parsing.plan_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.plan, req))
