@@ -1,9 +1,9 @@
 """The paper's ``regions`` planner: ORB similarity groups of 4×4 sub-regions share a budget.
 
-1. Image → 8-bit ORB input: illumination flattened (wide Gaussian background subtracted),
-   lightly blurred (σ = 1 px) and scaled to 4 grey levels per pixel-noise σ (noise from
-   Immerkær's Laplacian estimator) around 128, so FAST's threshold (20 grey levels) means
-   "5 noise σ" on every camera and bare substrate yields almost no keypoints.
+1. Image → 8-bit ORB input: illumination flattened and divided by the pixel-noise σ
+   (:func:`service.core.segment.flatten_illumination`), blurred (σ = 1 px), scaled to 4 grey
+   levels per σ around 128, so FAST's threshold (20 grey levels) means "5 noise σ" on every
+   camera and bare substrate yields almost no keypoints.
 2. The image is cut into 16 equal sub-regions (4×4). ``cv2.ORB`` (≤ 150 keypoints,
    patch 15 px) detects and describes keypoints in each (mask per region).
 3. Dissimilarity of regions i, j: brute-force Hamming matching with cross-check
@@ -15,17 +15,22 @@
    (≈ 46 differing bits; textured-cell regions of one scene match at 0.14–0.20, different
    textures above 0.2 on our synthetic scenes).
 5. Budget: ``SUBSTRATE_FRACTION`` (20 %) of the count goes to substrate anchors (bare dish
-   per the segmentation's foreground mask), spread over the whole image, preferring pixels
-   ≥ 5 µm from cells. The rest (cell budget) is split: every region with cell pixels keeps a
-   floor of ``FLOOR_SHARE`` (25 %) of the cell budget / 16; the remainder goes to groups in
-   proportion to ``A / sqrt(m) × (0.5 + 0.5 × relative keypoint count)`` (A = the group's
-   cell area, m = its regions with cells): m look-alike regions share one budget that grows
-   like √m instead of m, and richer texture gets more. A group's share is placed once, over
-   the union of its regions, so look-alike regions are not each sampled in full.
-6. Placement: weighted farthest-point sampling (:mod:`service.core.sampling`) with the
-   planner's minimum spacing, cell weight ``(0.5 + 0.5·structure) × clip(edge distance /
-   2 µm, 0.2, 1)``: spread out, drawn to structure, away from the cell rim where tips slip.
-   Any shortfall (a pool too small) is placed anywhere in the image.
+   per :func:`service.core.segment.foreground_mask`; all of it when < 2 % of the image is
+   cells, none when > 98 % is), spread over the whole image. The rest (the cell budget) is
+   split: every region with cell pixels keeps a floor of ``FLOOR_SHARE`` (25 %) of the cell
+   budget / 16; the remainder goes to groups in proportion to
+   ``A / sqrt(m) × (0.5 + 0.5 × mean keypoints of its regions / mean over all regions with
+   cells)`` (A = the group's cell area, m = its regions with cells): m look-alike regions
+   share one budget that grows like √m instead of m, and richer texture gets more. A group's
+   share is placed once over the union of its regions' cells, so look-alike regions are not
+   each sampled in full.
+6. Placement: farthest-point sampling (:mod:`service.core.sampling`) with the planner's
+   minimum spacing, stage after stage (anchors, floors, group shares), each stage repelled by
+   all earlier targets; any shortfall (a pool too small) is placed anywhere in the image.
+   Farthest-point sampling favours the rims of its pools, i.e. cell edges, which pins the
+   height step for any interpolating fill. Weighting candidates by image structure, keeping
+   them off cell rims, or letting pool edges repel were all tried and made the Delaunay fill
+   worse on simulated scenes (VISION report, 2026-12-13), so candidates are unweighted.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
 from service.core import sampling
-from service.core.segment import foreground_mask, to_gray
+from service.core.segment import flatten_illumination, foreground_mask, to_gray
 
 GRID = 4
 MIN_KEYPOINTS = 10
@@ -46,16 +51,9 @@ SUBSTRATE_FRACTION = 0.2
 FLOOR_SHARE = 0.25
 
 
-def orb_input(gray: np.ndarray) -> np.ndarray:
-    """Grey float (H,W) → uint8 (H,W) scaled to 4 grey levels per noise σ (see module doc)."""
-    g = gray.astype(np.float32)
-    lap = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-    resp = cv2.filter2D(g, -1, lap, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
-    noise = float(np.sqrt(np.pi / 2) * np.abs(resp).mean() / 6) if resp.size else 0.0
-    small = cv2.resize(g, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
-    back = cv2.GaussianBlur(small, (0, 0), 20.0)
-    back = cv2.resize(back, (g.shape[1], g.shape[0]), interpolation=cv2.INTER_LINEAR)
-    flat = cv2.GaussianBlur(g - back, (0, 0), 1.0) / max(noise, 1e-3)
+def orb_input(gray: np.ndarray, pixel_size_um: float) -> np.ndarray:
+    """Grey float (H,W) → uint8 (H,W) at 4 grey levels per pixel-noise σ around 128."""
+    flat = cv2.GaussianBlur(flatten_illumination(gray, pixel_size_um), (0, 0), 1.0)
     return np.clip(np.round(128 + 4 * flat), 0, 255).astype(np.uint8)
 
 
@@ -150,12 +148,13 @@ class _Placer:
         self.shape, self.spacing, self.rng = shape, spacing, rng
         self.points = np.zeros((0, 2), np.int64)
 
-    def add(self, pool: np.ndarray, weight_map: np.ndarray | None, k: int) -> None:
+    def add(self, pool: np.ndarray, k: int) -> None:
+        """Spread ``k`` more targets over the bool (H,W) ``pool`` (fewer if it is full)."""
         if k <= 0 or not pool.any():
             return
         limit = min(sampling.MAX_CANDIDATES, max(1500, 30 * k))
         cands = sampling.candidates(pool, limit, self.rng)
-        w = np.ones(len(cands)) if weight_map is None else weight_map[cands[:, 1], cands[:, 0]]
+        w = np.ones(len(cands))
         cap = 1.5 * float(np.sqrt(pool.sum() / k))
         new = sampling.spread(cands, w, k, self.spacing, self.points, max(cap, self.spacing))
         self.points = np.concatenate([self.points, new])
@@ -174,7 +173,7 @@ def plan_regions(
     """Targets of the ``regions`` strategy: int64 (K,2) x, y, K = count unless the image is full."""
     gray = to_gray(image)
     shape = (gray.shape[0], gray.shape[1])
-    descs, counts = region_features(orb_input(gray))
+    descs, counts = region_features(orb_input(gray, pixel_size_um))
     groups = group_regions(dissimilarity(descs, counts))
     fg = foreground_mask(image, pixel_size_um)
     fg_frac = float(fg.mean())
@@ -182,18 +181,14 @@ def plan_regions(
         count if fg_frac < 0.02 else (0 if fg_frac > 0.98 else round(SUBSTRATE_FRACTION * count))
     )
     placer = _Placer(shape, spacing, rng)
-    to_cells = cv2.distanceTransform((~fg).astype(np.uint8), cv2.DIST_L2, 5) * pixel_size_um
-    placer.add(~fg, np.clip(to_cells / 5.0, 0.1, 1.0), n_sub)
+    placer.add(~fg, n_sub)
     bounds = region_bounds(shape)
     cell_area = np.array([fg[y0:y1, x0:x1].sum() for y0, y1, x0, x1 in bounds])
     floors, shares = allocate(count - n_sub, groups, counts, cell_area)
-    edge = cv2.distanceTransform(fg.astype(np.uint8), cv2.DIST_L2, 5) * pixel_size_um
-    structure = sampling.structure_map(gray, 2.0 / pixel_size_um)
-    w_cell = (0.5 + 0.5 * structure) * np.clip(edge / 2.0, 0.2, 1.0)
     for r in range(GRID * GRID):
-        placer.add(fg & _union(shape, [bounds[r]]), w_cell, int(floors[r]))
+        placer.add(fg & _union(shape, [bounds[r]]), int(floors[r]))
     for g, share in enumerate(shares):
         members = [b for b, gid in zip(bounds, groups, strict=True) if gid == g]
-        placer.add(fg & _union(shape, members), w_cell, int(share))
-    placer.add(np.ones(shape, bool), None, count - len(placer.points))
+        placer.add(fg & _union(shape, members), int(share))
+    placer.add(np.ones(shape, bool), count - len(placer.points))
     return placer.points

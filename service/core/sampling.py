@@ -8,7 +8,6 @@ Candidates are a random subset of a mask's pixels, so the seed decides ties and 
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -62,12 +61,3 @@ def spread(
         chosen.append(i)
         dmin = np.minimum(dmin, np.hypot(c[:, 0] - c[i, 0], c[:, 1] - c[i, 1]))
     return cands[np.asarray(chosen, np.int64)].reshape(-1, 2)
-
-
-def structure_map(gray: np.ndarray, sigma_px: float) -> np.ndarray:
-    """Structure in [0,1]: smoothed gradient magnitude / its 99th percentile, float32 (H,W)."""
-    g = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), 1.0)
-    mag = cv2.magnitude(cv2.Sobel(g, cv2.CV_32F, 1, 0), cv2.Sobel(g, cv2.CV_32F, 0, 1))
-    mag = cv2.GaussianBlur(mag, (0, 0), max(sigma_px, 1.0))
-    top = float(np.percentile(mag, 99))
-    return np.clip(mag / top, 0, 1).astype(np.float32) if top > 0 else np.zeros_like(mag)

@@ -4,32 +4,39 @@ Used by the ``ellipse`` baseline and the ``ellipse5`` / ``regions`` planners. It
 texture detector, not a trained model: unstained cells are nearly transparent, but they
 are *textured* (granules, nucleoli, edges, halos) while the dish substrate is flat.
 
-Pipeline of :func:`segment_cells` on a grey image:
+Pipeline of :func:`segment_cells` on a grey image (lengths scale with ``pixel_size_um``):
 
-1. flatten illumination: subtract a wide Gaussian blur (σ = 25 µm) and divide by the
-   robust (MAD) noise level, so vignetting, gradients and 8/16-bit scale do not matter;
-2. texture = local standard deviation (σ = 1.5 µm window) plus Sobel gradient magnitude,
-   of the lightly denoised image, smoothed (σ = 1.5 µm);
-3. Otsu threshold on log-texture → foreground, rejected as a whole (no cells) when the
-   median texture above the threshold is under ``MIN_TEXTURE_RATIO`` × the one below (pure
-   noise gives ~1.25); morphological close (1 µm), hole filling, open (1 µm), erosion by
-   1 µm (the texture window's widening), components under ``min_area_um2`` (150 µm²) dropped;
-4. touching cells split from distance-transform seeds (maxima of the smoothed distance map
-   at least 6 µm deep and 12 µm apart; one seed per component without one): each pixel joins
-   the seed ``k`` of its component minimizing ``|p - c_k| - r_k`` (an additively weighted
-   Voronoi partition; ``r_k`` = the seed's inscribed radius, so two touching discs are cut at
-   their tangent point). A watershed proper was not used: scipy's ``watershed_ift`` does not
-   flood a distance map correctly and opencv's floods colour differences.
+1. flatten illumination: subtract a wide Gaussian background (σ = 25 µm) and divide by the
+   pixel-noise σ (Immerkær's estimator), so vignetting, gradients, gain and 8/16-bit scale
+   do not matter;
+2. texture ratio = local standard deviation (Gaussian window σ = 2 µm, and a fine one of
+   0.75 µm) of the flattened, lightly blurred image, divided by the same statistic of pure
+   unit white noise: ≈ 1 on bare substrate whatever the camera;
+3. foreground = coarse ratio > ``TEXTURE_THRESHOLD`` (1.4) AND fine ratio > 1.4 (closed by
+   2 µm; it trims the coarse window's bleed past high-contrast cell edges); close (1 µm),
+   fill holes, open (1 µm), erode by ``ERODE_UM`` (1.5 µm: the fine window still bleeds ~2σ),
+   drop components under ``min_area_um2`` (150 µm²). An image of
+   bare substrate or pure noise gives no foreground (no Otsu: it always splits);
+4. touching cells are split from seeds, per connected component: prominent texture maxima
+   (smoothed over 3 µm, 12 µm apart, above 2 × the component's median: nuclei with their
+   nucleoli) when the component has at least two, else maxima of the smoothed distance
+   transform (≥ 6 µm deep, 12 µm apart; a chain of separable blobs). Each pixel joins the
+   seed ``k`` of its component minimizing ``|p − c_k| − r_k`` (additively weighted Voronoi;
+   ``r_k`` = a distance seed's inscribed radius, 0 for texture seeds). A watershed proper was
+   not used: scipy's ``watershed_ift`` does not flood a distance map correctly and opencv's
+   floods colour differences.
 
-Known weaknesses: a cell with very little texture (a flat, thin lamella) is partly
-missed; debris larger than ``min_area_um2`` is taken as a cell; a confluent sheet with
-faint borders is split by shape only, so boundaries follow the distance ridge, not the
-true membrane.
+Measured (see the VISION report): foreground IoU 0.87–0.99 on the project's simulated
+bright-field/phase scenes, but only ~30–60 % of their cells recovered individually
+(IoU > 0.5): in a confluent sheet borders are faint and the split follows seeds, not
+membranes. Debris larger than ``min_area_um2`` is taken as a cell; a very flat, untextured
+lamella is partly missed.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -37,7 +44,10 @@ from scipy import ndimage as ndi
 
 __all__ = ["Ellipse", "cell_ellipses", "foreground_mask", "segment_cells", "to_gray"]
 
-MIN_TEXTURE_RATIO = 1.6  # median texture, cells over substrate, below which "no cells"
+TEXTURE_WINDOW_UM = 2.0  # σ of the local-variance window
+TEXTURE_THRESHOLD = 1.4  # cell = texture above 1.4 × that of pure camera noise
+FINE_WINDOW_UM = 0.75  # σ of the boundary-trimming window
+ERODE_UM = 1.5
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -48,26 +58,55 @@ def to_gray(image: np.ndarray) -> np.ndarray:
     return np.asarray(img, dtype=np.float32)
 
 
+def noise_sigma(gray: np.ndarray) -> float:
+    """Pixel noise σ of a grey image (Immerkær 1996: mean |Laplacian-difference| response),
+    in the image's units; insensitive to smooth structure. At least 0.3 (8-bit quantization)."""
+    g = np.asarray(gray, np.float32)
+    lap = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    resp = cv2.filter2D(g, -1, lap, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+    sigma = float(np.sqrt(np.pi / 2) * np.abs(resp).mean() / 6) if resp.size else 0.0
+    return max(sigma, 0.3)
+
+
 def flatten_illumination(gray: np.ndarray, px_um: float) -> np.ndarray:
+    """Grey (H,W) minus a wide Gaussian background (σ = 25 µm), in units of pixel noise σ."""
     sigma = max(3.0, 25.0 / px_um)
     # Blur a downsampled copy: a σ≈85 px Gaussian at full size is slow and needlessly exact.
     small = cv2.resize(gray, None, fx=0.25, fy=0.25, interpolation=cv2.INTER_AREA)
     back = cv2.GaussianBlur(small, (0, 0), sigma / 4.0, borderType=cv2.BORDER_REFLECT)
     back = cv2.resize(back, (gray.shape[1], gray.shape[0]), interpolation=cv2.INTER_LINEAR)
-    flat = gray - back
-    mad = float(np.median(np.abs(flat - np.median(flat)))) * 1.4826
-    return flat / max(mad, 1e-6)
+    return np.asarray((gray - back) / noise_sigma(gray), np.float32)
 
 
-def _texture(flat: np.ndarray, px_um: float) -> np.ndarray:
-    s = max(1.0, 1.0 / px_um)
+def _local_std(flat: np.ndarray, window_px: float) -> np.ndarray:
     den = cv2.GaussianBlur(flat, (0, 0), 1.0)
-    mean = cv2.GaussianBlur(den, (0, 0), s)
-    var = cv2.GaussianBlur(den * den, (0, 0), s) - mean * mean
-    gx = cv2.Sobel(den, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(den, cv2.CV_32F, 0, 1, ksize=3)
-    tex = np.sqrt(np.maximum(var, 0)) + 0.25 * cv2.magnitude(gx, gy)
-    return cv2.GaussianBlur(tex, (0, 0), s / 2)
+    mean = cv2.GaussianBlur(den, (0, 0), window_px)
+    var = cv2.GaussianBlur(den * den, (0, 0), window_px) - mean * mean
+    return np.sqrt(np.maximum(var, 0))
+
+
+@lru_cache(maxsize=16)
+def _noise_texture(window_px: float) -> float:
+    """Median texture of unit-σ white noise for this window (seeded, so a constant)."""
+    noise = np.random.default_rng(12345).normal(0, 1, (256, 256)).astype(np.float32)
+    return float(np.median(_local_std(noise, window_px)))
+
+
+def texture_ratio(
+    image: np.ndarray, pixel_size_um: float = 0.293, windows_um: tuple[float, ...] = (2.0,)
+) -> list[np.ndarray]:
+    """Local texture / that of pure camera noise, one float32 (H,W) map per window;
+    ≈1 on bare substrate.
+
+    Texture = local standard deviation (Gaussian window σ = each of ``windows_um``) of the
+    illumination-flattened, noise-normalized, lightly blurred (σ = 1 px) image.
+    """
+    flat = flatten_illumination(to_gray(image), pixel_size_um)
+    out = []
+    for w_um in windows_um:
+        window = round(max(1.0, w_um / pixel_size_um), 2)
+        out.append(np.asarray(_local_std(flat, window) / _noise_texture(window), np.float32))
+    return out
 
 
 def _disk(radius_px: float) -> np.ndarray:
@@ -79,27 +118,24 @@ def foreground_mask(
     image: np.ndarray, pixel_size_um: float = 0.293, min_area_um2: float = 150.0
 ) -> np.ndarray:
     """Cell foreground of a grey or colour image: bool (H,W), True = cell, False = substrate."""
-    gray = to_gray(image)
-    tex = _texture(flatten_illumination(gray, pixel_size_um), pixel_size_um)
-    logt = np.log1p(np.maximum(tex, 0))
-    lo, hi = float(logt.min()), float(logt.max())
-    if hi - lo < 1e-6:
-        return np.zeros(gray.shape, bool)
-    u8 = np.round((logt - lo) / (hi - lo) * 255).astype(np.uint8)
-    thr, _ = cv2.threshold(u8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
-    mask = (u8 > thr).astype(np.uint8)
-    if not 0 < mask.sum() < mask.size:
-        return np.zeros(gray.shape, bool)
-    # Otsu always splits; pure noise splits with a texture ratio of ~1.25, cells give > 2.
-    ratio = float(np.median(tex[mask > 0])) / max(float(np.median(tex[mask == 0])), 1e-9)
-    if ratio < MIN_TEXTURE_RATIO:
-        return np.zeros(gray.shape, bool)
+    ratios = texture_ratio(image, pixel_size_um, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
+    return _mask_from_ratio(ratios, pixel_size_um, min_area_um2)
+
+
+def _mask_from_ratio(
+    ratios: list[np.ndarray], pixel_size_um: float, min_area_um2: float
+) -> np.ndarray:
+    """Coarse-window texture finds cells; the fine window trims the coarse window's bleed
+    past high-contrast cell edges (closed by 2 µm so thin lamellae stay whole)."""
+    coarse = (ratios[0] > TEXTURE_THRESHOLD).astype(np.uint8)
+    fine_raw = (ratios[1] > TEXTURE_THRESHOLD).astype(np.uint8)
+    fine = np.asarray(cv2.morphologyEx(fine_raw, cv2.MORPH_CLOSE, _disk(2.0 / pixel_size_um)))
     k = _disk(1.0 / pixel_size_um)
-    mask = cv2.morphologyEx(mask, cv2.MORPH_CLOSE, k)
-    mask = ndi.binary_fill_holes(mask).astype(np.uint8)
-    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, k)
-    # The texture window widens every cell by about its radius: take it back.
-    mask = cv2.erode(mask, _disk(1.0 / pixel_size_um))
+    closed = cv2.morphologyEx(np.minimum(coarse, fine), cv2.MORPH_CLOSE, k)
+    filled = np.asarray(ndi.binary_fill_holes(closed), np.uint8)
+    opened = cv2.morphologyEx(filled, cv2.MORPH_OPEN, k)
+    # Even the fine window bleeds ~2σ past a strong edge: take part of it back.
+    mask = np.asarray(cv2.erode(opened, _disk(ERODE_UM / pixel_size_um)), np.uint8)
     n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     min_px = min_area_um2 / pixel_size_um**2
     keep = np.zeros(n, bool)
@@ -107,20 +143,15 @@ def foreground_mask(
     return np.asarray(keep[lab])
 
 
-def _markers(dist: np.ndarray, comp: np.ndarray, px_um: float) -> np.ndarray:
+def _distance_seeds(dist: np.ndarray, comp: np.ndarray, px_um: float) -> np.ndarray:
     """Seeds (K,4) float64 columns x, y, radius px, component id: maxima of the smoothed
     distance map at least 6 µm deep and 12 µm apart, plus one seed for every component
     without such a maximum (at its deepest pixel)."""
     smooth = cv2.GaussianBlur(dist, (0, 0), max(1.0, 2.0 / px_um))
     size = 2 * round(6.0 / px_um) + 1
     peaks = (smooth >= ndi.maximum_filter(smooth, size=size)) & (smooth >= 6.0 / px_um)
-    n, lab = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
-    seeds = []
-    for k in range(1, n):
-        ys, xs = np.nonzero(lab == k)
-        seeds.append((xs.mean(), ys.mean(), float(dist[ys, xs].max()), comp[ys[0], xs[0]]))
-    n_cc = int(comp.max())
-    missing = set(range(1, n_cc + 1)) - {int(s[3]) for s in seeds}
+    seeds = [(x, y, float(dist[round(y), round(x)]), c) for x, y, c in _peak_centres(peaks, comp)]
+    missing = set(range(1, int(comp.max()) + 1)) - {int(s[3]) for s in seeds}
     for c in sorted(missing):
         d = np.where(comp == c, dist, -1.0)
         y, x = np.unravel_index(int(np.argmax(d)), d.shape)
@@ -128,12 +159,48 @@ def _markers(dist: np.ndarray, comp: np.ndarray, px_um: float) -> np.ndarray:
     return np.asarray(seeds, np.float64).reshape(-1, 4)
 
 
-def _split(mask: np.ndarray, dist: np.ndarray, px_um: float) -> np.ndarray:
+def _peak_centres(peaks: np.ndarray, comp: np.ndarray) -> list[tuple[float, float, int]]:
+    n, lab = cv2.connectedComponents(peaks.astype(np.uint8), connectivity=8)
+    out = []
+    for k in range(1, n):
+        ys, xs = np.nonzero(lab == k)
+        out.append((float(xs.mean()), float(ys.mean()), int(comp[ys[0], xs[0]])))
+    return out
+
+
+def _texture_seeds(ratio: np.ndarray, comp: np.ndarray, px_um: float) -> np.ndarray:
+    """Seeds (K,4) (radius 0) at prominent texture maxima: nuclei with their nucleoli are the
+    most textured part of a cell. Maxima of the texture ratio smoothed over 3 µm, 12 µm apart,
+    above 2 × the median of their component."""
+    smooth = cv2.GaussianBlur(ratio, (0, 0), 3.0 / px_um)
+    size = 2 * round(12.0 / px_um) + 1
+    medians = np.zeros(int(comp.max()) + 1, np.float32)
+    medians[1:] = ndi.median(smooth, comp, index=np.arange(1, comp.max() + 1))
+    peaks = (smooth >= ndi.maximum_filter(smooth, size=size)) & (comp > 0)
+    peaks &= smooth > 2.0 * medians[comp]
+    seeds = [(x, y, 0.0, c) for x, y, c in _peak_centres(peaks, comp)]
+    return np.asarray(seeds, np.float64).reshape(-1, 4)
+
+
+def _seeds(mask: np.ndarray, comp: np.ndarray, ratio: np.ndarray, px_um: float) -> np.ndarray:
+    """Per component: texture seeds when it has at least two (a sheet of nucleated cells),
+    else distance-transform seeds (a chain of separable blobs)."""
+    dist = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
+    by_distance = _distance_seeds(dist, comp, px_um)
+    by_texture = _texture_seeds(ratio, comp, px_um)
+    chosen = []
+    for c in range(1, int(comp.max()) + 1):
+        tex = by_texture[by_texture[:, 3] == c]
+        chosen.append(tex if len(tex) >= 2 else by_distance[by_distance[:, 3] == c])
+    return np.concatenate(chosen) if chosen else np.zeros((0, 4))
+
+
+def _split(mask: np.ndarray, ratio: np.ndarray, px_um: float) -> np.ndarray:
     """Split touching cells: each foreground pixel p goes to the seed k of its own component
     that minimizes |p - c_k| - r_k (additively weighted Voronoi: two touching discs are
     separated at their tangent point). int32 (H,W), 0 = substrate, 1..K = seeds."""
     _, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
-    seeds = _markers(dist, comp, px_um)
+    seeds = _seeds(mask, comp, ratio, px_um)
     ys, xs = np.nonzero(mask)
     pc = comp[ys, xs]
     best = np.full(xs.size, np.inf, np.float32)
@@ -152,11 +219,12 @@ def segment_cells(
     image: np.ndarray, pixel_size_um: float = 0.293, min_area_um2: float = 150.0
 ) -> np.ndarray:
     """Label map of cells: int32 (H,W), 0 = substrate, 1..n = cells (largest first)."""
-    mask = foreground_mask(image, pixel_size_um, min_area_um2)
+    ratios = texture_ratio(image, pixel_size_um, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
+    mask = _mask_from_ratio(ratios, pixel_size_um, min_area_um2)
+    ratio = ratios[0]
     if not mask.any():
         return np.zeros(mask.shape, np.int32)
-    dist = cv2.distanceTransform(mask.astype(np.uint8), cv2.DIST_L2, 5)
-    labels = _split(mask, dist, pixel_size_um)
+    labels = _split(mask, ratio, pixel_size_um)
     return _relabel_by_area(labels, min_area_um2 / pixel_size_um**2 / 4)
 
 

@@ -26,8 +26,9 @@ def make_scene(
     seed: int = 0,
     radius: tuple[float, float] = (22.0, 38.0),
     dark: bool = False,
+    gap: int = 25,
 ) -> Scene:
-    """Non-overlapping textured ellipses (``dark``: phase-contrast-like dark cells with halo)."""
+    """Textured ellipses ``gap`` px apart or more (``dark``: phase-contrast-like, with halo)."""
     rng = np.random.default_rng(seed)
     h, w = shape
     labels = np.zeros(shape, np.int32)
@@ -42,7 +43,7 @@ def make_scene(
         ang = float(rng.uniform(0, 180))
         blob = np.zeros(shape, np.uint8)
         cv2.ellipse(blob, ((cx, cy), (2 * a, 2 * b), ang), 1, -1)
-        grown = cv2.dilate(blob, np.ones((9, 9), np.uint8))
+        grown = cv2.dilate(blob, np.ones((2 * gap + 1, 2 * gap + 1), np.uint8))
         if (labels[grown > 0] > 0).any():
             continue
         cells.append((float(cx), float(cy), float(a), float(b), ang))

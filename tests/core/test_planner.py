@@ -2,12 +2,24 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
 from service.core.errors import InvalidInput
-from service.core.planner import STRATEGIES, Target, min_spacing_px, plan
+from service.core.planner import STRATEGIES, Target, min_spacing_px, plan, region_index
+from service.core.planner_regions import (
+    MIN_KEYPOINTS,
+    allocate,
+    dissimilarity,
+    group_regions,
+    largest_remainder,
+    orb_input,
+    region_features,
+)
+from service.core.segment import cell_ellipses, foreground_mask, segment_cells
+from tests.core.scenes import Scene, make_scene
 
 
 def _min_distance(targets: list[Target]) -> float:
@@ -57,3 +69,117 @@ def test_bad_count_names_field(count: int) -> None:
     with pytest.raises(InvalidInput) as err:
         plan(np.zeros((64, 64), np.uint8), count, "uniform")
     assert err.value.errors[0].field == "count"
+
+
+@pytest.fixture(scope="module")
+def scene() -> Scene:
+    return make_scene((240, 320), n_cells=4, seed=3, radius=(24, 36), gap=20)
+
+
+@pytest.mark.parametrize("count", [16, 120, 400])
+def test_regions_exact_count_spacing_and_mix(scene: Scene, count: int) -> None:
+    targets = plan(scene.image, count, "regions", seed=2)
+    assert len(targets) == count
+    assert len({(t.x, t.y) for t in targets}) == count
+    assert _min_distance(targets) >= min_spacing_px()
+    h, w = scene.image.shape
+    assert all(0 <= t.x < w and 0 <= t.y < h for t in targets)
+    fg = foreground_mask(scene.image)
+    on_cells = np.mean([fg[t.y, t.x] for t in targets])
+    on_true_cells = np.mean([scene.labels[t.y, t.x] > 0 for t in targets])
+    # 20 % substrate anchors, the rest on the segmented cells while they have room
+    # (at 400 the cells are full at the spacing rule and the rest spills anywhere)
+    assert (0.75 if count < 400 else 0.5) <= on_cells <= 0.85
+    assert on_true_cells >= 0.3 and 1 - on_true_cells >= 0.15
+    regions = {t.region for t in targets}
+    assert regions <= set(range(16))
+    expected = [region_index(np.array([t.x]), np.array([t.y]), (h, w))[0] for t in targets]
+    assert [t.region for t in targets] == expected
+
+
+def test_regions_deterministic_and_seeded(scene: Scene) -> None:
+    a = plan(scene.image, 60, "regions", seed=7)
+    assert a == plan(scene.image, 60, "regions", seed=7)
+    assert a != plan(scene.image, 60, "regions", seed=8)
+
+
+def test_regions_on_bare_dish_spreads_everywhere() -> None:
+    rng = np.random.default_rng(0)
+    image = np.clip(rng.normal(120, 3, (160, 200)), 0, 255).astype(np.uint8)
+    targets = plan(image, 64, "regions", seed=0)
+    assert len(targets) == 64
+    assert {t.region for t in targets} == set(range(16))  # all substrate anchors, spread out
+
+
+def test_regions_dense_count_falls_back_to_grid() -> None:
+    image = np.zeros((96, 96), np.uint8)
+    targets = plan(image, 20000, "regions", seed=0)
+    assert len(targets) == (96 // 6) ** 2
+    assert _min_distance(targets) >= 6
+
+
+def test_group_regions_merges_look_alikes_only() -> None:
+    dis = np.ones((16, 16))
+    dis[:8, :8] = 0.1
+    dis[8:, 8:] = 0.12
+    np.fill_diagonal(dis, 0)
+    groups = group_regions(dis)
+    assert len(set(groups[:8])) == 1 and len(set(groups[8:])) == 1
+    assert groups[0] != groups[8]
+    assert len(set(group_regions(np.where(np.eye(16) > 0, 0.0, 0.9)))) == 16
+
+
+def test_similar_textures_match_better_than_bare_vs_textured() -> None:
+    rng = np.random.default_rng(1)
+    grain = cv2.GaussianBlur(rng.normal(0, 1, (240, 320)).astype(np.float32), (0, 0), 1.5)
+    image = 120 + rng.normal(0, 2, (240, 320)).astype(np.float32)
+    image[:, :160] += 40 * grain[:, :160]  # left half textured, right half bare
+    u8 = orb_input(np.clip(image, 0, 255), 0.293)
+    descs, counts = region_features(u8)
+    left = [r for r in range(16) if r % 4 < 2]
+    right = [r for r in range(16) if r % 4 >= 2]
+    assert min(counts[left]) >= MIN_KEYPOINTS and max(counts[right]) < MIN_KEYPOINTS
+    dis = dissimilarity(descs, counts)
+    assert dis[left[0], left[1]] < 0.3 and dis[left[0], right[0]] == 1.0
+    assert dis[right[0], right[1]] == 0.0
+    groups = group_regions(dis)
+    assert len({groups[r] for r in right}) == 1 and groups[right[0]] not in groups[left]
+
+
+def test_allocate_shares_budget_across_look_alikes() -> None:
+    counts = np.full(16, 50)
+    area = np.full(16, 1000)
+    one_group = allocate(160, np.zeros(16, np.int64), counts, area)
+    apart = allocate(160, np.arange(16), counts, area)
+    assert one_group[0].sum() + one_group[1].sum() == 160 == apart[0].sum() + apart[1].sum()
+    assert (one_group[0] == 2).all()  # 25 % floor: 160 * 0.25 / 16 = 2.5 → 2 per region
+    # half look-alike (one group) vs half distinct: the distinct half gets more per region
+    groups = np.concatenate([np.zeros(8, np.int64), np.arange(1, 9)])
+    _, shares = allocate(160, groups, counts, area)
+    assert shares[0] < shares[1:].sum()
+    assert largest_remainder(10, np.array([1.0, 1.0, 1.0])).tolist() == [4, 3, 3]
+
+
+def test_ellipse5_five_points_per_cell(scene: Scene) -> None:
+    labels = segment_cells(scene.image)
+    ellipses = cell_ellipses(labels)
+    n = len(ellipses)
+    assert n == len(scene.cells)
+    targets = plan(scene.image, 5 * n, "ellipse5", seed=0)
+    assert len(targets) == 5 * n
+    for ell in ellipses:
+        mine = [(t.x, t.y) for t in targets if t.region == ell.label]
+        assert len(mine) == 5
+        expected = np.round(ell.five_points())
+        np.testing.assert_allclose(np.array(mine), expected, atol=0.51)
+
+
+def test_ellipse5_fewer_takes_largest_more_fills_substrate(scene: Scene) -> None:
+    labels = segment_cells(scene.image)
+    few = plan(scene.image, 7, "ellipse5", seed=0)
+    assert [t.region for t in few] == [1] * 5 + [2] * 2  # labels are largest first
+    many = plan(scene.image, 80, "ellipse5", seed=0)
+    assert len(many) == 80 and _min_distance(many) >= min_spacing_px()
+    extra = [t for t in many if t.region == 0]
+    assert len(extra) == 80 - 5 * int(labels.max())
+    assert all(labels[t.y, t.x] == 0 for t in extra)
