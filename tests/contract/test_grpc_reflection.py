@@ -192,13 +192,11 @@ def test_network_answers_or_is_unavailable(
     assert answer["method"] == "network"
 
 
-def test_health_serving(channel: grpc.Channel, metadata: list[tuple[str, str]]) -> None:
-    """grpcurl -plaintext HOST:PORT grpc.health.v1.Health/Check"""
+def test_health_serving_without_token(channel: grpc.Channel) -> None:
+    """grpcurl -plaintext HOST:PORT grpc.health.v1.Health/Check (probes carry no token)."""
     stub = health_pb2_grpc.HealthStub(channel)
     for service in ("", SERVICE):
-        answer = stub.Check(
-            health_pb2.HealthCheckRequest(service=service), metadata=metadata, timeout=TIMEOUT_S
-        )
+        answer = stub.Check(health_pb2.HealthCheckRequest(service=service), timeout=TIMEOUT_S)
         assert answer.status == health_pb2.HealthCheckResponse.SERVING, service
 
 
