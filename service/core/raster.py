@@ -70,19 +70,17 @@ def label_map(polys: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return lab
 
 
-def _hull_cycle(tri: Delaunay) -> tuple[np.ndarray, np.ndarray]:
-    """Hull vertices in order (M,) and, per vertex, the third vertex of its outgoing edge."""
-    simp, nbr = tri.simplices, tri.neighbors
-    s, k = np.nonzero(nbr == -1)
-    a, b, c = simp[s, (k + 1) % 3], simp[s, (k + 2) % 3], simp[s, k]
-    p = tri.points
-    cross = (p[b, 0] - p[a, 0]) * (p[c, 1] - p[a, 1]) - (p[b, 1] - p[a, 1]) * (p[c, 0] - p[a, 0])
-    start, end = np.where(cross > 0, a, b), np.where(cross > 0, b, a)
-    nxt = dict(zip(start.tolist(), end.tolist(), strict=True))
-    cycle = [int(start[0])]
-    for _ in range(len(nxt) - 1):
-        cycle.append(nxt[cycle[-1]])
-    return np.asarray(cycle, dtype=np.int64), start
+def _hull_cycle(tri: Delaunay) -> np.ndarray:
+    """Boundary vertices of the triangulation (M,), counter-clockwise (interior on the left).
+
+    The boundary is convex (collinear hull points included), so sorting its vertices by
+    angle around an interior point orders them.
+    """
+    s, k = np.nonzero(tri.neighbors == -1)
+    simp = tri.simplices
+    verts = np.unique(np.concatenate([simp[s, (k + 1) % 3], simp[s, (k + 2) % 3]]))
+    p = tri.points[verts] - tri.points.mean(axis=0)  # strictly inside the hull
+    return verts[np.argsort(np.arctan2(p[:, 1], p[:, 0]), kind="stable")]
 
 
 def _outside_polygons(
@@ -97,7 +95,7 @@ def _outside_polygons(
     d = q - p
     length2 = (d**2).sum(axis=1)
     normal = np.stack([d[:, 1], -d[:, 0]], axis=1) / np.sqrt(length2)[:, None]
-    # Interior is to the left of p->q (cross > 0 in _hull_cycle), so (dy, -dx) points out.
+    # Interior is to the left of p->q (counter-clockwise cycle), so (dy, -dx) points out.
     far_p, far_q = p + reach * normal, q + reach * normal
     strips = np.stack([p, q, far_q, far_p], axis=1)
     slope = (zq - zp) / length2
@@ -257,7 +255,7 @@ def fill_planes(tri: Delaunay, z: np.ndarray, shape: tuple[int, int]) -> np.ndar
     """Rasterized piecewise-planar fill, float32 (H, W) (see the module docstring)."""
     h, w = shape
     xy = tri.points
-    cycle, _ = _hull_cycle(tri)
+    cycle = _hull_cycle(tri)
     reach = 1e3 * (h + w + float(np.ptp(xy, axis=0).max()))
     out_polys, out_planes = _outside_polygons(xy, z, cycle, reach)
     tri_planes = _triangle_planes(xy, z, tri.simplices)

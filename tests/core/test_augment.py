@@ -194,7 +194,7 @@ def test_label_map_tiles_the_grid_with_triangles_and_outside_regions() -> None:
     pts = _random_points(np.random.default_rng(8), 20, shape, integer=True)
     pts[:, :2] = pts[:, :2] * 0.5 + [12, 10]
     tri = Delaunay(pts[:, :2])
-    cycle, _ = raster._hull_cycle(tri)
+    cycle = raster._hull_cycle(tri)
     polys, _ = raster._outside_polygons(tri.points, pts[:, 2], cycle, 1e5)
     quads = np.concatenate([tri.points[tri.simplices], tri.points[tri.simplices][:, 2:3]], 1)
     lab = raster.label_map(np.concatenate([quads, polys]), shape)
