@@ -16,6 +16,7 @@ services:
       CELLDEPTH_HTTP_PORT: "8080"
       CELLDEPTH_GRPC_HOST: 0.0.0.0
       CELLDEPTH_GRPC_PORT: "50051"
+      CELLDEPTH_THREADS: "2"   # ONNX Runtime threads = the CPU limit below
       # Optional bearer token for everything but /healthz, /readyz, /metrics:
       # export CELLDEPTH_API_TOKEN=... before `docker compose up`.
       CELLDEPTH_API_TOKEN: ${CELLDEPTH_API_TOKEN:-}

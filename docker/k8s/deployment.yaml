@@ -54,6 +54,10 @@ spec:
               value: 0.0.0.0
             - name: CELLDEPTH_GRPC_PORT
               value: "50051"
+            # ONNX Runtime threads: the CPU limit below, not the node's core count
+            # (a container sees every core of the node in its affinity mask).
+            - name: CELLDEPTH_THREADS
+              value: "2"
             # Optional bearer token: create the secret first, e.g.
             #   kubectl create secret generic celldepth --from-literal=api-token=...
             - name: CELLDEPTH_API_TOKEN

@@ -64,6 +64,8 @@ def test_deployment_probes_and_resources(dockerfile: str) -> None:
     env = {e["name"]: e.get("value") for e in container["env"]}
     assert env["CELLDEPTH_HTTP_PORT"] == str(HTTP_PORT)
     assert env["CELLDEPTH_GRPC_PORT"] == str(GRPC_PORT)
+    # inference threads must fit the CPU limit, not the node
+    assert float(env["CELLDEPTH_THREADS"]) <= float(container["resources"]["limits"]["cpu"])
     selector = deployment["spec"]["selector"]["matchLabels"]
     assert selector.items() <= deployment["spec"]["template"]["metadata"]["labels"].items()
 
