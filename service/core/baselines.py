@@ -3,18 +3,21 @@
 Every fill takes ``points`` (N,3) float (x px, y px, height µm), ``shape`` (H, W) and an
 optional ``image`` and returns float32 (H, W) µm. Definitions:
 
-- ``nearest``: every pixel takes the height of the Euclidean-nearest contact
-  (``scipy.spatial.cKDTree`` on the pixel centres; ties go to the lower contact index).
+- ``nearest``: every pixel takes the height of the Euclidean-nearest contact, contacts taken
+  at their rounded pixel (exact distance transform; contacts sharing a pixel are averaged;
+  ties between equidistant contacts are broken by scipy's scan order).
 - ``delaunay``: :func:`service.core.augment.global_fill` (the paper's global augmentation).
 - ``bilinear``: the paper's "bilinear interpolation of the sparse depth", made precise as a
   least-squares *bilinear spline*: a regular grid of ``nx × ny`` nodes spanning the pixel
-  centres (corner nodes on the corner pixels, ``nx·ny ≈ N/2``, ``nx/ny ≈ W/H``, at least 2×2)
+  centres (corner nodes on the corner pixels, ``nx·ny ≈ min(N/2, 4096)``, ``nx/ny ≈ W/H``,
+  at least 2×2)
   carries node heights ``c``; the surface is the bilinear interpolation of the nodes,
   ``S(x,y) = Σ c_ij·hat_i(x)·hat_j(y)``. ``c`` minimizes
-  ``Σ_k (S(x_k,y_k) − z_k)² + λ·(N/M)·‖D² c‖²`` where ``D²`` stacks the second differences of
-  ``c`` along x and along y (M nodes, λ = ``BILINEAR_LAMBDA`` = 0.05): the data term fits the
-  contacts, the curvature term fills nodes without contacts and damps noise. A plane is
-  reproduced exactly (bilinear elements contain planes and ``D²`` of a plane is 0).
+  ``Σ_k (S(x_k,y_k) − z_k)² + λ·(N/M)·(‖Dxx c‖² + 2‖Dxy c‖² + ‖Dyy c‖²)`` with the second and
+  mixed node differences (a discrete thin-plate energy; M nodes, λ = ``BILINEAR_LAMBDA`` =
+  0.05): the data term fits the contacts, the curvature term fills nodes without contacts
+  and damps noise. A plane is reproduced exactly, from any ≥ 3 non-colinear contacts
+  (bilinear elements contain planes and every difference above vanishes on one).
 - ``ellipse``: Liu et al.'s five-point ellipse fitting. Cells are segmented in the image
   (:func:`service.core.segment.segment_cells`), one ellipse is fitted per cell
   (``cv2.fitEllipse`` on its contour). The dome height ``h`` of a cell is the median height
@@ -33,15 +36,16 @@ from collections.abc import Callable
 from functools import partial
 
 import numpy as np
+from scipy import ndimage as ndi
 from scipy import sparse
 from scipy.sparse.linalg import spsolve
-from scipy.spatial import cKDTree
 
 from service.core import augment
 from service.core.errors import FieldError, InvalidInput
 from service.core.segment import Ellipse, cell_ellipses, segment_cells
 
 BILINEAR_LAMBDA = 0.05
+BILINEAR_MAX_NODES = 4096  # 64×64-ish; beyond, the fill is no longer a coarse baseline
 DOME_POWER = 8
 
 Fill = Callable[[np.ndarray, tuple[int, int], np.ndarray | None], np.ndarray]
@@ -58,19 +62,23 @@ def _points(points: np.ndarray) -> np.ndarray:
 def nearest_fill(
     points: np.ndarray, shape: tuple[int, int], image: np.ndarray | None = None
 ) -> np.ndarray:
-    """Height of the nearest contact at every pixel; float32 (H,W) µm."""
+    """Height of the nearest contact at every pixel; float32 (H,W) µm.
+
+    Exact Euclidean distance transform (``scipy.ndimage.distance_transform_edt``) to the
+    contacts' pixels (x, y rounded, clipped into the image); contacts sharing a pixel give
+    it their mean height.
+    """
     pts = _points(points)
     h, w = shape
-    tree = cKDTree(pts[:, :2])
-    out = np.empty((h, w), np.float32)
-    xs = np.arange(w, dtype=np.float64)
-    rows = max(1, 2**20 // max(w, 1))  # about a million pixels per query
-    for y0 in range(0, h, rows):
-        ys = np.arange(y0, min(h, y0 + rows), dtype=np.float64)
-        grid = np.column_stack([np.tile(xs, ys.size), np.repeat(ys, w)])
-        _, idx = tree.query(grid, k=1)
-        out[y0 : y0 + ys.size] = pts[idx, 2].reshape(ys.size, w)
-    return out
+    xi = np.clip(np.rint(pts[:, 0]), 0, w - 1).astype(np.int64)
+    yi = np.clip(np.rint(pts[:, 1]), 0, h - 1).astype(np.int64)
+    flat = yi * w + xi
+    total = np.bincount(flat, weights=pts[:, 2], minlength=h * w)
+    count = np.bincount(flat, minlength=h * w)
+    seeds = (count > 0).reshape(h, w)
+    value = np.divide(total, np.maximum(count, 1)).reshape(h, w)
+    _, (iy, ix) = ndi.distance_transform_edt(~seeds, return_distances=True, return_indices=True)
+    return np.asarray(value[iy, ix], np.float32)
 
 
 def delaunay_fill(
@@ -117,10 +125,14 @@ def _second_diff(n: int) -> sparse.csr_matrix:
     return sparse.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(n - 2, n), format="csr")
 
 
+def _first_diff(n: int) -> sparse.csr_matrix:
+    return sparse.diags([-1.0, 1.0], [0, 1], shape=(n - 1, n), format="csr")
+
+
 def bilinear_grid(n_points: int, shape: tuple[int, int]) -> tuple[int, int]:
     """Node counts (nx, ny) of the bilinear spline for ``n_points`` contacts."""
     h, w = shape
-    m = max(n_points / 2.0, 4.0)
+    m = min(max(n_points / 2.0, 4.0), BILINEAR_MAX_NODES)
     nx = max(2, min(w, round(np.sqrt(m * w / h))))
     ny = max(2, min(h, round(np.sqrt(m * h / w))))
     return nx, ny
@@ -136,7 +148,8 @@ def bilinear_fill(
     a = _design(pts, nx, ny, shape)
     d2x = sparse.kron(sparse.eye(ny), _second_diff(nx))
     d2y = sparse.kron(_second_diff(ny), sparse.eye(nx))
-    reg = sparse.vstack([d2x, d2y])
+    dxy = sparse.kron(_first_diff(ny), _first_diff(nx)) * np.sqrt(2.0)
+    reg = sparse.vstack([d2x, d2y, dxy])
     lam = BILINEAR_LAMBDA * len(pts) / (nx * ny)
     lhs = (a.T @ a + lam * (reg.T @ reg) + 1e-9 * sparse.eye(nx * ny)).tocsc()
     nodes = np.asarray(spsolve(lhs, a.T @ pts[:, 2])).reshape(ny, nx)
