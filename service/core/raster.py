@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 _ID_BIAS = float(1 << 24)  # label encoding in the diff map: count * 2**24 + (id + 1)
+_BLOCK_PIXELS = 1 << 16  # pixels per rendered block (per-pixel passes stay in cache)
 _DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
 
 
@@ -242,12 +243,19 @@ def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.
     prev_last[0] = 0.0
     prev_last[1:] = last[:-1]
     prev_last[col0 == 0] = 0.0
-    diff = np.repeat(a, length)
-    diff[start] = first - prev_last
-    # 2-D integral image of the increments: column sums of row prefix sums, so consecutive
-    # rows differ by exactly one row's prefix sum, i.e. the image.
-    acc = cv2.integral(diff.reshape(h, w), sdepth=cv2.CV_64F)
-    out: np.ndarray = cv2.subtract(acc[1:, 1:], acc[:-1, 1:], dtype=cv2.CV_32F)
+    jump = first - prev_last
+    out = np.empty((h, w), np.float32)
+    # Row blocks of ~_BLOCK_PIXELS keep the per-pixel passes in cache.
+    step = max(1, _BLOCK_PIXELS // w)
+    bounds = np.searchsorted(start, np.arange(0, h + step, step).clip(max=h) * w)
+    for r0, s0, s1 in zip(range(0, h, step), bounds[:-1], bounds[1:], strict=False):
+        rows_here = min(step, h - r0)
+        diff = np.repeat(a[s0:s1], length[s0:s1])
+        diff[start[s0:s1] - r0 * w] = jump[s0:s1]  # span starts: jump from the previous pixel
+        # 2-D integral image of the increments: column sums of row prefix sums, so
+        # consecutive rows differ by exactly one row's prefix sum, i.e. the image.
+        acc = cv2.integral(diff.reshape(rows_here, w), sdepth=cv2.CV_64F)
+        out[r0 : r0 + rows_here] = cv2.subtract(acc[1:, 1:], acc[:-1, 1:], dtype=cv2.CV_32F)
     return out
 
 
