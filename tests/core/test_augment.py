@@ -189,6 +189,15 @@ def test_global_fill_robust_path_agrees_with_fast_path(monkeypatch: pytest.Monke
     np.testing.assert_allclose(slow, fast, atol=1e-5)
 
 
+def test_global_fill_in_many_row_blocks_matches_linearnd(monkeypatch: pytest.MonkeyPatch) -> None:
+    shape = (70, 90)
+    monkeypatch.setattr(raster, "_BLOCK_PIXELS", 500)  # 5 rows per block, 14 blocks
+    pts = _random_points(np.random.default_rng(9), 50, shape, integer=False)
+    ref = LinearNDInterpolator(pts[:, :2], pts[:, 2])(*_grid(shape))
+    inside = np.isfinite(ref)
+    assert np.abs(global_fill(pts, shape)[inside] - ref[inside]).max() < 1e-4
+
+
 def test_label_map_tiles_the_grid_with_triangles_and_outside_regions() -> None:
     shape = (40, 50)
     pts = _random_points(np.random.default_rng(8), 20, shape, integer=True)
