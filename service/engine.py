@@ -14,7 +14,6 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import numpy as np
@@ -22,67 +21,32 @@ import numpy as np
 from service.admission import Admission
 from service.core import baselines, contacts, imageio, planner, preprocess, rescale
 from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
+from service.engine_types import (
+    CompleteRequest,
+    CompleteResult,
+    ContactsIn,
+    NoNetworkModel,
+    PlanRequest,
+    PlanResult,
+)
 from service.metrics import Metrics
 from service.modelcard import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard, ModelError
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
 T = TypeVar("T")
+__all__ = [
+    "METHODS",
+    "CompleteRequest",
+    "CompleteResult",
+    "Engine",
+    "NoNetworkModel",
+    "PlanRequest",
+    "PlanResult",
+]
 CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
 METHODS = ("network", *CLASSICAL)
 PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
-ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
-
-
-class NoNetworkModel(NotReady):
-    """method=network on a server without a model: 503 like NotReady, but permanent, so it is
-    sent without Retry-After (clients do not retry it)."""
-
-    title = "No network model"
-
-
-@dataclass
-class CompleteRequest:
-    """image: encoded PNG/TIFF/JPEG/BMP; contacts: JSON/CSV text, Contacts or (N,3) x, y, µm."""
-
-    image: bytes
-    contacts: ContactsIn
-    pixel_size_um: float | None = None
-    method: str | None = None
-    request_id: str = ""
-
-
-@dataclass
-class CompleteResult:
-    """depth: float32 (H, W) µm, same size as the input image."""
-
-    depth: np.ndarray
-    method: str
-    contacts_used: int
-    contacts_merged: int
-    pixel_size_um: float
-    model: dict[str, str]
-    request_id: str
-    timings_ms: dict[str, float] = field(default_factory=dict)
-
-
-@dataclass
-class PlanRequest:
-    image: bytes
-    count: int
-    strategy: str = "regions"
-    seed: int = 0
-    pixel_size_um: float | None = None
-    tip_diameter_um: float | None = None
-    request_id: str = ""
-
-
-@dataclass
-class PlanResult:
-    targets: list[planner.Target]
-    strategy: str
-    request_id: str
-    timings_ms: dict[str, float] = field(default_factory=dict)
 
 
 @contextmanager
