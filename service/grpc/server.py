@@ -51,9 +51,13 @@ def create_server(engine: Engine, settings: Settings) -> tuple[GrpcServer, int]:
     """Build (not start) the gRPC server on settings.grpc_host:grpc_port; port 0 = any free."""
     pb2, pb2_grpc = load()
     limit = settings.grpc_max_message_bytes
+    # admitted requests + headroom for health checks, reflection and fast refusals; beyond
+    # that grpc itself answers RESOURCE_EXHAUSTED instead of queueing calls without bound
+    threads = settings.queue_size + 8
     server = grpc.server(
-        ThreadPoolExecutor(max_workers=settings.queue_size + 4, thread_name_prefix="grpc"),
+        ThreadPoolExecutor(max_workers=threads, thread_name_prefix="grpc"),
         interceptors=[GatewayInterceptor(settings.token(), engine.metrics)],
+        maximum_concurrent_rpcs=threads,
         options=[
             ("grpc.max_receive_message_length", limit),
             ("grpc.max_send_message_length", limit),
