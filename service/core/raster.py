@@ -207,55 +207,51 @@ def _sort3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return idx
 
 
-def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.ndarray | None:
-    """Piecewise-planar image float32 (H, W), or None when the spans do not tile the grid.
-
-    Spans sorted in raster order must be contiguous and cover the grid exactly once; then
-    the image is the prefix sum of per-pixel increments: the plane's x-slope inside a
-    span and the jump from the previous pixel at each span start.
-    """
+def _sorted_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...] | None:
+    """Spans in raster order (tid, row, col0, flat start, length), or None unless they tile."""
     h, w = shape
     tid, rows, col0, length = _triangle_spans(tris, shape)
     start = rows * w + col0
     if start.size == 0 or start.size >= 1 << 24:
         return None
     order = np.sort((start << 24) | np.arange(start.size)) & ((1 << 24) - 1)
-    tid, rows, col0, start, length = (
-        tid[order],
-        rows[order],
-        col0[order],
-        start[order],
-        length[order],
-    )
-    if (
-        start[0] != 0
-        or start[-1] + length[-1] != h * w
-        or (start[1:] != (start + length)[:-1]).any()
-    ):
+    start, length = start[order], length[order]
+    end = start + length
+    if start[0] != 0 or end[-1] != h * w or (start[1:] != end[:-1]).any():
         return None
+    return tid[order], rows[order], col0[order], start, length
+
+
+def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.ndarray | None:
+    """Piecewise-planar image float32 (H, W), or None when the spans do not tile the grid.
+
+    With spans in raster order tiling the grid exactly once, each row of the image is the
+    prefix sum of per-pixel increments: the plane's x-slope inside a span and, at a span
+    start, the jump from the previous pixel (from 0 at a row start).
+    """
+    h, w = shape
+    spans = _sorted_spans(tris, shape)
+    if spans is None:
+        return None
+    tid, rows, col0, start, length = spans
     a, b, c = planes[:, 0][tid], planes[:, 1][tid], planes[:, 2][tid]
-    base = b * rows + c
-    first = a * col0 + base
-    last = first + a * (length - 1)
-    # Increments: the slope inside a span; at a span start the jump from the previous
-    # pixel (from 0 at a row start).
-    prev_last = np.empty_like(last)
+    first = a * col0 + (b * rows + c)
+    prev_last = np.empty_like(first)
     prev_last[0] = 0.0
-    prev_last[1:] = last[:-1]
+    prev_last[1:] = (first + a * (length - 1))[:-1]
     prev_last[col0 == 0] = 0.0
     jump = first - prev_last
     out = np.empty((h, w), np.float32)
-    # Row blocks of ~_BLOCK_PIXELS keep the per-pixel passes in cache.
-    step = max(1, _BLOCK_PIXELS // w)
-    bounds = np.searchsorted(start, np.arange(0, h + step, step).clip(max=h) * w)
+    step = max(1, _BLOCK_PIXELS // w)  # row blocks keep the per-pixel passes in cache
+    bounds = np.searchsorted(start, np.minimum(np.arange(0, h + step, step), h) * w)
     for r0, s0, s1 in zip(range(0, h, step), bounds[:-1], bounds[1:], strict=False):
-        rows_here = min(step, h - r0)
+        n_rows = min(step, h - r0)
         diff = np.repeat(a[s0:s1], length[s0:s1])
-        diff[start[s0:s1] - r0 * w] = jump[s0:s1]  # span starts: jump from the previous pixel
-        # 2-D integral image of the increments: column sums of row prefix sums, so
-        # consecutive rows differ by exactly one row's prefix sum, i.e. the image.
-        acc = cv2.integral(diff.reshape(rows_here, w), sdepth=cv2.CV_64F)
-        out[r0 : r0 + rows_here] = cv2.subtract(acc[1:, 1:], acc[:-1, 1:], dtype=cv2.CV_32F)
+        diff[start[s0:s1] - r0 * w] = jump[s0:s1]
+        # Integral image = column sums of row prefix sums; consecutive rows differ by
+        # exactly one row's prefix sum, i.e. one image row.
+        acc = cv2.integral(diff.reshape(n_rows, w), sdepth=cv2.CV_64F)
+        out[r0 : r0 + n_rows] = cv2.subtract(acc[1:, 1:], acc[:-1, 1:], dtype=cv2.CV_32F)
     return out
 
 
