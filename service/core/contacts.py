@@ -91,6 +91,12 @@ def _malformed(reason: str, index: int | None = None, field: str = "contacts") -
     return MalformedInput(f"malformed contacts: {err}", [err])
 
 
+def _show(value: Any, limit: int = 40) -> str:
+    """repr() of a user value, shortened so that error messages stay small."""
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def _decode(data: bytes | str) -> str:
     if isinstance(data, bytes | bytearray | memoryview):
         try:
@@ -108,11 +114,12 @@ def _kind(value: Any, index: int, errors: list[FieldError]) -> str:
     if value is None:
         return "unknown"
     if not isinstance(value, str):
-        errors.append(FieldError("contacts.kind", f"expected a string, got {value!r}", index))
+        errors.append(FieldError("contacts.kind", f"expected a string, got {_show(value)}", index))
         return "unknown"
     kind = value.strip().lower() or "unknown"
     if kind not in KINDS:
-        errors.append(FieldError("contacts.kind", f"unknown kind {value!r}; use {KINDS}", index))
+        reason = f"unknown kind {_show(value)}; use {KINDS}"
+        errors.append(FieldError("contacts.kind", reason, index))
     return kind
 
 
@@ -122,8 +129,8 @@ def _json_number(obj: dict[str, Any], name: str, index: int, errors: list[FieldE
         return math.nan
     value = obj[name]
     if isinstance(value, bool) or not isinstance(value, int | float):
-        shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
-        errors.append(FieldError(f"contacts.{name}", f"expected a number, got {shown}", index))
+        reason = f"expected a number, got {_show(value)}"
+        errors.append(FieldError(f"contacts.{name}", reason, index))
         return math.nan
     try:
         return float(value)
@@ -168,7 +175,7 @@ def _csv_header(row: list[str]) -> dict[str, int]:
     missing = [n for n in _NUMERIC_FIELDS if n not in names]
     if missing:
         raise _malformed(
-            f"CSV header {','.join(names)!r} lacks column(s) {', '.join(missing)}; "
+            f"CSV header {_show(','.join(names), 60)} lacks column(s) {', '.join(missing)}; "
             "expected x,y,height_um[,kind]"
         )
     dupes = sorted({n for n in names if n and names.count(n) > 1})
@@ -181,8 +188,8 @@ def _csv_number(cell: str, name: str, index: int, errors: list[FieldError]) -> f
     try:
         return float(cell)
     except ValueError:
-        shown = repr(cell) if len(cell) <= 40 else repr(cell[:37] + "...")
-        errors.append(FieldError(f"contacts.{name}", f"expected a number, got {shown}", index))
+        reason = f"expected a number, got {_show(cell)}"
+        errors.append(FieldError(f"contacts.{name}", reason, index))
         return math.nan
 
 
@@ -216,7 +223,7 @@ def parse_csv(data: bytes | str) -> list[Contact]:
     errors: list[FieldError] = []
     for i, row in enumerate(rows[1:]):
         if len(row) > width or len(row) <= max(cols[n] for n in _NUMERIC_FIELDS):
-            raise _malformed(f"row has {len(row)} cells, header has {width}: {row!r}", i)
+            raise _malformed(f"row has {len(row)} cells, header has {width}: {_show(row, 60)}", i)
         row = row + [""] * (width - len(row))  # a missing trailing kind means "unknown"
         x, y, h = (_csv_number(row[cols[n]], n, i, errors) for n in _NUMERIC_FIELDS)
         kind = _kind(row[cols["kind"]], i, errors) if "kind" in cols else "unknown"
@@ -272,7 +279,7 @@ def _check_values(points: np.ndarray, kinds: list[str], shape: tuple[int, int]) 
                     reason = f"{value:g} µm is implausible: allowed range [{low:g}, {high:g}] µm"
                 errors.append(FieldError(f"contacts.{name}", reason, i))
         if kinds[i] not in KINDS:
-            errors.append(FieldError("contacts.kind", f"unknown kind {kinds[i]!r}", i))
+            errors.append(FieldError("contacts.kind", f"unknown kind {_show(kinds[i])}", i))
     return errors
 
 
