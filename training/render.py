@@ -24,6 +24,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from training.cell_layout import smooth_noise
+
 FULL_WELL_E = 32000.0
 READ_NOISE_E = 7.0
 ADC_MAX = 4095
@@ -85,12 +87,6 @@ def _blobs(
         q = 1.0 - (dx * dx + dy * dy) / max(r * r, 0.25)
         out[y0:y1, x0:x1] += v * np.sqrt(np.clip(q, 0.0, 1.0)).astype(np.float32)
     return out
-
-
-def _smooth(shape: tuple[int, int], sigma_px: float, rng: np.random.Generator) -> np.ndarray:
-    from training.simulate import smooth_noise  # local import: simulate imports this module
-
-    return smooth_noise(shape, sigma_px, rng)
 
 
 def _nucleoli(
@@ -182,7 +178,7 @@ def optical_path(
     own = (owner == labels) & (labels > 0)
     nuc = np.where(own, np.clip((1.15 - rho) / 0.3, 0.0, 1.0), 0.0)  # soft nuclear envelope
     dn_map = dn[labels] * (1.0 - nuc * rng.uniform(0.1, 0.25))
-    texture = 1.0 + 0.02 * _smooth(labels.shape, 0.6 / px, rng)
+    texture = 1.0 + 0.02 * smooth_noise(labels.shape, 0.6 / px, rng)
     opl = dn_map * height * texture
     opl += _nucleoli(nuclei, labels.shape, px, rng, dn)
     g_opl, g_abs = _granules(labels, rho, own, px, rng)
