@@ -244,7 +244,11 @@ def parse_contacts(data: bytes | str) -> list[Contact]:
 def to_array(contacts: Sequence[Contact] | np.ndarray) -> np.ndarray:
     """Contacts as an (N, 3) float64 array of x (px), y (px), height_um (µm)."""
     if isinstance(contacts, np.ndarray):
-        arr = np.asarray(contacts, dtype=np.float64)
+        try:
+            arr = np.asarray(contacts, dtype=np.float64)
+        except (TypeError, ValueError):
+            reason = f"expected numbers, got an array of {contacts.dtype}"
+            raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)]) from None
         if arr.ndim != 2 or arr.shape[1] != 3:
             reason = f"expected an (N, 3) array of x, y, height_um, got shape {arr.shape}"
             raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])

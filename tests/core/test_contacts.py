@@ -367,6 +367,11 @@ def test_validate_bad_array_shape() -> None:
         validate(np.zeros((4, 2)), SHAPE)
 
 
+def test_validate_non_numeric_array() -> None:
+    with pytest.raises(InvalidInput, match="expected numbers, got an array of <U1"):
+        validate(np.array([["a", "b", "c"]] * 3), SHAPE)
+
+
 def test_to_array_empty() -> None:
     assert to_array([]).shape == (0, 3)
 
