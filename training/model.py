@@ -11,7 +11,7 @@ with H, W multiples of 32 (the engine pads and crops; the model does not pad).
   blocks at 1/4 and 1/8, a deformable residual block and SPP at 1/16;
 - the branches are concatenated at every scale (skip connections) and at 1/16 (bottleneck);
 - decoder: transposed conv + BN + ReLU per level, 1/16 → 1/8 → 1/4 → 1/2, each level fused
-  with the concatenated skip; a 1×1 head per level predicts a residual over the global fill,
+  with the concatenated skip; a 3×3 head per level predicts a residual over the global fill,
   upsampled (bilinear) to full size: 1/8 and 1/4 are the deep-supervision outputs ("aux"),
   1/2 the initial map ("init"); heads start at zero, so an untrained network returns the
   Delaunay fill;
@@ -152,7 +152,7 @@ class Decoder(nn.Module):
         self.bottleneck = conv_bn_relu(2 * c4, c4, kernel=1)
         self.up = nn.ModuleList([up_bn_relu(c4, c3), up_bn_relu(c3, c2), up_bn_relu(c2, c1)])
         self.fuse = nn.ModuleList([_fuse(3 * c3, c3), _fuse(3 * c2, c2), _fuse(3 * c1, c1)])
-        self.heads = nn.ModuleList([_head(c3, 1), _head(c2, 1), _head(c1, 1)])
+        self.heads = nn.ModuleList([_head(c3), _head(c2), _head(c1)])
 
     def forward(self, img: list[Tensor], dep: list[Tensor]) -> tuple[list[Tensor], list[Tensor]]:
         x = self.bottleneck(torch.cat((img[3], dep[3]), dim=1))
