@@ -28,6 +28,7 @@ TOKEN="contract-$(od -An -N8 -tx1 /dev/urandom | tr -d ' \n')"
 MAX_BODY_BYTES=$((4 * 1024 * 1024))
 QUEUE_SIZE=2
 WORKERS=1
+BODY_TIMEOUT_S=2
 
 T0=$SECONDS
 step() { printf '\n== [%4ds] %s\n' "$((SECONDS - T0))" "$*"; }
@@ -174,6 +175,7 @@ main() {
     -e CELLDEPTH_GRPC_HOST=127.0.0.1 -e CELLDEPTH_GRPC_PORT="$GRPC_PORT" \
     -e CELLDEPTH_API_TOKEN="$TOKEN" -e CELLDEPTH_MAX_BODY_BYTES="$MAX_BODY_BYTES" \
     -e CELLDEPTH_QUEUE_SIZE="$QUEUE_SIZE" -e CELLDEPTH_WORKERS="$WORKERS" \
+    -e CELLDEPTH_BODY_TIMEOUT_S="$BODY_TIMEOUT_S" \
     "$IMAGE" >/dev/null 2> >(grep -v 'systemd connection' >&2)
   # (podman cannot schedule the HEALTHCHECK timer without systemd; check_image runs it by hand)
   wait_ready 180
@@ -184,7 +186,7 @@ main() {
   local tests_rc=0
   CELLDEPTH_BASE_URL="http://127.0.0.1:$HTTP_PORT" CELLDEPTH_GRPC_TARGET="127.0.0.1:$GRPC_PORT" \
     CELLDEPTH_API_TOKEN="$TOKEN" CELLDEPTH_MAX_BODY_BYTES="$MAX_BODY_BYTES" \
-    CELLDEPTH_QUEUE_SIZE="$QUEUE_SIZE" CELLDEPTH_WORKERS="$WORKERS" OMP_NUM_THREADS=1 \
+    CELLDEPTH_QUEUE_SIZE="$QUEUE_SIZE" CELLDEPTH_BODY_TIMEOUT_S="$BODY_TIMEOUT_S" OMP_NUM_THREADS=1 \
     "$PY" -m pytest tests/contract -m contract -q -p no:cacheprovider || tests_rc=$?
 
   # Also after failed tests: the shutdown path is part of what the container must do right.

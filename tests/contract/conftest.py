@@ -5,7 +5,8 @@ The server is either the one at ``CELLDEPTH_BASE_URL`` (gRPC at ``CELLDEPTH_GRPC
 loopback ports, configured through the same ``CELLDEPTH_*`` variables a user would set.
 
 The tests read the server's relevant settings from the same variables the server reads
-(``CELLDEPTH_API_TOKEN``, ``CELLDEPTH_MAX_BODY_BYTES``, ``CELLDEPTH_QUEUE_SIZE``), so a caller
+(``CELLDEPTH_API_TOKEN``, ``CELLDEPTH_MAX_BODY_BYTES``, ``CELLDEPTH_QUEUE_SIZE``,
+``CELLDEPTH_BODY_TIMEOUT_S``), so a caller
 that starts the server with them passes them to pytest too.
 """
 
@@ -36,6 +37,7 @@ SUBPROCESS_SETTINGS = {
     "CELLDEPTH_QUEUE_SIZE": "2",
     "CELLDEPTH_WORKERS": "1",
     "CELLDEPTH_THREADS": "1",
+    "CELLDEPTH_BODY_TIMEOUT_S": "1",
 }
 
 
@@ -49,6 +51,7 @@ class Server:
         token: bearer token the server requires, or None when authentication is off.
         max_body_bytes: the server's request body limit (``CELLDEPTH_MAX_BODY_BYTES``).
         queue_size: admitted requests (running + waiting), if known (``CELLDEPTH_QUEUE_SIZE``).
+        body_timeout_s: the server's wait for the next body chunk (``CELLDEPTH_BODY_TIMEOUT_S``).
     """
 
     base_url: str
@@ -56,6 +59,7 @@ class Server:
     token: str | None
     max_body_bytes: int
     queue_size: int | None
+    body_timeout_s: float
 
     @property
     def auth_headers(self) -> dict[str, str]:
@@ -119,6 +123,7 @@ def server() -> Iterator[Server]:
             os.environ.get("CELLDEPTH_API_TOKEN") or None,
             _env_int("CELLDEPTH_MAX_BODY_BYTES", 64 * MIB) or 64 * MIB,
             _env_int("CELLDEPTH_QUEUE_SIZE", None),
+            float(os.environ.get("CELLDEPTH_BODY_TIMEOUT_S") or 30.0),
         )
         return
     yield from _subprocess_server()
@@ -153,6 +158,7 @@ def _subprocess_server() -> Iterator[Server]:
                 token,
                 int(SUBPROCESS_SETTINGS["CELLDEPTH_MAX_BODY_BYTES"]),
                 int(SUBPROCESS_SETTINGS["CELLDEPTH_QUEUE_SIZE"]),
+                float(SUBPROCESS_SETTINGS["CELLDEPTH_BODY_TIMEOUT_S"]),
             )
         finally:
             proc.send_signal(signal.SIGTERM)

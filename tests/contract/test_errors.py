@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import concurrent.futures
 import json
+import socket
 from typing import Any
+from urllib.parse import urlsplit
 
 import httpx
 import numpy as np
@@ -155,6 +157,32 @@ def test_415_or_400_unsupported_image_format(
     resp = post(client, gif, P.contacts_json(good_contacts), DELAUNAY)
     assert resp.status_code in (400, 415), resp.text
     assert_problem(resp, resp.status_code, "image")
+
+
+# ----------------------------------------------------------------------------- 408
+def test_408_stalled_upload(server: Server) -> None:
+    """A client that stops sending mid-body gets 408 after the body timeout, not a hung worker."""
+    if server.body_timeout_s > 5:
+        pytest.skip("body timeout too long to wait for (set CELLDEPTH_BODY_TIMEOUT_S <= 5)")
+    url = urlsplit(server.base_url)
+    auth = "".join(f"{k}: {v}\r\n" for k, v in server.auth_headers.items())
+    head = (
+        f"POST /v1/complete HTTP/1.1\r\nHost: {url.netloc}\r\n{auth}"
+        "Content-Type: application/json\r\nContent-Length: 100000\r\n\r\n"
+    )
+    with socket.create_connection(
+        (url.hostname, url.port or 80), timeout=server.body_timeout_s + 20
+    ) as sock:
+        sock.sendall(head.encode() + b'{"image_b64": "')
+        answer = b""
+        while b"\r\n\r\n" not in answer or len(answer) < 64:
+            chunk = sock.recv(65536)
+            if not chunk:
+                break
+            answer += chunk
+    status_line, _, rest = answer.partition(b"\r\n")
+    assert status_line.split()[1] == b"408", answer[:300]
+    assert b"application/problem+json" in rest.lower()
 
 
 # ----------------------------------------------------------------------------- 413
