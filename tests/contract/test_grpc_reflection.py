@@ -6,6 +6,7 @@ grpc.health.v1 and the error model (INVALID_ARGUMENT + BadRequest, UNAUTHENTICAT
 from __future__ import annotations
 
 import base64
+import concurrent.futures
 import json
 from collections.abc import Callable, Iterator
 from typing import Any
@@ -231,3 +232,38 @@ def test_unauthenticated_without_token(
         with pytest.raises(grpc.RpcError) as info:
             call_json(channel, pool, "GetModel", {}, metadata)
         assert info.value.code() == grpc.StatusCode.UNAUTHENTICATED
+
+
+def test_resource_exhausted_when_overloaded(
+    server: Server,
+    channel: grpc.Channel,
+    pool: descriptor_pool.DescriptorPool,
+    metadata: list[tuple[str, str]],
+) -> None:
+    """A burst over the admission limit: some RESOURCE_EXHAUSTED at once, the rest OK."""
+    if server.queue_size is None or server.queue_size > 4:
+        pytest.skip("admission limit unknown or large (set CELLDEPTH_QUEUE_SIZE <= 4)")
+    rng = np.random.default_rng(16)
+    shape = (480, 640)
+    body = {
+        "image": P.b64(P.png_bytes(rng, shape)),
+        "contacts": P.plane_contacts(rng, shape, 300),
+        "method": "ellipse",
+    }
+
+    def one() -> grpc.StatusCode:
+        try:
+            call_json(channel, pool, "Complete", body, metadata)
+        except grpc.RpcError as err:
+            return err.code()
+        return grpc.StatusCode.OK
+
+    codes: list[grpc.StatusCode] = []
+    burst = 4 * server.queue_size + 4
+    for _attempt in range(3):
+        with concurrent.futures.ThreadPoolExecutor(burst) as workers:
+            codes = list(workers.map(lambda _: one(), range(burst)))
+        assert set(codes) <= {grpc.StatusCode.OK, grpc.StatusCode.RESOURCE_EXHAUSTED}, codes
+        if grpc.StatusCode.RESOURCE_EXHAUSTED in codes:
+            break
+    assert grpc.StatusCode.RESOURCE_EXHAUSTED in codes and grpc.StatusCode.OK in codes, codes
