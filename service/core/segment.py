@@ -9,9 +9,10 @@ Pipeline of :func:`segment_cells` on a grey image (lengths scale with ``pixel_si
 1. flatten illumination: subtract a wide Gaussian background (σ = 25 µm) and divide by the
    pixel-noise σ (Immerkær's estimator), so vignetting, gradients, gain and 8/16-bit scale
    do not matter;
-2. texture ratio = local standard deviation (Gaussian window σ = 2 µm, and a fine one of
-   0.75 µm) of the flattened, lightly blurred image, divided by the same statistic of pure
-   unit white noise: ≈ 1 on bare substrate whatever the camera;
+2. texture ratio = local RMS (Gaussian window σ = 2 µm, and a fine one of 0.75 µm) of a
+   difference-of-Gaussians band (σ 1 px − σ 3 px, which cancels any smooth illumination
+   gradient exactly) of the flattened image, divided by the same statistic of pure unit
+   white noise: ≈ 1 on bare substrate whatever the camera;
 3. foreground = coarse ratio > ``TEXTURE_THRESHOLD`` (1.4) AND fine ratio > 1.4 (closed by
    2 µm; it trims the coarse window's bleed past high-contrast cell edges); close (1 µm),
    fill holes, open (1 µm), erode by ``ERODE_UM`` (1.5 µm: the fine window still bleeds ~2σ),
@@ -48,6 +49,7 @@ TEXTURE_WINDOW_UM = 2.0  # σ of the local-variance window
 TEXTURE_THRESHOLD = 1.4  # cell = texture above 1.4 × that of pure camera noise
 FINE_WINDOW_UM = 0.75  # σ of the boundary-trimming window
 ERODE_UM = 1.5
+BAND_PX = 3.0  # outer σ of the difference-of-Gaussians texture band
 
 
 def to_gray(image: np.ndarray) -> np.ndarray:
@@ -79,10 +81,10 @@ def flatten_illumination(gray: np.ndarray, px_um: float) -> np.ndarray:
 
 
 def _local_std(flat: np.ndarray, window_px: float) -> np.ndarray:
-    den = cv2.GaussianBlur(flat, (0, 0), 1.0)
-    mean = cv2.GaussianBlur(den, (0, 0), window_px)
-    var = cv2.GaussianBlur(den * den, (0, 0), window_px) - mean * mean
-    return np.sqrt(np.maximum(var, 0))
+    """Local RMS (Gaussian window) of a difference-of-Gaussians band (σ 1 px − σ BAND px):
+    the band removes any smooth gradient exactly, so only fine texture counts."""
+    band = cv2.GaussianBlur(flat, (0, 0), 1.0) - cv2.GaussianBlur(flat, (0, 0), BAND_PX)
+    return np.sqrt(cv2.GaussianBlur(band * band, (0, 0), window_px))
 
 
 @lru_cache(maxsize=16)
