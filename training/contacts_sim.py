@@ -77,6 +77,22 @@ def _draw_failures(
     return code
 
 
+def _readings(
+    seen: np.ndarray, code: np.ndarray, z_step_um: float, rng: np.random.Generator
+) -> np.ndarray:
+    """Readings (N,) µm from the heights the tip met: noise, lag, z steps, failure offsets."""
+    n = len(seen)
+    noise = rng.normal(0.0, np.sqrt(0.05**2 + (0.02 * seen) ** 2))
+    lag = rng.uniform(0.0, 0.2, n)
+    reading = z_step_um * np.round((seen + noise - lag) / z_step_um)
+    substrate = seen < SUBSTRATE_MAX_UM
+    reading = np.where(substrate, rng.normal(0.0, 0.05, n), reading)
+    floor = rng.normal(0.0, 0.05, n)  # a late detection stops at the substrate
+    late = np.maximum(reading - rng.uniform(0.5, 2.0, n), floor)
+    reading = np.where(code == PENETRATION, late, reading)
+    return np.where(code == FALSE_EARLY, reading + rng.uniform(0.2, 0.5, n), reading)
+
+
 def simulate_contacts_detailed(
     height: np.ndarray,
     targets: np.ndarray,
@@ -109,16 +125,7 @@ def simulate_contacts_detailed(
     shift = rng.uniform(0.5, 1.5, len(tg)) / pixel_size_um / np.maximum(slope, 1e-9)
     slipped = _bilinear(hmax, tg[:, 0] - sx * shift, tg[:, 1] - sy * shift)
     seen = np.where(code == SLIP, slipped, true_h)
-    noise = rng.normal(0.0, np.sqrt(0.05**2 + (0.02 * seen) ** 2))
-    lag = rng.uniform(0.0, 0.2, len(tg))
-    reading = z_step_um * np.round((seen + noise - lag) / z_step_um)
-    substrate = seen < SUBSTRATE_MAX_UM
-    reading = np.where(substrate, rng.normal(0.0, 0.05, len(tg)), reading)
-    floor = rng.normal(0.0, 0.05, len(tg))  # a late detection stops at the substrate
-    reading = np.where(
-        code == PENETRATION, np.maximum(reading - rng.uniform(0.5, 2.0, len(tg)), floor), reading
-    )
-    reading = np.where(code == FALSE_EARLY, reading + rng.uniform(0.2, 0.5, len(tg)), reading)
+    reading = _readings(seen, code, z_step_um, rng)
     keep = code != MISSED
     kinds = ["substrate" if t < SUBSTRATE_MAX_UM else "cell" for t in true_h[keep]]
     points = np.column_stack([tg[keep], reading[keep]]).astype(np.float64)

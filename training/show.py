@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -27,8 +28,47 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return img.mean(axis=2) if img.ndim == 3 else img
 
 
+def _height_panel(
+    ax: Any, fig: Any, depth: np.ndarray | None, pts: np.ndarray, shape: tuple[int, int], top: float
+) -> None:
+    """True height (colormap, µm) or, without depth/, the contacts coloured by height."""
+    if depth is not None:
+        im = ax.imshow(depth, cmap="viridis", vmin=0.0, vmax=top)
+        ax.set_title(f"true height (max {depth.max():.2f} µm)")
+    else:
+        ax.set_facecolor("0.9")
+        ax.set_aspect("equal")
+        im = ax.scatter(pts[:, 0], pts[:, 1], c=pts[:, 2], s=8, cmap="viridis", vmin=0.0, vmax=top)
+        ax.set_xlim(-0.5, shape[1] - 0.5)
+        ax.set_ylim(shape[0] - 0.5, -0.5)
+        ax.set_title("no depth/: contacts only")
+    fig.colorbar(im, ax=ax, label="height (µm)", shrink=0.9)
+
+
+def _contacts_panel(
+    ax: Any, fig: Any, image: np.ndarray, pts: np.ndarray, kinds: list[str], top: float
+) -> None:
+    """Contacts over the image: cells coloured by reading, substrate as red crosses."""
+    ax.imshow(image, cmap="gray")
+    cell = np.array([k != "substrate" for k in kinds], dtype=bool)
+    sc = ax.scatter(
+        pts[cell, 0],
+        pts[cell, 1],
+        c=pts[cell, 2],
+        s=10,
+        cmap="viridis",
+        vmin=0.0,
+        vmax=top,
+        edgecolors="k",
+        linewidths=0.3,
+    )
+    ax.scatter(pts[~cell, 0], pts[~cell, 1], s=10, marker="x", c="r", linewidths=0.8)
+    ax.set_title(f"{len(pts)} contacts ({int((~cell).sum())} substrate ×)")
+    fig.colorbar(sc, ax=ax, label="contact height (µm)", shrink=0.9)
+
+
 def draw(ds: Dataset, name: str, output: Path, vmax: float | None = None, dpi: int = 110) -> None:
-    """Write the three-panel figure for sample ``name`` of ``ds`` to ``output``."""
+    """Write the three-panel figure for sample ``name`` of ``ds`` to ``output`` (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -45,40 +85,11 @@ def draw(ds: Dataset, name: str, output: Path, vmax: float | None = None, dpi: i
             1.0,
         )
     )
-    h, w = image.shape
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2), constrained_layout=True)
     axes[0].imshow(image, cmap="gray")
     axes[0].set_title(f"{name}: image ({ds.meta.modality}, {ds.meta.pixel_size_um} µm/px)")
-    if depth is not None:
-        im = axes[1].imshow(depth, cmap="viridis", vmin=0.0, vmax=top)
-        axes[1].set_title(f"true height (max {depth.max():.2f} µm)")
-    else:
-        axes[1].set_facecolor("0.9")
-        im = axes[1].scatter(
-            pts[:, 0], pts[:, 1], c=pts[:, 2], s=8, cmap="viridis", vmin=0.0, vmax=top
-        )
-        axes[1].set_xlim(-0.5, w - 0.5)
-        axes[1].set_ylim(h - 0.5, -0.5)
-        axes[1].set_title("no depth/: contacts only")
-    fig.colorbar(im, ax=axes[1], label="height (µm)", shrink=0.9)
-    axes[2].imshow(image, cmap="gray")
-    cell = np.array([k != "substrate" for k in contacts.kinds], dtype=bool)
-    sc = axes[2].scatter(
-        pts[cell, 0],
-        pts[cell, 1],
-        c=pts[cell, 2],
-        s=10,
-        cmap="viridis",
-        vmin=0.0,
-        vmax=top,
-        edgecolors="k",
-        linewidths=0.3,
-    )
-    axes[2].scatter(
-        pts[~cell, 0], pts[~cell, 1], s=10, marker="x", c="r", linewidths=0.8, label="substrate"
-    )
-    axes[2].set_title(f"{len(pts)} contacts ({int((~cell).sum())} substrate ×)")
-    fig.colorbar(sc, ax=axes[2], label="contact height (µm)", shrink=0.9)
+    _height_panel(axes[1], fig, depth, pts, image.shape, top)
+    _contacts_panel(axes[2], fig, image, pts, contacts.kinds, top)
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
