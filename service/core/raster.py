@@ -157,7 +157,9 @@ def _as_triangles(quads: np.ndarray) -> np.ndarray:
 
 
 def _triangle_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
-    """Row spans of triangles (P, 3, 2): (triangle id, row, first col, length), unsorted.
+    """Row spans of triangles (P, 3, 2), unsorted, possibly empty: (triangle id, row, c0, c1).
+
+    Rows and columns are float64 integers; the span covers columns c0 <= c < c1.
 
     Each triangle is split at its middle vertex (by (y, x) order) into an upper and a lower
     part, each between a left and a right edge. Every edge is evaluated from its canonical
@@ -180,19 +182,15 @@ def _triangle_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarra
     right = np.where(mid_left, long_edge, short_edge)
     lo = np.r_[rr[0], rr[1]]
     n = np.maximum(np.r_[rr[1], rr[2]] - lo, 0)
-    idx = np.repeat(np.arange(lo.size), n)
-    rows = np.arange(idx.size) - np.repeat(np.cumsum(n) - n - lo, n)
+    part = np.repeat(np.arange(lo.size), n)
+    rows = np.arange(part.size) - np.repeat(np.cumsum(n) - n - lo, n)
     r = rows.astype(np.float64)
     gl, gr = np.repeat(left, n, axis=1), np.repeat(right, n, axis=1)
     c0 = np.ceil(gl[0] + (r - gl[1]) * gl[2])  # exactly x_lo on the vertex's own row
     c1 = np.ceil(gr[0] + (r - gr[1]) * gr[2])
     np.clip(c0, 0, w, out=c0)
     np.clip(c1, 0, w, out=c1)
-    length = (c1 - c0).astype(np.int64)
-    keep = length > 0
-    tid = idx[keep]
-    tid[tid >= tris.shape[0]] -= tris.shape[0]
-    return tid, rows[keep], c0[keep].astype(np.int64), length[keep]
+    return part % tris.shape[0], r, c0, c1
 
 
 def _sort3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -208,14 +206,18 @@ def _sort3(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def _sorted_spans(tris: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...] | None:
-    """Spans in raster order (tid, row, col0, flat start, length), or None unless they tile."""
+    """Non-empty spans in raster order (tid, row, col0, flat start, length), or None unless
+    they tile the grid exactly."""
     h, w = shape
-    tid, rows, col0, length = _triangle_spans(tris, shape)
-    start = rows * w + col0
-    if start.size == 0 or start.size >= 1 << 24:
+    tid, rows, col0, col1 = _triangle_spans(tris, shape)
+    if rows.size == 0 or rows.size >= 1 << 24:
         return None
-    order = np.sort((start << 24) | np.arange(start.size)) & ((1 << 24) - 1)
-    start, length = start[order], length[order]
+    start = (rows * w + col0).astype(np.int64)
+    full = col1 > col0
+    key = np.where(full, (start << 24) | np.arange(start.size), np.iinfo(np.int64).max)
+    order = np.sort(key)[: np.count_nonzero(full)] & ((1 << 24) - 1)
+    start = start[order]
+    length = (col1[order] - col0[order]).astype(np.int64)
     end = start + length
     if start[0] != 0 or end[-1] != h * w or (start[1:] != end[:-1]).any():
         return None
