@@ -11,8 +11,12 @@ nearest point of the hull boundary" outside the hull.
 Every pixel centre (integer x, y) is given to exactly one polygon by a half-open
 scanline rule (rows ``ymin <= r < ymax``, columns ``ceil(x_left) <= c < ceil(x_right)``,
 shared edges evaluated bit-identically from canonically ordered endpoints), so adjacent
-polygons neither overlap nor leave gaps. Any pixel claimed by no polygon or by two
-(floating-point corner cases, degenerate slivers) is recomputed exactly.
+polygons neither overlap nor leave gaps. Fast path (all polygons as triangles): the
+row spans, sorted in raster order, must tile the grid exactly; each image row is then
+the prefix sum of per-pixel increments (plane slope inside a span, the jump between
+planes at a span start), computed with ``cv2.integral`` in row blocks. If the spans do
+not tile (floating-point corner cases, degenerate slivers), a label-map path recomputes
+every pixel claimed by no polygon or by two exactly (barycentric / nearest boundary).
 """
 
 from __future__ import annotations
