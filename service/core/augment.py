@@ -14,7 +14,8 @@ are at integer coordinates, origin top-left. Outputs are float32 (H, W) maps in 
 global_fill rasterizes instead of locating every pixel: the triangles, the hull edges'
 outward strips and the corners' wedges are all convex polygons on which the fill is one
 plane ``z = a·x + b·y + c``; a half-open scanline rule assigns every pixel centre to
-exactly one polygon (a label map), and the plane of its polygon is evaluated per pixel.
+exactly one polygon, and each image row is a prefix sum over its spans
+(:mod:`service.core.raster`).
 """
 
 from __future__ import annotations
