@@ -288,6 +288,19 @@ def test_422_bad_fields(
     assert_problem(post(client, image, P.contacts_json(good_contacts), fields), 422, name)
 
 
+def test_422_pixel_size_too_large_for_the_network(
+    client: httpx.Client, rng: np.random.Generator
+) -> None:
+    """Resampled to the model's scale the image would exceed max_pixels: 422 on pixel_size_um."""
+    if not client.get("/v1/model").json()["network_available"]:
+        pytest.skip("no network model on this server")
+    shape = (256, 256)
+    image = P.png_bytes(rng, shape)
+    contacts = P.contacts_json(P.plane_contacts(rng, shape, 20))
+    resp = post(client, image, contacts, {"method": "network", "pixel_size_um": "10"})
+    assert_problem(resp, 422, "pixel_size_um")
+
+
 def test_422_missing_parts(
     client: httpx.Client, image: bytes, good_contacts: list[dict[str, Any]]
 ) -> None:

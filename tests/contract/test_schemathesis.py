@@ -3,7 +3,8 @@ positive and negative mode, a bounded number of examples per operation.
 
 A schema can only say that ``image`` is "binary" and ``contacts`` is text, so positive cases get
 real uploads from custom strategies: an encoded image (PNG 8/16-bit, TIFF, JPEG, BMP; grey, RGB or
-RGBA; 8–64 px a side) and contacts inside it. Negative mode keeps schemathesis' own invalid data.
+RGBA; 8–64 px a side), contacts inside it and, where the case sends one, an objective's pixel
+size. Negative mode keeps schemathesis' own invalid data.
 
 ``CELLDEPTH_SCHEMATHESIS_EXAMPLES`` sets the examples per operation and mode (default 25);
 ``CELLDEPTH_SCHEMATHESIS_SHRINK=1`` shrinks a failing example (more requests, a smaller case).
@@ -60,7 +61,10 @@ def uploads(draw: st.DrawFn) -> dict[str, Any]:
     image = P.encode(P.make_image(rng, (h, w), dtype, channels), ext)
     contacts = P.plane_contacts(rng, (h, w), draw(st.integers(4, min(60, h * w // 2))))
     text = draw(st.sampled_from([P.contacts_json, P.contacts_csv]))(contacts)
-    return {"image": image, "contacts": text, "contact_list": contacts}
+    # 10x, 20x, 40x objectives: the network resamples to its own scale, and an extreme pixel size
+    # times the image size may exceed max_pixels (a documented 422 the schema cannot express)
+    pixel_size = draw(st.sampled_from([0.586, 0.293, 0.1465]))
+    return {"image": image, "contacts": text, "contact_list": contacts, "pixel_size_um": pixel_size}
 
 
 @pytest.fixture(scope="session")
@@ -84,6 +88,8 @@ def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
         body["image_b64"] = P.b64(upload["image"])
         if "contacts" in body:
             body["contacts"] = upload["contact_list"]
+    if body.get("pixel_size_um") is not None:
+        body["pixel_size_um"] = upload["pixel_size_um"]
 
 
 @pytest.fixture(scope="session")
