@@ -52,7 +52,8 @@ class TrainConfig:
     num_workers: int = 1
     jitter_gain: float = 0.15  # multiplicative gain drawn from 1 ± this
     jitter_gamma: float = 0.2  # gamma drawn from exp(± this)
-    jitter_noise: float = 0.02  # Gaussian noise sigma up to this (image in [0, 1])
+    jitter_noise: float = 0.01  # Gaussian noise sigma up to this (image in [0, 1])
+    jitter_invert: float = 0.5  # probability of inverting the grey image (contrast polarity)
     # loss weights
     w_heldout: float = 1.0
     w_init: float = 0.5

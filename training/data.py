@@ -37,7 +37,8 @@ class SampleSpec:
     use_global: bool = True
     jitter_gain: float = 0.15
     jitter_gamma: float = 0.2
-    jitter_noise: float = 0.02
+    jitter_noise: float = 0.01
+    jitter_invert: float = 0.5
     pixel_size_um: float = 0.293
     tip_diameter_um: float = 0.5
 
@@ -62,12 +63,16 @@ def split_contacts(
 
 
 def jitter_image(gray: np.ndarray, spec: SampleSpec, rng: np.random.Generator) -> np.ndarray:
-    """Photometric jitter of a grey image (H, W) float32 in [0, 1]: gain, gamma, noise."""
+    """Photometric jitter of a grey image (H, W) float32 in [0, 1]: gain, gamma, noise, and
+    (with probability ``jitter_invert``) inverted polarity, since the contrast sign depends on
+    the focus side in bright field and differs again in phase contrast."""
     gain = 1.0 + rng.uniform(-spec.jitter_gain, spec.jitter_gain)
     gamma = float(np.exp(rng.uniform(-spec.jitter_gamma, spec.jitter_gamma)))
     sigma = rng.uniform(0.0, spec.jitter_noise)
     out = np.clip(gray, 0.0, 1.0) ** gamma * gain
     out = out + rng.normal(0.0, sigma, size=gray.shape)
+    if rng.random() < spec.jitter_invert:
+        out = 1.0 - out
     return np.clip(out, 0.0, 1.0).astype(np.float32)
 
 

@@ -130,6 +130,7 @@ class Runner:
             jitter_gain=cfg.jitter_gain,
             jitter_gamma=cfg.jitter_gamma,
             jitter_noise=cfg.jitter_noise,
+            jitter_invert=cfg.jitter_invert,
             pixel_size_um=cfg.pixel_size_um,
             tip_diameter_um=cfg.tip_diameter_um,
         )
@@ -145,6 +146,7 @@ class Runner:
             cfg.w_heldout, cfg.w_init, cfg.w_aux, cfg.w_input, cfg.w_smooth, cfg.edge_alpha
         )
         self.epoch, self.step, self.elapsed = 0, 0, 0.0
+        self._last = time.perf_counter()
         self.best = math.inf
         self.history: list[dict[str, Any]] = []
         if ckpt:
@@ -198,6 +200,12 @@ class Runner:
         )
         return loader, ds
 
+    def tick(self) -> None:
+        """Add the wall time since the last tick (steps, data waits, validation) to elapsed."""
+        now = time.perf_counter()
+        self.elapsed += now - self._last
+        self._last = now
+
     def progress(self, total_steps: int) -> float:
         p = self.step / max(total_steps, 1)
         if self.cfg.time_budget_min:
@@ -232,7 +240,6 @@ def train_epoch(
     n = 0
     bar = tqdm(loader, desc=f"epoch {r.epoch}", disable=r.rank != 0, leave=False)
     for batch in bar:
-        t0 = time.perf_counter()
         for g in r.opt.param_groups:
             g["lr"] = r.cfg.lr * lr_factor(r.cfg, r.progress(total_steps))
         batch = {k: v.to(r.device) for k, v in batch.items()}
@@ -244,7 +251,7 @@ def train_epoch(
             nn.utils.clip_grad_norm_(r.model.parameters(), r.cfg.grad_clip)
         r.opt.step()
         r.step += 1
-        r.elapsed += time.perf_counter() - t0
+        r.tick()
         n += 1
         for k, v in parts.items():
             sums[k] = sums.get(k, 0.0) + v
@@ -377,6 +384,7 @@ def run(args: argparse.Namespace) -> int:
             finish_epoch(r, parts, val_items)
         if r.world > 1:
             dist.barrier()
+        r.tick()
         r.epoch += 1
     if r.world > 1:
         dist.destroy_process_group()
