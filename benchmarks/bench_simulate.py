@@ -1,0 +1,71 @@
+"""Synthetic rig numbers: time per 640×480 scene and bright-field contrast vs defocus.
+
+Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_simulate.py [--scenes 10]
+Contrast is |I / local background − 1| (background: 60-px Gaussian blur of the image):
+mean over nuclei, 95th percentile in a ~4-px band around the outlines of spread (not
+rounded) cells, and 99.5th percentile over those cells (nucleoli, granules; debris lying
+on cells counts too). Prints numbers; gates nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import replace
+
+import cv2
+import numpy as np
+
+from training.render import RenderConfig
+from training.simulate import Scene, SceneConfig, simulate_scene
+
+
+def contrast(sc: Scene) -> dict[str, float]:
+    img = sc.image.astype(np.float64)
+    rel = img / cv2.GaussianBlur(img, (0, 0), 60) - 1.0
+    from scipy import ndimage
+
+    n = int(sc.labels.max())
+    tops = np.zeros(n + 1)
+    tops[1:] = ndimage.maximum(sc.height, sc.labels, np.arange(1, n + 1))
+    cell = ((sc.labels > 0) & (tops[sc.labels] < 7.5)).astype(np.uint8)  # no rounded cells
+    band = cv2.dilate(cell, np.ones((7, 7), np.uint8)) > cv2.erode(cell, np.ones((3, 3), np.uint8))
+    return {
+        "nucleus_mean": float(np.mean(np.abs(rel[sc.nucleus]))) if sc.nucleus.any() else -1.0,
+        "edge_p95": float(np.percentile(np.abs(rel[band]), 95)),
+        "cell_p99.5": float(np.percentile(np.abs(rel[cell > 0]), 99.5)),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scenes", type=int, default=10)
+    args = parser.parse_args()
+    for modality in ("brightfield", "phase"):
+        times = []
+        for i in range(args.scenes):
+            cfg = SceneConfig(modality=modality, confluence=0.3 + 0.7 * i / max(args.scenes - 1, 1))
+            t0 = time.perf_counter()
+            simulate_scene(cfg, np.random.default_rng(i))
+            times.append(time.perf_counter() - t0)
+        print(
+            f"{modality:11s} 640x480 scene: median {np.median(times):.3f} s, "
+            f"min {min(times):.3f} s, max {max(times):.3f} s over {args.scenes}"
+        )
+    for dz in (0.5, 1.0, 2.0, 3.0, -2.0):
+        rc = replace(RenderConfig(), defocus_um=(abs(dz), abs(dz)), defocus_sign=int(np.sign(dz)))
+        rows = [
+            contrast(
+                simulate_scene(
+                    SceneConfig(confluence=0.5, render=rc), np.random.default_rng(100 + k)
+                )
+            )
+            for k in range(3)
+        ]
+        mean = {k: np.mean([r[k] for r in rows]) for k in rows[0]}
+        text = ", ".join(f"{k} {v:.3f}" for k, v in mean.items())
+        print(f"bright field dz={dz:+.1f} um (3 scenes): {text}")
+
+
+if __name__ == "__main__":
+    main()
