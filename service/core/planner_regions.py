@@ -49,6 +49,7 @@ K_BEST = 10
 GROUP_THRESHOLD = 0.18
 SUBSTRATE_FRACTION = 0.2
 FLOOR_SHARE = 0.25
+ORB_MARGIN = 56
 
 
 def orb_input(gray: np.ndarray, pixel_size_um: float) -> np.ndarray:
@@ -70,10 +71,15 @@ def region_features(u8: np.ndarray) -> tuple[list[np.ndarray | None], np.ndarray
     orb = cv2.ORB.create(nfeatures=150, edgeThreshold=15, patchSize=15, fastThreshold=20)
     descs: list[np.ndarray | None] = []
     counts = np.zeros(GRID * GRID, np.int64)
-    for r, (y0, y1, x0, x1) in enumerate(region_bounds(u8.shape)):
-        mask = np.zeros(u8.shape, np.uint8)
-        mask[y0:y1, x0:x1] = 255
-        kps, des = orb.detectAndCompute(u8, mask)
+    h, w = u8.shape
+    for r, (y0, y1, x0, x1) in enumerate(region_bounds((h, w))):
+        # Crop with a margin (ORB's border at all 8 pyramid levels is ≤ 15·1.2⁷ ≈ 54 px)
+        # so each call works on one region's neighbourhood, not the whole frame.
+        cy0, cy1 = max(0, y0 - ORB_MARGIN), min(h, y1 + ORB_MARGIN)
+        cx0, cx1 = max(0, x0 - ORB_MARGIN), min(w, x1 + ORB_MARGIN)
+        mask = np.zeros((cy1 - cy0, cx1 - cx0), np.uint8)
+        mask[y0 - cy0 : y1 - cy0, x0 - cx0 : x1 - cx0] = 255
+        kps, des = orb.detectAndCompute(np.ascontiguousarray(u8[cy0:cy1, cx0:cx1]), mask)
         descs.append(des)
         counts[r] = len(kps) if des is not None else 0
     return descs, counts
@@ -148,14 +154,20 @@ class _Placer:
         self.shape, self.spacing, self.rng = shape, spacing, rng
         self.points = np.zeros((0, 2), np.int64)
 
-    def add(self, pool: np.ndarray, k: int) -> None:
-        """Spread ``k`` more targets over the bool (H,W) ``pool`` (fewer if it is full)."""
-        if k <= 0 or not pool.any():
+    def add(
+        self, pool: np.ndarray, k: int, window: tuple[int, int, int, int] | None = None
+    ) -> None:
+        """Spread ``k`` more targets over the bool (H,W) ``pool`` (fewer if it is full),
+        only within ``window`` = (y0, y1, x0, x1) if given."""
+        y0, y1, x0, x1 = window or (0, self.shape[0], 0, self.shape[1])
+        sub = pool[y0:y1, x0:x1]
+        area = int(np.count_nonzero(sub))
+        if k <= 0 or area == 0:
             return
         limit = min(sampling.MAX_CANDIDATES, max(1500, 30 * k))
-        cands = sampling.candidates(pool, limit, self.rng)
+        cands = sampling.candidates(sub, limit, self.rng) + np.array([x0, y0])
         w = np.ones(len(cands))
-        cap = 1.5 * float(np.sqrt(pool.sum() / k))
+        cap = 1.5 * float(np.sqrt(area / k))
         new = sampling.spread(cands, w, k, self.spacing, self.points, max(cap, self.spacing))
         self.points = np.concatenate([self.points, new])
 
@@ -186,7 +198,7 @@ def plan_regions(
     cell_area = np.array([fg[y0:y1, x0:x1].sum() for y0, y1, x0, x1 in bounds])
     floors, shares = allocate(count - n_sub, groups, counts, cell_area)
     for r in range(GRID * GRID):
-        placer.add(fg & _union(shape, [bounds[r]]), int(floors[r]))
+        placer.add(fg, int(floors[r]), bounds[r])
     for g, share in enumerate(shares):
         members = [b for b, gid in zip(bounds, groups, strict=True) if gid == g]
         placer.add(fg & _union(shape, members), int(share))

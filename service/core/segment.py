@@ -49,6 +49,7 @@ TEXTURE_WINDOW_UM = 2.0  # σ of the local-variance window
 TEXTURE_THRESHOLD = 1.4  # cell = texture above 1.4 × that of pure camera noise
 FINE_WINDOW_UM = 0.75  # σ of the boundary-trimming window
 ERODE_UM = 1.5
+WORK_PIXELS = 2_000_000  # larger frames are segmented downscaled
 BAND_PX = 3.0  # outer σ of the difference-of-Gaussians texture band
 
 
@@ -120,8 +121,28 @@ def foreground_mask(
     image: np.ndarray, pixel_size_um: float = 0.293, min_area_um2: float = 150.0
 ) -> np.ndarray:
     """Cell foreground of a grey or colour image: bool (H,W), True = cell, False = substrate."""
-    ratios = texture_ratio(image, pixel_size_um, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
-    return _mask_from_ratio(ratios, pixel_size_um, min_area_um2)
+    gray, px, shape = _working_copy(image, pixel_size_um)
+    ratios = texture_ratio(gray, px, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
+    mask = _mask_from_ratio(ratios, px, min_area_um2)
+    return _full_size(mask.astype(np.uint8), shape).astype(bool)
+
+
+def _working_copy(image: np.ndarray, px_um: float) -> tuple[np.ndarray, float, tuple[int, int]]:
+    """Grey image, its pixel size and the original shape; frames over ``WORK_PIXELS`` are
+    segmented at a reduced scale (area-averaged), which keeps time and memory bounded."""
+    gray = to_gray(image)
+    shape = (int(gray.shape[0]), int(gray.shape[1]))
+    scale = min(1.0, float(np.sqrt(WORK_PIXELS / max(shape[0] * shape[1], 1))))
+    if scale >= 1.0:
+        return gray, px_um, shape
+    small = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return small, px_um * shape[1] / small.shape[1], shape
+
+
+def _full_size(arr: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    if arr.shape[:2] == shape:
+        return arr
+    return cv2.resize(arr, (shape[1], shape[0]), interpolation=cv2.INTER_NEAREST)
 
 
 def _mask_from_ratio(
@@ -203,17 +224,21 @@ def _split(mask: np.ndarray, ratio: np.ndarray, px_um: float) -> np.ndarray:
     separated at their tangent point). int32 (H,W), 0 = substrate, 1..K = seeds."""
     _, comp = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
     seeds = _seeds(mask, comp, ratio, px_um)
-    ys, xs = np.nonzero(mask)
-    pc = comp[ys, xs]
-    best = np.full(xs.size, np.inf, np.float32)
-    arg = np.zeros(xs.size, np.int32)
-    for k, (sx, sy, r, c) in enumerate(seeds, start=1):
-        d = np.hypot(xs - np.float32(sx), ys - np.float32(sy)) - np.float32(r)
-        d = np.where(pc == int(c), d, np.inf).astype(np.float32)
-        better = d < best
-        best[better], arg[better] = d[better], k
     labels = np.zeros(mask.shape, np.int32)
-    labels[ys, xs] = arg
+    ids = np.arange(1, len(seeds) + 1, dtype=np.int32)
+    for c, box in enumerate(ndi.find_objects(comp), start=1):
+        if box is None:
+            continue
+        mine = seeds[:, 3] == c
+        ys, xs = np.nonzero(comp[box] == c)
+        ys, xs = (ys + box[0].start).astype(np.float32), (xs + box[1].start).astype(np.float32)
+        best = np.full(xs.size, np.inf, np.float32)
+        arg = np.zeros(xs.size, np.int32)
+        for k, (sx, sy, r, _) in zip(ids[mine], seeds[mine], strict=True):
+            d = np.hypot(xs - np.float32(sx), ys - np.float32(sy)) - np.float32(r)
+            better = d < best
+            best[better], arg[better] = d[better], k
+        labels[ys.astype(np.int64), xs.astype(np.int64)] = arg
     return labels
 
 
@@ -221,13 +246,13 @@ def segment_cells(
     image: np.ndarray, pixel_size_um: float = 0.293, min_area_um2: float = 150.0
 ) -> np.ndarray:
     """Label map of cells: int32 (H,W), 0 = substrate, 1..n = cells (largest first)."""
-    ratios = texture_ratio(image, pixel_size_um, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
-    mask = _mask_from_ratio(ratios, pixel_size_um, min_area_um2)
-    ratio = ratios[0]
+    gray, px, shape = _working_copy(image, pixel_size_um)
+    ratios = texture_ratio(gray, px, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
+    mask = _mask_from_ratio(ratios, px, min_area_um2)
     if not mask.any():
-        return np.zeros(mask.shape, np.int32)
-    labels = _split(mask, ratio, pixel_size_um)
-    return _relabel_by_area(labels, min_area_um2 / pixel_size_um**2 / 4)
+        return np.zeros(shape, np.int32)
+    labels = _relabel_by_area(_split(mask, ratios[0], px), min_area_um2 / px**2 / 4)
+    return np.asarray(_full_size(labels, shape), np.int32)
 
 
 def _relabel_by_area(labels: np.ndarray, min_px: float) -> np.ndarray:
