@@ -20,6 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from service.core import sampling
 from service.core.errors import FieldError, InvalidInput
@@ -113,6 +114,19 @@ def jittered_grid(
     return pts
 
 
+def _dense_fill(
+    placed: np.ndarray, fg: np.ndarray, k: int, spacing: int, rng: np.random.Generator
+) -> np.ndarray:
+    """Up to ``k`` jittered-grid points (K,2) at ``spacing`` from ``placed``, substrate first."""
+    shape = (int(fg.shape[0]), int(fg.shape[1]))
+    grid = jittered_grid(shape, shape[0] * shape[1], spacing, rng)
+    if len(placed):
+        dist, _ = cKDTree(placed.astype(np.float64)).query(grid.astype(np.float64), k=1)
+        grid = grid[dist >= spacing]
+    order = np.argsort(fg[grid[:, 1], grid[:, 0]], kind="stable")  # substrate (False) first
+    return grid[order[:k]]
+
+
 def _to_targets(pts: np.ndarray, regions: np.ndarray) -> list[Target]:
     return [Target(int(x), int(y), int(r)) for (x, y), r in zip(pts, regions, strict=True)]
 
@@ -163,15 +177,20 @@ def plan_ellipse5(
     pts: list[tuple[int, int]] = []
     regs: list[int] = []
     for ell in cell_ellipses(labels):
-        for x, y in ell.five_points():
-            if len(pts) == count:
-                break
+        if len(pts) == count:
+            break
+        for x, y in ell.five_points()[: count - len(pts)]:
             xi = int(np.clip(round(x), 0, shape[1] - 1))
             yi = int(np.clip(round(y), 0, shape[0] - 1))
             if not pts or np.hypot(*(np.array(pts) - (xi, yi)).T).min() >= spacing:
                 pts.append((xi, yi))
                 regs.append(ell.label)
     placed = np.array(pts, np.int64).reshape(-1, 2)
+    capacity = max(1, shape[0] // spacing) * max(1, shape[1] // spacing)
+    if count - len(placed) > capacity // DENSE_FRACTION:
+        grid = _dense_fill(placed, fg, count - len(placed), spacing, rng)
+        placed = np.concatenate([placed, grid])
+        regs.extend(int(labels[y, x]) for x, y in grid)
     for pool in (~fg, np.ones(shape, bool)):
         k = count - len(placed)
         if k <= 0 or not pool.any():

@@ -184,3 +184,11 @@ def test_ellipse5_fewer_takes_largest_more_fills_substrate(scene: Scene) -> None
     extra = [t for t in many if t.region == 0]
     assert len(extra) == 80 - 5 * int(labels.max())
     assert all(labels[t.y, t.x] == 0 for t in extra)
+
+
+def test_ellipse5_dense_count_fills_with_grid(scene: Scene) -> None:
+    targets = plan(scene.image, 20000, "ellipse5", seed=0)
+    h, w = scene.image.shape
+    assert len(targets) > 0.8 * (h // 6) * (w // 6)
+    assert _min_distance(targets) >= min_spacing_px()
+    assert [t.region for t in targets[:5]] == [1] * 5
