@@ -52,6 +52,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-scenes", type=int, help="use only the first N scenes of each set")
     p.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads")
+    p.add_argument(
+        "--card",
+        action="store_true",
+        help="also write the model card MODEL.json + MODEL.md beside --model",
+    )
+    p.add_argument("--train-data", default="", help="training dataset (for the model card)")
+    p.add_argument(
+        "--card-command",
+        nargs="*",
+        default=[],
+        metavar="STEP=COMMAND",
+        help="commands to reproduce, recorded in the model card",
+    )
 
 
 class OnnxDepthModel:
@@ -290,6 +303,19 @@ def run(args: argparse.Namespace) -> int:
     (out / "evaluation.json").write_text(json.dumps(report, indent=1))
     (out / "evaluation.md").write_text(report_md(report, order))
     plots.plot_comparison(figure_examples, ["network", *args.methods], out / "evaluation.png")
+    if args.card:
+        from training.card import write_card
+
+        report["train_data"] = args.train_data
+        commands = dict(_parse_pairs(args.card_command, "--card-command"))
+        commands["evaluate"] = report["command"]
+        write_card(
+            args.model,
+            report,
+            models["network"].meta,
+            commands,
+            (out / "evaluation.md").read_text(),
+        )
     print((out / "evaluation.md").read_text())
     return 0
 

@@ -1,0 +1,121 @@
+"""Model card (NAME.json + NAME.md beside NAME.onnx) from an evaluation report.
+
+The JSON is read by service/modelcard.py as a sidecar: it adds what the ONNX metadata lacks
+(data, evaluation, commands). The ONNX ``metrics`` metadata holds the *validation* record of
+the checkpoint; the card's ``test_metrics`` hold the evaluation on the test scenes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+INPUTS = {
+    "image": "normalized grey image, float32 (1, 1, H, W) (preprocess.normalize_image)",
+    "sparse": "local-spread contact heights, float32 (1, 1, H, W) µm",
+    "weight": "local-spread weight, float32 (1, 1, H, W) in [0, 1]",
+    "fill": "global (Delaunay) fill, float32 (1, 1, H, W) µm",
+}
+
+
+def _dataset_info(path: str) -> dict[str, Any]:
+    meta_path = Path(path) / "dataset.json"
+    if not meta_path.exists():
+        return {"path": path}
+    meta = json.loads(meta_path.read_text())
+    keep = ("pixel_size_um", "tip_diameter_um", "modality", "source", "generator", "command")
+    return {"path": path, **{k: meta[k] for k in keep if k in meta}}
+
+
+def headline(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """{count: {method: {mae, rmse, imae, irmse, mae_vs_delaunay, heldout_mae}}}."""
+    out: dict[str, Any] = {}
+    for r in rows:
+        keys = ("mae", "rmse", "imae", "irmse", "mae_vs_delaunay", "heldout_mae")
+        out.setdefault(str(r["count"]), {})[r["method"]] = {k: r.get(k) for k in keys}
+    return out
+
+
+def build_card(
+    report: dict[str, Any], meta: dict[str, Any], commands: dict[str, str]
+) -> dict[str, Any]:
+    """The card dict: identity, interface, training, data and test metrics."""
+    train_cfg = meta.get("training_config", {}) or {}
+    return {
+        "name": meta.get("name", "celldepth-default"),
+        "version": meta.get("version", "0"),
+        "sha256": report["model"]["sha256"],
+        "file": Path(report["model"]["path"]).name,
+        "pixel_size_um": meta.get("pixel_size_um"),
+        "tip_diameter_um": meta.get("tip_diameter_um"),
+        "pad_multiple": meta.get("pad_multiple", 32),
+        "inputs": INPUTS,
+        "output": "depth: float32 (1, 1, H, W) µm ≥ 0; H, W multiples of 32 (engine pads/crops)",
+        "opset": meta.get("opset"),
+        "model_config": meta.get("model_config"),
+        "training_config": train_cfg,
+        "validation_metrics": meta.get("metrics"),
+        "training_data": _dataset_info(str(report.get("train_data", ""))),
+        "supervision": "weak: contacts only (70/30 input/held-out split per iteration); "
+        "dense depth never read in training",
+        "test_data": {
+            n: _dataset_info(d["path"]) | {"n_scenes": d["n_scenes"]}
+            for n, d in report["datasets"].items()
+        },
+        "test_metrics": {n: headline(d["rows"]) for n, d in report["datasets"].items()},
+        "evaluation_seed": report["seed"],
+        "commands": commands,
+    }
+
+
+def card_md(card: dict[str, Any], evaluation_md: str) -> str:
+    """Markdown model card: summary, interface, training, commands, then the full tables."""
+    cfg = card["training_config"]
+    lines = [
+        f"# {card['name']} {card['version']}",
+        "",
+        f"- file `{card['file']}`, sha256 `{card['sha256']}`",
+        f"- pixel size {card['pixel_size_um']} µm/px (other sizes are resampled by "
+        f"service.core.rescale), tip {card['tip_diameter_um']} µm, pad multiple "
+        f"{card['pad_multiple']}",
+        f"- architecture {cfg.get('arch')} width {cfg.get('model_width')}, NSPN iterations "
+        f"{cfg.get('nspn_iterations')} (refine {cfg.get('refine')})",
+        f"- {card['supervision']}",
+        f"- training data: `{card['training_data'].get('path')}` "
+        f"({card['training_data'].get('command', '')})",
+        "",
+        "## Inputs and output",
+        "",
+        *(f"- `{k}`: {v}" for k, v in card["inputs"].items()),
+        f"- `depth` (output): {card['output']}",
+        "",
+        "## Reproduce",
+        "",
+        *(f"- {k}: `{v}`" for k, v in card["commands"].items()),
+        "",
+        "## Training config",
+        "",
+        "```json",
+        json.dumps(cfg, indent=1),
+        "```",
+        "",
+        evaluation_md.replace("# Evaluation of", "## Evaluation of"),
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def write_card(
+    model_path: str | Path,
+    report: dict[str, Any],
+    meta: dict[str, Any],
+    commands: dict[str, str],
+    evaluation_md: str,
+) -> tuple[Path, Path]:
+    """Write NAME.json and NAME.md beside ``model_path``; returns both paths."""
+    model_path = Path(model_path)
+    card = build_card(report, meta, commands)
+    js, md = model_path.with_suffix(".json"), model_path.with_suffix(".md")
+    js.write_text(json.dumps(card, indent=1, default=str) + "\n")
+    md.write_text(card_md(card, evaluation_md))
+    return js, md
