@@ -26,7 +26,7 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 _ID_BIAS = float(1 << 24)  # label encoding in the diff map: count * 2**24 + (id + 1)
-_BLOCK_PIXELS = 1 << 16  # pixels per rendered block (per-pixel passes stay in cache)
+_BLOCK_PIXELS = 1 << 15  # pixels per rendered block (per-pixel passes stay in cache)
 _DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
 
 
