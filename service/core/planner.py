@@ -79,6 +79,9 @@ def _check(image: np.ndarray, count: int, strategy: str, tip: float, pixel: floa
     if image.ndim not in (2, 3) or image.shape[0] < 1 or image.shape[1] < 1:
         reason = f"must be (H,W) or (H,W,C), got shape {image.shape}"
         raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
+    if image.dtype.kind == "f" and not np.isfinite(image).all():
+        reason = "contains NaN or infinity"
+        raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
 
 
 def _axis_bounds(n: int, length: int) -> tuple[np.ndarray, np.ndarray]:

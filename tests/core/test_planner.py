@@ -64,6 +64,15 @@ def test_unknown_strategy_names_field() -> None:
     assert all(s in err.value.errors[0].reason for s in STRATEGIES)
 
 
+def test_bad_image_names_field() -> None:
+    image = np.zeros((32, 32), np.float32)
+    image[3, 3] = np.nan
+    for bad in (image, np.zeros((4, 4, 4, 4)), np.zeros((0, 5))):
+        with pytest.raises(InvalidInput) as err:
+            plan(bad, 10, "uniform")
+        assert err.value.errors[0].field == "image"
+
+
 @pytest.mark.parametrize("count", [0, -3, 20001])
 def test_bad_count_names_field(count: int) -> None:
     with pytest.raises(InvalidInput) as err:
