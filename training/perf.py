@@ -103,3 +103,41 @@ def ort_latency_ms(
         session.run(None, feeds)
         times.append((time.perf_counter() - t0) * 1000)
     return float(np.median(times)), float(np.percentile(times, 95))
+
+
+def cpu_ms_one_thread(
+    model: str | bytes, size: tuple[int, int] = (480, 640), runs: int = 10, seed: int = 0
+) -> float:
+    """Median CPU time (ms) of one single-threaded ORT run: robust to other processes' load
+    (wall time on a shared machine is not); two threads take roughly half of it."""
+    session = ort_session(model, threads=1)
+    feeds = inputs_for(size, np.random.default_rng(seed))
+    session.run(None, feeds)
+    times = []
+    for _ in range(runs):
+        t0 = time.thread_time()
+        session.run(None, feeds)
+        times.append((time.thread_time() - t0) * 1000)
+    return float(np.median(times))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m training.perf MODEL.onnx [--threads 2]``: latency figures at 640×480."""
+    import argparse
+    import os
+
+    p = argparse.ArgumentParser(description=main.__doc__)
+    p.add_argument("model", help="ONNX model path")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--runs", type=int, default=30)
+    args = p.parse_args(argv)
+    print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
+    med, p95 = ort_latency_ms(args.model, threads=args.threads, runs=args.runs)
+    print(f"ORT 640x480, {args.threads} threads: median {med:.1f} ms, p95 {p95:.1f} ms (wall)")
+    print(f"ORT 640x480, 1 thread: {cpu_ms_one_thread(args.model):.1f} ms CPU time (median)")
+    print(f"load average after: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
