@@ -41,8 +41,9 @@ from scipy import sparse
 from scipy.sparse.linalg import spsolve
 
 from service.core import augment
+from service.core.ellipses import Ellipse, cell_ellipses
 from service.core.errors import FieldError, InvalidInput
-from service.core.segment import Ellipse, cell_ellipses, segment_cells
+from service.core.segment import segment_cells
 
 BILINEAR_LAMBDA = 0.05
 BILINEAR_MAX_NODES = 4096  # 64×64-ish; beyond, the fill is no longer a coarse baseline

@@ -23,9 +23,10 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from service.core import sampling
+from service.core.ellipses import cell_ellipses
 from service.core.errors import FieldError, InvalidInput
 from service.core.planner_regions import plan_regions
-from service.core.segment import cell_ellipses, segment_cells
+from service.core.segment import segment_cells
 
 STRATEGIES = ("regions", "uniform", "ellipse5")
 MAX_COUNT = 20000

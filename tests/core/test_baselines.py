@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 from service.core import augment, baselines
+from service.core.ellipses import cell_ellipses
 from service.core.errors import InvalidInput
 from service.core.planner import plan
-from service.core.segment import cell_ellipses, segment_cells
+from service.core.segment import segment_cells
 from tests.core.scenes import Scene, make_scene
 
 SHAPE = (60, 80)

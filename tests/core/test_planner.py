@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from service.core.ellipses import cell_ellipses
 from service.core.errors import InvalidInput
 from service.core.planner import STRATEGIES, Target, min_spacing_px, plan, region_index
 from service.core.planner_regions import (
@@ -18,7 +19,7 @@ from service.core.planner_regions import (
     orb_input,
     region_features,
 )
-from service.core.segment import cell_ellipses, foreground_mask, segment_cells
+from service.core.segment import foreground_mask, segment_cells
 from tests.core.scenes import Scene, make_scene
 
 

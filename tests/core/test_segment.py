@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from service.core import segment
+from service.core import ellipses, segment
 from tests.core.scenes import make_scene
 
 
@@ -72,7 +72,7 @@ def test_fitted_ellipse_and_its_five_points() -> None:
     mask = np.zeros((200, 260), np.uint8)
     cv2.ellipse(mask, ((130, 100), (120, 60), 30), 1, -1)  # full axes 120×60, 30°
     labels[mask > 0] = 1
-    (ell,) = segment.cell_ellipses(labels)
+    (ell,) = ellipses.cell_ellipses(labels)
     assert (ell.cx, ell.cy) == pytest.approx((130, 100), abs=1.0)
     assert sorted([ell.a, ell.b]) == pytest.approx([30, 60], abs=1.5)
     five = ell.five_points()
