@@ -42,9 +42,13 @@ test-container: $(STAMP_DEV)
 bench-fill: $(STAMP_DEV)
 	$(BIN)/python benchmarks/bench_global_fill.py
 
+BENCH_MODEL ?= service/models/celldepth-default.onnx
 bench: $(STAMP_DEV)
-	$(BIN)/python benchmarks/bench_global_fill.py
-	$(BIN)/celldepth bench --out benchmarks/results
+	$(BIN)/python benchmarks/bench_global_fill.py --json benchmarks/results/global_fill.json
+	if $(BIN)/python -c "import torch" 2>/dev/null; then \
+	  $(BIN)/python benchmarks/bench_torch_vs_ort.py --model $(BENCH_MODEL) \
+	    --json benchmarks/results/torch_vs_ort.json; fi
+	$(BIN)/celldepth bench --model $(BENCH_MODEL) --out benchmarks/results
 
 clean:
 	rm -rf $(VENV) build *.egg-info service/grpc/_gen .pytest_cache .mypy_cache .ruff_cache
