@@ -136,13 +136,31 @@ def _decode_cv(data: bytes, fmt: str) -> np.ndarray:
     return np.asarray(img)
 
 
-def _decode_tiff(tif: tifffile.TiffFile, page: tifffile.TiffPage) -> np.ndarray:
+def _tiff_via_opencv(data: bytes) -> np.ndarray | None:
+    """Fallback for compressions tifffile cannot decode without imagecodecs (LZW, Deflate, …).
+
+    OpenCV's libtiff handles them; returns None when OpenCV cannot decode either.
+    """
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        return None
+    if img.ndim == 3 and img.shape[2] == 3:
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+    elif img.ndim == 3 and img.shape[2] == 4:
+        img = cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
+    return np.asarray(img)
+
+
+def _decode_tiff(tif: tifffile.TiffFile, page: tifffile.TiffPage, data: bytes) -> np.ndarray:
     try:
         img = np.asarray(page.asarray())
     except Exception as exc:
-        raise _fail(
-            MalformedInput, f"corrupt or truncated TIFF data ({type(exc).__name__})"
-        ) from None
+        fallback = _tiff_via_opencv(data) if page.compression != 1 else None
+        if fallback is None:
+            raise _fail(
+                MalformedInput, f"corrupt or truncated TIFF data ({type(exc).__name__})"
+            ) from None
+        img = fallback
     finally:
         tif.close()
     if img.ndim == 3 and img.shape[0] in (3, 4) and img.shape[2] not in (3, 4):
@@ -187,7 +205,7 @@ def decode_image(
         except Exception:
             tif.close()
             raise
-        img = _decode_tiff(tif, page)
+        img = _decode_tiff(tif, page, data)
     else:
         size = {"png": _png_size, "bmp": _bmp_size, "jpeg": _jpeg_size}[fmt](data)
         _check_size(*size, max_pixels)

@@ -205,3 +205,23 @@ def test_depth_encoders_roundtrip() -> None:
     np.testing.assert_array_equal(npy, depth)
     with pytest.raises(ValueError):
         imageio.encode_npy(np.zeros((2, 2, 2)))
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+def test_lzw_tiff_from_opencv_decodes(dtype: type) -> None:
+    """OpenCV writes LZW TIFFs by default; tifffile alone cannot read them without imagecodecs."""
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 200, size=(40, 50)).astype(dtype)
+    ok, buf = cv2.imencode(".tif", img)
+    assert ok
+    out = imageio.decode_image(buf.tobytes())
+    assert out.dtype == dtype
+    np.testing.assert_array_equal(out, img)
+
+
+def test_truncated_lzw_tiff_is_malformed() -> None:
+    img = np.arange(64 * 64, dtype=np.uint16).reshape(64, 64)
+    ok, buf = cv2.imencode(".tif", img)
+    assert ok
+    with pytest.raises(MalformedInput, match="image"):
+        imageio.decode_image(buf.tobytes()[: len(buf) // 2])
