@@ -25,7 +25,8 @@ RUN python3 -m venv /opt/venv
 WORKDIR /src
 
 # Runtime dependencies first, read from pyproject.toml alone: this layer stays
-# cached until the dependencies change. grpcio-tools is for the build only.
+# cached until the dependencies change. grpcio-tools only generates the gRPC
+# code below; the image ships that code, so grpcio-tools is removed afterwards.
 COPY pyproject.toml /src/
 RUN python3 -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies'], sep='\n')" > /tmp/requirements.txt \
  && /opt/venv/bin/pip install -r /tmp/requirements.txt "grpcio-tools>=1.66"
