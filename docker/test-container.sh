@@ -139,6 +139,27 @@ check_image() {
   echo "uid=$uid, no torch, HEALTHCHECK ok, network model: $network"
 }
 
+check_logs() {
+  # JSON logs, one line per request, and no error logged while the contract tests ran.
+  podman logs "$NAME" 2>&1 | "$PY" -c '
+import json, sys
+lines = [ln for ln in sys.stdin.read().splitlines() if ln.strip()]
+records = []
+for ln in lines:
+    try:
+        records.append(json.loads(ln))
+    except ValueError:
+        sys.exit(f"not a JSON log line: {ln[:200]}")
+access = [r for r in records if r.get("logger") == "celldepth.access" and r.get("request_id")]
+errors = [r for r in records if r.get("level") in ("error", "critical")]
+print(f"{len(records)} JSON log lines, {len(access)} request lines, {len(errors)} errors")
+if not access:
+    sys.exit("no per-request log lines with a request_id")
+if errors:
+    sys.exit("errors logged: " + json.dumps(errors[:3])[:1000])
+'
+}
+
 check_graceful_stop() {
   # SIGTERM (via tini) must drain and exit 0, well within the grace period.
   local start=$SECONDS code
@@ -189,10 +210,13 @@ main() {
     CELLDEPTH_QUEUE_SIZE="$QUEUE_SIZE" CELLDEPTH_BODY_TIMEOUT_S="$BODY_TIMEOUT_S" OMP_NUM_THREADS=1 \
     "$PY" -m pytest tests/contract -m contract -q -p no:cacheprovider || tests_rc=$?
 
+  step "container logs"
+  check_logs || tests_rc=1
+
   # Also after failed tests: the shutdown path is part of what the container must do right.
   step "graceful stop (SIGTERM)"
   check_graceful_stop
-  [ "$tests_rc" -eq 0 ] || die "contract tests failed (pytest exit code $tests_rc)"
+  [ "$tests_rc" -eq 0 ] || die "contract tests or log checks failed (exit code $tests_rc)"
 }
 
 main "$@"
