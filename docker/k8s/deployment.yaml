@@ -107,7 +107,14 @@ spec:
           volumeMounts:
             - name: tmp
               mountPath: /tmp
+            # To collect training data (CELLDEPTH_CAPTURE_DIR=/var/lib/celldepth/capture),
+            # mount a PersistentVolumeClaim here: the root file system is read-only.
+            # - name: capture
+            #   mountPath: /var/lib/celldepth/capture
       volumes:
         - name: tmp
           emptyDir:
             sizeLimit: 64Mi
+        # - name: capture
+        #   persistentVolumeClaim:
+        #     claimName: celldepth-capture

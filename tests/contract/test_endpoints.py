@@ -390,7 +390,11 @@ def test_openapi_documents_every_endpoint_and_error(client: httpx.Client) -> Non
     ]:
         assert verb in paths.get(path, {}), f"{verb.upper()} {path} missing from OpenAPI"
     codes = set(paths["/v1/complete"]["post"]["responses"])
-    assert {"200", "400", "401", "413", "415", "422", "429", "503"} <= codes
+    assert {"200", "400", "401", "406", "408", "413", "415", "422", "429", "503"} <= codes
+    codes = set(paths["/v1/plan"]["post"]["responses"])
+    assert {"200", "400", "401", "408", "413", "415", "422", "429", "503"} <= codes
+    assert {"200", "401"} <= set(paths["/v1/model"]["get"]["responses"])
+    assert {"200", "503"} <= set(paths["/readyz"]["get"]["responses"])
     content = paths["/v1/complete"]["post"]["requestBody"]["content"]
     assert {"multipart/form-data", "application/json"} <= set(content)
     assert json.dumps(doc)  # serializable
