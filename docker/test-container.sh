@@ -139,6 +139,25 @@ check_image() {
   echo "uid=$uid, no torch, HEALTHCHECK ok, network model: $network"
 }
 
+check_grpc() {
+  # grpcurl's first two commands, in Python: Health/Check, then reflection `list`.
+  "$PY" - "127.0.0.1:$GRPC_PORT" <<'EOF'
+import sys
+import grpc
+from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
+with grpc.insecure_channel(sys.argv[1]) as channel:
+    health = health_pb2_grpc.HealthStub(channel).Check(health_pb2.HealthCheckRequest(), timeout=10)
+    request = reflection_pb2.ServerReflectionRequest(list_services="")
+    stub = reflection_pb2_grpc.ServerReflectionStub(channel)
+    answer = next(iter(stub.ServerReflectionInfo(iter([request]), timeout=10)))
+names = sorted(s.name for s in answer.list_services_response.service)
+print("gRPC health:", health_pb2.HealthCheckResponse.ServingStatus.Name(health.status), "services:", *names)
+if health.status != health_pb2.HealthCheckResponse.SERVING or "celldepth.v1.DepthCompletion" not in names:
+    sys.exit("gRPC health/reflection check failed")
+EOF
+}
+
 check_logs() {
   # JSON logs, one line per request, and no error logged while the contract tests ran.
   podman logs "$NAME" 2>&1 | "$PY" -c '
@@ -202,6 +221,7 @@ main() {
   wait_ready 180
   step "image checks"
   check_image
+  check_grpc
 
   step "contract tests against the container"
   local tests_rc=0
