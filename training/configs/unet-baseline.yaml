@@ -1,0 +1,20 @@
+# Plain four-level image-guided U-Net (training/unet.py), the comparison baseline.
+# Same data, losses and sampling as the default model; a SHORTER run (20 min wall) for lack of time.
+#   OMP_NUM_THREADS=1 torchrun --standalone --nproc_per_node 2 -m training.cli train \
+#     --data /work/data/train --out runs/unet --config training/configs/unet-baseline.yaml
+arch: unet
+model_width: 8
+batch_size: 4          # per process
+crop: 256
+lr: 0.002
+weight_decay: 0.0001
+schedule: cosine
+epochs: 60
+samples_per_epoch: 1024
+time_budget_min: 20
+val_fraction: 0.1
+val_counts: [50, 300]
+val_max_scenes: 24
+num_workers: 1
+threads: 1
+seed: 0
