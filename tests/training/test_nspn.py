@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import warnings
+from pathlib import Path
 
 import numpy as np
 import onnxruntime as ort
@@ -130,3 +131,19 @@ def test_onnx_export_matches_torch() -> None:
     with torch.no_grad():
         ref = net(init, guide, sparse, weight).numpy()
     assert float(np.abs(got - ref).max()) < 1e-4
+
+
+def test_iteration_sweep_scores_every_setting_from_contacts(tmp_path: Path) -> None:
+    from dataclasses import asdict
+
+    from tests.training.tiny_scenes import write_dataset
+    from training.model import ModelConfig, build_model
+    from training.nspn_sweep import sweep
+
+    data = write_dataset(tmp_path / "data", count=2, seed=5)
+    cfg = ModelConfig(width=8)
+    ckpt = {"model": build_model(cfg).state_dict(), "model_config": asdict(cfg)}
+    scores = sweep(ckpt, data, iterations=[0, 4], counts=[30], scenes=2)
+    assert set(scores) == {(30, 0), (30, 4)}
+    assert all(np.isfinite(v) and v >= 0 for v in scores.values())
+    assert scores[(30, 0)] != scores[(30, 4)]
