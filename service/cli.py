@@ -15,7 +15,10 @@ import sys
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("service.serve", "run the REST + gRPC service over one engine"),
-    "complete": ("service.client.cli_complete", "send an image + contacts to a server, save the depth map"),
+    "complete": (
+        "service.client.cli_complete",
+        "send an image + contacts to a server, save the depth map",
+    ),
     "plan": ("service.client.cli_plan", "ask a server where to place contacts"),
     "bench": ("service.bench", "benchmark stages, end-to-end latency and load on this machine"),
 }

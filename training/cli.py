@@ -30,7 +30,9 @@ def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.Nam
     if not argv or argv[0] not in COMMANDS:
         return parser, None
     module = importlib.import_module(COMMANDS[argv[0]][0])
-    cmd = argparse.ArgumentParser(prog=f"celldepth-train {argv[0]}", description=COMMANDS[argv[0]][1])
+    cmd = argparse.ArgumentParser(
+        prog=f"celldepth-train {argv[0]}", description=COMMANDS[argv[0]][1]
+    )
     module.add_arguments(cmd)
     return cmd, cmd.parse_args(argv[1:])
 

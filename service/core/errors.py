@@ -43,13 +43,13 @@ class CellDepthError(Exception):
 
 
 class InvalidInput(CellDepthError):
-    """Input is well-formed transport-wise but semantically wrong -> REST 422, gRPC INVALID_ARGUMENT."""
+    """Input is well-formed but semantically wrong -> REST 422, gRPC INVALID_ARGUMENT."""
 
     title = "Invalid input"
 
 
 class MalformedInput(CellDepthError):
-    """Input cannot be parsed at all (bad JSON/CSV, corrupt image) -> REST 400, gRPC INVALID_ARGUMENT."""
+    """Input cannot be parsed (bad JSON/CSV, corrupt image) -> REST 400, gRPC INVALID_ARGUMENT."""
 
     title = "Malformed input"
 
