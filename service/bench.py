@@ -130,6 +130,32 @@ def _served(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[st
             _timed_section(
                 res, "memory", lambda: bench_server.memory_probe(server, cfg["max_pixels"])
             )
+    if "load" not in skip:
+        _overload_default_queue(res, model, cfg, frame)
+
+
+def _overload_default_queue(
+    res: dict[str, Any], model: Path, cfg: dict[str, Any], frame: Any
+) -> None:
+    """The 4× level again against a server with the default admission limit (queue_size)."""
+    from service import bench_load, bench_server
+
+    queue = Settings.model_fields["queue_size"].default
+    clients = 4 * res["load"]["saturating_clients"]
+    server = bench_server.ServerProcess(
+        model, cfg["workers"], cfg["threads"], queue, cfg["max_pixels"]
+    )
+    with server:
+        _timed_section(
+            res,
+            "overload_default_queue",
+            lambda: {
+                "queue_size": queue,
+                **bench_load.run_level(
+                    server, frame, clients, cfg["load_duration_s"], cfg["load_max_requests"]
+                ),
+            },
+        )
 
 
 def _fold_in(res: dict[str, Any], out: Path) -> None:

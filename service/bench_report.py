@@ -108,7 +108,7 @@ def _e2e_table(e2e: dict[str, Any]) -> list[str]:
     return lines
 
 
-def _load_table(load: dict[str, Any]) -> list[str]:
+def _load_table(load: dict[str, Any], extra: dict[str, Any] | None) -> list[str]:
     lines = [
         "| level | clients | requests | req/s | p50 / p95 / p99 ms | 429 rate | time-to-429 "
         "p50 / p99 ms | errors | server CPU util | peak RSS MB | load avg |",
@@ -116,6 +116,8 @@ def _load_table(load: dict[str, Any]) -> list[str]:
     ]
     rows = [(f"sweep {lv['clients']}", lv) for lv in load["sweep"]]
     rows += list(load["levels"].items())
+    if extra:
+        rows.append((f"4x, default queue_size {extra['queue_size']}", extra))
     for name, lv in rows:
         lat, rej = lv["latency_ok_ms"], lv["time_to_429_ms"]
         lat_s = f"{_fmt(lat.get('median'))} / {_fmt(lat.get('p95'))} / {_fmt(lat.get('p99'))}"
@@ -193,7 +195,7 @@ def markdown(res: dict[str, Any]) -> str:
             f"## Load (REST, npy answers; server queue_size {res['config']['queue_size']}; "
             f"saturating concurrency {res['load']['saturating_clients']})",
             "",
-            *_load_table(res["load"]),
+            *_load_table(res["load"], res.get("overload_default_queue")),
         ]
     if "server" in res or "memory" in res:
         out += ["", "## Memory", ""]

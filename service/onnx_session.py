@@ -9,7 +9,8 @@ from service.modelcard import ModelCard, ModelError, build_card
 
 
 def open_session(path: Path, threads: int) -> tuple[Any, ModelCard]:
-    """Open ``path`` on the CPU with ``threads`` intra-op threads and all graph optimizations.
+    """Open ``path`` on the CPU with ``threads`` intra-op threads (not spinning) and all graph
+    optimizations.
 
     Returns (onnxruntime.InferenceSession, ModelCard); raises ModelError if the file is not a
     usable celldepth model (wrong inputs/outputs, bad metadata, not ONNX at all).
@@ -21,6 +22,10 @@ def open_session(path: Path, threads: int) -> tuple[Any, ModelCard]:
     opts.inter_op_num_threads = 1
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    # No spin-waiting between parallel sections: with ``workers`` requests sharing the cores,
+    # spinning pool threads burn the CPU the other request needs (celldepth bench, levers:
+    # 2 threads ~170 -> ~100 CPU-ms per 640×480 inference, lower wall time under load).
+    opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     try:
         session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises several unrelated types for bad files
