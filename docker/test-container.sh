@@ -11,7 +11,8 @@
 #   PY                    python with the dev extra            (default .venv/bin/python)
 #   CELLDEPTH_BASE_IMAGE  base image to build on instead of the debootstrapped one
 #                         (e.g. debian:bookworm-slim where a registry is reachable)
-#   KEEP_CONTAINER=1      leave the container running after the tests (for debugging)
+#   KEEP_CONTAINER=1      leave the container running after the tests (for debugging;
+#                         the CONTAINERS_CONF it needs is printed)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -107,7 +108,11 @@ cleanup() {
   if [ "${KEEP_CONTAINER:-0}" != 1 ]; then
     podman rm -f -t 2 "$NAME" >/dev/null 2>&1 || true
   fi
-  rm -rf "${CONF_DIR:-/nonexistent}"
+  if [ "${KEEP_CONTAINER:-0}" = 1 ]; then
+    echo "CONTAINERS_CONF=${CONTAINERS_CONF:-} (kept)"
+  else
+    rm -rf "${CONF_DIR:-/nonexistent}"
+  fi
   printf '\n== [%4ds] test-container %s\n' "$((SECONDS - T0))" "$([ "$rc" -eq 0 ] && echo passed || echo FAILED)"
 }
 
@@ -234,8 +239,12 @@ main() {
   check_logs || tests_rc=1
 
   # Also after failed tests: the shutdown path is part of what the container must do right.
-  step "graceful stop (SIGTERM)"
-  check_graceful_stop
+  if [ "${KEEP_CONTAINER:-0}" = 1 ]; then
+    echo "KEEP_CONTAINER=1: $NAME left running (podman logs $NAME; podman rm -f $NAME)"
+  else
+    step "graceful stop (SIGTERM)"
+    check_graceful_stop
+  fi
   [ "$tests_rc" -eq 0 ] || die "contract tests or log checks failed (exit code $tests_rc)"
 }
 
