@@ -88,7 +88,7 @@ def _in_process(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: lis
             for k in sorted({1, cfg["threads"]})
         }
         infer = res.get("stages", {}).get("300", {}).get("onnx_inference", {}).get("median")
-        rate = res["matmul_gflops"][str(cfg["threads"])]
+        rate = max(res["matmul_gflops"].values())  # contention can make 2 threads slower
         if infer:
             res["flop_floor"] = bench_flops.flop_floor(res["flops"]["gflops"], rate, infer)
     if "levers" not in skip:
@@ -168,7 +168,7 @@ def _fold_in(res: dict[str, Any], out: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from service.bench_common import loadavg, machine
-    from service.bench_report import markdown, targets
+    from service.bench_report import markdown, readme_section, targets
 
     if not args.model.is_file():
         print(
@@ -187,5 +187,6 @@ def run(args: argparse.Namespace) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench.json").write_text(json.dumps(res, indent=1) + "\n")
     (args.out / "bench.md").write_text(markdown(res))
+    (args.out / "performance.md").write_text(readme_section(res))
     print(markdown(res))
     return 0

@@ -173,13 +173,21 @@ def markdown(res: dict[str, Any]) -> str:
             "",
             f"- {f['gflops']:.2f} GFLOPs per 640×480 inference ({f['method']}): "
             + ", ".join(f"{k} {v:.2f}" for k, v in f["by_op_gflops"].items()),
-            f"- float32 matmul: {res['matmul_gflops']} GFLOP/s by BLAS threads",
+            "- float32 numpy matmul (1024², best of runs), GFLOP/s by BLAS threads: "
+            + ", ".join(f"{k} → {v}" for k, v in res["matmul_gflops"].items())
+            + " (the floor uses the best)",
             f"- FLOP floor {_fmt(fl.get('floor_ms'))} ms; measured "
             f"{_fmt(fl.get('measured_ms'))} ms = {_fmt(fl.get('ratio_to_floor'))}× the floor "
             f"({_fmt(fl.get('achieved_gflops_per_s'))} GFLOP/s achieved)",
             "- ORT time by op (1 thread): "
             + ", ".join(f"{r['op']} {r['share']:.0%}" for r in res.get("ort_time_by_op", [])),
         ]
+        for row in res.get("global_fill") or []:
+            out.append(
+                f"- global_fill {row['contacts']} {row['positions']} contacts: "
+                f"{_fmt(row['global_fill_ms'])} ms vs scipy LinearNDInterpolator "
+                f"{_fmt(row['linearnd_ms'])} ms (bench_global_fill.py)"
+            )
         if res.get("torch_vs_ort"):
             t = res["torch_vs_ort"]
             out.append(
@@ -206,4 +214,44 @@ def markdown(res: dict[str, Any]) -> str:
                 f"- {p['width']}×{p['height']} image: HTTP {p['status']} in {_fmt(p['ms'])} ms, "
                 f"peak RSS after {_fmt(p['peak_rss_mb'])} MB"
             )
+    return "\n".join(out) + "\n"
+
+
+def readme_section(res: dict[str, Any]) -> str:
+    """The README's Performance section: machine, targets, the 300-contact path, load, memory."""
+    m, cfg = res["machine"], res["config"]
+    st = res.get("stages", {}).get("300", {})
+    path = ", ".join(
+        f"{name} {_fmt(st[name]['median'])}"
+        for name in ("decode_png", "validate", "normalize", "local_spread", "global_fill")
+        if name in st
+    )
+    out = [
+        "## Performance",
+        "",
+        f"Measured by `make bench` (`celldepth bench`) on {m['cpu_model']}, "
+        f"{m['cores_available']} cores, load average {' '.join(map(str, m['load_average']))} "
+        f"at start; model {res['model']['name']} {res['model']['version']}, "
+        f"{cfg['threads']} ORT threads, {cfg['workers']} workers. Full tables: "
+        "`benchmarks/results/bench.md`; run `celldepth bench --model M.onnx` on your own rig PC.",
+        "",
+        *_targets_table(res["targets"]),
+    ]
+    if st:
+        out += [
+            "",
+            f"At 640×480 with 300 contacts (median ms): {path}; ONNX inference "
+            f"{_fmt(st['onnx_inference']['median'])}; whole engine "
+            f"{_fmt(st['engine_complete_network']['median'])} (network) / "
+            f"{_fmt(st['engine_complete_delaunay']['median'])} (delaunay).",
+        ]
+    if "flops" in res and "flop_floor" in res:
+        fl = res["flop_floor"]
+        out.append(
+            f"The model costs {res['flops']['gflops']:.2f} GFLOPs per frame; at this machine's "
+            f"float32 matmul rate that is a floor of {_fmt(fl['floor_ms'])} ms, and inference "
+            f"runs at {_fmt(fl['ratio_to_floor'])}× the floor."
+        )
+    if "e2e" in res:
+        out += ["", *_e2e_table(res["e2e"])]
     return "\n".join(out) + "\n"

@@ -62,6 +62,7 @@ def test_quick_suite_writes_positive_numbers(tiny_model: Path, tmp_path: Path) -
     assert {t["target"] for t in res["targets"]} and all("met" in t for t in res["targets"])
     md = (tmp_path / "bench.md").read_text()
     assert md == markdown(res) and "| target |" in md
+    assert (tmp_path / "performance.md").read_text().startswith("## Performance")
 
 
 def test_conv_flops_count_multiply_adds() -> None:
