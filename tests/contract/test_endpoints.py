@@ -1,22 +1,19 @@
-"""Explicit contract tests of every REST endpoint and response format (DESIGN.md, issue 3 §2).
-
-Errors have their own module (test_errors.py). The classical methods are checked against an exact
-answer: contacts on a plane, whose linear interpolation is the plane itself.
+"""Explicit contract tests of POST /v1/complete: every method, input form and response format
+(DESIGN.md, issue 3 §2). The other endpoints are in test_endpoints_meta.py, errors in
+test_errors*.py. The classical methods are checked against an exact answer: contacts on a plane,
+whose linear interpolation is the plane itself.
 """
 
 from __future__ import annotations
 
-import io
-import json
 from typing import Any
 
-import cv2
 import httpx
 import numpy as np
 import pytest
-import tifffile
 
 from tests.contract import payloads as P
+from tests.contract.calls import depth_of, plane_map, post_complete
 
 CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
 ACCEPTS = ("application/json", "application/x-npy", "image/tiff", "image/png")
@@ -31,48 +28,6 @@ def rng() -> np.random.Generator:
 def scene(rng: np.random.Generator) -> tuple[bytes, list[dict[str, Any]]]:
     """(PNG bytes, contacts on the reference plane) of SHAPE."""
     return P.png_bytes(rng), P.plane_contacts(rng)
-
-
-def post_complete(
-    client: httpx.Client,
-    image: bytes,
-    contacts: str,
-    *,
-    accept: str = "application/json",
-    as_file: bool = True,
-    filename: str = "contacts.json",
-    form: dict[str, str] | None = None,
-    **fields: str,
-) -> httpx.Response:
-    """Multipart POST /v1/complete: image file part; contacts as file part or form field."""
-    files: dict[str, Any] = {"image": ("dish.png", image, "application/octet-stream")}
-    data = {**(form or {}), **fields}
-    if as_file:
-        files["contacts"] = (filename, contacts.encode(), "application/octet-stream")
-    else:
-        data["contacts"] = contacts
-    return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
-
-
-def depth_of(resp: httpx.Response) -> np.ndarray:
-    """The float32 (H, W) µm map of a 200 answer, whatever its representation."""
-    ctype = resp.headers["content-type"].split(";")[0].strip()
-    if ctype == "application/json":
-        return P.decode_depth_json(resp.json())
-    if ctype == "application/x-npy":
-        return P.decode_npy(resp.content)
-    if ctype == "image/tiff":
-        return np.asarray(tifffile.imread(io.BytesIO(resp.content)))
-    if ctype == "image/png":
-        nm = cv2.imdecode(np.frombuffer(resp.content, np.uint8), cv2.IMREAD_UNCHANGED)
-        assert nm is not None and nm.dtype == np.uint16, "PNG answer must be 16-bit (nanometres)"
-        return nm.astype(np.float32) / 1000.0
-    raise AssertionError(f"unexpected content type {ctype!r}")
-
-
-def plane_map(shape: tuple[int, int] = P.SHAPE) -> np.ndarray:
-    yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]]
-    return P.plane_height(xx, yy)
 
 
 # ----------------------------------------------------------------------------- /v1/complete
@@ -273,128 +228,3 @@ def test_request_id_is_echoed_or_generated(
     assert resp.json()["request_id"] == "rig-7.run-42:0001"
     generated = client.get("/v1/model").headers["x-request-id"]
     assert generated and generated != "rig-7.run-42:0001"
-
-
-# ----------------------------------------------------------------------------- /v1/plan
-@pytest.mark.parametrize("strategy", ["regions", "uniform", "ellipse5"])
-def test_plan_targets_inside_image(
-    client: httpx.Client, rng: np.random.Generator, strategy: str
-) -> None:
-    shape = (120, 160)
-    image = P.png_bytes(rng, shape)
-    resp = client.post(
-        "/v1/plan",
-        files={"image": ("dish.png", image)},
-        data={"count": "25", "strategy": strategy},
-    )
-    assert resp.status_code == 200, resp.text
-    body = resp.json()
-    assert body["strategy"] == strategy
-    targets = body["targets"]
-    assert 1 <= len(targets) <= 25 and body["count"] == len(targets)
-    for t in targets:
-        assert set(t) >= {"x", "y", "region"}
-        assert 0 <= t["x"] < shape[1] and 0 <= t["y"] < shape[0]
-        assert all(isinstance(t[k], int) for k in ("x", "y", "region"))
-    assert len({(t["x"], t["y"]) for t in targets}) == len(targets)
-
-
-def test_plan_is_deterministic_under_a_seed(client: httpx.Client, rng: np.random.Generator) -> None:
-    image = P.png_bytes(rng, (96, 128))
-
-    def ask() -> list[dict[str, int]]:
-        resp = client.post(
-            "/v1/plan",
-            files={"image": ("dish.png", image)},
-            data={"count": "12", "strategy": "uniform", "seed": "3"},
-        )
-        assert resp.status_code == 200, resp.text
-        return list(resp.json()["targets"])
-
-    assert ask() == ask()
-
-
-def test_plan_application_json(client: httpx.Client, rng: np.random.Generator) -> None:
-    image = P.png_bytes(rng, (96, 128))
-    resp = client.post(
-        "/v1/plan", json={"image_b64": P.b64(image), "count": 10, "strategy": "uniform"}
-    )
-    assert resp.status_code == 200, resp.text
-    assert 1 <= len(resp.json()["targets"]) <= 10
-
-
-# ----------------------------------------------------------------------------- /v1/model
-def test_model_card(client: httpx.Client) -> None:
-    resp = client.get("/v1/model")
-    assert resp.status_code == 200
-    card = resp.json()
-    assert set(card) >= {
-        "name",
-        "version",
-        "sha256",
-        "pixel_size_um",
-        "inputs",
-        "metrics",
-        "methods",
-    }
-    assert set(CLASSICAL) <= set(card["methods"])
-    assert card["pixel_size_um"] > 0
-    if card["network_available"]:
-        assert "network" in card["methods"]
-        assert len(card["sha256"]) == 64
-        assert card["inputs"] == ["image", "sparse", "weight", "fill"]
-        assert resp.headers["x-model-version"] == card["version"]
-    else:
-        assert "network" not in card["methods"]
-
-
-# ----------------------------------------------------------------------------- probes, metrics
-def test_healthz_and_readyz_need_no_token(anon_client: httpx.Client) -> None:
-    for path in ("/healthz", "/readyz"):
-        resp = anon_client.get(path)
-        assert resp.status_code == 200, path
-        assert resp.json()["status"] in ("ok", "ready")
-    assert anon_client.get("/readyz").json()["status"] == "ready"
-
-
-def test_metrics_are_prometheus_text(
-    client: httpx.Client, anon_client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
-) -> None:
-    image, contacts = scene
-    assert (
-        post_complete(client, image, P.contacts_json(contacts), method="delaunay").status_code
-        == 200
-    )
-    resp = anon_client.get("/metrics")
-    assert resp.status_code == 200
-    assert resp.headers["content-type"].startswith("text/plain")
-    text = resp.text
-    assert "# TYPE celldepth_request_duration_seconds histogram" in text
-    requests = [ln for ln in text.splitlines() if ln.startswith("celldepth_requests_total{")]
-    assert any('endpoint="/v1/complete"' in ln and 'status="200"' in ln for ln in requests)
-    assert "celldepth_stage_duration_seconds_bucket" in text
-
-
-def test_openapi_documents_every_endpoint_and_error(client: httpx.Client) -> None:
-    resp = client.get("/openapi.json")
-    assert resp.status_code == 200
-    doc = resp.json()
-    paths = doc["paths"]
-    for path, verb in [
-        ("/v1/complete", "post"),
-        ("/v1/plan", "post"),
-        ("/v1/model", "get"),
-        ("/healthz", "get"),
-        ("/readyz", "get"),
-        ("/metrics", "get"),
-    ]:
-        assert verb in paths.get(path, {}), f"{verb.upper()} {path} missing from OpenAPI"
-    codes = set(paths["/v1/complete"]["post"]["responses"])
-    assert {"200", "400", "401", "406", "408", "413", "415", "422", "429", "503"} <= codes
-    codes = set(paths["/v1/plan"]["post"]["responses"])
-    assert {"200", "400", "401", "408", "413", "415", "422", "429", "503"} <= codes
-    assert {"200", "401"} <= set(paths["/v1/model"]["get"]["responses"])
-    assert {"200", "503"} <= set(paths["/readyz"]["get"]["responses"])
-    content = paths["/v1/complete"]["post"]["requestBody"]["content"]
-    assert {"multipart/form-data", "application/json"} <= set(content)
-    assert json.dumps(doc)  # serializable

@@ -1,0 +1,96 @@
+"""REST calls and answer decoding shared by the contract tests: multipart uploads, the depth map
+of a 200 answer in any representation, and the RFC 9457 problem assertion."""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import cv2
+import httpx
+import numpy as np
+import tifffile
+
+from tests.contract import payloads as P
+
+DELAUNAY = {"method": "delaunay"}
+PROBLEM_KEYS = {"type", "title", "status", "detail", "instance", "errors"}
+
+
+def post_complete(
+    client: httpx.Client,
+    image: bytes,
+    contacts: str,
+    *,
+    accept: str = "application/json",
+    as_file: bool = True,
+    filename: str = "contacts.json",
+    form: dict[str, str] | None = None,
+    **fields: str,
+) -> httpx.Response:
+    """Multipart POST /v1/complete: image file part; contacts as file part or form field."""
+    files: dict[str, Any] = {"image": ("dish.png", image, "application/octet-stream")}
+    data = {**(form or {}), **fields}
+    if as_file:
+        files["contacts"] = (filename, contacts.encode(), "application/octet-stream")
+    else:
+        data["contacts"] = contacts
+    return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
+
+
+def post(
+    client: httpx.Client,
+    image: bytes,
+    contacts: str | bytes,
+    fields: dict[str, str] | None = None,
+    headers: dict[str, str] | None = None,
+) -> httpx.Response:
+    """Multipart POST /v1/complete with the image and contacts as file parts."""
+    files = {"image": ("dish.png", image), "contacts": ("contacts.json", contacts)}
+    return client.post("/v1/complete", files=files, data=fields or {}, headers=headers or {})
+
+
+def depth_of(resp: httpx.Response) -> np.ndarray:
+    """The float32 (H, W) µm map of a 200 answer, whatever its representation."""
+    ctype = resp.headers["content-type"].split(";")[0].strip()
+    if ctype == "application/json":
+        return P.decode_depth_json(resp.json())
+    if ctype == "application/x-npy":
+        return P.decode_npy(resp.content)
+    if ctype == "image/tiff":
+        return np.asarray(tifffile.imread(io.BytesIO(resp.content)))
+    if ctype == "image/png":
+        nm = cv2.imdecode(np.frombuffer(resp.content, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert nm is not None and nm.dtype == np.uint16, "PNG answer must be 16-bit (nanometres)"
+        return nm.astype(np.float32) / 1000.0
+    raise AssertionError(f"unexpected content type {ctype!r}")
+
+
+def plane_map(shape: tuple[int, int] = P.SHAPE) -> np.ndarray:
+    yy, xx = np.mgrid[0 : shape[0], 0 : shape[1]]
+    return P.plane_height(xx, yy)
+
+
+def assert_problem(
+    resp: httpx.Response, status: int, field: str | None = None, index: int | None = None
+) -> dict[str, Any]:
+    """Assert an RFC 9457 answer of ``status``; if given, an error naming ``field`` (and index)."""
+    assert resp.status_code == status, (
+        f"expected {status}, got {resp.status_code}: {resp.text[:500]}"
+    )
+    assert resp.headers["content-type"].split(";")[0] == "application/problem+json"
+    body = resp.json()
+    assert set(body) >= PROBLEM_KEYS, body
+    assert body["status"] == status
+    assert body["type"] and body["title"] and body["detail"]
+    assert resp.headers.get("x-request-id")
+    for err in body["errors"]:
+        assert set(err) >= {"field", "index", "reason"} and err["reason"]
+    if field is not None:
+        named = [
+            e for e in body["errors"] if e["field"] == field or e["field"].startswith(field + ".")
+        ]
+        assert named, f"no error names {field!r}: {body['errors']}"
+        if index is not None:
+            assert any(e["index"] == index for e in named), body["errors"]
+    return dict(body)
