@@ -124,6 +124,7 @@ def _served(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[st
                     cfg["load_duration_s"],
                     cfg["load_max_requests"],
                     cfg["load_max_clients"],
+                    cfg["workers"],
                 ),
             )
         if "memory" not in skip:

@@ -114,15 +114,20 @@ def load_test(
     duration_s: float,
     max_requests: int,
     max_clients: int = 6,
+    workers: int = 1,
 ) -> dict[str, Any]:
-    """Saturation sweep, then 1×, 2× and 4× the saturating concurrency."""
+    """Saturation sweep, then 1×, 2× and 4× the saturating concurrency, taken as at least
+    ``workers`` (fewer clients cannot keep every worker busy; on a noisy shared machine the
+    sweep can stop early)."""
     sweep_s = max(duration_s / 2, 1.0)
-    sat, sweep = find_saturation(server, frame, max_clients, sweep_s, max_requests)
+    measured, sweep = find_saturation(server, frame, max_clients, sweep_s, max_requests)
+    sat = max(measured, workers)
     levels = {
         f"{k}x": run_level(server, frame, k * sat, duration_s, max_requests) for k in (1, 2, 4)
     }
     return {
         "saturating_clients": sat,
+        "saturating_clients_measured": measured,
         "sweep": sweep,
         "levels": levels,
         "duration_s": duration_s,

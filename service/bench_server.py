@@ -14,6 +14,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -141,53 +142,39 @@ def _rest_fn(client: httpx.Client, frame: Frame, accept: str, method: str) -> Ca
     return call
 
 
-def _grpc_fn(server: ServerProcess, frame: Frame, method: str) -> tuple[Callable[[], None], Any]:
-    from service.client.grpc_transport import GrpcTransport
-
-    transport = GrpcTransport(server.grpc_target, None, 60.0, 64 * 1024 * 1024)
-    text = frame.contacts_json
-
-    def call() -> None:
-        transport.complete(frame.png, text, None, method)
-
-    return call, transport
-
-
-def _timed(fn: Callable[[], None], runs: int, warmup: int) -> list[float]:
-    for _ in range(warmup):
-        fn()
-    out = []
-    for _ in range(runs):
-        t0 = time.perf_counter()
-        fn()
-        out.append((time.perf_counter() - t0) * 1000.0)
-    return out
-
-
 def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) -> dict[str, Any]:
     """Sequential latency (ms, client side, answer decoded) per transport and answer type,
-    with method=delaunay beside method=network; and the server's CPU seconds per request."""
-    results: dict[str, Any] = {}
+    with method=delaunay beside method=network, and the server's CPU ms per request.
+
+    The variants take turns call by call, so drift in a shared machine's load hits all alike.
+    """
+    from service.client.grpc_transport import GrpcTransport
+
+    grpc = GrpcTransport(server.grpc_target, None, 60.0, 64 * 1024 * 1024)
     with httpx.Client(base_url=server.url, timeout=60.0) as client:
-        for name, accept, method in (
-            ("rest_npy", NPY, "network"),
-            ("rest_json", JSON, "network"),
-            ("rest_npy_delaunay", NPY, "delaunay"),
-        ):
-            cpu0 = server.cpu_s()
-            times = _timed(_rest_fn(client, frame, accept, method), runs, warmup)
-            results[name] = stats(times)
-            results[name]["server_cpu_ms_per_request"] = round(
-                1000 * (server.cpu_s() - cpu0) / (runs + warmup), 2
-            )
-    for name, method in (("grpc", "network"), ("grpc_delaunay", "delaunay")):
-        fn, transport = _grpc_fn(server, frame, method)
-        cpu0 = server.cpu_s()
-        results[name] = stats(_timed(fn, runs, warmup))
-        results[name]["server_cpu_ms_per_request"] = round(
-            1000 * (server.cpu_s() - cpu0) / (runs + warmup), 2
-        )
-        transport.close()
+        variants: dict[str, Callable[[], object]] = {
+            "rest_npy": _rest_fn(client, frame, NPY, "network"),
+            "rest_json": _rest_fn(client, frame, JSON, "network"),
+            "grpc": partial(grpc.complete, frame.png, frame.contacts_json, None, "network"),
+            "rest_npy_delaunay": _rest_fn(client, frame, NPY, "delaunay"),
+            "grpc_delaunay": lambda: grpc.complete(
+                frame.png, frame.contacts_json, None, "delaunay"
+            ),
+        }
+        times: dict[str, list[float]] = {name: [] for name in variants}
+        cpu: dict[str, float] = dict.fromkeys(variants, 0.0)
+        for i in range(warmup + runs):
+            for name, fn in variants.items():
+                cpu0, t0 = server.cpu_s(), time.perf_counter()
+                fn()
+                if i >= warmup:
+                    times[name].append((time.perf_counter() - t0) * 1000.0)
+                    cpu[name] += server.cpu_s() - cpu0
+    grpc.close()
+    results: dict[str, Any] = {}
+    for name in variants:
+        results[name] = stats(times[name])
+        results[name]["server_cpu_ms_per_request"] = round(1000 * cpu[name] / runs, 2)
     return results
 
 
