@@ -169,7 +169,8 @@ def _fold_in(res: dict[str, Any], out: Path) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from service.bench_common import loadavg, machine
-    from service.bench_report import markdown, readme_section, targets
+    from service.bench_markdown import markdown, readme_section
+    from service.bench_report import targets
 
     if not args.model.is_file():
         print(

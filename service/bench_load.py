@@ -45,11 +45,10 @@ def _sample_rss(server: ServerProcess, stop: threading.Event, peak: list[float])
             return
 
 
-def run_level(
+def _drive(
     server: ServerProcess, frame: Frame, clients: int, duration_s: float, max_requests: int
-) -> dict[str, Any]:
-    """One load level: throughput (answered 200 per second), latency percentiles of the 200s,
-    error and 429 rates, time-to-429, server CPU use and peak RSS during the level."""
+) -> tuple[list[tuple[int, float]], float, float, float]:
+    """Run the clients; (status, ms) per request, wall s, server CPU s, peak RSS MB."""
     stop, lock = threading.Event(), threading.Lock()
     budget, peak = [max_requests], [server.rss_mb()]
     results: list[tuple[int, float]] = []
@@ -68,8 +67,15 @@ def run_level(
     stop.set()
     for t in threads:
         t.join(90)
-    wall = time.perf_counter() - t0
-    cpu = server.cpu_s() - cpu0
+    return results, time.perf_counter() - t0, server.cpu_s() - cpu0, peak[0]
+
+
+def run_level(
+    server: ServerProcess, frame: Frame, clients: int, duration_s: float, max_requests: int
+) -> dict[str, Any]:
+    """One load level: throughput (answered 200 per second), latency percentiles of the 200s,
+    error and 429 rates, time-to-429, server CPU use and peak RSS during the level."""
+    results, wall, cpu, peak = _drive(server, frame, clients, duration_s, max_requests)
     ok = [ms for status, ms in results if status == 200]
     rejected = [ms for status, ms in results if status == 429]
     errors = [s for s, _ in results if s not in (200, 429)]
@@ -87,7 +93,7 @@ def run_level(
         "server_cpu_s": round(cpu, 2),
         "server_cpu_ms_per_ok": round(1000 * cpu / max(len(ok), 1), 1),
         "server_cpu_utilisation": round(cpu / wall, 2),
-        "peak_rss_mb": peak[0],
+        "peak_rss_mb": peak,
         "load_average": loadavg(),
     }
 

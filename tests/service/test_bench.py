@@ -11,7 +11,7 @@ import numpy as np
 
 from service import bench
 from service.bench_flops import node_flops
-from service.bench_report import markdown
+from service.bench_markdown import markdown
 
 STAGES = (
     "decode_png",
