@@ -87,7 +87,8 @@ def _memory_lines(res: dict[str, Any]) -> list[str]:
     for p in res.get("memory", {}).get("probes", []):
         out.append(
             f"- {p['width']}×{p['height']} image: HTTP {p['status']} in {fmt(p['ms'])} ms, "
-            f"peak RSS after {fmt(p['peak_rss_mb'])} MB"
+            f"peak RSS since start {fmt(p['peak_rss_mb'])} MB, RSS after "
+            f"{fmt(p.get('rss_after_mb'))} MB"
         )
     return out
 

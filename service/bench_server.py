@@ -198,6 +198,7 @@ def memory_probe(server: ServerProcess, max_pixels: int, seed: int = 0) -> dict[
                     "status": status,
                     "ms": round((time.perf_counter() - t0) * 1000.0, 1),
                     "peak_rss_mb": server.peak_rss_mb(),
+                    "rss_after_mb": server.rss_mb(),
                 }
             )
     rejected = [p for p in probes if p["status"] != 200]

@@ -31,6 +31,7 @@ from service.engine_types import (
 )
 from service.metrics import Metrics
 from service.modelcard import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard, ModelError
+from service.onnx_session import SHRINK_ABOVE_PIXELS
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
@@ -68,6 +69,7 @@ class Engine:
         self.metrics.track_inflight(lambda: float(self.admission.inflight))
         self.card: ModelCard | None = None
         self._session: Any = None
+        self._shrink: Any = None
         self._pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine")
         self._warm = threading.Event()
         self._draining = False
@@ -80,13 +82,14 @@ class Engine:
     # -- lifecycle ---------------------------------------------------------------------------
     def load(self) -> None:
         """Open the model (if the file exists) and check its interface; ModelError if broken."""
-        from service.onnx_session import open_session
+        from service.onnx_session import open_session, shrink_run_options
 
         path = self.settings.model
         if not path.is_file():
             log.warning("no network model at %s: method=network answers 503", path)
             return
         self._session, self.card = open_session(path, self.settings.threads)
+        self._shrink = shrink_run_options()
         log.info(
             "model %s %s loaded (%s)", self.card.name, self.card.version, self.card.sha256[:12]
         )
@@ -253,7 +256,8 @@ class Engine:
             )
             padded, hw = preprocess.pad_inputs(inputs, card.pad_multiple)
         with _stage(t, "infer"):
-            out = self._session.run(["depth"], padded)[0]
+            big = hw[0] * hw[1] > SHRINK_ABOVE_PIXELS
+            out = self._session.run(["depth"], padded, self._shrink if big else None)[0]
         with _stage(t, "restore"):
             depth = np.asarray(preprocess.crop(out, hw), dtype=np.float32).reshape(hw)
             depth = rescale.from_model_scale(depth, shape)

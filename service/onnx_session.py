@@ -7,6 +7,20 @@ from typing import Any
 
 from service.modelcard import ModelCard, ModelError, build_card
 
+# Inputs larger than this (pixels) run with arena shrinkage: ORT's CPU arena otherwise keeps the
+# peak of the largest request for the life of the process (one 2048×2048 frame: RSS ~950 MB
+# afterwards instead of ~330 MB). Typical frames skip it, as shrinking costs time per run.
+SHRINK_ABOVE_PIXELS = 1024 * 1024
+
+
+def shrink_run_options() -> Any:
+    """RunOptions that hand the CPU arena's unused memory back after the run."""
+    import onnxruntime as ort
+
+    opts = ort.RunOptions()
+    opts.add_run_config_entry("memory.enable_memory_arena_shrinkage", "cpu:0")
+    return opts
+
 
 def open_session(path: Path, threads: int) -> tuple[Any, ModelCard]:
     """Open ``path`` on the CPU with ``threads`` intra-op threads (not spinning) and all graph
