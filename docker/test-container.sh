@@ -208,8 +208,11 @@ main() {
 
   step "podman build (BASE_IMAGE=$BASE)"
   # --format docker keeps HEALTHCHECK (the OCI format drops it); host network reaches the index.
-  podman build --format docker --network host --build-arg BASE_IMAGE="$BASE" \
-    -f docker/Dockerfile -t "$IMAGE" .
+  # The build stage gets a tag too, so that pruning superseded images keeps its layer cache.
+  local build_args=(--format docker --network host --build-arg BASE_IMAGE="$BASE" -f docker/Dockerfile)
+  podman build "${build_args[@]}" --target build -t "$IMAGE-build" .
+  podman build "${build_args[@]}" -t "$IMAGE" .
+  podman image prune -f >/dev/null
   echo "image size: $(podman image inspect -f '{{.Size}}' "$IMAGE" | awk '{printf "%.0f MB", $1 / 1e6}')"
 
   step "podman run $IMAGE (REST 127.0.0.1:$HTTP_PORT, gRPC 127.0.0.1:$GRPC_PORT)"
