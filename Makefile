@@ -47,7 +47,7 @@ bench: $(STAMP_DEV)
 	$(BIN)/python benchmarks/bench_global_fill.py --json benchmarks/results/global_fill.json
 	if $(BIN)/python -c "import torch" 2>/dev/null; then \
 	  $(BIN)/python benchmarks/bench_torch_vs_ort.py --model $(BENCH_MODEL) \
-	    --json benchmarks/results/torch_vs_ort.json; fi
+	    --runs 10 --json benchmarks/results/torch_vs_ort.json; fi
 	$(BIN)/celldepth bench --model $(BENCH_MODEL) --out benchmarks/results
 
 clean:
