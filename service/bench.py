@@ -67,6 +67,15 @@ def _timed_section(res: dict[str, Any], name: str, fn: Any) -> None:
     }
 
 
+def _card_gflops(meta: dict[str, Any]) -> Any:
+    """A GFLOPs figure the model card states (any key containing 'gflop', one level deep)."""
+    for source in (meta, *(v for v in meta.values() if isinstance(v, dict))):
+        for key, value in source.items():
+            if "gflop" in key.lower() and isinstance(value, int | float):
+                return value
+    return None
+
+
 def _in_process(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[str]) -> None:
     from service import bench_flops, bench_stages
 
@@ -75,6 +84,7 @@ def _in_process(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: lis
     assert card is not None
     res["model"] = {"path": str(model), "name": card.name, "version": card.version}
     res["model"]["sha256"] = card.sha256
+    res["model"]["card_gflops"] = _card_gflops(card.metadata)
     runs = cfg["runs"]
     if "stages" not in skip:
         _timed_section(res, "stages", lambda: bench_stages.stage_timings(engine, runs))

@@ -31,7 +31,8 @@ def _cost_lines(res: dict[str, Any]) -> list[str]:
         "## Model cost",
         "",
         f"- {f['gflops']:.2f} GFLOPs per 640×480 inference ({f['method']}): "
-        + ", ".join(f"{k} {v:.2f}" for k, v in f["by_op_gflops"].items()),
+        + ", ".join(f"{k} {v:.2f}" for k, v in f["by_op_gflops"].items())
+        + f"; the model card states {fmt(res['model'].get('card_gflops'))}",
         "- float32 numpy matmul (1024², best of runs), GFLOP/s by BLAS threads: "
         + ", ".join(f"{k} → {v}" for k, v in res["matmul_gflops"].items())
         + " (the floor uses the best)",
