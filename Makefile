@@ -1,5 +1,5 @@
 # celldepth — developer entry points. Every target creates .venv itself on a fresh clone.
-PY ?= python3.11
+PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP_RUN := $(VENV)/.stamp-run
@@ -8,7 +8,7 @@ STAMP_DEV := $(VENV)/.stamp-dev
 .PHONY: serve test test-slow test-container lint bench bench-fill proto clean
 
 $(BIN)/python:
-	$(shell command -v $(PY) >/dev/null 2>&1 && echo $(PY) || echo python3) -m venv $(VENV)
+	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip setuptools wheel
 
 $(STAMP_RUN): pyproject.toml | $(BIN)/python
