@@ -47,8 +47,8 @@ def _sample_rss(server: ServerProcess, stop: threading.Event, peak: list[float])
 
 def _drive(
     server: ServerProcess, frame: Frame, clients: int, duration_s: float, max_requests: int
-) -> tuple[list[tuple[int, float]], float, float, float]:
-    """Run the clients; (status, ms) per request, wall s, server CPU s, peak RSS MB."""
+) -> tuple[list[tuple[int, float]], float, float, float, float]:
+    """Run the clients; (status, ms) per request, wall s, server and client CPU s, peak RSS."""
     stop, lock = threading.Event(), threading.Lock()
     budget, peak = [max_requests], [server.rss_mb()]
     results: list[tuple[int, float]] = []
@@ -57,7 +57,7 @@ def _drive(
         for _ in range(clients)
     ]
     sampler = threading.Thread(target=_sample_rss, args=(server, stop, peak), daemon=True)
-    cpu0, t0 = server.cpu_s(), time.perf_counter()
+    cpu0, t0, client0 = server.cpu_s(), time.perf_counter(), time.process_time()
     sampler.start()
     for t in threads:
         t.start()
@@ -67,7 +67,8 @@ def _drive(
     stop.set()
     for t in threads:
         t.join(90)
-    return results, time.perf_counter() - t0, server.cpu_s() - cpu0, peak[0]
+    wall, client = time.perf_counter() - t0, time.process_time() - client0
+    return results, wall, server.cpu_s() - cpu0, client, peak[0]
 
 
 def run_level(
@@ -75,7 +76,7 @@ def run_level(
 ) -> dict[str, Any]:
     """One load level: throughput (answered 200 per second), latency percentiles of the 200s,
     error and 429 rates, time-to-429, server CPU use and peak RSS during the level."""
-    results, wall, cpu, peak = _drive(server, frame, clients, duration_s, max_requests)
+    results, wall, cpu, client, peak = _drive(server, frame, clients, duration_s, max_requests)
     ok = [ms for status, ms in results if status == 200]
     rejected = [ms for status, ms in results if status == 429]
     errors = [s for s, _ in results if s not in (200, 429)]
@@ -93,6 +94,7 @@ def run_level(
         "server_cpu_s": round(cpu, 2),
         "server_cpu_ms_per_ok": round(1000 * cpu / max(len(ok), 1), 1),
         "server_cpu_utilisation": round(cpu / wall, 2),
+        "client_cpu_ms_per_request": round(1000 * client / max(len(results), 1), 1),
         "peak_rss_mb": peak,
         "load_average": loadavg(),
     }
