@@ -111,8 +111,9 @@ def e2e_table(e2e: dict[str, Any]) -> list[str]:
 def load_table(load: dict[str, Any], extra: dict[str, Any] | None) -> list[str]:
     lines = [
         "| level | clients | requests | req/s | p50 / p95 / p99 ms | 429 rate | time-to-429 "
-        "p50 / p99 ms | errors | server CPU util | peak RSS MB | load avg |",
-        "|---|---:|---:|---:|---|---:|---|---:|---:|---:|---|",
+        "p50 / p99 ms | errors | server CPU util | server CPU ms / 200 | client CPU ms / req "
+        "| peak RSS MB | load avg |",
+        "|---|---:|---:|---:|---|---:|---|---:|---:|---:|---:|---:|---|",
     ]
     rows = [(f"sweep {lv['clients']}", lv) for lv in load["sweep"]]
     rows += list(load["levels"].items())
@@ -125,7 +126,8 @@ def load_table(load: dict[str, Any], extra: dict[str, Any] | None) -> list[str]:
         lines.append(
             f"| {name} | {lv['clients']} | {lv['requests']} | {fmt(lv['throughput_per_s'])} | "
             f"{lat_s} | {fmt(lv['rate_429'])} | {rej_s} | {fmt(lv['error_rate'])} | "
-            f"{fmt(lv['server_cpu_utilisation'])} | {fmt(lv['peak_rss_mb'])} | "
+            f"{fmt(lv['server_cpu_utilisation'])} | {fmt(lv['server_cpu_ms_per_ok'])} | "
+            f"{fmt(lv.get('client_cpu_ms_per_request'))} | {fmt(lv['peak_rss_mb'])} | "
             f"{' '.join(str(v) for v in lv['load_average'])} |"
         )
     return lines
