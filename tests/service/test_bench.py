@@ -74,3 +74,26 @@ def test_conv_flops_count_multiply_adds() -> None:
     assert node_flops("MatMul", [[2, 3, 5], [5, 7]], [[2, 3, 7]]) == 2 * 2 * 3 * 7 * 5
     assert node_flops("Relu", [[1, 4, 10, 10]], [[1, 4, 10, 10]]) == 0
     assert np.isfinite(node_flops("DeformConv", [[1, 4, 6, 6], [4, 4, 3, 3]], [[1, 4, 6, 6]]))
+
+
+def test_targets_compare_measured_with_limits() -> None:
+    from service.bench_report import targets
+
+    level = {"throughput_per_s": 18.0, "latency_ok_ms": {"p99": 200.0}}
+    res = {
+        "machine": {"cores_available": 2},
+        "stages": {"300": {"onnx_inference": {"median": 60.0}, "global_fill": {"median": 3.0}}},
+        "e2e": {"rest_npy": {"median": 80.0, "server_cpu_ms_per_request": 100.0}},
+        "load": {
+            "levels": {"1x": level, "4x": {**level, "time_to_429_ms": {"n": 5, "p99": 20.0}}},
+            "peak_rss_mb": 400.0,
+        },
+    }
+    rows = {t["target"].split(",")[0].split(" ≥")[0]: t for t in targets(res)}
+    assert rows["ONNX inference 640×480"]["met"] is False
+    assert rows["ONNX inference 640×480"]["gap"] == 10.0
+    assert rows["global_fill at 300 contacts"]["met"] is True
+    assert rows["gRPC median ≤ REST median"]["met"] is None  # no gRPC figure
+    # 2 cores / 0.1 CPU-s = 20 req/s ideal; 0.9 × 20 = 18 ≤ 18 measured
+    assert rows["saturated throughput"]["met"] is True
+    assert rows["4× overload: admitted p99 ≤ 3 × unloaded median"]["met"] is True  # 200 ≤ 240
