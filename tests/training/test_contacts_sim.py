@@ -27,8 +27,9 @@ def _grid_targets(shape: tuple[int, int], step: int = 3, border: int = 4) -> np.
 
 def test_substrate_reads_zero_with_small_noise() -> None:
     height = np.zeros((120, 160), np.float32)
-    pts, kinds = simulate_contacts(height, _grid_targets(height.shape), np.random.default_rng(0),
-                                   rates=NO_FAIL)
+    pts, kinds = simulate_contacts(
+        height, _grid_targets(height.shape), np.random.default_rng(0), rates=NO_FAIL
+    )
     assert set(kinds) == {"substrate"}
     assert abs(pts[:, 2].mean()) < 0.01
     assert 0.04 < pts[:, 2].std() < 0.06
@@ -38,8 +39,9 @@ def test_substrate_reads_zero_with_small_noise() -> None:
 def test_plateau_quantized_biased_noisy() -> None:
     height = np.full((120, 160), 3.0, np.float32)
     tg = _grid_targets(height.shape)
-    pts, kinds = simulate_contacts(height, tg, np.random.default_rng(1), z_step_um=0.1,
-                                   rates=NO_FAIL)
+    pts, kinds = simulate_contacts(
+        height, tg, np.random.default_rng(1), z_step_um=0.1, rates=NO_FAIL
+    )
     assert set(kinds) == {"cell"}
     np.testing.assert_allclose(pts[:, 2] / 0.1, np.round(pts[:, 2] / 0.1), atol=1e-9)
     # mean lag 0.1 µm below the truth; noise sqrt(0.05² + 0.06²) ≈ 0.08 plus lag/quantization
@@ -84,8 +86,9 @@ def test_slips_on_steep_slopes_read_down_slope() -> None:
     height = np.tile(ramp, (60, 1)).astype(np.float32)
     tg = _grid_targets(height.shape, step=1, border=5)
     rates = FailureRates(missed=0.0, penetration=0.0, false_early=0.0, slip=0.02)
-    pts, _, code, _ = simulate_contacts_detailed(height, tg, np.random.default_rng(3), px,
-                                                 rates=rates)
+    pts, _, code, _ = simulate_contacts_detailed(
+        height, tg, np.random.default_rng(3), px, rates=rates
+    )
     x = tg[:, 0] * px
     on_slope = (x > 41.0) & (x < 45.0)
     flat = (x < 35.0) | (x > 52.0)
@@ -100,5 +103,6 @@ def test_slips_on_steep_slopes_read_down_slope() -> None:
 
 def test_targets_outside_raise() -> None:
     with pytest.raises(ValueError, match="targets"):
-        simulate_contacts(np.zeros((10, 10), np.float32), np.array([[10.0, 2.0]]),
-                          np.random.default_rng(0))
+        simulate_contacts(
+            np.zeros((10, 10), np.float32), np.array([[10.0, 2.0]]), np.random.default_rng(0)
+        )
