@@ -15,6 +15,7 @@ import argparse
 import json
 import os
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +24,11 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from service.bench_common import loadavg, time_ms
+from service.bench_stages import ort_session
 from service.settings import BUNDLED_MODEL
 from training import export
 from training.model import ModelConfig, build_model
-from training.perf import inputs_for, ort_session
+from training.perf import inputs_for
 
 
 def _model_config(model: Path) -> dict[str, Any]:
@@ -68,13 +70,17 @@ def main(argv: list[str] | None = None) -> int:
     eager, exportable, cfg = _networks(args)
     feeds = inputs_for((480, 640), np.random.default_rng(0))
     tensors = [torch.from_numpy(feeds[n]) for n in export.INPUT_NAMES]
-    session = ort_session(export.to_onnx_bytes(exportable), args.threads)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "net.onnx"
+        path.write_bytes(export.to_onnx_bytes(exportable))
+        session = ort_session(path, args.threads)  # as the service opens it (no spinning)
     load_before = loadavg()
+    # ORT first: PyTorch's OpenMP threads keep spinning for a while after eager work
+    t_ort = time_ms(lambda: session.run(["depth"], feeds), args.runs)
+    got = session.run(["depth"], feeds)[0]
     with torch.inference_mode():
         ref = eager(*tensors)["depth"].numpy()
         t_torch = time_ms(lambda: eager(*tensors), args.runs)
-    t_ort = time_ms(lambda: session.run(["depth"], feeds), args.runs)
-    got = session.run(["depth"], feeds)[0]
     result = {
         "threads": args.threads,
         "runs": args.runs,

@@ -1,7 +1,9 @@
 """Closed-loop load test of /v1/complete on loopback: C client threads, each sending its next
-request as soon as the previous one is answered (a 429 is answered at once too), bounded by a
-request count AND a duration. Rejected requests are not retried: their latency is the
-time-to-429."""
+request as soon as the previous one is answered, bounded by a request count AND a duration.
+
+A rejected client waits the server's Retry-After before its next request, as the SDK does
+(``backoff=False``: at once, a flood in which every 429 costs server CPU too). Rejected
+requests are not resent: their latency is the time-to-429."""
 
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ def _client_loop(
     budget: list[int],
     lock: threading.Lock,
     out: list[tuple[int, float]],
+    backoff: bool,
 ) -> None:
     with httpx.Client(base_url=url, timeout=60.0) as client:
         while not stop.is_set():
@@ -30,11 +33,17 @@ def _client_loop(
                     return
                 budget[0] -= 1
             t0 = time.perf_counter()
+            wait = 0.0
             try:
-                status = rest_call(client, frame, NPY).status_code
-            except httpx.HTTPError:
+                response = rest_call(client, frame, NPY)
+                status = response.status_code
+                if status == 429 and backoff:
+                    wait = float(response.headers.get("retry-after", "1"))
+            except (httpx.HTTPError, ValueError):
                 status = -1
             out.append((status, (time.perf_counter() - t0) * 1000.0))
+            if wait:
+                stop.wait(wait)
 
 
 def _sample_rss(server: ServerProcess, stop: threading.Event, peak: list[float]) -> None:
@@ -46,14 +55,21 @@ def _sample_rss(server: ServerProcess, stop: threading.Event, peak: list[float])
 
 
 def _drive(
-    server: ServerProcess, frame: Frame, clients: int, duration_s: float, max_requests: int
+    server: ServerProcess,
+    frame: Frame,
+    clients: int,
+    duration_s: float,
+    max_requests: int,
+    backoff: bool,
 ) -> tuple[list[tuple[int, float]], float, float, float, float]:
     """Run the clients; (status, ms) per request, wall s, server and client CPU s, peak RSS."""
     stop, lock = threading.Event(), threading.Lock()
     budget, peak = [max_requests], [server.rss_mb()]
     results: list[tuple[int, float]] = []
     threads = [
-        threading.Thread(target=_client_loop, args=(server.url, frame, stop, budget, lock, results))
+        threading.Thread(
+            target=_client_loop, args=(server.url, frame, stop, budget, lock, results, backoff)
+        )
         for _ in range(clients)
     ]
     sampler = threading.Thread(target=_sample_rss, args=(server, stop, peak), daemon=True)
@@ -72,17 +88,25 @@ def _drive(
 
 
 def run_level(
-    server: ServerProcess, frame: Frame, clients: int, duration_s: float, max_requests: int
+    server: ServerProcess,
+    frame: Frame,
+    clients: int,
+    duration_s: float,
+    max_requests: int,
+    backoff: bool = True,
 ) -> dict[str, Any]:
     """One load level: throughput (answered 200 per second), latency percentiles of the 200s,
     error and 429 rates, time-to-429, server CPU use and peak RSS during the level."""
-    results, wall, cpu, client, peak = _drive(server, frame, clients, duration_s, max_requests)
+    results, wall, cpu, client, peak = _drive(
+        server, frame, clients, duration_s, max_requests, backoff
+    )
     ok = [ms for status, ms in results if status == 200]
     rejected = [ms for status, ms in results if status == 429]
     errors = [s for s, _ in results if s not in (200, 429)]
     n = max(len(results), 1)
     return {
         "clients": clients,
+        "backoff": backoff,
         "requests": len(results),
         "wall_s": round(wall, 2),
         "throughput_per_s": round(len(ok) / wall, 3),
@@ -124,7 +148,8 @@ def load_test(
     max_clients: int = 6,
     workers: int = 1,
 ) -> dict[str, Any]:
-    """Saturation sweep, then 1×, 2× and 4× the saturating concurrency, taken as at least
+    """Saturation sweep, then 1×, 2× and 4× the saturating concurrency (and 4× with clients
+    that ignore Retry-After), the saturating concurrency taken as at least
     ``workers`` (fewer clients cannot keep every worker busy; on a noisy shared machine the
     sweep can stop early)."""
     sweep_s = max(duration_s / 2, 1.0)
@@ -133,6 +158,9 @@ def load_test(
     levels = {
         f"{k}x": run_level(server, frame, k * sat, duration_s, max_requests) for k in (1, 2, 4)
     }
+    levels["4x_no_backoff"] = run_level(
+        server, frame, 4 * sat, duration_s, max_requests, backoff=False
+    )
     return {
         "saturating_clients": sat,
         "saturating_clients_measured": measured,

@@ -52,7 +52,7 @@ def test_quick_suite_writes_positive_numbers(tiny_model: Path, tmp_path: Path) -
         assert res["e2e"][name]["median"] > 0 and res["e2e"][name]["n"] == 3, name
     load = res["load"]
     assert load["saturating_clients"] >= 1
-    assert set(load["levels"]) == {"1x", "2x", "4x"}
+    assert set(load["levels"]) == {"1x", "2x", "4x", "4x_no_backoff"}
     for level in load["levels"].values():
         assert level["requests"] > 0 and level["error_rate"] == 0
         assert level["throughput_per_s"] > 0
