@@ -81,9 +81,11 @@ def plot_comparison(examples: list[dict[str, Any]], methods: list[str], path: st
         top, bottom = axes[2 * e], axes[2 * e + 1]
         gt = ex["gt"]
         vmax = max(float(np.percentile(gt, 99.5)), 1e-3)
-        top[0].imshow(ex["image"], cmap="gray")
+        img = np.asarray(ex["image"], dtype=np.float32)
+        lo, hi = np.percentile(img, [1, 99])  # contrast stretch: bright-field contrast is weak
+        top[0].imshow(img, cmap="gray", vmin=lo, vmax=hi)
         top[0].set_title(f"{ex['name']}\n{len(ex['points'])} contacts", fontsize=7)
-        bottom[0].imshow(ex["image"], cmap="gray")
+        bottom[0].imshow(img, cmap="gray", vmin=lo, vmax=hi)
         bottom[0].scatter(ex["points"][:, 0], ex["points"][:, 1], s=1.5, c="r")
         top[1].imshow(gt, cmap="viridis", vmin=0, vmax=vmax)
         top[1].set_title("ground truth (µm)", fontsize=7)

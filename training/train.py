@@ -39,6 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--lr", type=float)
     p.add_argument("--seed", type=int)
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
+    p.add_argument("--init", help="start from this checkpoint's weights (fine-tuning)")
     p.add_argument("--arch", choices=["celldepth", "unet"])
     p.add_argument("--no-local-aug", action="store_true", help="ablation: no local spread input")
     p.add_argument("--no-global-aug", action="store_true", help="ablation: no global fill input")
@@ -151,6 +152,9 @@ class Runner:
         self.history: list[dict[str, Any]] = []
         if ckpt:
             self._restore(ckpt)
+        elif getattr(args, "init", None):
+            init = torch.load(args.init, map_location="cpu", weights_only=False)
+            self.model.load_state_dict(init["model"])
         self.net: nn.Module = self.model
         if self.world > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
