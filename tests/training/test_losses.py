@@ -54,11 +54,19 @@ def test_total_loss_zero_held_part_for_a_perfect_map() -> None:
         "input_points": given,
         "input_mask": torch.ones(1, 1, dtype=torch.bool),
     }
-    outputs = {"depth": height, "init": height, "aux": [height]}
+    outputs: dict[str, torch.Tensor | list[torch.Tensor]] = {
+        "depth": height,
+        "init": height,
+        "aux": [height],
+    }
     total, parts = weak_supervision_loss(outputs, batch, LossWeights(smooth=0.0))
     assert parts["heldout_l1"] == pytest.approx(0.0, abs=1e-6)
     assert total.item() == pytest.approx(0.0, abs=1e-6)
-    wrong = {"depth": height + 1.0, "init": height, "aux": []}
+    wrong: dict[str, torch.Tensor | list[torch.Tensor]] = {
+        "depth": height + 1.0,
+        "init": height,
+        "aux": [],
+    }
     _, parts = weak_supervision_loss(wrong, batch, LossWeights())
     assert parts["heldout_l1"] == pytest.approx(1.0, abs=1e-5)
 
