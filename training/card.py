@@ -69,7 +69,7 @@ def build_card(
     }
 
 
-def card_md(card: dict[str, Any], evaluation_md: str) -> str:
+def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
     """Markdown model card: summary, interface, training, commands, then the full tables."""
     cfg = card["training_config"]
     lines = [
@@ -85,6 +85,7 @@ def card_md(card: dict[str, Any], evaluation_md: str) -> str:
         f"- training data: `{card['training_data'].get('path')}` "
         f"({card['training_data'].get('command', '')})",
         "",
+        *(["## Notes and limitations", "", notes.strip(), ""] if notes.strip() else []),
         "## Inputs and output",
         "",
         *(f"- `{k}`: {v}" for k, v in card["inputs"].items()),
@@ -111,11 +112,14 @@ def write_card(
     meta: dict[str, Any],
     commands: dict[str, str],
     evaluation_md: str,
+    notes: str = "",
 ) -> tuple[Path, Path]:
     """Write NAME.json and NAME.md beside ``model_path``; returns both paths."""
     model_path = Path(model_path)
     card = build_card(report, meta, commands)
+    if notes.strip():
+        card["notes"] = notes.strip()
     js, md = model_path.with_suffix(".json"), model_path.with_suffix(".md")
     js.write_text(json.dumps(card, indent=1, default=str) + "\n")
-    md.write_text(card_md(card, evaluation_md))
+    md.write_text(card_md(card, evaluation_md, notes))
     return js, md

@@ -58,6 +58,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also write the model card MODEL.json + MODEL.md beside --model",
     )
     p.add_argument("--train-data", default="", help="training dataset (for the model card)")
+    p.add_argument("--card-notes", help="markdown file of notes/limitations for the model card")
     p.add_argument(
         "--card-command",
         nargs="*",
@@ -309,13 +310,9 @@ def run(args: argparse.Namespace) -> int:
         report["train_data"] = args.train_data
         commands = dict(_parse_pairs(args.card_command, "--card-command"))
         commands["evaluate"] = report["command"]
-        write_card(
-            args.model,
-            report,
-            models["network"].meta,
-            commands,
-            (out / "evaluation.md").read_text(),
-        )
+        notes = Path(args.card_notes).read_text() if args.card_notes else ""
+        md_text = (out / "evaluation.md").read_text()
+        write_card(args.model, report, models["network"].meta, commands, md_text, notes)
     print((out / "evaluation.md").read_text())
     return 0
 
