@@ -32,7 +32,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--workers", type=int, default=defaults["workers"].default, help="server workers"
     )
-    p.add_argument("--queue-size", type=int, help="server admission limit (default: 2 × workers)")
+    p.add_argument("--queue-size", type=int, help="server admission limit (default: workers)")
     p.add_argument("--load-duration-s", type=float, help="seconds per load level (default 15)")
     p.add_argument("--load-max-requests", type=int, help="requests per load level (default 3000)")
     p.add_argument("--max-pixels", type=int, default=defaults["max_pixels"].default)
@@ -45,7 +45,7 @@ def _plan(args: argparse.Namespace) -> dict[str, Any]:
         "runs": args.runs or (3 if quick else 30),
         "threads": args.threads,
         "workers": args.workers,
-        "queue_size": args.queue_size or 2 * args.workers,
+        "queue_size": args.queue_size or args.workers,
         "load_duration_s": args.load_duration_s or (0.5 if quick else 15.0),
         "load_max_requests": args.load_max_requests or (8 if quick else 3000),
         "load_max_clients": 2 if quick else 6,
@@ -142,31 +142,31 @@ def _served(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[st
                 res, "memory", lambda: bench_server.memory_probe(server, cfg["max_pixels"])
             )
     if "load" not in skip:
-        _overload_default_queue(res, model, cfg, frame)
+        _timed_section(
+            res, "overload_other_queues", lambda: _overload_other_queues(res, model, cfg, frame)
+        )
 
 
-def _overload_default_queue(
+def _overload_other_queues(
     res: dict[str, Any], model: Path, cfg: dict[str, Any], frame: Any
-) -> None:
-    """The 4× level again against a server with the default admission limit (queue_size)."""
+) -> list[dict[str, Any]]:
+    """The 4× level again against servers with other admission limits: 2 × workers and the
+    default queue_size (what the admission limit does to admitted latency under overload)."""
     from service import bench_load, bench_server
 
-    queue = Settings.model_fields["queue_size"].default
     clients = 4 * res["load"]["saturating_clients"]
-    server = bench_server.ServerProcess(
-        model, cfg["workers"], cfg["threads"], queue, cfg["max_pixels"]
-    )
-    with server:
-        _timed_section(
-            res,
-            "overload_default_queue",
-            lambda: {
-                "queue_size": queue,
-                **bench_load.run_level(
-                    server, frame, clients, cfg["load_duration_s"], cfg["load_max_requests"]
-                ),
-            },
+    queues = [2 * cfg["workers"], Settings.model_fields["queue_size"].default]
+    rows = []
+    for queue in sorted(set(queues) - {cfg["queue_size"]}):
+        server = bench_server.ServerProcess(
+            model, cfg["workers"], cfg["threads"], queue, cfg["max_pixels"]
         )
+        with server:
+            level = bench_load.run_level(
+                server, frame, clients, cfg["load_duration_s"], cfg["load_max_requests"]
+            )
+        rows.append({"queue_size": queue, **level})
+    return rows
 
 
 def _fold_in(res: dict[str, Any], out: Path) -> None:

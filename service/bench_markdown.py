@@ -113,7 +113,7 @@ def markdown(res: dict[str, Any]) -> str:
             f"saturating concurrency {load['saturating_clients']}, sweep found "
             f"{load.get('saturating_clients_measured')})",
             "",
-            *load_table(load, res.get("overload_default_queue")),
+            *load_table(load, res.get("overload_other_queues") or []),
         ]
     if "server" in res or "memory" in res:
         out += _memory_lines(res)
@@ -134,7 +134,8 @@ def readme_section(res: dict[str, Any]) -> str:
         "",
         f"Measured by `make bench` (`celldepth bench`) on {m['cpu_model']}, "
         f"{m['cores_available']} cores, load average {' '.join(map(str, m['load_average']))} "
-        f"at start; model {res['model']['name']} {res['model']['version']}, "
+        f"at start and {' '.join(map(str, res.get('load_average_end', [])))} at the end "
+        "(the machine is shared; bench.json has it per section); model {res['model']['name']} {res['model']['version']}, "
         f"{cfg['threads']} ORT threads, {cfg['workers']} workers. Full tables: "
         "`benchmarks/results/bench.md`; run `celldepth bench --model M.onnx` on your own rig PC.",
         "",

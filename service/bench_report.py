@@ -108,7 +108,7 @@ def e2e_table(e2e: dict[str, Any]) -> list[str]:
     return lines
 
 
-def load_table(load: dict[str, Any], extra: dict[str, Any] | None) -> list[str]:
+def load_table(load: dict[str, Any], extra: list[dict[str, Any]]) -> list[str]:
     lines = [
         "| level | clients | requests | req/s | p50 / p95 / p99 ms | 429 rate | time-to-429 "
         "p50 / p99 ms | errors | server CPU util | server CPU ms / 200 | client CPU ms / req "
@@ -117,8 +117,7 @@ def load_table(load: dict[str, Any], extra: dict[str, Any] | None) -> list[str]:
     ]
     rows = [(f"sweep {lv['clients']}", lv) for lv in load["sweep"]]
     rows += list(load["levels"].items())
-    if extra:
-        rows.append((f"4x, default queue_size {extra['queue_size']}", extra))
+    rows += [(f"4x, queue_size {lv['queue_size']}", lv) for lv in extra]
     for name, lv in rows:
         lat, rej = lv["latency_ok_ms"], lv["time_to_429_ms"]
         lat_s = f"{fmt(lat.get('median'))} / {fmt(lat.get('p95'))} / {fmt(lat.get('p99'))}"
