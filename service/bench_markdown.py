@@ -135,7 +135,8 @@ def readme_section(res: dict[str, Any]) -> str:
         f"Measured by `make bench` (`celldepth bench`) on {m['cpu_model']}, "
         f"{m['cores_available']} cores, load average {' '.join(map(str, m['load_average']))} "
         f"at start and {' '.join(map(str, res.get('load_average_end', [])))} at the end "
-        "(the machine is shared; bench.json has it per section); model {res['model']['name']} {res['model']['version']}, "
+        "(the machine is shared; bench.json has it per section); "
+        f"model {res['model']['name']} {res['model']['version']}, "
         f"{cfg['threads']} ORT threads, {cfg['workers']} workers. Full tables: "
         "`benchmarks/results/bench.md`; run `celldepth bench --model M.onnx` on your own rig PC.",
         "",
