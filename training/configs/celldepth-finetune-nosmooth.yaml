@@ -1,3 +1,4 @@
+# Fine-tune experiment (not shipped): no smoothness term, 13 min from runs/default/best.pt (--init).
 arch: celldepth
 model_width: 24
 nspn_iterations: 6

@@ -1,10 +1,10 @@
 # Plain four-level image-guided U-Net (training/unet.py), the comparison baseline.
 # Same data, losses and sampling as the default model; a SHORTER run (20 min wall) for lack of time.
-#   OMP_NUM_THREADS=1 torchrun --standalone --nproc_per_node 2 -m training.cli train \
+#   OMP_NUM_THREADS=1 celldepth-train train \
 #     --data /work/data/train --out runs/unet --config training/configs/unet-baseline.yaml
 arch: unet
 model_width: 8
-batch_size: 4          # per process
+batch_size: 8
 crop: 256
 lr: 0.002
 weight_decay: 0.0001
