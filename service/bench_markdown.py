@@ -157,6 +157,21 @@ def readme_section(res: dict[str, Any]) -> str:
             f"float32 matmul rate that is a floor of {fmt(fl['floor_ms'])} ms, and inference "
             f"runs at {fmt(fl['ratio_to_floor'])}× the floor."
         )
+    if "load" in res:
+        out.append(_load_note(res))
     if "e2e" in res:
         out += ["", *e2e_table(res["e2e"])]
     return "\n".join(out) + "\n"
+
+
+def _load_note(res: dict[str, Any]) -> str:
+    """One sentence on the load test's admission limit and what other limits gave at 4×."""
+    others = "; ".join(
+        f"queue_size {lv['queue_size']}: admitted p99 {fmt(lv['latency_ok_ms'].get('p99'))} ms"
+        for lv in res.get("overload_other_queues") or []
+    )
+    return (
+        f"Load test: closed-loop REST clients that wait Retry-After after a 429, against a "
+        f"server with queue_size {res['config']['queue_size']} (= workers); at 4× with other "
+        f"admission limits ({others}). The overload target needs queue_size ≈ workers."
+    )
