@@ -37,7 +37,7 @@ FLAGS: dict[str, tuple[Any, str]] = {
     "api_token": (str, "bearer token required on /v1/* (prefer the env var CELLDEPTH_API_TOKEN)"),
     "threads": (int, "ONNX Runtime intra-op threads (default: cores this process may use)"),
     "workers": (int, "requests computed at the same time (default 2)"),
-    "queue_size": (int, "requests admitted, running + waiting; more get 429 (default 16)"),
+    "queue_size": (int, "requests admitted, running + waiting; more get 429 (default 2 = workers)"),
     "max_body_bytes": (int, "request body limit (default 64 MiB)"),
     "max_pixels": (int, "decoded image width*height limit (default 2048*2048)"),
     "max_contacts": (int, "contacts per request limit (default 20000)"),

@@ -43,7 +43,9 @@ class Settings(BaseSettings):
     )
     threads: int = Field(default_factory=available_cores, ge=1, description="ONNX Runtime intra-op")
     workers: int = Field(default=2, ge=1, description="requests computed at the same time")
-    queue_size: int = Field(default=16, ge=1, description="requests admitted (running + waiting)")
+    queue_size: int = Field(
+        default=2, ge=1, description="requests admitted (running + waiting); default = workers"
+    )
     retry_after_s: float = Field(default=1.0, gt=0, description="Retry-After sent with 429")
     max_body_bytes: int = Field(default=64 * MIB, ge=1024)
     max_pixels: int = Field(default=2048 * 2048, ge=1, description="decoded width × height limit")

@@ -83,7 +83,7 @@ def _start(extra: list[str]) -> tuple[subprocess.Popen[str], str, str, list[str]
 
 
 def test_sigterm_finishes_admitted_requests_then_exits_0() -> None:
-    proc, url, target, log = _start(["--workers", "1", "--threads", "1"])
+    proc, url, target, log = _start(["--workers", "1", "--threads", "1", "--queue-size", "4"])
     try:
         with grpc.insecure_channel(target) as channel:
             check = health_pb2.HealthCheckRequest(service="celldepth.v1.DepthCompletion")
