@@ -2,20 +2,11 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from service.core.errors import FieldError
 
-
-@dataclass(frozen=True)
-class FieldViolation:
-    """One problem the server found with one input field (``index``: contact / row index)."""
-
-    field: str
-    reason: str
-    index: int | None = None
-
-    def __str__(self) -> str:
-        where = self.field if self.index is None else f"{self.field}[{self.index}]"
-        return f"{where}: {self.reason}"
+# One problem the server found with one input field (``index``: contact / row index): the same
+# type the core raises with, so client and server agree on its fields and its text.
+FieldViolation = FieldError
 
 
 class CellDepthClientError(Exception):
