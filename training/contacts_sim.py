@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from service.core.metrics import sample_bilinear
+
 SUBSTRATE_MAX_UM = 0.05
 STEEP_SLOPE = 0.5
 # failure codes returned by simulate_contacts_detailed
@@ -47,17 +49,6 @@ def tip_max_map(height: np.ndarray, pixel_size_um: float, tip_diameter_um: float
     yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
     kernel = (xx * xx + yy * yy <= r * r).astype(np.uint8)
     return np.asarray(cv2.dilate(np.asarray(height, np.float32), kernel), np.float32)
-
-
-def _bilinear(img: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    h, w = img.shape
-    x = np.clip(x, 0, w - 1.001)
-    y = np.clip(y, 0, h - 1.001)
-    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = x - x0, y - y0
-    top = img[y0, x0] * (1 - fx) + img[y0, x0 + 1] * fx
-    bot = img[y0 + 1, x0] * (1 - fx) + img[y0 + 1, x0 + 1] * fx
-    return np.asarray(top * (1 - fy) + bot * fy, np.float64)
 
 
 def _draw_failures(
@@ -123,7 +114,7 @@ def simulate_contacts_detailed(
     code = _draw_failures(slope > STEEP_SLOPE, true_h < SUBSTRATE_MAX_UM, rates, rng)
     # a slip slides the tip down-slope and reads the height there
     shift = rng.uniform(0.5, 1.5, len(tg)) / pixel_size_um / np.maximum(slope, 1e-9)
-    slipped = _bilinear(hmax, tg[:, 0] - sx * shift, tg[:, 1] - sy * shift)
+    slipped = sample_bilinear(hmax, np.column_stack([tg[:, 0] - sx * shift, tg[:, 1] - sy * shift]))
     seen = np.where(code == SLIP, slipped, true_h)
     reading = _readings(seen, code, z_step_um, rng)
     keep = code != MISSED
