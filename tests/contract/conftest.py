@@ -24,10 +24,14 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 from urllib.parse import urlsplit
 
 import httpx
+import numpy as np
 import pytest
+
+from tests.contract import payloads as P
 
 MIB = 1024 * 1024
 READY_TIMEOUT_S = 90.0
@@ -187,3 +191,19 @@ def anon_client(server: Server) -> Iterator[httpx.Client]:
     """HTTP client without credentials."""
     with httpx.Client(base_url=server.base_url, timeout=60.0) as c:
         yield c
+
+
+# Shared by the error-path modules (test_errors, test_errors_422); a module may override them.
+@pytest.fixture(scope="module")
+def rng() -> np.random.Generator:
+    return np.random.default_rng(7)
+
+
+@pytest.fixture(scope="module")
+def image(rng: np.random.Generator) -> bytes:
+    return P.png_bytes(rng)
+
+
+@pytest.fixture(scope="module")
+def good_contacts(rng: np.random.Generator) -> list[dict[str, Any]]:
+    return P.plane_contacts(rng)

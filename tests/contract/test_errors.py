@@ -18,21 +18,6 @@ from tests.contract.calls import DELAUNAY, assert_problem, post
 from tests.contract.conftest import Server
 
 
-@pytest.fixture(scope="module")
-def rng() -> np.random.Generator:
-    return np.random.default_rng(7)
-
-
-@pytest.fixture(scope="module")
-def image(rng: np.random.Generator) -> bytes:
-    return P.png_bytes(rng)
-
-
-@pytest.fixture(scope="module")
-def good_contacts(rng: np.random.Generator) -> list[dict[str, Any]]:
-    return P.plane_contacts(rng)
-
-
 # ----------------------------------------------------------------------------- 400
 @pytest.mark.parametrize(
     "bad_image",
