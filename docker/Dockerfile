@@ -67,12 +67,15 @@ COPY --from=build /opt/venv /opt/venv
 
 # Every setting is read from CELLDEPTH_* variables (see README); these are the
 # container defaults: listen on all interfaces, standard ports.
+# NUMBA_CACHE_DIR: the root is read-only, so the global fill's compiled code (numba) is
+# cached in /tmp; the engine's warm-up compiles it once (a few seconds) before /readyz.
 # ORT_DISABLE_TELEMETRY: onnxruntime >= 1.32 would otherwise keep a device id and
 # an event store under $HOME/.cache (and warn, off the JSON log, on a read-only root).
 ENV PATH=/opt/venv/bin:$PATH \
     PYTHONUNBUFFERED=1 \
     PYTHONDONTWRITEBYTECODE=1 \
     ORT_DISABLE_TELEMETRY=1 \
+    NUMBA_CACHE_DIR=/tmp/celldepth-numba \
     CELLDEPTH_HTTP_HOST=0.0.0.0 \
     CELLDEPTH_HTTP_PORT=8080 \
     CELLDEPTH_GRPC_HOST=0.0.0.0 \

@@ -54,6 +54,9 @@ class TrainConfig:
     jitter_gamma: float = 0.2  # gamma drawn from exp(± this)
     jitter_noise: float = 0.01  # Gaussian noise sigma up to this (image in [0, 1])
     jitter_invert: float = 0.5  # probability of inverting the grey image (contrast polarity)
+    # frame rescale factor drawn log-uniformly from this range before cropping (apparent cell
+    # size and contact density per pixel vary with it); [1, 1] = off
+    scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
     # loss weights
     w_heldout: float = 1.0
     w_init: float = 0.5
@@ -115,6 +118,8 @@ def validate_config(cfg: TrainConfig) -> None:
         raise ValueError(f"heldout_fraction must be in (0, 1), got {cfg.heldout_fraction}")
     if not 3 <= cfg.count_min <= cfg.count_max:
         raise ValueError(f"need 3 <= count_min <= count_max, got {cfg.count_min}, {cfg.count_max}")
+    if len(cfg.scale_range) != 2 or not 0.0 < cfg.scale_range[0] <= cfg.scale_range[1]:
+        raise ValueError(f"scale_range must be [lo, hi] with 0 < lo <= hi, got {cfg.scale_range}")
     if cfg.schedule not in ("cosine", "onecycle", "constant"):
         raise ValueError(f"schedule must be cosine, onecycle or constant, got {cfg.schedule!r}")
     if cfg.arch not in ("celldepth", "unet"):

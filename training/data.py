@@ -3,7 +3,10 @@
 :class:`ContactSamples` wraps a :class:`training.dataset.Dataset` and calls only its
 ``image()`` and ``contacts()``: dense ``depth/`` is never read here. Per sample:
 
-1. photometric jitter of the raw grey image (gain, gamma, noise; image in [0, 1]);
+1. photometric jitter of the raw grey image (gain, gamma, noise; image in [0, 1]) and, when
+   ``scale_range`` is not (1, 1), a random rescale of the frame and its contact coordinates
+   (cells look larger or smaller and contacts denser or sparser per pixel, as on a rig with
+   another objective or other cells; heights in µm are unchanged);
 2. random split of the contacts into input (70 %) and held-out (30 %), then the input set
    subsampled to a uniform random count in [count_min, count_max] (capped by availability);
 3. network inputs from the *input* set by ``service.core.preprocess.network_inputs`` on the
@@ -16,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
@@ -39,6 +43,7 @@ class SampleSpec:
     jitter_gamma: float = 0.2
     jitter_noise: float = 0.01
     jitter_invert: float = 0.5
+    scale_range: tuple[float, float] = (1.0, 1.0)
     pixel_size_um: float = 0.293
     tip_diameter_um: float = 0.5
 
@@ -74,6 +79,26 @@ def jitter_image(gray: np.ndarray, spec: SampleSpec, rng: np.random.Generator) -
     if rng.random() < spec.jitter_invert:
         out = 1.0 - out
     return np.clip(out, 0.0, 1.0).astype(np.float32)
+
+
+def rescale_frame(
+    gray: np.ndarray, points: np.ndarray, scale: float, min_side: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Resize a grey frame (H, W) float32 by ``scale`` (at least to ``min_side`` pixels on its
+    short side) and map contact points (N, 3) x, y (px), h (µm) onto the new grid.
+
+    Pixel centres sit at integers, so x' = (x + 0.5)·W'/W − 0.5 (same for y). Area
+    averaging when shrinking, bilinear when enlarging. Heights are not changed.
+    """
+    h, w = gray.shape
+    scale = max(scale, min_side / min(h, w))
+    nw, nh = max(round(w * scale), min_side), max(round(h * scale), min_side)
+    interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
+    out = cv2.resize(gray, (nw, nh), interpolation=interp)
+    p = np.array(points, dtype=np.float64, copy=True)
+    p[:, 0] = np.clip((p[:, 0] + 0.5) * nw / w - 0.5, 0.0, nw - 1)
+    p[:, 1] = np.clip((p[:, 1] + 0.5) * nh / h - 0.5, 0.0, nh - 1)
+    return out.astype(np.float32), p
 
 
 def dihedral(arr: np.ndarray, k: int) -> np.ndarray:
@@ -145,9 +170,13 @@ class ContactSamples(TorchDataset[dict[str, torch.Tensor]]):
         name = self.names[index % len(self.names)]
         gray = preprocess.to_gray(self.dataset.image(name))
         points = np.asarray(self.dataset.contacts(name).points, dtype=np.float64)
-        if self.augment:
-            gray = jitter_image(gray, self.spec, rng)
         s = self.spec
+        if self.augment:
+            gray = jitter_image(gray, s, rng)
+            lo, hi = s.scale_range
+            if (lo, hi) != (1.0, 1.0):
+                scale = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+                gray, points = rescale_frame(gray, points, scale, s.crop)
         given, held = split_contacts(points, s.heldout_fraction, (s.count_min, s.count_max), rng)
         inputs = preprocess.network_inputs(
             gray, given, s.tip_diameter_um, s.pixel_size_um, s.use_local, s.use_global

@@ -23,10 +23,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import Delaunay, QhullError
+from scipy.spatial import QhullError
 
 from service.core.errors import FieldError, InvalidInput
-from service.core.raster import fill_planes
+from service.core.raster import fill_points
 
 
 def footprint_radius_px(tip_diameter_um: float = 0.5, pixel_size_um: float = 0.293) -> float:
@@ -126,12 +126,9 @@ def global_fill(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
         raise InvalidInput(f"points: {reason}", [FieldError("points", reason)])
     h, w = shape
     try:
-        tri = Delaunay(pts[:, :2])
+        return fill_points(np.ascontiguousarray(pts[:, :2]), pts[:, 2], (h, w))
     except (QhullError, ValueError):
         return _fill_line(pts, shape)
-    if tri.simplices.shape[0] == 0:
-        return _fill_line(pts, shape)
-    return fill_planes(tri, pts[:, 2], (h, w))
 
 
 def _fill_line(pts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -25,6 +25,9 @@ import cv2
 import numpy as np
 from scipy.spatial import Delaunay
 
+from service.core.delaunay_jit import triangulate
+from service.core.raster_jit import fill_triangulation
+
 _ID_BIAS = float(1 << 24)  # label encoding in the diff map: count * 2**24 + (id + 1)
 _BLOCK_PIXELS = 1 << 15  # pixels per rendered block (per-pixel passes stay in cache)
 _DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
@@ -259,6 +262,27 @@ def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.
         acc = cv2.integral(diff.reshape(n_rows, w), sdepth=cv2.CV_64F)
         out[r0 : r0 + n_rows] = cv2.subtract(acc[1:, 1:], acc[:-1, 1:], dtype=cv2.CV_32F)
     return out
+
+
+def fill_points(xy: np.ndarray, z: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The fill float32 (H, W) of (N >= 3, 2) non-colinear points ``xy`` with heights (N,).
+
+    Fast path: the compiled triangulation and scanline pass. The compiled triangulation
+    declines ambiguous inputs (cocircular neighbours, duplicates, points exactly on the hull
+    while it grows): then qhull triangulates, as LinearNDInterpolator does, and the compiled
+    pass still renders; where that declines too (degenerate triangles, an unclaimed pixel),
+    the vectorized rasterizer below with its exact recomputation does.
+    """
+    found = triangulate(xy)
+    if found is not None:
+        out = fill_triangulation(xy, z, found[0], found[1], shape)
+        if out is not None:
+            return out
+    tri = Delaunay(xy)  # raises QhullError for colinear input
+    if tri.simplices.shape[0] == 0:
+        raise ValueError("no triangles: the points are colinear")
+    out = fill_triangulation(xy, z, tri.simplices, _hull_cycle(tri), shape)
+    return out if out is not None else fill_planes(tri, z, shape)
 
 
 def fill_planes(tri: Delaunay, z: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

@@ -124,9 +124,21 @@ def _nearest_boundary_value(points: np.ndarray, query: np.ndarray) -> np.ndarray
     return out
 
 
+def _force_path(monkeypatch: pytest.MonkeyPatch, path: str) -> None:
+    """Make global_fill take one of its three paths (see raster.fill_points)."""
+    if path in ("qhull", "vectorized"):  # the compiled triangulation declines
+        monkeypatch.setattr(raster, "triangulate", lambda xy: None)
+    if path == "vectorized":  # ... and so does the compiled scanline pass
+        monkeypatch.setattr(raster, "fill_triangulation", lambda *args: None)
+
+
+@pytest.mark.parametrize("path", ["compiled", "qhull", "vectorized"])
 @pytest.mark.parametrize("integer", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2])
-def test_global_fill_equals_linearnd_inside_hull(seed: int, integer: bool) -> None:
+def test_global_fill_equals_linearnd_inside_hull(
+    seed: int, integer: bool, path: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _force_path(monkeypatch, path)
     shape = (96, 128)
     pts = _random_points(np.random.default_rng(seed), 60, shape, integer)
     fill = global_fill(pts, shape)
@@ -137,7 +149,11 @@ def test_global_fill_equals_linearnd_inside_hull(seed: int, integer: bool) -> No
     assert np.abs(fill[inside] - ref[inside]).max() < 1e-4
 
 
-def test_global_fill_grid_contacts_with_cocircular_ties_match_linearnd() -> None:
+@pytest.mark.parametrize("path", ["compiled", "qhull", "vectorized"])
+def test_global_fill_grid_contacts_with_cocircular_ties_match_linearnd(
+    path: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _force_path(monkeypatch, path)
     shape = (60, 80)
     gx, gy = np.meshgrid(np.arange(5, 80, 10.0), np.arange(3, 60, 8.0))
     rng = np.random.default_rng(3)
@@ -147,7 +163,11 @@ def test_global_fill_grid_contacts_with_cocircular_ties_match_linearnd() -> None
     assert np.abs(global_fill(pts, shape)[inside] - ref[inside]).max() < 1e-4
 
 
-def test_global_fill_outside_hull_is_nearest_boundary_value() -> None:
+@pytest.mark.parametrize("path", ["compiled", "qhull", "vectorized"])
+def test_global_fill_outside_hull_is_nearest_boundary_value(
+    path: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    _force_path(monkeypatch, path)
     shape = (50, 70)
     pts = _random_points(np.random.default_rng(4), 12, shape, integer=False)
     pts[:, :2] = pts[:, :2] * 0.5 + [17, 12]  # hull well inside the image
@@ -184,6 +204,7 @@ def test_global_fill_robust_path_agrees_with_fast_path(monkeypatch: pytest.Monke
     shape = (64, 90)
     pts = _random_points(np.random.default_rng(7), 40, shape, integer=True)
     fast = global_fill(pts, shape)
+    _force_path(monkeypatch, "vectorized")
     monkeypatch.setattr(raster, "_render", lambda *args: None)
     slow = global_fill(pts, shape)
     np.testing.assert_allclose(slow, fast, atol=1e-5)
@@ -191,6 +212,7 @@ def test_global_fill_robust_path_agrees_with_fast_path(monkeypatch: pytest.Monke
 
 def test_global_fill_in_many_row_blocks_matches_linearnd(monkeypatch: pytest.MonkeyPatch) -> None:
     shape = (70, 90)
+    _force_path(monkeypatch, "vectorized")
     monkeypatch.setattr(raster, "_BLOCK_PIXELS", 500)  # 5 rows per block, 14 blocks
     pts = _random_points(np.random.default_rng(9), 50, shape, integer=False)
     ref = LinearNDInterpolator(pts[:, :2], pts[:, 2])(*_grid(shape))

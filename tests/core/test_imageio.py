@@ -211,7 +211,7 @@ def test_depth_encoders_roundtrip() -> None:
 def test_lzw_tiff_from_opencv_decodes(dtype: type) -> None:
     """OpenCV writes LZW TIFFs by default; tifffile alone cannot read them without imagecodecs."""
     rng = np.random.default_rng(3)
-    img = rng.integers(0, 200, size=(40, 50)).astype(dtype)
+    img: np.ndarray = rng.integers(0, 200, size=(40, 50)).astype(dtype)
     ok, buf = cv2.imencode(".tif", img)
     assert ok
     out = imageio.decode_image(buf.tobytes())
