@@ -123,6 +123,9 @@ def metadata(
         "pad_multiple": preprocess.PAD_MULTIPLE,
         "normalization": normalization,
         "nspn_iterations": model_cfg.get("nspn_iterations", 0),
+        # how the engine must build the inputs (Table II ablations turn these off)
+        "use_local": bool(train_cfg.get("use_local", True)),
+        "use_global": bool(train_cfg.get("use_global", True)),
         "metrics": ckpt.get("metrics", {}),
         "epoch": ckpt.get("epoch"),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),

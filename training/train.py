@@ -79,11 +79,14 @@ def build_network(cfg: TrainConfig) -> tuple[nn.Module, dict[str, Any]]:
         return build_unet(ucfg), {"arch": "unet", **asdict(ucfg)}
     from training.model import ModelConfig, build_model
 
+    # Table II's "no local augmentation" means contacts enter as single pixels (the
+    # preprocessing's use_local=False), not that the network loses its sparse input, so
+    # the model keeps reading sparse/weight; the export records the preprocessing flags.
     mcfg = ModelConfig(
         width=cfg.model_width,
         nspn_iterations=cfg.nspn_iterations,
         refine=cfg.refine,
-        use_local=cfg.use_local,
+        use_local=True,
         use_global=cfg.use_global,
     )
     return build_model(mcfg), asdict(mcfg)

@@ -134,3 +134,17 @@ def test_ablation_flags_reach_the_config() -> None:
     args = _args("--data", "d", "--out", "o", "--no-local-aug", "--no-refine")
     cfg = train.config_from_args(args)
     assert (cfg.use_local, cfg.use_global, cfg.refine) == (False, True, False)
+
+
+def test_no_local_aug_keeps_the_sparse_input_and_tells_the_engine() -> None:
+    """Table II's row: single-pixel contacts in, and the exported model says so."""
+    from dataclasses import asdict
+
+    from training import export
+
+    cfg = train.config_from_args(_args("--data", "d", "--out", "o", "--no-local-aug"))
+    _, mcfg = train.build_network(cfg)
+    assert cfg.use_local is False and mcfg["use_local"] is True
+    props = export.metadata({"train_config": asdict(cfg)}, mcfg, "n", "1", 19)
+    assert json.loads(props["use_local"]) is False
+    assert json.loads(props["use_global"]) is True
