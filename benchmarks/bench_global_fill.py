@@ -1,10 +1,11 @@
 """Benchmark global_fill against scipy's LinearNDInterpolator over a 640×480 grid.
 
 For 300 and 1000 seeded random contacts (float positions and, separately, integer pixel
-positions as a planner produces them) prints the median time of each over repeats, the
-speed ratio and the largest absolute difference on pixels inside the convex hull.
+positions as a planner produces them), over several point sets each, prints the median time
+of each, the speed ratio (wall and process CPU time), how many sets took the compiled path,
+and the largest absolute difference on pixels inside the convex hull.
 
-    python benchmarks/bench_global_fill.py [--repeats 31] [--seed 0] [--json out.json]
+    python benchmarks/bench_global_fill.py [--repeats 31] [--sets 5] [--seed 0] [--json out.json]
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from scipy.interpolate import LinearNDInterpolator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from service.core.augment import global_fill
+from service.core.delaunay_jit import triangulate
 
 HEIGHT, WIDTH = 480, 640
 
@@ -58,28 +60,60 @@ def _reference(points: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return np.asarray(interp(grid)).reshape(HEIGHT, WIDTH)
 
 
-def run_case(n: int, seed: int, repeats: int, integer: bool) -> dict[str, float | int | str]:
-    """Time and compare one case; returns the printed numbers."""
-    points = _contacts(n, np.random.default_rng(seed), integer)
+def _path(points: np.ndarray) -> str:
+    """Which of global_fill's paths these points take (see service.core.raster.fill_points)."""
+    return "compiled" if triangulate(np.ascontiguousarray(points[:, :2])) is not None else "qhull"
+
+
+def run_case(
+    n: int, seed: int, repeats: int, integer: bool, sets: int = 5
+) -> dict[str, float | int | str]:
+    """Time and compare one case over ``sets`` seeded point sets; returns the printed numbers.
+
+    Per set, fill and reference runs alternate (so machine load hits both alike); medians
+    are over all runs of all sets.
+    """
     ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH]
     grid = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
-    fill = global_fill(points, (HEIGHT, WIDTH))
-    ref = _reference(points, grid)
-    inside = np.isfinite(ref)
-    t_fill, c_fill = _median_ms(lambda: global_fill(points, (HEIGHT, WIDTH)), repeats)
-    t_ref, c_ref = _median_ms(lambda: _reference(points, grid), max(repeats // 3, 5))
+    wall: dict[str, list[float]] = {"fill": [], "ref": []}
+    cpu: dict[str, list[float]] = {"fill": [], "ref": []}
+    worst, inside_frac, finite, paths = 0.0, [], True, []
+    for k in range(sets):
+        points = _contacts(n, np.random.default_rng([seed, k]), integer)
+        fill = global_fill(points, (HEIGHT, WIDTH))
+        ref = _reference(points, grid)
+        inside = np.isfinite(ref)
+        worst = max(worst, float(np.abs(fill[inside] - ref[inside]).max()))
+        inside_frac.append(float(inside.mean()))
+        finite &= bool(np.isfinite(fill).all())
+        paths.append(_path(points))
+        for i in range(repeats):
+            for key in ("fill", "ref"):
+                if key == "ref" and i % 3:
+                    continue  # the reference is ~15x slower: a third of the repeats
+                w0, c0 = time.perf_counter(), time.process_time()
+                if key == "fill":
+                    global_fill(points, (HEIGHT, WIDTH))
+                else:
+                    _reference(points, grid)
+                wall[key].append(time.perf_counter() - w0)
+                cpu[key].append(time.process_time() - c0)
+    t_fill, t_ref = (1e3 * statistics.median(wall[k]) for k in ("fill", "ref"))
+    c_fill, c_ref = (1e3 * statistics.median(cpu[k]) for k in ("fill", "ref"))
     return {
         "contacts": n,
         "positions": "integer" if integer else "float",
+        "point_sets": sets,
+        "compiled_path_sets": paths.count("compiled"),
         "global_fill_ms": round(t_fill, 3),
         "linearnd_ms": round(t_ref, 3),
         "ratio": round(t_ref / t_fill, 2),
         "global_fill_cpu_ms": round(c_fill, 3),
         "linearnd_cpu_ms": round(c_ref, 3),
         "cpu_ratio": round(c_ref / c_fill, 2),
-        "max_abs_diff_inside_um": float(np.abs(fill[inside] - ref[inside]).max()),
-        "inside_fraction": round(float(inside.mean()), 4),
-        "finite_outside": bool(np.isfinite(fill).all()),
+        "max_abs_diff_inside_um": worst,
+        "inside_fraction": round(float(np.mean(inside_frac)), 4),
+        "finite_outside": finite,
     }
 
 
@@ -87,27 +121,30 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=31)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sets", type=int, default=5, help="seeded point sets per case")
     parser.add_argument("--json", type=Path, default=None, help="also write results here")
     args = parser.parse_args(argv)
     rows = [
-        run_case(n, args.seed, args.repeats, integer)
+        run_case(n, args.seed, args.repeats, integer, args.sets)
         for integer in (False, True)
         for n in (300, 1000)
     ]
     print(
         f"global_fill vs LinearNDInterpolator, {WIDTH}x{HEIGHT}, seed {args.seed}, "
-        f"median of {args.repeats} runs; {platform.processor() or platform.machine()}, "
+        f"{args.sets} point sets x {args.repeats} runs; "
+        f"{platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
     )
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(
-        "| contacts | positions | global_fill ms | LinearND ms | ratio "
+        "| contacts | positions | compiled path | global_fill ms | LinearND ms | ratio "
         "| CPU ms fill / LinearND | CPU ratio | max abs diff in hull (µm) |"
     )
-    print("|---:|---|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
-            f"| {r['contacts']} | {r['positions']} | {r['global_fill_ms']:.2f} | "
+            f"| {r['contacts']} | {r['positions']} | "
+            f"{r['compiled_path_sets']}/{r['point_sets']} sets | {r['global_fill_ms']:.2f} | "
             f"{r['linearnd_ms']:.2f} | {r['ratio']:.1f}x | "
             f"{r['global_fill_cpu_ms']:.2f} / {r['linearnd_cpu_ms']:.2f} | "
             f"{r['cpu_ratio']:.1f}x | {r['max_abs_diff_inside_um']:.1e} |"
