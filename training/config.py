@@ -54,6 +54,7 @@ class TrainConfig:
     jitter_gamma: float = 0.2  # gamma drawn from exp(± this)
     jitter_noise: float = 0.01  # Gaussian noise sigma up to this (image in [0, 1])
     jitter_invert: float = 0.5  # probability of inverting the grey image (contrast polarity)
+    jitter_blur: float = 0.0  # Gaussian blur sigma up to this (px), on half of the samples
     # frame rescale factor drawn log-uniformly from this range before cropping (apparent cell
     # size and contact density per pixel vary with it); [1, 1] = off
     scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])

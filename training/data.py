@@ -43,6 +43,7 @@ class SampleSpec:
     jitter_gamma: float = 0.2
     jitter_noise: float = 0.01
     jitter_invert: float = 0.5
+    jitter_blur: float = 0.0
     scale_range: tuple[float, float] = (1.0, 1.0)
     pixel_size_um: float = 0.293
     tip_diameter_um: float = 0.5
@@ -70,7 +71,11 @@ def split_contacts(
 def jitter_image(gray: np.ndarray, spec: SampleSpec, rng: np.random.Generator) -> np.ndarray:
     """Photometric jitter of a grey image (H, W) float32 in [0, 1]: gain, gamma, noise, and
     (with probability ``jitter_invert``) inverted polarity, since the contrast sign depends on
-    the focus side in bright field and differs again in phase contrast."""
+    the focus side in bright field and differs again in phase contrast; with probability 1/2
+    a Gaussian blur of sigma up to ``jitter_blur`` px (other optics, focus and objectives)."""
+    if spec.jitter_blur > 0 and rng.random() < 0.5:
+        sigma_px = float(rng.uniform(0.3, max(spec.jitter_blur, 0.3)))
+        gray = cv2.GaussianBlur(gray, (0, 0), sigma_px)
     gain = 1.0 + rng.uniform(-spec.jitter_gain, spec.jitter_gain)
     gamma = float(np.exp(rng.uniform(-spec.jitter_gamma, spec.jitter_gamma)))
     sigma = rng.uniform(0.0, spec.jitter_noise)

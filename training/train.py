@@ -135,6 +135,7 @@ class Runner:
             jitter_gamma=cfg.jitter_gamma,
             jitter_noise=cfg.jitter_noise,
             jitter_invert=cfg.jitter_invert,
+            jitter_blur=cfg.jitter_blur,
             scale_range=(float(cfg.scale_range[0]), float(cfg.scale_range[1])),
             pixel_size_um=cfg.pixel_size_um,
             tip_diameter_um=cfg.tip_diameter_um,

@@ -23,7 +23,7 @@ import numpy as np
 from service.core.jit import njit
 
 _STACK = 1024  # pending edges in one legalization (flip chains are short in practice)
-_COCIRCULAR_REL = 1e-9  # |incircle| below this fraction of its magnitude bound: ambiguous
+_COCIRCULAR_REL = 1e-9  # incircle below this fraction of its magnitude bound: not certain
 
 
 @njit
@@ -269,7 +269,9 @@ def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 @njit
 def _certain(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray) -> bool:
-    """True when every triangle is non-degenerate and no interior edge is cocircular."""
+    """True when every triangle is non-degenerate and every interior edge is strictly locally
+    Delaunay (not cocircular to within rounding): then the triangulation is *the* Delaunay
+    triangulation, whatever happened while it was built."""
     for t in range(0, tri.size, 3):
         a, b, c = tri[t], tri[t + 1], tri[t + 2]
         if not _cross(x[a], y[a], x[b], y[b], x[c], y[c]) < 0.0:
@@ -282,7 +284,7 @@ def _certain(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray) ->
         p0, pr, pl = tri[e0 + (e + 2) % 3], tri[e], tri[e0 + (e + 1) % 3]
         p1 = tri[o - o % 3 + (o + 2) % 3]
         det, bound = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
-        if abs(det) <= _COCIRCULAR_REL * bound:
+        if det <= _COCIRCULAR_REL * bound:  # illegal (det < 0) or ambiguous
             return False
     return True
 

@@ -66,3 +66,17 @@ def test_scanline_declines_when_a_wedge_cannot_cover_the_frame() -> None:
     assert fill[5, 0] == pytest.approx(1.0, abs=1e-4)  # beyond the left end: its height
     assert fill[50, 119] == pytest.approx(3.0, abs=1e-4)
     assert fill[0, 60] == pytest.approx(2.0, abs=1e-3)  # across the middle: the middle's
+
+
+def test_certainty_check_rejects_a_non_delaunay_diagonal() -> None:
+    from service.core.delaunay_jit import _certain
+
+    xy = np.array([[0.0, 0.0], [0.0, 9.0], [11.0, 10.0], [10.0, 0.0]])  # a, b, c, d
+    x, y = xy[:, 0].copy(), xy[:, 1].copy()
+    diag_ac = (np.array([0, 1, 2, 0, 2, 3]), np.array([-1, -1, 3, 2, -1, -1]))
+    diag_bd = (np.array([0, 1, 3, 1, 2, 3]), np.array([-1, 5, -1, -1, -1, 1]))
+    verdict = {name: _certain(x, y, t, h) for name, (t, h) in (("ac", diag_ac), ("bd", diag_bd))}
+    assert sorted(verdict.values()) == [False, True]
+    qhull = _triangles(Delaunay(xy).simplices)
+    good = diag_ac if verdict["ac"] else diag_bd
+    assert _triangles(good[0].reshape(-1, 3)) == qhull

@@ -70,3 +70,18 @@ def test_scale_range_changes_samples_and_stays_seeded() -> None:
     n_plain, n_half = len(a["input_points"]), len(b["input_points"])
     assert n_half > 2.5 * n_plain, (n_plain, n_half)
     assert b["image"].shape == (1, 128, 128)
+
+
+def test_blur_jitter_is_seeded_and_smooths() -> None:
+    from training.data import jitter_image
+
+    rng = np.random.default_rng(5)
+    gray = rng.random((64, 64)).astype(np.float32)
+    spec = SampleSpec(jitter_blur=1.5, jitter_noise=0.0, jitter_invert=0.0, jitter_gain=0.0)
+    outs = [jitter_image(gray, spec, np.random.default_rng(s)) for s in range(8)]
+    again = [jitter_image(gray, spec, np.random.default_rng(s)) for s in range(8)]
+    for a, b in zip(outs, again, strict=True):
+        np.testing.assert_array_equal(a, b)
+    rough = [float(np.abs(np.diff(o, axis=1)).mean()) for o in outs]
+    sharp = float(np.abs(np.diff(gray**1.0, axis=1)).mean())
+    assert min(rough) < 0.6 * sharp  # some samples were blurred
