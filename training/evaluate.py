@@ -68,6 +68,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
+def preprocessing_flags(meta: dict[str, Any]) -> tuple[bool, bool]:
+    """(use_local, use_global) of a model's decoded metadata, read as the engine reads them
+    (service.modelcard): Table II's ablation models were trained with one of them off."""
+    from service.modelcard import _flag
+
+    return _flag(meta, "use_local"), _flag(meta, "use_global")
+
+
 class OnnxDepthModel:
     """An exported model run like the engine runs it: (image, contacts) -> height map µm."""
 
@@ -82,13 +90,16 @@ class OnnxDepthModel:
         self.meta: dict[str, Any] = {k: _maybe_json(v) for k, v in raw.items()}
         self.pixel_size_um = float(self.meta.get("pixel_size_um", 0.293))
         self.tip_diameter_um = float(self.meta.get("tip_diameter_um", 0.5))
+        self.use_local, self.use_global = preprocessing_flags(self.meta)
         self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
 
     def predict(self, image: np.ndarray, points: np.ndarray, pixel_size_um: float) -> np.ndarray:
         """Image (H, W[, C]) and contacts (N, 3) at ``pixel_size_um`` -> float32 (H, W) µm."""
         shape = (int(image.shape[0]), int(image.shape[1]))
         img, pts = rescale.to_model_scale(image, points, pixel_size_um, self.pixel_size_um)
-        inputs = preprocess.network_inputs(img, pts, self.tip_diameter_um, self.pixel_size_um)
+        inputs = preprocess.network_inputs(
+            img, pts, self.tip_diameter_um, self.pixel_size_um, self.use_local, self.use_global
+        )
         padded, crop_shape = preprocess.pad_inputs(inputs)
         feed = {
             k: np.ascontiguousarray(padded[k], dtype=np.float32)

@@ -117,3 +117,11 @@ def test_rescale_round_trip_and_points() -> None:
     assert back.shape == (20, 40) and np.allclose(back, 1.0)
     same, _ = rescale.to_model_scale(image, points, 0.293, 0.293)
     assert same is image
+
+
+def test_ablation_models_are_fed_as_they_were_trained() -> None:
+    from training.evaluate import preprocessing_flags
+
+    assert preprocessing_flags({}) == (True, True)
+    assert preprocessing_flags({"use_local": False, "use_global": True}) == (False, True)
+    assert preprocessing_flags({"training_config": {"use_global": False}}) == (True, False)
