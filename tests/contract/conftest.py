@@ -207,3 +207,9 @@ def image(rng: np.random.Generator) -> bytes:
 @pytest.fixture(scope="module")
 def good_contacts(rng: np.random.Generator) -> list[dict[str, Any]]:
     return P.plane_contacts(rng)
+
+
+@pytest.fixture(scope="module")
+def scene(rng: np.random.Generator) -> tuple[bytes, list[dict[str, Any]]]:
+    """(PNG bytes, contacts on the reference plane) of payloads.SHAPE, from the module's rng."""
+    return P.png_bytes(rng), P.plane_contacts(rng)

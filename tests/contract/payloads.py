@@ -19,6 +19,7 @@ import tifffile
 
 # A tilted plane (µm) over the image: linear interpolation reproduces it exactly inside the hull.
 PLANE = (1.0, 0.01, 0.02)  # height_um = a + b·x + c·y
+CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")  # the service's non-network methods
 SHAPE = (48, 64)  # (H, W) pixels: small, so that every request is cheap
 
 

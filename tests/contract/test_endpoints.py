@@ -15,19 +15,12 @@ import pytest
 from tests.contract import payloads as P
 from tests.contract.calls import depth_of, plane_map, post_complete
 
-CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
 ACCEPTS = ("application/json", "application/x-npy", "image/tiff", "image/png")
 
 
 @pytest.fixture(scope="module")
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240513)
-
-
-@pytest.fixture(scope="module")
-def scene(rng: np.random.Generator) -> tuple[bytes, list[dict[str, Any]]]:
-    """(PNG bytes, contacts on the reference plane) of SHAPE."""
-    return P.png_bytes(rng), P.plane_contacts(rng)
 
 
 # ----------------------------------------------------------------------------- /v1/complete

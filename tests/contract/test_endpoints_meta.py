@@ -13,18 +13,10 @@ import pytest
 from tests.contract import payloads as P
 from tests.contract.calls import post_complete
 
-CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
-
 
 @pytest.fixture(scope="module")
 def rng() -> np.random.Generator:
     return np.random.default_rng(20240514)
-
-
-@pytest.fixture(scope="module")
-def scene(rng: np.random.Generator) -> tuple[bytes, list[dict[str, Any]]]:
-    """(PNG bytes, contacts on the reference plane) of SHAPE."""
-    return P.png_bytes(rng), P.plane_contacts(rng)
 
 
 # ----------------------------------------------------------------------------- /v1/plan
@@ -89,7 +81,7 @@ def test_model_card(client: httpx.Client) -> None:
         "metrics",
         "methods",
     }
-    assert set(CLASSICAL) <= set(card["methods"])
+    assert set(P.CLASSICAL) <= set(card["methods"])
     assert card["pixel_size_um"] > 0
     if card["network_available"]:
         assert "network" in card["methods"]
