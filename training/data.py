@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from service.core import preprocess
+from service.core import preprocess, rescale
 
 MAP_KEYS = ("image", "sparse", "weight", "fill")
 
@@ -92,18 +92,15 @@ def rescale_frame(
     """Resize a grey frame (H, W) float32 by ``scale`` (at least to ``min_side`` pixels on its
     short side) and map contact points (N, 3) x, y (px), h (µm) onto the new grid.
 
-    Pixel centres sit at integers, so x' = (x + 0.5)·W'/W − 0.5 (same for y). Area
-    averaging when shrinking, bilinear when enlarging. Heights are not changed.
+    Points move as in :func:`service.core.rescale.scale_points` (pixel centres at integers),
+    with area averaging when shrinking, bilinear when enlarging. Heights are not changed.
     """
     h, w = gray.shape
     scale = max(scale, min_side / min(h, w))
     nw, nh = max(round(w * scale), min_side), max(round(h * scale), min_side)
     interp = cv2.INTER_AREA if scale < 1.0 else cv2.INTER_LINEAR
     out = cv2.resize(gray, (nw, nh), interpolation=interp)
-    p = np.array(points, dtype=np.float64, copy=True)
-    p[:, 0] = np.clip((p[:, 0] + 0.5) * nw / w - 0.5, 0.0, nw - 1)
-    p[:, 1] = np.clip((p[:, 1] + 0.5) * nh / h - 0.5, 0.0, nh - 1)
-    return out.astype(np.float32), p
+    return out.astype(np.float32), rescale.scale_points(points, (h, w), (nh, nw))
 
 
 def dihedral(arr: np.ndarray, k: int) -> np.ndarray:
