@@ -61,7 +61,7 @@ def _loads(value: str) -> Any:
         return value
 
 
-def _flag(meta: dict[str, Any], key: str) -> bool:
+def model_flag(meta: dict[str, Any], key: str) -> bool:
     """Look for a boolean model option at top level, in model_config or in training_config."""
     cfg = meta.get("training_config")
     nested = cfg.get("model") if isinstance(cfg, dict) else None
@@ -105,8 +105,8 @@ def build_card(
         pixel_size_um=_positive(meta, "pixel_size_um", DEFAULT_PIXEL_SIZE_UM),
         tip_diameter_um=_positive(meta, "tip_diameter_um", DEFAULT_TIP_DIAMETER_UM),
         pad_multiple=int(pad),
-        use_local=_flag(meta, "use_local"),
-        use_global=_flag(meta, "use_global"),
+        use_local=model_flag(meta, "use_local"),
+        use_global=model_flag(meta, "use_global"),
         inputs=list(inputs),
         outputs=list(outputs),
         metrics=metrics if isinstance(metrics, dict) else {},

@@ -24,6 +24,7 @@ import numpy as np
 from tqdm import tqdm
 
 from service.core import baselines, metrics, preprocess, rescale
+from service.modelcard import model_flag
 
 BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")
 DEPTH_KEYS = ("mae", "rmse", "imae", "irmse")
@@ -71,9 +72,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def preprocessing_flags(meta: dict[str, Any]) -> tuple[bool, bool]:
     """(use_local, use_global) of a model's decoded metadata, read as the engine reads them
     (service.modelcard): Table II's ablation models were trained with one of them off."""
-    from service.modelcard import _flag
-
-    return _flag(meta, "use_local"), _flag(meta, "use_global")
+    return model_flag(meta, "use_local"), model_flag(meta, "use_global")
 
 
 class OnnxDepthModel:

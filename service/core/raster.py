@@ -26,11 +26,10 @@ import numpy as np
 from scipy.spatial import Delaunay
 
 from service.core.delaunay_jit import triangulate
-from service.core.raster_jit import fill_triangulation
+from service.core.raster_jit import DEGENERATE_AREA, fill_triangulation
 
 _ID_BIAS = float(1 << 24)  # label encoding in the diff map: count * 2**24 + (id + 1)
 _BLOCK_PIXELS = 1 << 15  # pixels per rendered block (per-pixel passes stay in cache)
-_DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
 
 
 def _spans(polys: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, ...]:
@@ -124,7 +123,7 @@ def _triangle_planes(xy: np.ndarray, z: np.ndarray, simp: np.ndarray) -> np.ndar
     z0, z1, z2 = z[simp[:, 0]], z[simp[:, 1]], z[simp[:, 2]]
     u, v = p1 - p0, p2 - p0
     det = u[:, 0] * v[:, 1] - v[:, 0] * u[:, 1]
-    ok = np.abs(det) > 2 * _DEGENERATE_AREA
+    ok = np.abs(det) > 2 * DEGENERATE_AREA
     det = np.where(ok, det, 1.0)
     a = ((z1 - z0) * v[:, 1] - (z2 - z0) * u[:, 1]) / det
     b = (u[:, 0] * (z2 - z0) - v[:, 0] * (z1 - z0)) / det

@@ -18,7 +18,7 @@ import numpy as np
 
 from service.core.jit import njit
 
-_DEGENERATE_AREA = 1e-9  # px²; as service.core.raster
+DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
 
 
 @njit
@@ -82,7 +82,7 @@ def _fill(
         ux, uy = x[j] - x[i], y[j] - y[i]
         vx, vy = x[k] - x[i], y[k] - y[i]
         det = ux * vy - vx * uy
-        if not abs(det) > 2 * _DEGENERATE_AREA:
+        if not abs(det) > 2 * DEGENERATE_AREA:
             return False
         dz1, dz2 = z[j] - z[i], z[k] - z[i]
         a = (dz1 * vy - dz2 * uy) / det
