@@ -38,8 +38,8 @@ def test_clustered_and_anisotropic_point_sets() -> None:
     xy = np.concatenate([c + rng.normal(0, 4, (40, 2)) for c in centres])
     xy = xy * [1.0, 0.05]  # very flat cloud
     found = triangulate(xy)
-    if found is not None:
-        assert _triangles(found[0]) == _triangles(Delaunay(xy).simplices)
+    assert found is not None  # float positions: unique, so the compiled path must answer
+    assert _triangles(found[0]) == _triangles(Delaunay(xy).simplices)
 
 
 def test_declines_ambiguous_and_degenerate_input() -> None:

@@ -83,5 +83,5 @@ def test_blur_jitter_is_seeded_and_smooths() -> None:
     for a, b in zip(outs, again, strict=True):
         np.testing.assert_array_equal(a, b)
     rough = [float(np.abs(np.diff(o, axis=1)).mean()) for o in outs]
-    sharp = float(np.abs(np.diff(gray**1.0, axis=1)).mean())
+    sharp = float(np.abs(np.diff(gray, axis=1)).mean())
     assert min(rough) < 0.6 * sharp  # some samples were blurred
