@@ -2,21 +2,25 @@
 
 ``python -m training.nspn_sweep RUN/best.pt --data DIR [--iterations 0 6 12 18]`` scores the
 checkpoint on the validation scenes it records (``val_names``; else the last 12 of the
-dataset) with the held-out-contact protocol: per scene 30 % of the contacts are held out, the
-network gets ``--counts`` of the rest, and the MAE is taken at the held-out contacts (bilinear
-sample of the map). Dense depth is never read, so this is safe on real rig data and never
-touches a test set. Prints one line per (count, iterations).
+dataset; ``--val-names-from RUN/config.json`` takes another run's, ``--val-names-from
+dataset`` the dataset's first ``--scenes``) with the held-out-contact protocol: per scene 30 %
+of the contacts are held out, the network gets ``--counts`` of the rest, and the MAE is taken
+at the held-out contacts (bilinear sample of the map). A dataset at another pixel size is
+resampled to the model's and back, as the engine does (service.core.rescale). Dense depth is
+never read, so this is safe on real rig data and never touches a test set. Prints one line per
+(count, iterations). Also how the bundled model was chosen (see its card).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from service.core import preprocess
+from service.core import preprocess, rescale
 from service.core.metrics import heldout_metrics
 from training.dataset import Dataset
 from training.export import build_from_checkpoint
@@ -30,11 +34,15 @@ def sweep(
     iterations: list[int],
     counts: list[int],
     scenes: int = 12,
+    val_names: list[str] | None = None,
 ) -> dict[tuple[int, int], float]:
-    """{(count, iterations): mean held-out-contact MAE (µm)} over the validation scenes."""
+    """{(count, iterations): mean held-out-contact MAE (µm)} over the validation scenes
+    (``val_names`` if given, else the checkpoint's)."""
     ds = Dataset(data)
-    names = [n for n in ckpt.get("val_names") or ds.names[-scenes:] if n in ds.names][:scenes]
+    pool = val_names if val_names is not None else ckpt.get("val_names") or ds.names[-scenes:]
+    names = [n for n in pool if n in ds.names][:scenes]
     meta = ds.meta
+    model_px = float((ckpt.get("train_config") or {}).get("pixel_size_um") or meta.pixel_size_um)
     nets = {it: build_from_checkpoint(ckpt, "torch", it)[0] for it in iterations}
     scores: dict[tuple[int, int], list[float]] = {(n, it): [] for n in counts for it in iterations}
     for j, name in enumerate(names):
@@ -42,16 +50,17 @@ def sweep(
         perm = np.random.default_rng(j).permutation(len(pts))
         cut = int(len(pts) * HELDOUT_FRACTION)
         held, rest = pts[perm[:cut]], pts[perm[cut:]]
+        image = ds.image(name)
         for n in counts:
-            inputs = preprocess.network_inputs(
-                ds.image(name), rest[:n], meta.tip_diameter_um, meta.pixel_size_um
-            )
+            img, given = rescale.to_model_scale(image, rest[:n], meta.pixel_size_um, model_px)
+            inputs = preprocess.network_inputs(img, given, meta.tip_diameter_um, model_px)
             padded, size = preprocess.pad_inputs(inputs)
             args = [torch.from_numpy(padded[k]) for k in preprocess.INPUT_NAMES]
             for it, net in nets.items():
                 with torch.no_grad():
                     depth = net(*args)["depth"][0, 0].numpy()
-                scores[(n, it)].append(heldout_metrics(preprocess.crop(depth, size), held)["mae"])
+                depth = rescale.from_model_scale(preprocess.crop(depth, size), image.shape[:2])
+                scores[(n, it)].append(heldout_metrics(depth, held)["mae"])
     return {k: float(np.mean(v)) for k, v in scores.items()}
 
 
@@ -62,11 +71,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iterations", type=int, nargs="+", default=[0, 6, 12, 18])
     p.add_argument("--counts", type=int, nargs="+", default=[50, 150])
     p.add_argument("--scenes", type=int, default=12)
+    p.add_argument(
+        "--val-names-from",
+        help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
+    )
     args = p.parse_args(argv)
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
-    for (n, it), mae in sorted(
-        sweep(ckpt, args.data, args.iterations, args.counts, args.scenes).items()
-    ):
+    names = None
+    if args.val_names_from == "dataset":
+        names = list(Dataset(args.data).names)
+    elif args.val_names_from:
+        names = list(json.loads(Path(args.val_names_from).read_text())["val_names"])
+    results = sweep(ckpt, args.data, args.iterations, args.counts, args.scenes, names)
+    for (n, it), mae in sorted(results.items()):
         print(f"{n:4d} input contacts, NSPN iterations {it:3d}: held-out-contact MAE {mae:.4f} µm")
     return 0
 

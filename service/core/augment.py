@@ -14,8 +14,9 @@ are at integer coordinates, origin top-left. Outputs are float32 (H, W) maps in 
 global_fill rasterizes instead of locating every pixel: the triangles, the hull edges'
 outward strips and the corners' wedges are all convex polygons on which the fill is one
 plane ``z = a·x + b·y + c``; a half-open scanline rule assigns every pixel centre to
-exactly one polygon, and each image row is a prefix sum over its spans
-(:mod:`service.core.raster`).
+exactly one polygon. :func:`service.core.raster.fill_points` picks the path: a compiled
+triangulation and scanline pass (``delaunay_jit``, ``raster_jit``), qhull where the compiled
+triangulation is not certain, and the vectorized prefix-sum rasterizer as the exact last resort.
 """
 
 from __future__ import annotations

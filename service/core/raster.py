@@ -1,6 +1,8 @@
 """Piecewise-planar fill of a Delaunay triangulation by scanline rasterization.
 
-Used by :func:`service.core.augment.global_fill`. The plane is partitioned into convex
+Used by :func:`service.core.augment.global_fill` through :func:`fill_points`, which tries
+the compiled path (:mod:`service.core.delaunay_jit`, :mod:`service.core.raster_jit`) first;
+this module's vectorized rasterizer is its exact fallback. The plane is partitioned into convex
 polygons: the Delaunay triangles, one outward strip per hull edge (bounded by the edge's
 outward normals at its two ends) and one wedge per hull vertex (between the normals of
 its two edges). On each polygon the fill is one plane ``z = a·x + b·y + c``: barycentric
@@ -11,7 +13,7 @@ nearest point of the hull boundary" outside the hull.
 Every pixel centre (integer x, y) is given to exactly one polygon by a half-open
 scanline rule (rows ``ymin <= r < ymax``, columns ``ceil(x_left) <= c < ceil(x_right)``,
 shared edges evaluated bit-identically from canonically ordered endpoints), so adjacent
-polygons neither overlap nor leave gaps. Fast path (all polygons as triangles): the
+polygons neither overlap nor leave gaps. Vectorized fast path (all polygons as triangles): the
 row spans, sorted in raster order, must tile the grid exactly; each image row is then
 the prefix sum of per-pixel increments (plane slope inside a span, the jump between
 planes at a span start), computed with ``cv2.integral`` in row blocks. If the spans do
