@@ -147,3 +147,24 @@ def test_iteration_sweep_scores_every_setting_from_contacts(tmp_path: Path) -> N
     assert set(scores) == {(30, 0), (30, 4)}
     assert all(np.isfinite(v) and v >= 0 for v in scores.values())
     assert scores[(30, 0)] != scores[(30, 4)]
+
+
+def test_sweep_takes_given_scenes_and_resamples_other_pixel_sizes(tmp_path: Path) -> None:
+    from dataclasses import asdict
+
+    from tests.training.tiny_scenes import write_dataset
+    from training.dataset import Dataset
+    from training.model import ModelConfig, build_model
+    from training.nspn_sweep import sweep
+
+    data = write_dataset(tmp_path / "data", count=3, seed=6)
+    names = list(Dataset(data).names)
+    cfg = ModelConfig(width=8)
+    ckpt = {"model": build_model(cfg).state_dict(), "model_config": asdict(cfg)}
+    one = sweep(ckpt, data, [2], [20], scenes=3, val_names=names[:1])
+    two = sweep(ckpt, data, [2], [20], scenes=3, val_names=names[1:])
+    assert one != two  # other scenes, other score
+    px = Dataset(data).meta.pixel_size_um
+    coarse = {**ckpt, "train_config": {"pixel_size_um": 2 * px}}  # frames halved for the model
+    half = sweep(coarse, data, [2], [20], scenes=3, val_names=names[:1])
+    assert np.isfinite(half[(20, 2)]) and half != one
