@@ -3,7 +3,13 @@
 For 300 and 1000 seeded random contacts (float positions and, separately, integer pixel
 positions as a planner produces them), over several point sets each, prints the median time
 of each, the speed ratio (wall and process CPU time), how many sets took the compiled path,
-and the largest absolute difference on pixels inside the convex hull.
+and the largest absolute difference on pixels inside the convex hull, away from exact ties.
+
+Exact ties: integer positions put four or more contacts on one circle now and then; there the
+Delaunay triangulation is not unique, global_fill breaks the tie by a fixed rule
+(service.core.delaunay_jit) and LinearNDInterpolator by qhull's processing order. The table
+gives the share of hull pixels in tied triangles, the largest difference there, and, for
+scale, how much LinearND differs from itself when the same contacts come in another order.
 
     python benchmarks/bench_global_fill.py [--repeats 31] [--sets 5] [--seed 0] [--json out.json]
 """
@@ -25,7 +31,7 @@ from scipy.interpolate import LinearNDInterpolator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from service.core.augment import global_fill
-from service.core.delaunay_jit import triangulate
+from service.core.delaunay_jit import tied_triangles, triangulate
 
 HEIGHT, WIDTH = 480, 640
 
@@ -60,6 +66,21 @@ def _reference(points: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return np.asarray(interp(grid)).reshape(HEIGHT, WIDTH)
 
 
+def _tie_mask(points: np.ndarray) -> np.ndarray:
+    """(H, W) bool: pixels inside triangles of global_fill's triangulation that touch an exact
+    tie (where another Delaunay triangulation, e.g. qhull's, may differ)."""
+    from matplotlib.tri import Triangulation
+
+    found = triangulate(np.ascontiguousarray(points[:, :2]))
+    if found is None:
+        return np.zeros((HEIGHT, WIDTH), dtype=bool)
+    tied = tied_triangles(points[:, :2], found[0])
+    tri = Triangulation(points[:, 0], points[:, 1], found[0])
+    ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH]
+    which = np.asarray(tri.get_trifinder()(xs.astype(np.float64), ys.astype(np.float64)))
+    return (which >= 0) & tied[np.maximum(which, 0)]
+
+
 def _path(points: np.ndarray) -> str:
     """Which of global_fill's paths these points take (see service.core.raster.fill_points)."""
     return "compiled" if triangulate(np.ascontiguousarray(points[:, :2])) is not None else "qhull"
@@ -77,13 +98,24 @@ def run_case(
     grid = np.stack([xs.ravel(), ys.ravel()], axis=1).astype(np.float64)
     wall: dict[str, list[float]] = {"fill": [], "ref": []}
     cpu: dict[str, list[float]] = {"fill": [], "ref": []}
-    worst, inside_frac, finite, paths = 0.0, [], True, []
+    worst, worst_tied, self_diff = 0.0, 0.0, 0.0
+    inside_frac: list[float] = []
+    tied_frac: list[float] = []
+    finite, paths = True, []
     for k in range(sets):
-        points = _contacts(n, np.random.default_rng([seed, k]), integer)
+        rng = np.random.default_rng([seed, k])
+        points = _contacts(n, rng, integer)
         fill = global_fill(points, (HEIGHT, WIDTH))
         ref = _reference(points, grid)
         inside = np.isfinite(ref)
-        worst = max(worst, float(np.abs(fill[inside] - ref[inside]).max()))
+        tied = _tie_mask(points) & inside
+        diff = np.abs(fill - ref)
+        worst = max(worst, float(diff[inside & ~tied].max()))
+        if tied.any():
+            worst_tied = max(worst_tied, float(diff[tied].max()))
+        shuffled = _reference(points[rng.permutation(n)], grid)
+        self_diff = max(self_diff, float(np.abs(shuffled - ref)[inside].max()))
+        tied_frac.append(float(tied.sum() / inside.sum()))
         inside_frac.append(float(inside.mean()))
         finite &= bool(np.isfinite(fill).all())
         paths.append(_path(points))
@@ -112,6 +144,9 @@ def run_case(
         "linearnd_cpu_ms": round(c_ref, 3),
         "cpu_ratio": round(c_ref / c_fill, 2),
         "max_abs_diff_inside_um": worst,
+        "tied_pixel_fraction": round(float(np.mean(tied_frac)), 5),
+        "max_abs_diff_tied_um": worst_tied,
+        "linearnd_reordered_max_diff_um": self_diff,
         "inside_fraction": round(float(np.mean(inside_frac)), 4),
         "finite_outside": finite,
     }
@@ -138,16 +173,19 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
     print(
         "| contacts | positions | compiled path | global_fill ms | LinearND ms | ratio "
-        "| CPU ms fill / LinearND | CPU ratio | max abs diff in hull (µm) |"
+        "| CPU ms fill / LinearND | CPU ratio | max abs diff in hull, off ties (µm) "
+        "| tied pixels | max diff on ties | LinearND vs reordered LinearND |"
     )
-    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(
             f"| {r['contacts']} | {r['positions']} | "
             f"{r['compiled_path_sets']}/{r['point_sets']} sets | {r['global_fill_ms']:.2f} | "
             f"{r['linearnd_ms']:.2f} | {r['ratio']:.1f}x | "
             f"{r['global_fill_cpu_ms']:.2f} / {r['linearnd_cpu_ms']:.2f} | "
-            f"{r['cpu_ratio']:.1f}x | {r['max_abs_diff_inside_um']:.1e} |"
+            f"{r['cpu_ratio']:.1f}x | {r['max_abs_diff_inside_um']:.1e} | "
+            f"{100 * float(r['tied_pixel_fraction']):.2f} % | {r['max_abs_diff_tied_um']:.2f} | "
+            f"{r['linearnd_reordered_max_diff_um']:.2f} |"
         )
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2))

@@ -1,6 +1,6 @@
 """Choose the NSPN iteration count to unroll at export, from contacts alone.
 
-``python -m training.nspn_sweep RUN/best.pt --data DIR [--iterations 0 6 12 18]`` scores the
+``python -m training.nspn_sweep RUN/best.pt --data DIR [DIR…] [--iterations 0 6 12 18]`` scores the
 checkpoint on the validation scenes it records (``val_names``; else the last 12 of the
 dataset; ``--val-names-from RUN/config.json`` takes another run's, ``--val-names-from
 dataset`` the dataset's first ``--scenes``) with the held-out-contact protocol: per scene 30 %
@@ -22,7 +22,7 @@ import torch
 
 from service.core import preprocess, rescale
 from service.core.metrics import heldout_metrics
-from training.dataset import Dataset
+from training.dataset_union import open_datasets
 from training.export import build_from_checkpoint
 
 HELDOUT_FRACTION = 0.3
@@ -30,7 +30,7 @@ HELDOUT_FRACTION = 0.3
 
 def sweep(
     ckpt: dict,
-    data: Path,
+    data: Path | list[Path],
     iterations: list[int],
     counts: list[int],
     scenes: int = 12,
@@ -38,7 +38,7 @@ def sweep(
 ) -> dict[tuple[int, int], float]:
     """{(count, iterations): mean held-out-contact MAE (µm)} over the validation scenes
     (``val_names`` if given, else the checkpoint's)."""
-    ds = Dataset(data)
+    ds = open_datasets(data)
     pool = val_names if val_names is not None else ckpt.get("val_names") or ds.names[-scenes:]
     names = [n for n in pool if n in ds.names][:scenes]
     meta = ds.meta
@@ -67,7 +67,9 @@ def sweep(
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("checkpoint", type=Path)
-    p.add_argument("--data", type=Path, required=True, help="the training dataset")
+    p.add_argument(
+        "--data", type=Path, nargs="+", required=True, help="the training dataset folder(s)"
+    )
     p.add_argument("--iterations", type=int, nargs="+", default=[0, 6, 12, 18])
     p.add_argument("--counts", type=int, nargs="+", default=[50, 150])
     p.add_argument("--scenes", type=int, default=12)
@@ -79,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     names = None
     if args.val_names_from == "dataset":
-        names = list(Dataset(args.data).names)
+        names = list(open_datasets(args.data).names)
     elif args.val_names_from:
         names = list(json.loads(Path(args.val_names_from).read_text())["val_names"])
     results = sweep(ckpt, args.data, args.iterations, args.counts, args.scenes, names)

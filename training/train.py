@@ -31,7 +31,12 @@ from training.losses import LossWeights, weak_supervision_loss
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--data", required=True, help="dataset folder (images/, contacts/)")
+    p.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        help="dataset folder(s) (images/, contacts/); several are read as one (LABEL:NAME)",
+    )
     p.add_argument("--out", required=True, help="run folder for checkpoints, logs, plots")
     p.add_argument("--config", help="YAML or JSON file of TrainConfig fields")
     p.add_argument("--epochs", type=int)
@@ -109,7 +114,7 @@ class Runner:
     """State of one training run (rank-local); rank 0 writes everything."""
 
     def __init__(self, args: argparse.Namespace) -> None:
-        from training.dataset import Dataset
+        from training.dataset_union import open_datasets
 
         self.rank, self.world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
         self.out = Path(args.out)
@@ -120,7 +125,7 @@ class Runner:
             torch.set_num_threads(cfg.threads)
         self.device = self._init_distributed()
         torch.manual_seed(cfg.seed + self.rank)
-        self.dataset = Dataset(args.data)
+        self.dataset = open_datasets(args.data)
         meta = self.dataset.meta
         cfg.pixel_size_um = cfg.pixel_size_um or float(meta.pixel_size_um)
         cfg.tip_diameter_um = cfg.tip_diameter_um or float(meta.tip_diameter_um)
@@ -232,6 +237,13 @@ class Runner:
         return over
 
 
+def _data_record(data: str | list[str]) -> str | list[str]:
+    """config.json's "data": the folder, or the list of folders read as one."""
+    if isinstance(data, str):
+        return data
+    return str(data[0]) if len(data) == 1 else [str(d) for d in data]
+
+
 def split_validation(names: list[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
     """Seeded (train, validation) split of scene names; at least one of each when possible."""
     n_val = min(max(round(len(names) * fraction), 1 if fraction > 0 else 0), len(names) - 1)
@@ -280,7 +292,7 @@ def run(args: argparse.Namespace) -> int:
                 {
                     "train_config": cfg.to_dict(),
                     "model_config": r.model_config,
-                    "data": str(args.data),
+                    "data": _data_record(args.data),
                     "val_names": r.val_names,
                 },
                 indent=1,

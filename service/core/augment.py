@@ -115,7 +115,9 @@ def global_fill(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """Delaunay + barycentric fill of the contacts over an (H, W) grid, float32 µm.
 
     Inside the convex hull of the contacts' (x, y) this equals
-    ``scipy.interpolate.LinearNDInterpolator`` (to float rounding). Outside, each pixel
+    ``scipy.interpolate.LinearNDInterpolator`` (to float rounding) wherever the Delaunay
+    triangulation is unique; where four or more integer-pixel contacts are exactly
+    cocircular it takes an order-independent tie-break (``delaunay_jit``), LinearND qhull's. Outside, each pixel
     takes the interpolated value at its nearest point of the hull boundary (continuous,
     no NaN). Degenerate input (one point, or all on a line) falls back to the value at the
     nearest point of the contacts' line. Non-finite rows are ignored; no finite row raises

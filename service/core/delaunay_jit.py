@@ -6,12 +6,23 @@ distance from a seed triangle's circumcentre, each one joined to the hull edges 
 and every new edge is legalized by Lawson flips. It is 5-20x faster than qhull for the
 contact counts celldepth sees, which matters because global_fill runs on every request.
 
-The result is only used when it is *certainly* the triangulation qhull would give, so that
-the fill keeps matching ``scipy.interpolate.LinearNDInterpolator``: :func:`triangulate`
+The result is only used when it is *certainly* a Delaunay triangulation of all the points,
+so that the fill matches ``scipy.interpolate.LinearNDInterpolator``: :func:`triangulate`
 returns None (the caller then uses scipy's qhull) whenever a point was skipped (duplicate
 or exactly on the growing hull), a triangle is degenerate, the triangle count disagrees
-with Euler's formula, or two adjacent triangles are cocircular to within rounding (then the
-Delaunay triangulation is not unique and qhull's choice cannot be predicted).
+with Euler's formula, or two adjacent triangles are cocircular to within rounding.
+
+Exact ties. Four or more exactly cocircular points (common when contacts sit on integer
+pixels: a rectangle of four contacts is one) have several Delaunay triangulations, and
+LinearNDInterpolator's choice among them is qhull's processing order: it changes when the
+same contacts are listed in another order. When every coordinate is an integer and they
+span at most :data:`EXACT_RANGE` pixels, every predicate here is computed exactly in
+float64, and ties are broken by symbolic perturbation instead: each point's lift
+``x² + y²`` is raised by ``ε^rank`` (rank = its place in (x, y) lexicographic order,
+ε → 0). That makes the triangulation unique and independent of the input order; on a
+cocircular quadrilateral it keeps the diagonal that does not touch the lexicographically
+first corner. The result is still a Delaunay triangulation (no point strictly inside any
+circumcircle); inside tied quadrilaterals it may take the other diagonal than qhull did.
 """
 
 from __future__ import annotations
@@ -24,6 +35,8 @@ from service.core.jit import njit
 
 _STACK = 1024  # pending edges in one legalization (flip chains are short in practice)
 _COCIRCULAR_REL = 1e-9  # incircle below this fraction of its magnitude bound: not certain
+EXACT_RANGE = 4096.0  # integer coordinates spanning at most this: incircle (|.| <= 12·D^4 <
+# 3.4e15 < 2^53, D the span) and orientation are computed exactly in float64
 
 
 @njit
@@ -48,6 +61,24 @@ def _incircle(
         + ap * (abs(ex * fy) + abs(ey * fx))
     )
     return det, bound
+
+
+@njit
+def _before(x: np.ndarray, y: np.ndarray, i: int, j: int) -> bool:
+    """Point i precedes point j in (x, y) lexicographic order."""
+    return x[i] < x[j] or (x[i] == x[j] and y[i] < y[j])
+
+
+@njit
+def _tie_flips(x: np.ndarray, y: np.ndarray, p0: int, pr: int, pl: int, p1: int) -> bool:
+    """For exactly cocircular (p0, pr, pl, p1) with diagonal pr-pl: True when the perturbed
+    predicate wants the other diagonal p0-p1, i.e. the lexicographically first of the four
+    (the most raised lift) is an end of pr-pl."""
+    first = p0
+    for q in (pr, pl, p1):
+        if _before(x, y, q, first):
+            first = q
+    return first in (pr, pl)
 
 
 @njit
@@ -108,9 +139,11 @@ def _legalize(
     hull_prev: np.ndarray,
     hull_start: int,
     stack: np.ndarray,
+    exact: bool,
 ) -> int:
     """Flip edges from half-edge ``a`` until locally Delaunay; returns the edge opposite the
-    new point in its last triangle (as Delaunator's legalize)."""
+    new point in its last triangle (as Delaunator's legalize). ``exact``: the predicates are
+    exact, so an incircle of exactly 0 is a tie, broken by :func:`_tie_flips`."""
     i = 0
     ar = 0
     while True:
@@ -128,7 +161,7 @@ def _legalize(
         bl = b0 + (b + 2) % 3
         p0, pr, pl, p1 = tri[ar], tri[a], tri[al], tri[bl]
         det, _ = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
-        if det < 0.0:
+        if det < 0.0 or (exact and det == 0.0 and _tie_flips(x, y, p0, pr, pl, p1)):
             tri[a] = p1
             tri[b] = p0
             hbl = half[bl]
@@ -157,7 +190,9 @@ def _legalize(
 
 
 @njit
-def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+def _sweep(
+    x: np.ndarray, y: np.ndarray, exact: bool
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """Triangles (3T,) int64 vertex ids, half-edges (3T,), hull_next (n,), hull start, and
     the number of points skipped (T = 0 when no seed triangle exists)."""
     n = x.size
@@ -234,7 +269,9 @@ def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
             continue
         t = _add_triangle(tri, half, t_len, e, i, hull_next[e], -1, -1, hull_tri[e])
         t_len += 3
-        hull_tri[i] = _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack)
+        hull_tri[i] = _legalize(
+            t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack, exact
+        )
         hull_tri[e] = t
         nn = hull_next[e]
         while True:  # walk forward, adding triangles while the point sees the edge
@@ -243,7 +280,9 @@ def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
                 break
             t = _add_triangle(tri, half, t_len, nn, i, q, hull_tri[i], -1, hull_tri[nn])
             t_len += 3
-            hull_tri[i] = _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack)
+            hull_tri[i] = _legalize(
+                t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack, exact
+            )
             hull_next[nn] = nn  # removed from the hull
             nn = q
         if e == start:  # walk backward from the other side
@@ -253,7 +292,7 @@ def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
                     break
                 t = _add_triangle(tri, half, t_len, q, i, e, -1, hull_tri[e], hull_tri[q])
                 t_len += 3
-                _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack)
+                _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack, exact)
                 hull_tri[q] = t
                 hull_next[e] = e
                 e = q
@@ -268,10 +307,11 @@ def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 @njit
-def _certain(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray) -> bool:
+def _certain(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray, exact: bool) -> bool:
     """True when every triangle is non-degenerate and every interior edge is strictly locally
-    Delaunay (not cocircular to within rounding): then the triangulation is *the* Delaunay
-    triangulation, whatever happened while it was built."""
+    Delaunay (not cocircular to within rounding; with ``exact`` predicates, an exact tie
+    resolved as :func:`_tie_flips` says): then the triangulation is *the* Delaunay
+    triangulation (of the perturbed lift, for ties), whatever happened while it was built."""
     for t in range(0, tri.size, 3):
         a, b, c = tri[t], tri[t + 1], tri[t + 2]
         if not _cross(x[a], y[a], x[b], y[b], x[c], y[c]) < 0.0:
@@ -284,20 +324,34 @@ def _certain(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray) ->
         p0, pr, pl = tri[e0 + (e + 2) % 3], tri[e], tri[e0 + (e + 1) % 3]
         p1 = tri[o - o % 3 + (o + 2) % 3]
         det, bound = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
-        if det <= _COCIRCULAR_REL * bound:  # illegal (det < 0) or ambiguous
+        if exact and det == 0.0:
+            if _tie_flips(x, y, p0, pr, pl, p1):
+                return False
+        elif det <= _COCIRCULAR_REL * bound:  # illegal (det < 0) or ambiguous
             return False
     return True
 
 
+def exact_predicates(x: np.ndarray, y: np.ndarray) -> bool:
+    """True when every coordinate is an integer and x and y each span at most
+    :data:`EXACT_RANGE` (then orientation and incircle tests are exact in float64 and exact
+    ties can be broken)."""
+    if x.size == 0 or np.ptp(x) > EXACT_RANGE or np.ptp(y) > EXACT_RANGE:
+        return False
+    return bool(np.all(x == np.rint(x)) and np.all(y == np.rint(y)))
+
+
 def triangulate(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """Delaunay triangulation of (N, 2) float64 points -> (simplices (T, 3) int64, hull (M,)
-    int64 counter-clockwise for x right / y up), or None when it is not certainly unique and
-    complete (see the module docstring: the caller falls back to qhull)."""
+    int64 counter-clockwise for x right / y up), or None when it is not certainly Delaunay and
+    complete (see the module docstring: the caller falls back to qhull). Exact ties on integer
+    coordinates are broken by symbolic perturbation (module docstring)."""
     x = np.ascontiguousarray(xy[:, 0], dtype=np.float64)
     y = np.ascontiguousarray(xy[:, 1], dtype=np.float64)
     if x.size < 3:
         return None
-    tri, half, hull_next, start, skipped = _sweep(x, y)
+    exact = exact_predicates(x, y)
+    tri, half, hull_next, start, skipped = _sweep(x, y, exact)
     if skipped or tri.size == 0:
         return None
     hull = [start]
@@ -307,6 +361,41 @@ def triangulate(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         e = int(hull_next[e])
     if e != start or tri.size // 3 != 2 * x.size - 2 - len(hull):
         return None
-    if not _certain(x, y, tri, half):
+    if not _certain(x, y, tri, half, exact):
         return None
     return tri.reshape(-1, 3), np.asarray(hull[::-1], dtype=np.int64)
+
+
+def tied_triangles(xy: np.ndarray, simplices: np.ndarray) -> np.ndarray:
+    """(T,) bool: triangles sharing an edge with an exactly cocircular neighbour, for integer
+    coordinates (:func:`exact_predicates`; all False otherwise). Their union is where two
+    Delaunay triangulations of the points may differ (any triangulation of a cocircular
+    polygon covers the same pixels), i.e. where the fill may differ from LinearND's."""
+    t = np.asarray(simplices, dtype=np.int64).reshape(-1, 3)
+    tied = np.zeros(len(t), dtype=bool)
+    x = np.ascontiguousarray(xy[:, 0], dtype=np.float64)
+    y = np.ascontiguousarray(xy[:, 1], dtype=np.float64)
+    if len(t) < 2 or not exact_predicates(x, y):
+        return tied
+    p = np.rint(np.column_stack((x, y))).astype(np.int64)
+    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    opposite = np.concatenate([t[:, 2], t[:, 0], t[:, 1]])
+    owner = np.tile(np.arange(len(t)), 3)
+    key = np.sort(edges, axis=1)
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    k = key[order]
+    pair = np.flatnonzero((k[1:] == k[:-1]).all(axis=1))  # interior edges: two owners
+    i, j = order[pair], order[pair + 1]
+    a, b = p[key[i, 0]], p[key[i, 1]]
+    c, d = p[opposite[i]], p[opposite[j]]
+    rows = [q - d for q in (a, b, c)]
+    lift = [r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1] for r in rows]
+    det = (
+        rows[0][:, 0] * (rows[1][:, 1] * lift[2] - lift[1] * rows[2][:, 1])
+        - rows[0][:, 1] * (rows[1][:, 0] * lift[2] - lift[1] * rows[2][:, 0])
+        + lift[0] * (rows[1][:, 0] * rows[2][:, 1] - rows[1][:, 1] * rows[2][:, 0])
+    )
+    zero = det == 0
+    tied[owner[i[zero]]] = True
+    tied[owner[j[zero]]] = True
+    return tied

@@ -268,9 +268,10 @@ def _render(tris: np.ndarray, planes: np.ndarray, shape: tuple[int, int]) -> np.
 def fill_points(xy: np.ndarray, z: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     """The fill float32 (H, W) of (N >= 3, 2) non-colinear points ``xy`` with heights (N,).
 
-    Fast path: the compiled triangulation and scanline pass. The compiled triangulation
-    declines ambiguous inputs (cocircular neighbours, duplicates, points exactly on the hull
-    while it grows): then qhull triangulates, as LinearNDInterpolator does, and the compiled
+    Fast path: the compiled triangulation and scanline pass (exact ties on integer
+    coordinates broken by symbolic perturbation, see ``delaunay_jit``). The compiled
+    triangulation declines uncertain inputs (near-cocircular neighbours with inexact
+    coordinates, duplicates, points exactly on the hull while it grows): then qhull triangulates, as LinearNDInterpolator does, and the compiled
     pass still renders; where that declines too (degenerate triangles, an unclaimed pixel),
     the vectorized rasterizer below with its exact recomputation does.
     """

@@ -11,6 +11,7 @@ from scipy.spatial import Delaunay
 
 from service.core import raster
 from service.core.augment import footprint, footprint_radius_px, global_fill, local_spread
+from service.core.delaunay_jit import triangulate
 from service.core.errors import InvalidInput
 
 E1 = math.exp(-1 / (2 * (0.25 / 0.293) ** 2))  # edge-neighbour weight at the defaults
@@ -149,18 +150,54 @@ def test_global_fill_equals_linearnd_inside_hull(
     assert np.abs(fill[inside] - ref[inside]).max() < 1e-4
 
 
-@pytest.mark.parametrize("path", ["compiled", "qhull", "vectorized"])
+def _grid_contacts() -> np.ndarray:
+    gx, gy = np.meshgrid(np.arange(5, 80, 10.0), np.arange(3, 60, 8.0))
+    rng = np.random.default_rng(3)
+    return np.stack([gx.ravel(), gy.ravel(), rng.uniform(0, 5, gx.size)], axis=1)
+
+
+@pytest.mark.parametrize("path", ["qhull", "vectorized"])
 def test_global_fill_grid_contacts_with_cocircular_ties_match_linearnd(
     path: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     _force_path(monkeypatch, path)
     shape = (60, 80)
-    gx, gy = np.meshgrid(np.arange(5, 80, 10.0), np.arange(3, 60, 8.0))
-    rng = np.random.default_rng(3)
-    pts = np.stack([gx.ravel(), gy.ravel(), rng.uniform(0, 5, gx.size)], axis=1)
+    pts = _grid_contacts()
     ref = LinearNDInterpolator(pts[:, :2], pts[:, 2])(*_grid(shape))
     inside = np.isfinite(ref)
     assert np.abs(global_fill(pts, shape)[inside] - ref[inside]).max() < 1e-4
+
+
+def _on_triangles(pts: np.ndarray, simplices: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """Independent reference: matplotlib's linear interpolation on the given triangles."""
+    from matplotlib.tri import LinearTriInterpolator, Triangulation
+
+    tri = Triangulation(pts[:, 0], pts[:, 1], simplices)
+    gx, gy = _grid(shape)
+    return np.ma.filled(LinearTriInterpolator(tri, pts[:, 2])(gx, gy), np.nan)
+
+
+@pytest.mark.parametrize("kind", ["grid", "random"])
+def test_compiled_fill_on_exact_ties_interpolates_its_delaunay_triangles_in_any_order(
+    kind: str,
+) -> None:
+    shape = (60, 80) if kind == "grid" else (240, 320)
+    if kind == "grid":
+        pts = _grid_contacts()
+    else:
+        pts = _random_points(np.random.default_rng(11), 500, shape, integer=True)
+    found = triangulate(pts[:, :2])
+    assert found is not None  # exact ties are broken, not handed to qhull
+    ref = _on_triangles(pts, found[0], shape)
+    inside = np.isfinite(ref)
+    fill = global_fill(pts, shape)
+    assert np.abs(fill[inside] - ref[inside]).max() < 1e-4
+    assert (
+        inside.sum()
+        == np.isfinite(LinearNDInterpolator(pts[:, :2], pts[:, 2])(*_grid(shape))).sum()
+    )
+    perm = np.random.default_rng(0).permutation(len(pts))
+    np.testing.assert_array_equal(global_fill(pts[perm], shape), fill)  # order-independent
 
 
 @pytest.mark.parametrize("path", ["compiled", "qhull", "vectorized"])
