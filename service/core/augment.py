@@ -117,11 +117,12 @@ def global_fill(points: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     Inside the convex hull of the contacts' (x, y) this equals
     ``scipy.interpolate.LinearNDInterpolator`` (to float rounding) wherever the Delaunay
     triangulation is unique; where four or more integer-pixel contacts are exactly
-    cocircular it takes an order-independent tie-break (``delaunay_jit``), LinearND qhull's. Outside, each pixel
-    takes the interpolated value at its nearest point of the hull boundary (continuous,
-    no NaN). Degenerate input (one point, or all on a line) falls back to the value at the
-    nearest point of the contacts' line. Non-finite rows are ignored; no finite row raises
-    InvalidInput. Duplicated (x, y) keep one of their heights (merge them first).
+    cocircular it takes an order-independent tie-break (``delaunay_jit``), LinearND qhull's.
+    Outside, each pixel takes the interpolated value at its nearest point of the hull
+    boundary (continuous, no NaN). Degenerate input (one point, or all on a line) falls
+    back to the value at the nearest point of the contacts' line. Non-finite rows are
+    ignored; no finite row raises InvalidInput. Duplicated (x, y) keep one of their
+    heights (merge them first).
     """
     pts = _finite_points(points)
     if pts.shape[0] == 0:

@@ -271,9 +271,10 @@ def fill_points(xy: np.ndarray, z: np.ndarray, shape: tuple[int, int]) -> np.nda
     Fast path: the compiled triangulation and scanline pass (exact ties on integer
     coordinates broken by symbolic perturbation, see ``delaunay_jit``). The compiled
     triangulation declines uncertain inputs (near-cocircular neighbours with inexact
-    coordinates, duplicates, points exactly on the hull while it grows): then qhull triangulates, as LinearNDInterpolator does, and the compiled
-    pass still renders; where that declines too (degenerate triangles, an unclaimed pixel),
-    the vectorized rasterizer below with its exact recomputation does.
+    coordinates, duplicates, points exactly on the hull while it grows): then qhull
+    triangulates, as LinearNDInterpolator does, and the compiled pass still renders; where
+    that declines too (degenerate triangles, an unclaimed pixel), the vectorized rasterizer
+    below with its exact recomputation does.
     """
     found = triangulate(xy)
     if found is not None:
