@@ -65,6 +65,9 @@ class TrainConfig:
     w_input: float = 0.1
     w_smooth: float = 0.02
     edge_alpha: float = 10.0
+    # how a contact reads the map in the loss: "point" (the map at the contact) or "tip_max"
+    # (the max over the tip disc, as a real tip touches: training.losses module docstring)
+    contact_model: str = "point"
     # overrides of the dataset's own metadata (None: take from dataset.json)
     pixel_size_um: float | None = None
     tip_diameter_um: float | None = None

@@ -10,6 +10,12 @@ Total loss (weights from TrainConfig)::
   + w_init    * L1(init  @ held-out) + w_aux * mean_k L1(aux_k @ held-out)   # deep supervision
   + w_input   * (L1(init @ input) + L1(depth @ input))     # the paper's 70 % term
   + w_smooth  * edge-aware smoothness of depth
+
+Contact model (``LossWeights.tip_offsets``): a contact reads the *maximum* height under the
+pipette tip's disc (the rim touches first on a slope; rig-facts), not the height at its
+centre. With offsets given, each map is max-filtered over that disc before it is sampled at
+the contacts, so the network learns the surface h rather than its tip-dilated version;
+without (the default, and the bundled 1.x models) maps are sampled at the point.
 """
 
 from __future__ import annotations
@@ -30,6 +36,34 @@ class LossWeights:
     input: float = 0.1
     smooth: float = 0.02
     edge_alpha: float = 10.0
+    tip_offsets: tuple[tuple[int, int], ...] | None = None  # (dy, dx) of the tip disc
+
+
+def tip_disc_offsets(tip_diameter_um: float, pixel_size_um: float) -> tuple[tuple[int, int], ...]:
+    """(dy, dx) pixel offsets of the tip disc: pixel centres within r + 0.5 px of the tip
+    centre, r = tip_diameter / pixel_size / 2 — the simulator's contact model
+    (training.contacts_sim.tip_max_map). 0.5 µm at 0.293 µm/px: the centre and its 4
+    neighbours."""
+    r = tip_diameter_um / pixel_size_um / 2.0 + 0.5
+    k = int(r)
+    return tuple(
+        (dy, dx) for dy in range(-k, k + 1) for dx in range(-k, k + 1) if dy * dy + dx * dx <= r * r
+    )
+
+
+def tip_max(maps: torch.Tensor, offsets: tuple[tuple[int, int], ...]) -> torch.Tensor:
+    """Max of ``maps`` (B, 1, H, W) over the disc ``offsets`` around each pixel (edges
+    replicated), the height a tip centred there would read."""
+    k = max(max(abs(dy), abs(dx)) for dy, dx in offsets)
+    if k == 0:
+        return maps
+    h, w = maps.shape[-2:]
+    padded = F.pad(maps, (k, k, k, k), mode="replicate")
+    out = maps
+    for dy, dx in offsets:
+        if dy or dx:
+            out = torch.maximum(out, padded[..., k + dy : k + dy + h, k + dx : k + dx + w])
+    return out
 
 
 def sample_at(maps: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
@@ -82,13 +116,16 @@ def weak_supervision_loss(
     aux = outputs.get("aux", [])
     assert isinstance(depth, torch.Tensor) and isinstance(init, torch.Tensor)
     assert isinstance(aux, list)
+    smooth = edge_aware_smoothness(depth, batch["image"], weights.edge_alpha)
+    if weights.tip_offsets is not None:  # what a tip would read (module docstring)
+        depth, init = tip_max(depth, weights.tip_offsets), tip_max(init, weights.tip_offsets)
+        aux = [tip_max(a, weights.tip_offsets) for a in aux]
     hp, hm = batch["held_points"], batch["held_mask"]
     ip, im = batch["input_points"], batch["input_mask"]
     held = contact_l1(depth, hp, hm)
     held_init = contact_l1(init, hp, hm)
     held_aux = torch.stack([contact_l1(a, hp, hm) for a in aux]).mean() if aux else held * 0.0
     given = contact_l1(init, ip, im) + contact_l1(depth, ip, im)
-    smooth = edge_aware_smoothness(depth, batch["image"], weights.edge_alpha)
     total = (
         weights.heldout * held
         + weights.init * held_init

@@ -27,7 +27,7 @@ from tqdm import tqdm
 from training.config import TrainConfig, build_config, load_config_file
 from training.data import ContactSamples, SampleSpec, collate, validation_items
 from training.epoch_end import finish_epoch
-from training.losses import LossWeights, weak_supervision_loss
+from training.losses import LossWeights, tip_disc_offsets, weak_supervision_loss
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -154,7 +154,13 @@ class Runner:
             self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
         )
         self.weights = LossWeights(
-            cfg.w_heldout, cfg.w_init, cfg.w_aux, cfg.w_input, cfg.w_smooth, cfg.edge_alpha
+            cfg.w_heldout,
+            cfg.w_init,
+            cfg.w_aux,
+            cfg.w_input,
+            cfg.w_smooth,
+            cfg.edge_alpha,
+            contact_offsets(cfg),
         )
         self.epoch, self.step, self.elapsed = 0, 0, 0.0
         self._last = time.perf_counter()
@@ -235,6 +241,16 @@ class Runner:
             dist.all_reduce(flag, op=dist.ReduceOp.MAX)
             over = bool(flag.item() > 0)
         return over
+
+
+def contact_offsets(cfg: TrainConfig) -> tuple[tuple[int, int], ...] | None:
+    """The loss's tip disc for ``contact_model: tip_max`` (None for "point")."""
+    if cfg.contact_model == "point":
+        return None
+    if cfg.contact_model != "tip_max":
+        raise ValueError(f"contact_model: expected 'point' or 'tip_max', got {cfg.contact_model!r}")
+    assert cfg.pixel_size_um and cfg.tip_diameter_um
+    return tip_disc_offsets(cfg.tip_diameter_um, cfg.pixel_size_um)
 
 
 def _data_record(data: str | list[str]) -> str | list[str]:

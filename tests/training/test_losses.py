@@ -97,3 +97,37 @@ def test_crop_points_keeps_inside_and_shifts() -> None:
     pts = np.array([[5.0, 5.0, 1.0], [20.0, 20.0, 2.0], [12.0, 7.0, 3.0]])
     got = crop_points(pts, y0=4, x0=4, h=10, w=10)
     np.testing.assert_allclose(got, [[1.0, 1.0, 1.0], [8.0, 3.0, 3.0]])
+
+
+def test_tip_disc_matches_the_simulators_contact_model() -> None:
+    import numpy as np
+
+    from training.contacts_sim import tip_max_map
+    from training.losses import tip_disc_offsets, tip_max
+
+    for px in (0.293, 0.1465, 0.6):
+        offsets = tip_disc_offsets(0.5, px)
+        height = np.random.default_rng(0).uniform(0, 5, (20, 24)).astype(np.float32)
+        ours = tip_max(torch.from_numpy(height)[None, None], offsets)[0, 0].numpy()
+        np.testing.assert_allclose(ours, tip_max_map(height, px, 0.5), atol=0)
+    assert set(tip_disc_offsets(0.5, 0.293)) == {(0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)}
+
+
+def test_tip_max_contact_model_reads_the_rim_on_a_slope() -> None:
+    from training.losses import tip_disc_offsets
+
+    ramp = torch.arange(16, dtype=torch.float32).repeat(16, 1)[None, None]  # height = x (µm)
+    pts = torch.tensor([[[5.0, 8.0, 6.0]]])  # a tip at x = 5 reads 6 on a slope of 1 µm/px
+    mask = torch.ones(1, 1, dtype=torch.bool)
+    batch = {
+        "image": torch.zeros_like(ramp),
+        "held_points": pts,
+        "held_mask": mask,
+        "input_points": pts[:, :0],
+        "input_mask": mask[:, :0],
+    }
+    outputs = {"depth": ramp, "init": ramp, "aux": []}
+    point = weak_supervision_loss(outputs, batch, LossWeights(smooth=0.0))[1]["heldout_l1"]
+    tipped = LossWeights(smooth=0.0, tip_offsets=tip_disc_offsets(0.5, 0.293))
+    assert point == pytest.approx(1.0)
+    assert weak_supervision_loss(outputs, batch, tipped)[1]["heldout_l1"] == pytest.approx(0.0)

@@ -148,3 +148,14 @@ def test_no_local_aug_keeps_the_sparse_input_and_tells_the_engine() -> None:
     props = export.metadata({"train_config": asdict(cfg)}, mcfg, "n", "1", 19)
     assert json.loads(props["use_local"]) is False
     assert json.loads(props["use_global"]) is True
+
+
+def test_contact_model_choice() -> None:
+    cfg = TrainConfig(pixel_size_um=0.293, tip_diameter_um=0.5)
+    assert train.contact_offsets(cfg) is None
+    cfg.contact_model = "tip_max"
+    offsets = train.contact_offsets(cfg)
+    assert offsets is not None and len(offsets) == 5
+    cfg.contact_model = "disc"
+    with pytest.raises(ValueError, match="contact_model"):
+        train.contact_offsets(cfg)
