@@ -19,7 +19,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from service.admission import Admission
-from service.core import baselines, contacts, imageio, planner, preprocess, rescale
+from service.core import baselines, contacts, imageio, planner, preprocess, rescale, residual
 from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
 from service.engine_types import (
     CompleteRequest,
@@ -258,8 +258,13 @@ class Engine:
         with _stage(t, "infer"):
             big = hw[0] * hw[1] > SHRINK_ABOVE_PIXELS
             out = self._session.run(["depth"], padded, self._shrink if big else None)[0]
+        depth = np.asarray(preprocess.crop(out, hw), dtype=np.float32).reshape(hw)
+        if card.residual is not None:
+            with _stage(t, "correct"):
+                depth = residual.correct(
+                    depth, pts_m, inputs["sparse"], inputs["weight"], card.residual
+                )
         with _stage(t, "restore"):
-            depth = np.asarray(preprocess.crop(out, hw), dtype=np.float32).reshape(hw)
             depth = rescale.from_model_scale(depth, shape)
         return np.asarray(depth, dtype=np.float32)
 

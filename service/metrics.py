@@ -41,7 +41,8 @@ class Metrics:
         )
         self.stage = Histogram(
             "celldepth_stage_duration_seconds",
-            "Engine time per stage (decode, validate, rescale, augment, infer, restore, fill).",
+            "Engine time per stage "
+            "(decode, validate, rescale, augment, infer, correct, restore, fill).",
             ["stage", "method"],
             buckets=LATENCY_BUCKETS,
             registry=self.registry,

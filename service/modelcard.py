@@ -1,7 +1,8 @@
 """Model card: what the bundled (or ``--model``) ONNX file says about itself.
 
 The exporter stores ``metadata_props`` as JSON strings (name, version, pixel_size_um,
-tip_diameter_um, pad_multiple, normalization, nspn_iterations, training_config, metrics). A
+tip_diameter_um, pad_multiple, normalization, nspn_iterations, training_config, metrics and,
+for models shipped with it, postprocess: the contact-consistency correction's parameters). A
 sibling ``NAME.json`` model card, when present, adds fields the ONNX file lacks.
 """
 
@@ -12,6 +13,8 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
+
+from service.core import residual
 
 REQUIRED_INPUTS = ("image", "sparse", "weight", "fill")
 REQUIRED_OUTPUT = "depth"
@@ -37,6 +40,7 @@ class ModelCard:
     pad_multiple: int = DEFAULT_PAD_MULTIPLE
     use_local: bool = True
     use_global: bool = True
+    residual: residual.ResidualCorrection | None = None  # contact-consistency post-step
     inputs: list[str] = field(default_factory=lambda: list(REQUIRED_INPUTS))
     outputs: list[str] = field(default_factory=lambda: [REQUIRED_OUTPUT])
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -97,6 +101,10 @@ def build_card(
     if pad != int(pad):
         raise ModelError(f"model metadata 'pad_multiple' must be an integer, got {pad}")
     metrics = meta.get("metrics")
+    try:
+        post = residual.from_metadata(meta)
+    except (ValueError, TypeError) as exc:
+        raise ModelError(f"{path}: model metadata 'postprocess': {exc}") from None
     return ModelCard(
         name=str(meta.get("name", path.stem)),
         version=str(meta.get("version", "0")),
@@ -107,6 +115,7 @@ def build_card(
         pad_multiple=int(pad),
         use_local=model_flag(meta, "use_local"),
         use_global=model_flag(meta, "use_global"),
+        residual=post,
         inputs=list(inputs),
         outputs=list(outputs),
         metrics=metrics if isinstance(metrics, dict) else {},

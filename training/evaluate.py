@@ -17,13 +17,15 @@ import hashlib
 import json
 import math
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from service.core import baselines, metrics, preprocess, rescale
+from service.core import baselines, metrics, preprocess, rescale, residual
+from service.core.residual import ResidualCorrection, from_metadata
 from service.modelcard import model_flag
 
 BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")
@@ -75,6 +77,17 @@ def preprocessing_flags(meta: dict[str, Any]) -> tuple[bool, bool]:
     return model_flag(meta, "use_local"), model_flag(meta, "use_global")
 
 
+@dataclass
+class RawPrediction:
+    """The network's map (h, w) µm at model scale with the inputs the correction needs."""
+
+    depth: np.ndarray
+    points: np.ndarray
+    sparse: np.ndarray
+    weight: np.ndarray
+    shape: tuple[int, int]  # the image's (H, W)
+
+
 class OnnxDepthModel:
     """An exported model run like the engine runs it: (image, contacts) -> height map µm."""
 
@@ -90,10 +103,20 @@ class OnnxDepthModel:
         self.pixel_size_um = float(self.meta.get("pixel_size_um", 0.293))
         self.tip_diameter_um = float(self.meta.get("tip_diameter_um", 0.5))
         self.use_local, self.use_global = preprocessing_flags(self.meta)
+        # the contact-consistency correction the model ships with (None: off); settable,
+        # for training.residual_sweep
+        self.residual: ResidualCorrection | None = from_metadata(self.meta)
         self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
 
     def predict(self, image: np.ndarray, points: np.ndarray, pixel_size_um: float) -> np.ndarray:
         """Image (H, W[, C]) and contacts (N, 3) at ``pixel_size_um`` -> float32 (H, W) µm."""
+        raw = self.predict_raw(image, points, pixel_size_um)
+        return self.finish(raw, self.residual)
+
+    def predict_raw(
+        self, image: np.ndarray, points: np.ndarray, pixel_size_um: float
+    ) -> RawPrediction:
+        """The network's map at model scale, before any post-processing."""
         shape = (int(image.shape[0]), int(image.shape[1]))
         img, pts = rescale.to_model_scale(image, points, pixel_size_um, self.pixel_size_um)
         inputs = preprocess.network_inputs(
@@ -106,7 +129,15 @@ class OnnxDepthModel:
         }
         (depth,) = self.session.run(["depth"], feed)
         out = preprocess.crop(depth, crop_shape).reshape(crop_shape)
-        return rescale.from_model_scale(out, shape)
+        return RawPrediction(out, pts, inputs["sparse"], inputs["weight"], shape)
+
+    @staticmethod
+    def finish(raw: RawPrediction, post: ResidualCorrection | None) -> np.ndarray:
+        """Apply ``post`` (the engine's correction) at model scale, back to the image's size."""
+        out = raw.depth
+        if post is not None:
+            out = residual.correct(out, raw.points, raw.sparse, raw.weight, post)
+        return rescale.from_model_scale(out, raw.shape)
 
 
 def _maybe_json(value: str) -> Any:

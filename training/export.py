@@ -32,6 +32,7 @@ import torch
 from torch import nn
 
 from service.core import preprocess
+from service.core.residual import ResidualCorrection
 from training.perf import gflops, inputs_for, ort_latency_ms
 
 INPUT_NAMES = list(preprocess.INPUT_NAMES)
@@ -104,9 +105,15 @@ def to_onnx_bytes(net: nn.Module, opset: int = DEFAULT_OPSET) -> bytes:
 
 
 def metadata(
-    ckpt: dict[str, Any], model_cfg: dict[str, Any], name: str, version: str, opset: int
+    ckpt: dict[str, Any],
+    model_cfg: dict[str, Any],
+    name: str,
+    version: str,
+    opset: int,
+    post: ResidualCorrection | None = None,
 ) -> dict[str, str]:
-    """metadata_props: every value a JSON string."""
+    """metadata_props: every value a JSON string. ``post``: the contact-consistency
+    correction the engine applies after the network (service.core.residual), if any."""
     train_cfg = ckpt.get("train_config", {}) or {}
     normalization = {
         "function": "service.core.preprocess.normalize_image",
@@ -135,6 +142,8 @@ def metadata(
         "inputs": INPUT_NAMES,
         "output": OUTPUT_NAME,
     }
+    if post is not None:
+        props["postprocess"] = {"residual_correction": post.to_json()}
     return {k: json.dumps(v, default=str) for k, v in props.items()}
 
 
@@ -185,6 +194,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also write an ORT offline-optimized model (ORT_ENABLE_EXTENDED)",
     )
     p.add_argument("--no-bench", action="store_true", help="skip params/GFLOPs/latency figures")
+    p.add_argument(
+        "--residual-correction",
+        type=_residual_arg,
+        metavar="JSON",
+        help="ship the contact-consistency correction with these parameters, e.g. "
+        '\'{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 8, "clip_um": 1}\' '
+        "(choose them with python -m training.residual_sweep)",
+    )
+
+
+def _residual_arg(text: str) -> ResidualCorrection:
+    try:
+        data = json.loads(text)
+        if not isinstance(data, dict):
+            raise ValueError("expected a JSON object")
+        return ResidualCorrection(**{k: float(v) for k, v in data.items()})
+    except (ValueError, TypeError) as exc:
+        raise argparse.ArgumentTypeError(f"--residual-correction: {exc}") from None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -194,7 +221,8 @@ def run(args: argparse.Namespace) -> int:
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     net, model_cfg = build_from_checkpoint(ckpt, "onnx", args.iterations)
     reference, _ = build_from_checkpoint(ckpt, "torch", args.iterations)
-    props = metadata(ckpt, model_cfg, args.name, args.version, args.opset)
+    post = getattr(args, "residual_correction", None)
+    props = metadata(ckpt, model_cfg, args.name, args.version, args.opset, post)
     t0 = time.perf_counter()
     model = attach_metadata(to_onnx_bytes(net, args.opset), props)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -46,12 +46,16 @@ def contacts_json(items: list[dict[str, Any]] | None = None) -> bytes:
 
 
 def write_tiny_model(
-    path: Path, pixel_size_um: float = 0.293, drop_input: str | None = None, transpose: bool = False
+    path: Path,
+    pixel_size_um: float = 0.293,
+    drop_input: str | None = None,
+    transpose: bool = False,
+    extra_meta: dict[str, Any] | None = None,
 ) -> Path:
     """ONNX graph with the bundled model's interface: depth = relu(fill + weight·(sparse − fill)).
 
-    Inputs image/sparse/weight/fill float32 (1, 1, H, W), output depth; metadata as the exporter's.
-    ``transpose=True`` makes a broken model whose output is (1, 1, W, H).
+    Inputs image/sparse/weight/fill float32 (1, 1, H, W), output depth; metadata as the exporter's
+    (plus ``extra_meta``). ``transpose=True`` makes a broken model whose output is (1, 1, W, H).
     """
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
@@ -79,6 +83,7 @@ def write_tiny_model(
         "tip_diameter_um": 0.5,
         "pad_multiple": 32,
         "metrics": {"mae": 0.1},
+        **(extra_meta or {}),
     }
     for key, value in meta.items():
         entry = model.metadata_props.add()

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from service.admission import Admission
-from service.core import baselines, preprocess
+from service.core import baselines, preprocess, residual
 from service.core.errors import InvalidInput, NotReady, Overloaded
 from service.engine import CompleteRequest, Engine, PlanRequest
 from service.modelcard import ModelError
@@ -57,6 +57,36 @@ def test_network_runs_the_model_on_padded_inputs(
     np.testing.assert_allclose(result.depth, expected, atol=1e-4)
     assert result.model["name"] == "tiny-test" and len(result.model["sha256"]) == 64
     assert {"augment", "infer", "restore"} <= set(result.timings_ms)
+
+
+def test_network_applies_the_models_residual_correction(
+    engine_factory: Callable[..., Engine], tmp_path: Path
+) -> None:
+    params = {"ring_inner_px": 2.0, "ring_outer_px": 4.0, "sigma_px": 3.0, "clip_um": 0.5}
+    plain = engine_factory(model=write_tiny_model(tmp_path / "plain.onnx"))
+    post = engine_factory(
+        model=write_tiny_model(
+            tmp_path / "post.onnx", extra_meta={"postprocess": {"residual_correction": params}}
+        )
+    )
+    assert plain.card is not None and plain.card.residual is None
+    assert post.card is not None and post.card.residual == residual.ResidualCorrection(**params)
+    image = make_image()
+    req = CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293)
+    before, after = plain.complete(req), post.complete(req)
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
+    x = preprocess.network_inputs(image, pts, 0.5, 0.293)
+    expected = residual.correct(before.depth, pts, x["sparse"], x["weight"], post.card.residual)
+    np.testing.assert_allclose(after.depth, expected, atol=1e-5)
+    assert "correct" in after.timings_ms and "correct" not in before.timings_ms
+
+
+def test_malformed_postprocess_metadata_fails_at_load(tmp_path: Path) -> None:
+    bad = {"postprocess": {"residual_correction": {"sigma_px": -1}}}
+    path = write_tiny_model(tmp_path / "bad.onnx", extra_meta=bad)
+    engine = Engine(make_settings(model=path))
+    with pytest.raises(ModelError, match=r"postprocess.*sigma_px"):
+        engine.load()
 
 
 def test_other_pixel_size_resamples_and_returns_input_grid(

@@ -93,6 +93,22 @@ def test_export_writes_checked_model_with_metadata(checkpoint: Path, tmp_path: P
     assert [o.name for o in model.graph.output] == ["depth"]
 
 
+def test_export_ships_the_residual_correction_when_asked(checkpoint: Path, tmp_path: Path) -> None:
+    from service.core.residual import ResidualCorrection
+    from training.evaluate import OnnxDepthModel
+
+    plain, post = tmp_path / "plain.onnx", tmp_path / "post.onnx"
+    spec = '{"ring_inner_px": 2, "ring_outer_px": 4, "sigma_px": 16, "clip_um": 0.3}'
+    assert export.run(_args(checkpoint, plain, "--iterations", "1")) == 0
+    assert (
+        export.run(_args(checkpoint, post, "--iterations", "1", "--residual-correction", spec)) == 0
+    )
+    assert OnnxDepthModel(plain).residual is None
+    assert OnnxDepthModel(post).residual == ResidualCorrection(2.0, 4.0, 16.0, 0.3)
+    with pytest.raises(SystemExit):
+        _args(checkpoint, post, "--residual-correction", '{"sigma_px": -1}')
+
+
 def test_exported_model_has_dynamic_size_and_matches_torch(
     checkpoint: Path, tmp_path: Path
 ) -> None:

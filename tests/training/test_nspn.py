@@ -168,3 +168,18 @@ def test_sweep_takes_given_scenes_and_resamples_other_pixel_sizes(tmp_path: Path
     coarse = {**ckpt, "train_config": {"pixel_size_um": 2 * px}}  # frames halved for the model
     half = sweep(coarse, data, [2], [20], scenes=3, val_names=names[:1])
     assert np.isfinite(half[(20, 2)]) and half != one
+
+
+def test_residual_sweep_scores_no_correction_and_the_grid(tmp_path: Path) -> None:
+    from tests.service.conftest import write_tiny_model
+    from tests.training.tiny_scenes import write_dataset
+    from training.evaluate import OnnxDepthModel
+    from training.residual_sweep import grid, sweep
+
+    data = write_dataset(tmp_path / "data", count=2, seed=5)
+    model = OnnxDepthModel(write_tiny_model(tmp_path / "tiny.onnx"), threads=1)
+    variants = grid()[:4]
+    scores = sweep(model, [data], None, [30, 60], 2, variants)
+    assert set(scores) == {(k, n) for k in range(4) for n in (30, 60)}
+    assert all(np.isfinite(v) and v >= 0 for v in scores.values())
+    assert scores[(0, 30)] != scores[(1, 30)]  # the correction changes the held-out error
