@@ -56,6 +56,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--samples-per-epoch", type=int)
     p.add_argument("--num-workers", type=int)
     p.add_argument("--threads", type=int, help="torch intra-op threads")
+    p.add_argument(
+        "--contact-model",
+        choices=["point", "tip_max"],
+        help="how the loss reads the map at a contact (see training.losses)",
+    )
 
 
 def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> TrainConfig:
