@@ -139,11 +139,10 @@ def _legalize(
     hull_prev: np.ndarray,
     hull_start: int,
     stack: np.ndarray,
-    exact: bool,
 ) -> int:
     """Flip edges from half-edge ``a`` until locally Delaunay; returns the edge opposite the
-    new point in its last triangle (as Delaunator's legalize). ``exact``: the predicates are
-    exact, so an incircle of exactly 0 is a tie, broken by :func:`_tie_flips`."""
+    new point in its last triangle (as Delaunator's legalize). Exact ties stay as built;
+    :func:`_resolve_ties` settles them afterwards (keeping this hot loop lean)."""
     i = 0
     ar = 0
     while True:
@@ -161,11 +160,8 @@ def _legalize(
         bl = b0 + (b + 2) % 3
         p0, pr, pl, p1 = tri[ar], tri[a], tri[al], tri[bl]
         det, _ = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
-        if det < 0.0 or (exact and det == 0.0 and _tie_flips(x, y, p0, pr, pl, p1)):
-            tri[a] = p1
-            tri[b] = p0
-            hbl = half[bl]
-            if hbl == -1:  # the flipped edge was on the hull: fix the hull's triangle ref
+        if det < 0.0:
+            if half[bl] == -1:  # the flipped edge was on the hull: fix the hull's triangle ref
                 e = hull_start
                 while True:
                     if hull_tri[e] == bl:
@@ -174,9 +170,7 @@ def _legalize(
                     e = hull_prev[e]
                     if e == hull_start:
                         break
-            _link(half, a, hbl)
-            _link(half, b, half[ar])
-            _link(half, ar, bl)
+            _flip(a, b, tri, half)
             br = b0 + (b + 1) % 3
             if i < stack.size:
                 stack[i] = br
@@ -190,9 +184,7 @@ def _legalize(
 
 
 @njit
-def _sweep(
-    x: np.ndarray, y: np.ndarray, exact: bool
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
+def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """Triangles (3T,) int64 vertex ids, half-edges (3T,), hull_next (n,), hull start, and
     the number of points skipped (T = 0 when no seed triangle exists)."""
     n = x.size
@@ -269,9 +261,7 @@ def _sweep(
             continue
         t = _add_triangle(tri, half, t_len, e, i, hull_next[e], -1, -1, hull_tri[e])
         t_len += 3
-        hull_tri[i] = _legalize(
-            t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack, exact
-        )
+        hull_tri[i] = _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack)
         hull_tri[e] = t
         nn = hull_next[e]
         while True:  # walk forward, adding triangles while the point sees the edge
@@ -280,9 +270,7 @@ def _sweep(
                 break
             t = _add_triangle(tri, half, t_len, nn, i, q, hull_tri[i], -1, hull_tri[nn])
             t_len += 3
-            hull_tri[i] = _legalize(
-                t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack, exact
-            )
+            hull_tri[i] = _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack)
             hull_next[nn] = nn  # removed from the hull
             nn = q
         if e == start:  # walk backward from the other side
@@ -292,7 +280,7 @@ def _sweep(
                     break
                 t = _add_triangle(tri, half, t_len, q, i, e, -1, hull_tri[e], hull_tri[q])
                 t_len += 3
-                _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack, exact)
+                _legalize(t + 2, x, y, tri, half, hull_tri, hull_prev, hull_start, stack)
                 hull_tri[q] = t
                 hull_next[e] = e
                 e = q
@@ -304,6 +292,45 @@ def _sweep(
         hull_hash[_hash_key(px, py, ccx, ccy, size)] = i
         hull_hash[_hash_key(x[e], y[e], ccx, ccy, size)] = e
     return tri[:t_len], half[:t_len], hull_next, hull_start, skipped
+
+
+@njit
+def _flip(a: int, b: int, tri: np.ndarray, half: np.ndarray) -> None:
+    """Flip the edge shared by half-edges ``a`` and ``b`` (= half[a]) in place."""
+    a0, b0 = a - a % 3, b - b % 3
+    ar = a0 + (a + 2) % 3
+    bl = b0 + (b + 2) % 3
+    p0, p1 = tri[ar], tri[bl]
+    tri[a] = p1
+    tri[b] = p0
+    hbl = half[bl]
+    _link(half, a, hbl)
+    _link(half, b, half[ar])
+    _link(half, ar, bl)
+
+
+@njit
+def _resolve_ties(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray) -> bool:
+    """Flip exactly cocircular edges the perturbed predicate rejects (:func:`_tie_flips`)
+    until none is left: Lawson's algorithm for the perturbed lift, which terminates at its
+    unique triangulation. A tie flip keeps every triangle's circumcircle, so it never makes
+    an edge illegal. Returns False if the pass bound is hit (the caller declines)."""
+    for _ in range(tri.size + 1):
+        flipped = False
+        for e in range(tri.size):
+            o = half[e]
+            if o < e:
+                continue
+            e0 = e - e % 3
+            p0, pr, pl = tri[e0 + (e + 2) % 3], tri[e], tri[e0 + (e + 1) % 3]
+            p1 = tri[o - o % 3 + (o + 2) % 3]
+            det, _ = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
+            if det == 0.0 and _tie_flips(x, y, p0, pr, pl, p1):
+                _flip(e, o, tri, half)
+                flipped = True
+        if not flipped:
+            return True
+    return False
 
 
 @njit
@@ -351,7 +378,7 @@ def triangulate(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     if x.size < 3:
         return None
     exact = exact_predicates(x, y)
-    tri, half, hull_next, start, skipped = _sweep(x, y, exact)
+    tri, half, hull_next, start, skipped = _sweep(x, y)
     if skipped or tri.size == 0:
         return None
     hull = [start]
@@ -360,6 +387,8 @@ def triangulate(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         hull.append(e)
         e = int(hull_next[e])
     if e != start or tri.size // 3 != 2 * x.size - 2 - len(hull):
+        return None
+    if exact and not _resolve_ties(x, y, tri, half):
         return None
     if not _certain(x, y, tri, half, exact):
         return None
