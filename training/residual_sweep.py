@@ -25,8 +25,8 @@ from training.dataset_union import open_datasets
 from training.evaluate import OnnxDepthModel
 from training.nspn_sweep import HELDOUT_FRACTION
 
-RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0))
-SIGMAS = (0.0, 8.0, 16.0)
+RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0), (5.0, 9.0))
+SIGMAS = (0.0, 8.0, 16.0, 32.0)
 CLIPS = (0.3, 1.0)
 
 
