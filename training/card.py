@@ -28,6 +28,12 @@ def _dataset_info(path: str) -> dict[str, Any]:
     return {"path": path, **{k: meta[k] for k in keep if k in meta}}
 
 
+def _training_data(value: Any) -> list[dict[str, Any]]:
+    """One info dict per training folder (``--train-data`` may name several)."""
+    paths = [value] if isinstance(value, str) else list(value or [])
+    return [_dataset_info(str(p)) for p in paths if str(p)]
+
+
 def headline(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """{count: {method: {mae, rmse, imae, irmse, mae_vs_delaunay, heldout_mae}}}."""
     out: dict[str, Any] = {}
@@ -56,7 +62,8 @@ def build_card(
         "model_config": meta.get("model_config"),
         "training_config": train_cfg,
         "validation_metrics": meta.get("metrics"),
-        "training_data": _dataset_info(str(report.get("train_data", ""))),
+        "training_data": _training_data(report.get("train_data")),
+        "postprocess": meta.get("postprocess"),
         "supervision": "weak: contacts only (70/30 input/held-out split per iteration); "
         "dense depth never read in training",
         "test_data": {
@@ -82,8 +89,11 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
         f"- architecture {cfg.get('arch')} width {cfg.get('model_width')}, NSPN iterations "
         f"{cfg.get('nspn_iterations')} (refine {cfg.get('refine')})",
         f"- {card['supervision']}",
-        f"- training data: `{card['training_data'].get('path')}` "
-        f"({card['training_data'].get('command', '')})",
+        *(
+            f"- training data: `{d.get('path')}` ({d.get('command', '')})"
+            for d in card["training_data"]
+        ),
+        f"- post-processing: {_post_md(card.get('postprocess'))}",
         "",
         *(["## Notes and limitations", "", notes.strip(), ""] if notes.strip() else []),
         "## Inputs and output",
@@ -104,6 +114,13 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
         evaluation_md.replace("# Evaluation of", "## Evaluation of"),
     ]
     return "\n".join(lines) + "\n"
+
+
+def _post_md(post: Any) -> str:
+    if not isinstance(post, dict) or not post.get("residual_correction"):
+        return "none (the network's map is served as is)"
+    params = ", ".join(f"{k} {v}" for k, v in post["residual_correction"].items())
+    return f"contact-consistency correction (service.core.residual): {params}"
 
 
 def write_card(

@@ -60,7 +60,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="also write the model card MODEL.json + MODEL.md beside --model",
     )
-    p.add_argument("--train-data", default="", help="training dataset (for the model card)")
+    p.add_argument(
+        "--train-data", nargs="*", default=[], help="training dataset folder(s), for the model card"
+    )
     p.add_argument("--card-notes", help="markdown file of notes/limitations for the model card")
     p.add_argument(
         "--card-command",

@@ -1,0 +1,32 @@
+"""Model card: training folders, post-processing and the evaluation headline."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from tests.training.tiny_scenes import write_dataset
+from training.card import build_card, card_md
+
+
+def test_card_lists_every_training_folder_and_the_post_processing(tmp_path: Path) -> None:
+    a, b = write_dataset(tmp_path / "a", 1, 1), write_dataset(tmp_path / "b", 1, 2)
+    rows = [
+        {"count": 50, "method": "network", "mae": 0.3, "mae_vs_delaunay": 0.4},
+        {"count": 50, "method": "delaunay", "mae": 0.75, "mae_vs_delaunay": 1.0},
+    ]
+    report = {
+        "model": {"sha256": "ab" * 32, "path": str(tmp_path / "m.onnx")},
+        "datasets": {"main": {"path": str(a), "n_scenes": 1, "rows": rows}},
+        "seed": 0,
+        "train_data": [str(a), str(b)],
+    }
+    post = {"residual_correction": {"ring_inner_px": 4.0, "sigma_px": 16.0}}
+    meta = {"name": "m", "version": "2.0.0", "training_config": {"arch": "celldepth"}}
+    card = build_card(report, {**meta, "postprocess": post}, {"train": "celldepth-train train"})
+    assert [d["path"] for d in card["training_data"]] == [str(a), str(b)]
+    assert card["test_metrics"]["main"]["50"]["network"]["mae"] == 0.3
+    text = card_md(card, "# Evaluation of m\n")
+    assert f"training data: `{a}`" in text and f"training data: `{b}`" in text
+    assert "contact-consistency correction" in text and "sigma_px 16.0" in text
+    plain = card_md(build_card(report | {"train_data": str(a)}, meta, {}), "")
+    assert "post-processing: none" in plain and f"training data: `{a}`" in plain
