@@ -93,6 +93,21 @@ def residuals(depth: np.ndarray, points: np.ndarray, params: ResidualCorrection)
     return np.clip(r, -params.clip_um, params.clip_um)
 
 
+def smooth(field: np.ndarray, sigma_px: float) -> np.ndarray:
+    """Gaussian blur of a float32 (H, W) field, edges replicated. For sigma >= 8 px it is
+    computed on a grid 1/floor(sigma/4) as fine and resized back bilinearly (the field is
+    smooth at that scale; ~10x cheaper than the full-resolution kernel at sigma 16)."""
+    if sigma_px <= 0:
+        return field
+    f = int(sigma_px // 4)
+    if f < 2:
+        return cv2.GaussianBlur(field, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+    h, w = field.shape
+    small = cv2.resize(field, (max(1, w // f), max(1, h // f)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / f, borderType=cv2.BORDER_REPLICATE)
+    return np.asarray(cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR), np.float32)
+
+
 def correct(
     depth: np.ndarray,
     points: np.ndarray,
@@ -111,9 +126,7 @@ def correct(
     if len(pts) == 0:
         return d
     r = residuals(d, pts, params)
-    field = global_fill(np.column_stack([pts[:, :2], r]), d.shape)
-    if params.sigma_px > 0:
-        field = cv2.GaussianBlur(field, (0, 0), params.sigma_px, borderType=cv2.BORDER_REPLICATE)
+    field = smooth(global_fill(np.column_stack([pts[:, :2], r]), d.shape), params.sigma_px)
     out = d + field
     s = np.asarray(sparse, dtype=np.float32).reshape(d.shape)
     wgt = np.asarray(weight, dtype=np.float32).reshape(d.shape)

@@ -93,3 +93,23 @@ def test_metadata_round_trip_and_errors() -> None:
         from_metadata({"postprocess": {"residual_correction": {"radius": 3}}})
     with pytest.raises(ValueError, match="JSON object"):
         from_metadata({"postprocess": [1]})
+
+
+def test_coarse_grid_blur_matches_the_full_resolution_blur() -> None:
+    import cv2
+
+    from service.core.augment import global_fill
+    from service.core.residual import smooth
+
+    rng = np.random.default_rng(3)
+    pts = np.column_stack(
+        [rng.uniform(0, 639, 300), rng.uniform(0, 479, 300), rng.normal(0, 0.3, 300)]
+    )
+    field = global_fill(pts, (480, 640))
+    for sigma in (8.0, 16.0, 32.0):
+        full = cv2.GaussianBlur(field, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
+        fast = smooth(field, sigma)
+        assert fast.shape == field.shape and fast.dtype == np.float32
+        inner = (slice(40, -40), slice(40, -40))
+        assert np.abs(fast - full)[inner].max() < 0.02 * np.ptp(field), sigma
+    np.testing.assert_array_equal(smooth(field, 0.0), field)
