@@ -29,12 +29,15 @@ from service.core.augment import global_fill
 
 @dataclass(frozen=True)
 class ResidualCorrection:
-    """Ring radii (px, model scale), Gaussian sigma (px) and residual clip (µm)."""
+    """Ring radii (px, model scale), Gaussian sigma (px), residual clip (µm), and the contact
+    density (contacts per megapixel at model scale) below which the map is left as is (few
+    contacts give a residual field too coarse to trust; 0 = always correct)."""
 
     ring_inner_px: float = 3.0
     ring_outer_px: float = 5.0
     sigma_px: float = 8.0
     clip_um: float = 1.0
+    min_density_per_mpx: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -123,7 +126,7 @@ def correct(
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     pts = pts[np.isfinite(pts).all(axis=1)]
     d = np.asarray(depth, dtype=np.float32)
-    if len(pts) == 0:
+    if len(pts) == 0 or len(pts) < params.min_density_per_mpx * d.size / 1e6:
         return d
     r = residuals(d, pts, params)
     field = smooth(global_fill(np.column_stack([pts[:, :2], r]), d.shape), params.sigma_px)

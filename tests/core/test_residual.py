@@ -113,3 +113,13 @@ def test_coarse_grid_blur_matches_the_full_resolution_blur() -> None:
         inner = (slice(40, -40), slice(40, -40))
         assert np.abs(fast - full)[inner].max() < 0.02 * np.ptp(field), sigma
     np.testing.assert_array_equal(smooth(field, 0.0), field)
+
+
+def test_below_the_minimum_density_the_map_is_left_alone() -> None:
+    truth, pts = _scene()  # 60 contacts on 96x128 px = 4883 per Mpx
+    sparse, weight = _inputs(pts, truth.shape)
+    biased = truth - 0.3
+    on = correct(biased, pts, sparse, weight, ResidualCorrection(min_density_per_mpx=4000))
+    off = correct(biased, pts, sparse, weight, ResidualCorrection(min_density_per_mpx=6000))
+    assert np.abs(on - truth).mean() < 0.5 * np.abs(biased - truth).mean()
+    np.testing.assert_array_equal(off, biased)
