@@ -1,3 +1,5 @@
+# Superseded: stage 2 of the 1.1.0 model (kept to reproduce its card). 2.0.0 uses
+# celldepth-default.yaml for both stages.
 # Stage 2 of the bundled model service/models/celldepth-default.onnx: fine-tunes stage 1
 # (training/configs/celldepth-default.yaml on the bright-field set, 58 min) on a varied set
 # (bright field + phase contrast, confluence 0.2-1.0) with a frame rescale so that apparent

@@ -1,18 +1,25 @@
-# Training config of the bundled model service/models/celldepth-default.onnx.
-# Launched on 2 CPU cores as two single-threaded DDP processes (batch 4 each = 8 per step):
-#   OMP_NUM_THREADS=1 torchrun --standalone --nproc_per_node 2 -m training.cli train \
-#     --data /work/data/train --out runs/default --config training/configs/celldepth-default.yaml
+# Training config of the bundled model service/models/celldepth-default.onnx (2.0.0), both stages.
+# One process, batch 8, on 2 CPU cores (one intra-op thread for the network, one data worker);
+# two DDP processes with batch 4 each trained clearly worse models here (reports/ablation/NOTES.md).
+#   stage 1: OMP_NUM_THREADS=1 celldepth-train train --data data/train --out runs/full-1p \
+#              --config training/configs/celldepth-default.yaml --time-budget-min 20
+#   stage 2: OMP_NUM_THREADS=1 celldepth-train train --data data/train data/train-v2 \
+#              --out runs/ft-union --init runs/full-1p/best.pt \
+#              --config training/configs/celldepth-default.yaml --lr 0.0005 --time-budget-min 18 --seed 3
+# (data: celldepth-train simulate --out data/train --count 240 --seed 1 --contacts 300 and
+#  celldepth-train simulate --out data/train-v2 --count 240 --seed 11 --modality mixed
+#  --confluence 0.2 1.0 --contacts 300; the 2.0.0 runs passed --batch-size 8, now the default here)
 arch: celldepth
 model_width: 24
 nspn_iterations: 6
-batch_size: 4          # per process
+batch_size: 8          # per process
 crop: 256
 lr: 0.002
 weight_decay: 0.0001
 schedule: cosine       # decays by max(step, wall-time) progress
 epochs: 60
 samples_per_epoch: 1024
-time_budget_min: 58
+time_budget_min: 20
 val_fraction: 0.1
 val_counts: [50, 300]
 val_max_scenes: 24
