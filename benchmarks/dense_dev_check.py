@@ -1,0 +1,47 @@
+"""Dense-truth MAE of an exported model on a *development* set, with and without corrections.
+
+A diagnostic for choosing between recipes on synthetic dev scenes (never a test set; model
+selection itself uses held-out contacts, see training.residual_sweep). Per scene a seeded
+random ``count`` of its contacts is the input (rng 0, one permutation per scene, in order).
+
+    python benchmarks/dense_dev_check.py DEV_DIR MODEL.onnx 50,150,300 [r0,r1,sigma,clip ...]
+
+Prints, per count, the mean MAE (µm) vs depth/ for no correction and for each setting given.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from service.core.residual import ResidualCorrection
+from training.dataset import Dataset
+from training.evaluate import OnnxDepthModel
+
+
+def main(argv: list[str]) -> int:
+    data, model_path, counts = argv[0], argv[1], [int(c) for c in argv[2].split(",")]
+    ds, model = Dataset(data), OnnxDepthModel(model_path)
+    variants: dict[str, ResidualCorrection | None] = {"none": None}
+    variants |= {v: ResidualCorrection(*map(float, v.split(","))) for v in argv[3:]}
+    for count in counts:
+        rng = np.random.default_rng(0)
+        acc: dict[str, list[float]] = {k: [] for k in variants}
+        for name in ds.names:
+            gt = ds.depth(name)
+            if gt is None:
+                raise SystemExit(f"{data}: scene {name} has no depth/ (a dev set needs it)")
+            pts = ds.contacts(name).points
+            given = pts[rng.permutation(len(pts))[:count]]
+            raw = model.predict_raw(ds.image(name), given, ds.meta.pixel_size_um)
+            for key, post in variants.items():
+                acc[key].append(float(np.abs(model.finish(raw, post) - gt).mean()))
+        print(count, {k: round(float(np.mean(v)), 4) for k, v in acc.items()})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
