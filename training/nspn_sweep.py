@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -26,6 +28,30 @@ from training.dataset_union import open_datasets
 from training.export import build_from_checkpoint
 
 HELDOUT_FRACTION = 0.3
+
+
+def heldout_scenes(
+    ds: Any, names: list[str] | None, scenes: int
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """(image, held (M, 3), rest (N, 3)) per validation scene: the first ``scenes`` of
+    ``names`` that ``ds`` has (else its last ``scenes``); scene j's contacts are split by a
+    permutation seeded with j, HELDOUT_FRACTION of them held out."""
+    pool = names if names is not None else ds.names[-scenes:]
+    for j, name in enumerate([n for n in pool if n in ds.names][:scenes]):
+        pts = ds.contacts(name).points
+        perm = np.random.default_rng(j).permutation(len(pts))
+        cut = int(len(pts) * HELDOUT_FRACTION)
+        yield ds.image(name), pts[perm[:cut]], pts[perm[cut:]]
+
+
+def names_from(value: str | None, data: Path | list[Path]) -> list[str] | None:
+    """``--val-names-from``: a run's config.json (its val_names), 'dataset' (all the data's
+    names, in order) or None (the default scenes)."""
+    if value == "dataset":
+        return list(open_datasets(data).names)
+    if value:
+        return list(json.loads(Path(value).read_text())["val_names"])
+    return None
 
 
 def sweep(
@@ -39,18 +65,12 @@ def sweep(
     """{(count, iterations): mean held-out-contact MAE (µm)} over the validation scenes
     (``val_names`` if given, else the checkpoint's)."""
     ds = open_datasets(data)
-    pool = val_names if val_names is not None else ckpt.get("val_names") or ds.names[-scenes:]
-    names = [n for n in pool if n in ds.names][:scenes]
     meta = ds.meta
     model_px = float((ckpt.get("train_config") or {}).get("pixel_size_um") or meta.pixel_size_um)
     nets = {it: build_from_checkpoint(ckpt, "torch", it)[0] for it in iterations}
     scores: dict[tuple[int, int], list[float]] = {(n, it): [] for n in counts for it in iterations}
-    for j, name in enumerate(names):
-        pts = ds.contacts(name).points
-        perm = np.random.default_rng(j).permutation(len(pts))
-        cut = int(len(pts) * HELDOUT_FRACTION)
-        held, rest = pts[perm[:cut]], pts[perm[cut:]]
-        image = ds.image(name)
+    pool = val_names if val_names is not None else ckpt.get("val_names") or None
+    for image, held, rest in heldout_scenes(ds, pool, scenes):
         for n in counts:
             img, given = rescale.to_model_scale(image, rest[:n], meta.pixel_size_um, model_px)
             inputs = preprocess.network_inputs(img, given, meta.tip_diameter_um, model_px)
@@ -79,11 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
-    names = None
-    if args.val_names_from == "dataset":
-        names = list(open_datasets(args.data).names)
-    elif args.val_names_from:
-        names = list(json.loads(Path(args.val_names_from).read_text())["val_names"])
+    names = names_from(args.val_names_from, args.data)
     results = sweep(ckpt, args.data, args.iterations, args.counts, args.scenes, names)
     for (n, it), mae in sorted(results.items()):
         print(f"{n:4d} input contacts, NSPN iterations {it:3d}: held-out-contact MAE {mae:.4f} µm")

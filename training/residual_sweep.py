@@ -23,7 +23,7 @@ from service.core.metrics import heldout_metrics
 from service.core.residual import ResidualCorrection
 from training.dataset_union import open_datasets
 from training.evaluate import OnnxDepthModel
-from training.nspn_sweep import HELDOUT_FRACTION
+from training.nspn_sweep import heldout_scenes, names_from
 
 RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0), (5.0, 9.0))
 SIGMAS = (0.0, 8.0, 16.0, 32.0)
@@ -48,16 +48,9 @@ def sweep(
 ) -> dict[tuple[int, int], float]:
     """{(variant index, count): mean held-out-contact MAE (µm)} over the scenes."""
     ds = open_datasets(data)
-    pool = names if names is not None else ds.names[-scenes:]
-    chosen = [n for n in pool if n in ds.names][:scenes]
     px = float(ds.meta.pixel_size_um)
     scores: dict[tuple[int, int], list[float]] = {}
-    for j, name in enumerate(chosen):
-        pts = ds.contacts(name).points
-        perm = np.random.default_rng(j).permutation(len(pts))
-        cut = int(len(pts) * HELDOUT_FRACTION)
-        held, rest = pts[perm[:cut]], pts[perm[cut:]]
-        image = ds.image(name)
+    for image, held, rest in heldout_scenes(ds, names, scenes):
         for n in counts:
             raw = model.predict_raw(image, rest[:n], px)
             for k, post in enumerate(variants):
@@ -77,11 +70,7 @@ def main(argv: list[str] | None = None) -> int:
         help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
     )
     args = p.parse_args(argv)
-    names = None
-    if args.val_names_from == "dataset":
-        names = list(open_datasets(args.data).names)
-    elif args.val_names_from:
-        names = list(json.loads(Path(args.val_names_from).read_text())["val_names"])
+    names = names_from(args.val_names_from, args.data)
     model = OnnxDepthModel(args.model, threads=0)
     variants = grid()
     results = sweep(model, args.data, names, args.counts, args.scenes, variants)
