@@ -295,6 +295,20 @@ def _sweep(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nda
 
 
 @njit
+def _edge_incircle(
+    e: int, o: int, x: np.ndarray, y: np.ndarray, tri: np.ndarray
+) -> tuple[int, int, int, int, float, float]:
+    """Interior edge of half-edges e and o = half[e]: (p0, pr, pl, p1) — e's opposite vertex,
+    e's start and end, o's opposite vertex — and the incircle (det, bound) of p1 against
+    (p0, pr, pl); det > 0 means locally Delaunay."""
+    e0 = e - e % 3
+    p0, pr, pl = tri[e0 + (e + 2) % 3], tri[e], tri[e0 + (e + 1) % 3]
+    p1 = tri[o - o % 3 + (o + 2) % 3]
+    det, bound = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
+    return p0, pr, pl, p1, det, bound
+
+
+@njit
 def _flip(a: int, b: int, tri: np.ndarray, half: np.ndarray) -> None:
     """Flip the edge shared by half-edges ``a`` and ``b`` (= half[a]) in place."""
     a0, b0 = a - a % 3, b - b % 3
@@ -321,10 +335,7 @@ def _resolve_ties(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarra
             o = half[e]
             if o < e:
                 continue
-            e0 = e - e % 3
-            p0, pr, pl = tri[e0 + (e + 2) % 3], tri[e], tri[e0 + (e + 1) % 3]
-            p1 = tri[o - o % 3 + (o + 2) % 3]
-            det, _ = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
+            p0, pr, pl, p1, det, _ = _edge_incircle(e, o, x, y, tri)
             if det == 0.0 and _tie_flips(x, y, p0, pr, pl, p1):
                 _flip(e, o, tri, half)
                 flipped = True
@@ -347,10 +358,7 @@ def _certain(x: np.ndarray, y: np.ndarray, tri: np.ndarray, half: np.ndarray, ex
         o = half[e]
         if o < e:  # hull edge (-1) or pair already checked
             continue
-        e0 = e - e % 3
-        p0, pr, pl = tri[e0 + (e + 2) % 3], tri[e], tri[e0 + (e + 1) % 3]
-        p1 = tri[o - o % 3 + (o + 2) % 3]
-        det, bound = _incircle(x[p0], y[p0], x[pr], y[pr], x[pl], y[pl], x[p1], y[p1])
+        p0, pr, pl, p1, det, bound = _edge_incircle(e, o, x, y, tri)
         if exact and det == 0.0:
             if _tie_flips(x, y, p0, pr, pl, p1):
                 return False
@@ -395,6 +403,18 @@ def triangulate(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     return tri.reshape(-1, 3), np.asarray(hull[::-1], dtype=np.int64)
 
 
+@njit
+def _incircles(
+    x: np.ndarray, y: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray
+) -> np.ndarray:
+    """Incircle determinants of points d[k] against triangles (a[k], b[k], c[k])."""
+    out = np.empty(a.size)
+    for k in range(a.size):
+        p, q, r, s = a[k], b[k], c[k], d[k]
+        out[k] = _incircle(x[p], y[p], x[q], y[q], x[r], y[r], x[s], y[s])[0]
+    return out
+
+
 def tied_triangles(xy: np.ndarray, simplices: np.ndarray) -> np.ndarray:
     """(T,) bool: triangles sharing an edge with an exactly cocircular neighbour, for integer
     coordinates (:func:`exact_predicates`; all False otherwise). Their union is where two
@@ -406,7 +426,6 @@ def tied_triangles(xy: np.ndarray, simplices: np.ndarray) -> np.ndarray:
     y = np.ascontiguousarray(xy[:, 1], dtype=np.float64)
     if len(t) < 2 or not exact_predicates(x, y):
         return tied
-    p = np.rint(np.column_stack((x, y))).astype(np.int64)
     edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
     opposite = np.concatenate([t[:, 2], t[:, 0], t[:, 1]])
     owner = np.tile(np.arange(len(t)), 3)
@@ -415,15 +434,7 @@ def tied_triangles(xy: np.ndarray, simplices: np.ndarray) -> np.ndarray:
     k = key[order]
     pair = np.flatnonzero((k[1:] == k[:-1]).all(axis=1))  # interior edges: two owners
     i, j = order[pair], order[pair + 1]
-    a, b = p[key[i, 0]], p[key[i, 1]]
-    c, d = p[opposite[i]], p[opposite[j]]
-    rows = [q - d for q in (a, b, c)]
-    lift = [r[:, 0] * r[:, 0] + r[:, 1] * r[:, 1] for r in rows]
-    det = (
-        rows[0][:, 0] * (rows[1][:, 1] * lift[2] - lift[1] * rows[2][:, 1])
-        - rows[0][:, 1] * (rows[1][:, 0] * lift[2] - lift[1] * rows[2][:, 0])
-        + lift[0] * (rows[1][:, 0] * rows[2][:, 1] - rows[1][:, 1] * rows[2][:, 0])
-    )
+    det = _incircles(x, y, opposite[i], key[i, 0], key[i, 1], opposite[j])
     zero = det == 0
     tied[owner[i[zero]]] = True
     tied[owner[j[zero]]] = True
