@@ -66,24 +66,19 @@ def _reference(points: np.ndarray, grid: np.ndarray) -> np.ndarray:
     return np.asarray(interp(grid)).reshape(HEIGHT, WIDTH)
 
 
-def _tie_mask(points: np.ndarray) -> np.ndarray:
-    """(H, W) bool: pixels inside triangles of global_fill's triangulation that touch an exact
-    tie (where another Delaunay triangulation, e.g. qhull's, may differ)."""
+def _tie_mask(points: np.ndarray, simplices: np.ndarray | None) -> np.ndarray:
+    """(H, W) bool: pixels inside triangles of global_fill's compiled triangulation
+    ``simplices`` (None: it declined) that touch an exact tie (where another Delaunay
+    triangulation, e.g. qhull's, may differ)."""
     from matplotlib.tri import Triangulation
 
-    found = triangulate(np.ascontiguousarray(points[:, :2]))
-    if found is None:
+    if simplices is None:
         return np.zeros((HEIGHT, WIDTH), dtype=bool)
-    tied = tied_triangles(points[:, :2], found[0])
-    tri = Triangulation(points[:, 0], points[:, 1], found[0])
+    tied = tied_triangles(points[:, :2], simplices)
+    tri = Triangulation(points[:, 0], points[:, 1], simplices)
     ys, xs = np.mgrid[0:HEIGHT, 0:WIDTH]
     which = np.asarray(tri.get_trifinder()(xs.astype(np.float64), ys.astype(np.float64)))
     return (which >= 0) & tied[np.maximum(which, 0)]
-
-
-def _path(points: np.ndarray) -> str:
-    """Which of global_fill's paths these points take (see service.core.raster.fill_points)."""
-    return "compiled" if triangulate(np.ascontiguousarray(points[:, :2])) is not None else "qhull"
 
 
 def run_case(
@@ -108,7 +103,8 @@ def run_case(
         fill = global_fill(points, (HEIGHT, WIDTH))
         ref = _reference(points, grid)
         inside = np.isfinite(ref)
-        tied = _tie_mask(points) & inside
+        found = triangulate(np.ascontiguousarray(points[:, :2]))  # the compiled path's
+        tied = _tie_mask(points, None if found is None else found[0]) & inside
         diff = np.abs(fill - ref)
         worst = max(worst, float(diff[inside & ~tied].max()))
         if tied.any():
@@ -118,7 +114,7 @@ def run_case(
         tied_frac.append(float(tied.sum() / inside.sum()))
         inside_frac.append(float(inside.mean()))
         finite &= bool(np.isfinite(fill).all())
-        paths.append(_path(points))
+        paths.append("qhull" if found is None else "compiled")
         for i in range(repeats):
             for key in ("fill", "ref"):
                 if key == "ref" and i % 3:
