@@ -10,6 +10,8 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+CONTACT_MODELS = ("point", "tip_max")  # how the loss reads the map at a contact
+
 
 @dataclass
 class TrainConfig:
@@ -118,7 +120,7 @@ def validate_config(cfg: TrainConfig) -> None:
     """Raise ValueError for inconsistent settings."""
     if cfg.crop % 32:
         raise ValueError(f"crop must be a multiple of 32, got {cfg.crop}")
-    if cfg.contact_model not in ("point", "tip_max"):
+    if cfg.contact_model not in CONTACT_MODELS:
         raise ValueError(f"contact_model must be 'point' or 'tip_max', got {cfg.contact_model!r}")
     if not 0.0 < cfg.heldout_fraction < 1.0:
         raise ValueError(f"heldout_fraction must be in (0, 1), got {cfg.heldout_fraction}")

@@ -25,7 +25,7 @@ import numpy as np
 from tqdm import tqdm
 
 from service.core import baselines, metrics, preprocess, rescale, residual
-from service.core.residual import ResidualCorrection, from_metadata
+from service.core.residual import ResidualCorrection
 from service.modelcard import model_flag
 
 BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")
@@ -107,7 +107,7 @@ class OnnxDepthModel:
         self.use_local, self.use_global = preprocessing_flags(self.meta)
         # the contact-consistency correction the model ships with (None: off); settable,
         # for training.residual_sweep
-        self.residual: ResidualCorrection | None = from_metadata(self.meta)
+        self.residual: ResidualCorrection | None = residual.from_metadata(self.meta)
         self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
 
     def predict(self, image: np.ndarray, points: np.ndarray, pixel_size_um: float) -> np.ndarray:

@@ -24,7 +24,13 @@ from torch import nn
 from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
-from training.config import TrainConfig, build_config, load_config_file
+from training.config import (
+    CONTACT_MODELS,
+    TrainConfig,
+    build_config,
+    load_config_file,
+    validate_config,
+)
 from training.data import ContactSamples, SampleSpec, collate, validation_items
 from training.epoch_end import finish_epoch
 from training.losses import LossWeights, tip_disc_offsets, weak_supervision_loss
@@ -58,7 +64,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, help="torch intra-op threads")
     p.add_argument(
         "--contact-model",
-        choices=["point", "tip_max"],
+        choices=CONTACT_MODELS,
         help="how the loss reads the map at a contact (see training.losses)",
     )
 
@@ -250,10 +256,10 @@ class Runner:
 
 def contact_offsets(cfg: TrainConfig) -> tuple[tuple[int, int], ...] | None:
     """The loss's tip disc for ``contact_model: tip_max`` (None for "point")."""
+    if cfg.contact_model not in CONTACT_MODELS:
+        validate_config(cfg)  # raises, naming the field
     if cfg.contact_model == "point":
         return None
-    if cfg.contact_model != "tip_max":
-        raise ValueError(f"contact_model: expected 'point' or 'tip_max', got {cfg.contact_model!r}")
     assert cfg.pixel_size_um and cfg.tip_diameter_um
     return tip_disc_offsets(cfg.tip_diameter_um, cfg.pixel_size_um)
 
