@@ -1,4 +1,4 @@
-# Training config of the bundled model service/models/celldepth-default.onnx (2.0.0), both stages.
+# Training config of the bundled model service/models/celldepth-default.onnx (2.1.0), all stages.
 # One process, batch 8, on 2 CPU cores (one intra-op thread for the network, one data worker);
 # two DDP processes with batch 4 each trained clearly worse models here (reports/ablation/NOTES.md).
 #   stage 1: OMP_NUM_THREADS=1 celldepth-train train --data data/train --out runs/full-1p \
@@ -6,9 +6,13 @@
 #   stage 2: OMP_NUM_THREADS=1 celldepth-train train --data data/train data/train-v2 \
 #              --out runs/ft-union --init runs/full-1p/best.pt \
 #              --config training/configs/celldepth-default.yaml --lr 0.0005 --time-budget-min 18 --seed 3
+#   stage 3: OMP_NUM_THREADS=1 celldepth-train train --data data/train data/train-v2 \
+#              --out runs/ft3 --init runs/ft-union/best.pt \
+#              --config training/configs/celldepth-default.yaml --lr 0.00025 --time-budget-min 24 --seed 3
 # (data: celldepth-train simulate --out data/train --count 240 --seed 1 --contacts 300 and
 #  celldepth-train simulate --out data/train-v2 --count 240 --seed 11 --modality mixed
-#  --confluence 0.2 1.0 --contacts 300; the 2.0.0 runs passed --batch-size 8, now the default here)
+#  --confluence 0.2 1.0 --contacts 300; the 2.0.0 runs passed --batch-size 8, now the default here;
+#  a 56-min stage 1 followed by stage 2 made a worse model, see the model card)
 arch: celldepth
 model_width: 24
 nspn_iterations: 6
