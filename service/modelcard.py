@@ -2,7 +2,8 @@
 
 The exporter stores ``metadata_props`` as JSON strings (name, version, pixel_size_um,
 tip_diameter_um, pad_multiple, normalization, nspn_iterations, training_config, metrics and,
-for models shipped with it, postprocess: the contact-consistency correction's parameters). A
+for models shipped with them, postprocess: the contact-consistency correction's parameters, and
+tta: the test-time symmetry ensemble, service.core.symmetry). A
 sibling ``NAME.json`` model card, when present, adds fields the ONNX file lacks.
 """
 
@@ -14,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from service.core import residual
+from service.core import residual, symmetry
 
 REQUIRED_INPUTS = ("image", "sparse", "weight", "fill")
 REQUIRED_OUTPUT = "depth"
@@ -41,6 +42,7 @@ class ModelCard:
     use_local: bool = True
     use_global: bool = True
     residual: residual.ResidualCorrection | None = None  # contact-consistency post-step
+    tta: str = "none"  # test-time symmetry ensemble (service.core.symmetry.MODES)
     inputs: list[str] = field(default_factory=lambda: list(REQUIRED_INPUTS))
     outputs: list[str] = field(default_factory=lambda: [REQUIRED_OUTPUT])
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -105,6 +107,10 @@ def build_card(
         post = residual.from_metadata(meta)
     except (ValueError, TypeError) as exc:
         raise ModelError(f"{path}: model metadata 'postprocess': {exc}") from None
+    try:
+        tta = symmetry.from_metadata(meta)
+    except ValueError as exc:
+        raise ModelError(f"{path}: {exc}") from None
     return ModelCard(
         name=str(meta.get("name", path.stem)),
         version=str(meta.get("version", "0")),
@@ -116,6 +122,7 @@ def build_card(
         use_local=model_flag(meta, "use_local"),
         use_global=model_flag(meta, "use_global"),
         residual=post,
+        tta=tta,
         inputs=list(inputs),
         outputs=list(outputs),
         metrics=metrics if isinstance(metrics, dict) else {},

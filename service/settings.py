@@ -60,6 +60,11 @@ class Settings(BaseSettings):
     capture_dir: Path | None = Field(
         default=None, description="write each request as a training sample"
     )
+    tta: Literal["model", "none", "hflip", "flip4", "d4"] = Field(
+        default="model",
+        description="test-time flip ensemble: 'model' = the model's own (metadata tta); "
+        "none/hflip/flip4/d4 = 1/2/4/8 passes per request",
+    )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
 
     def token(self) -> str | None:
