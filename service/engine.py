@@ -19,7 +19,16 @@ from typing import Any, TypeVar
 import numpy as np
 
 from service.admission import Admission
-from service.core import baselines, contacts, imageio, planner, preprocess, rescale, residual
+from service.core import (
+    baselines,
+    contacts,
+    imageio,
+    planner,
+    preprocess,
+    rescale,
+    residual,
+    symmetry,
+)
 from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
 from service.engine_types import (
     CompleteRequest,
@@ -91,8 +100,19 @@ class Engine:
         self._session, self.card = open_session(path, self.settings.threads)
         self._shrink = shrink_run_options()
         log.info(
-            "model %s %s loaded (%s)", self.card.name, self.card.version, self.card.sha256[:12]
+            "model %s %s loaded (%s), test-time ensemble %s",
+            self.card.name,
+            self.card.version,
+            self.card.sha256[:12],
+            self.tta,
         )
+
+    @property
+    def tta(self) -> str:
+        """The test-time symmetry ensemble requests run with (setting, else the model's)."""
+        if self.settings.tta != "model":
+            return self.settings.tta
+        return self.card.tta if self.card else "none"
 
     def warm_up(self) -> None:
         """Run every code path once on a tiny input, then mark the engine ready.
@@ -106,7 +126,7 @@ class Engine:
         baselines.fill("delaunay", pts, shape, image)
         if self._session is not None:
             try:
-                depth = self._network(image, pts, self.pixel_size_default, {})
+                depth = self._network(image, pts, self.pixel_size_default, {}, self.tta)
             except Exception as exc:
                 raise ModelError(f"{self.settings.model}: warm-up inference failed: {exc}") from exc
             if depth.shape != shape:
@@ -182,8 +202,9 @@ class Engine:
             )
         with _stage(t, "validate"):
             cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
+        tta = self._tta(req.tta) if method == "network" else "none"
         if method == "network":
-            depth = self._network(image, cset.points, px, t)
+            depth = self._network(image, cset.points, px, t, tta)
         else:
             with _stage(t, "fill"):
                 depth = baselines.fill(method, cset.points, image.shape[:2], image)
@@ -200,6 +221,7 @@ class Engine:
             self.model_ref(),
             req.request_id,
             t,
+            tta,
         )
 
     def plan(self, req: PlanRequest) -> PlanResult:
@@ -229,7 +251,12 @@ class Engine:
         return PlanResult(list(targets), req.strategy, req.request_id, t)
 
     def _network(
-        self, image: np.ndarray, points: np.ndarray, px: float, t: dict[str, float]
+        self,
+        image: np.ndarray,
+        points: np.ndarray,
+        px: float,
+        t: dict[str, float],
+        tta: str,
     ) -> np.ndarray:
         card = self.card
         if self._session is None or card is None:
@@ -254,11 +281,17 @@ class Engine:
                 card.use_local,
                 card.use_global,
             )
-            padded, hw = preprocess.pad_inputs(inputs, card.pad_multiple)
+        hw = (int(img_m.shape[0]), int(img_m.shape[1]))
+        big = hw[0] * hw[1] > SHRINK_ABOVE_PIXELS
+        options = self._shrink if big else None
+
+        def run(feed: dict[str, np.ndarray]) -> np.ndarray:
+            padded, size = preprocess.pad_inputs(feed, card.pad_multiple)
+            return preprocess.crop(self._session.run(["depth"], padded, options)[0], size)
+
         with _stage(t, "infer"):
-            big = hw[0] * hw[1] > SHRINK_ABOVE_PIXELS
-            out = self._session.run(["depth"], padded, self._shrink if big else None)[0]
-        depth = np.asarray(preprocess.crop(out, hw), dtype=np.float32).reshape(hw)
+            out = symmetry.ensemble(run, inputs, tta)
+        depth = np.asarray(out, dtype=np.float32).reshape(hw)
         if card.residual is not None:
             with _stage(t, "correct"):
                 depth = residual.correct(
@@ -275,6 +308,15 @@ class Engine:
             reason = f"must be one of {', '.join(METHODS)}"
             raise InvalidInput(f"unknown method {method!r}", [FieldError("method", reason)])
         return name
+
+    def _tta(self, value: str | None) -> str:
+        if value is None or (isinstance(value, str) and not value.strip()):
+            return self.tta
+        try:
+            return symmetry.check_mode(value, "tta")
+        except ValueError:
+            reason = f"must be one of {', '.join(symmetry.MODES)}"
+            raise InvalidInput(f"unknown tta {value!r}", [FieldError("tta", reason)]) from None
 
     def _pixel_size(self, value: float | None) -> float:
         if value is None:

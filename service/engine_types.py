@@ -29,6 +29,7 @@ class CompleteRequest:
     pixel_size_um: float | None = None
     method: str | None = None
     request_id: str = ""
+    tta: str | None = None  # test-time ensemble for this request; None: the server's
 
 
 @dataclass
@@ -43,6 +44,7 @@ class CompleteResult:
     model: dict[str, str]
     request_id: str
     timings_ms: dict[str, float] = field(default_factory=dict)
+    tta: str = "none"  # the test-time ensemble that ran ("none" for classical methods)
 
 
 @dataclass

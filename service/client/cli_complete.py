@@ -25,6 +25,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, default=Path("depth.tif"))
     parser.add_argument("--method", help="network (default), delaunay, nearest, bilinear, ellipse")
     parser.add_argument("--pixel-size-um", type=float, help="µm per pixel (default: the model's)")
+    parser.add_argument(
+        "--tta",
+        choices=["none", "hflip", "flip4", "d4"],
+        help="network's test-time ensemble (default: the server's; none = one pass, fastest)",
+    )
     add_connection_arguments(parser)
 
 
@@ -54,7 +59,9 @@ def write_depth(path: Path, depth: np.ndarray) -> None:
 def run(args: argparse.Namespace) -> int:
     try:
         with client_from(args) as client:
-            result = client.complete(args.image, args.contacts, args.pixel_size_um, args.method)
+            result = client.complete(
+                args.image, args.contacts, args.pixel_size_um, args.method, args.tta
+            )
         write_depth(args.output, result.depth)
     except CellDepthClientError as exc:
         print(f"celldepth complete: {exc}", file=sys.stderr)
@@ -67,7 +74,7 @@ def run(args: argparse.Namespace) -> int:
     h, w = result.depth.shape
     print(
         f"wrote {args.output}: {w}x{h} float32 µm, method {result.method}, "
-        f"model {result.model['name']} {result.model['version']}, "
+        f"model {result.model['name']} {result.model['version']} (tta {result.tta}), "
         f"{result.contacts_used} contacts, request {result.request_id}",
         file=sys.stderr,
     )

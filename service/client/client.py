@@ -80,8 +80,12 @@ class DepthClient:
         contacts: ContactsIn,
         pixel_size_um: float | None = None,
         method: str | None = None,
+        tta: str | None = None,
     ) -> DepthResult:
         """Dense height map (float32 (H, W) µm) of ``image`` from ``contacts``.
+
+        tta: method=network's test-time ensemble, "none" (one pass, fastest), "hflip",
+        "flip4" or "d4" (8 passes); None: the server's default (``model()["default_tta"]``).
 
         image: ndarray (H, W[, C]) uint8/uint16, encoded file bytes, or a path.
         contacts: (N, 3) array x, y, height_um; dicts; (x, y, h[, kind]) tuples; JSON/CSV
@@ -89,7 +93,9 @@ class DepthClient:
         """
         img = image_bytes(image)
         body, _ = contacts_payload(contacts)
-        return self._retrying(lambda: self._transport.complete(img, body, pixel_size_um, method))
+        return self._retrying(
+            lambda: self._transport.complete(img, body, pixel_size_um, method, tta)
+        )
 
     def plan(
         self,

@@ -89,7 +89,12 @@ class GrpcTransport:
             raise error_from(err) from None
 
     def complete(
-        self, image: bytes, contacts: bytes, pixel_size_um: float | None, method: str | None
+        self,
+        image: bytes,
+        contacts: bytes,
+        pixel_size_um: float | None,
+        method: str | None,
+        tta: str | None = None,
     ) -> DepthResult:
         req = self.pb2.CompleteRequest(
             image=image, contacts_text=contacts.decode("utf-8", "replace")
@@ -97,6 +102,7 @@ class GrpcTransport:
         if pixel_size_um is not None:
             req.pixel_size_um = float(pixel_size_um)
         req.method = method or ""
+        req.tta = tta or ""
         r = self._call("Complete", req)
         depth = np.frombuffer(r.depth, dtype="<f4").reshape(r.height, r.width).astype(np.float32)
         return DepthResult(
@@ -108,6 +114,7 @@ class GrpcTransport:
             contacts_merged=r.contacts_merged,
             pixel_size_um=r.pixel_size_um,
             timings_ms=dict(r.timings_ms),
+            tta=r.tta or "none",
         )
 
     def plan(

@@ -61,13 +61,20 @@ class RestTransport:
         return response
 
     def complete(
-        self, image: bytes, contacts: bytes, pixel_size_um: float | None, method: str | None
+        self,
+        image: bytes,
+        contacts: bytes,
+        pixel_size_um: float | None,
+        method: str | None,
+        tta: str | None = None,
     ) -> DepthResult:
         data: dict[str, str] = {}
         if pixel_size_um is not None:
             data["pixel_size_um"] = repr(float(pixel_size_um))
         if method:
             data["method"] = method
+        if tta:
+            data["tta"] = tta
         files = {
             "image": ("image", image, "application/octet-stream"),
             "contacts": ("contacts", contacts, "text/plain"),
@@ -85,6 +92,7 @@ class RestTransport:
             contacts_merged=int(body["contacts_merged"]),
             pixel_size_um=float(body["pixel_size_um"]),
             timings_ms=dict(body.get("timings_ms", {})),
+            tta=str(body.get("tta", "none")),
         )
 
     def plan(

@@ -27,6 +27,7 @@ class DepthResult:
     contacts_merged: int
     pixel_size_um: float
     timings_ms: dict[str, float] = field(default_factory=dict)
+    tta: str = "none"  # the test-time ensemble the server ran
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,7 @@ class DepthCompletionServicer:
             _optional(request, "pixel_size_um"),
             request.method or None,
             REQUEST_ID.get(),
+            request.tta or None,
         )
         r = self._run(self.engine.complete, req, context)
         h, w = r.depth.shape
@@ -80,6 +81,7 @@ class DepthCompletionServicer:
             contacts_merged=r.contacts_merged,
             request_id=r.request_id,
             timings_ms=r.timings_ms,
+            tta=r.tta,
         )
 
     def Plan(self, request: Any, context: grpc.ServicerContext) -> Any:
@@ -110,6 +112,7 @@ class DepthCompletionServicer:
             methods=self.engine.methods(),
             default_method="network",
             network_available=self.engine.network_available,
+            default_tta=self.engine.tta,
             metrics_json=json.dumps(card.metrics if card else {}, default=str),
             metadata_json=json.dumps(card.metadata if card else {}, default=str),
         )

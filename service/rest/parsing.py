@@ -117,7 +117,12 @@ async def complete_request(request: Request, max_bytes: int, rid: str) -> Comple
         contacts = await _file_bytes(form, "contacts")
         assert image is not None and contacts is not None
         return CompleteRequest(
-            image, contacts, _number(form, "pixel_size_um"), _text(form, "method"), rid
+            image,
+            contacts,
+            _number(form, "pixel_size_um"),
+            _text(form, "method"),
+            rid,
+            _text(form, "tta"),
         )
     if media == "application/json":
         body = await _json(request, CompleteJSONRequest)
@@ -126,7 +131,7 @@ async def complete_request(request: Request, max_bytes: int, rid: str) -> Comple
         else:
             points = [Contact(c.x, c.y, c.height_um, c.kind) for c in body.contacts]
         image_bytes = _b64(body.image_b64, "image_b64")
-        return CompleteRequest(image_bytes, points, body.pixel_size_um, body.method, rid)
+        return CompleteRequest(image_bytes, points, body.pixel_size_um, body.method, rid, body.tta)
     raise _unsupported(request)
 
 

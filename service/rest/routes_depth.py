@@ -9,6 +9,7 @@ from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
+from service.core import symmetry
 from service.core.planner import STRATEGIES
 from service.engine import METHODS, CompleteResult
 from service.rest import parsing
@@ -40,6 +41,7 @@ COMPLETE_BODY: dict[str, Any] = {
                     "contacts": {"type": "string", "format": "binary", "description": CONTACTS_DOC},
                     "pixel_size_um": PIXEL_SIZE,
                     "method": {"type": "string", "enum": list(METHODS)},
+                    "tta": {"type": "string", "enum": list(symmetry.MODES)},
                 },
             }
         },
@@ -77,6 +79,7 @@ def _headers(result: CompleteResult) -> dict[str, str]:
         "X-Method": result.method,
         "X-Contacts-Used": str(result.contacts_used),
         "X-Depth-Shape": f"{h},{w}",
+        "X-TTA": result.tta,
     }
 
 
@@ -114,6 +117,7 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
             contacts_merged=result.contacts_merged,
             request_id=rid,
             timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
+            tta=result.tta,
         )
         return JSONResponse(body.model_dump(), headers=headers)
     data = await run_in_threadpool(ENCODERS[media], result.depth)

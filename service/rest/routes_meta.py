@@ -36,6 +36,7 @@ def read_model(engine: EngineDep) -> ModelCardOut:
         methods=engine.methods(),
         default_method="network",
         network_available=engine.network_available,
+        default_tta=engine.tta,
     )
 
 

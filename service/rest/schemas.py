@@ -8,6 +8,7 @@ from pydantic import BaseModel, Field
 
 Method = Literal["network", "delaunay", "nearest", "bilinear", "ellipse"]
 Strategy = Literal["regions", "uniform", "ellipse5"]
+TTA = Literal["none", "hflip", "flip4", "d4"]  # service.core.symmetry.MODES
 
 
 class FieldErrorOut(BaseModel):
@@ -58,6 +59,11 @@ class CompleteJSONRequest(BaseModel):
         None, ge=0.01, le=10.0, description="µm per pixel; default: the model's"
     )
     method: Method | None = Field(None, description="default: network")
+    tta: TTA | None = Field(
+        None,
+        description="test-time flip ensemble of method=network (1/2/4/8 passes); "
+        "default: the server's (GET /v1/model default_tta)",
+    )
 
 
 class CompleteResponse(BaseModel):
@@ -75,6 +81,7 @@ class CompleteResponse(BaseModel):
     contacts_merged: int
     request_id: str
     timings_ms: dict[str, float] = Field(description="engine time per stage, milliseconds")
+    tta: str = Field("none", description="the test-time ensemble that ran")
 
 
 class PlanJSONRequest(BaseModel):
@@ -120,6 +127,9 @@ class ModelCardOut(BaseModel):
     methods: list[str]
     default_method: str
     network_available: bool
+    default_tta: str = Field(
+        "none", description="test-time ensemble of method=network when a request names none"
+    )
 
 
 class Health(BaseModel):
