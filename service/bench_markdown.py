@@ -19,7 +19,8 @@ def _header(res: dict[str, Any]) -> list[str]:
         f"{' '.join(map(str, m['load_average']))} (1/5/15 min) at start, "
         f"{' '.join(map(str, res.get('load_average_end', [])))} at the end.",
         f"Model: {res['model']['name']} {res['model']['version']} "
-        f"({res['model']['sha256'][:12]}), {cfg['threads']} ORT threads, "
+        f"({res['model']['sha256'][:12]}, test-time ensemble {res['model'].get('tta', 'none')}), "
+        f"{cfg['threads']} ORT threads, "
         f"{cfg['workers']} workers; {cfg['runs']} runs per stage after warm-up.",
     ]
 
@@ -136,8 +137,9 @@ def readme_section(res: dict[str, Any]) -> str:
         f"{m['cores_available']} cores, load average {' '.join(map(str, m['load_average']))} "
         f"at start and {' '.join(map(str, res.get('load_average_end', [])))} at the end "
         "(the machine is shared; bench.json has it per section); "
-        f"model {res['model']['name']} {res['model']['version']}, "
-        f"{cfg['threads']} ORT threads, {cfg['workers']} workers. Full tables: "
+        f"model {res['model']['name']} {res['model']['version']} "
+        f"(test-time ensemble {res['model'].get('tta', 'none')}), {cfg['threads']} ORT threads, "
+        f"{cfg['workers']} workers. Full tables: "
         "`benchmarks/results/bench.md`; run `celldepth bench --model M.onnx` on your own rig PC.",
         "",
         *targets_table(res["targets"]),

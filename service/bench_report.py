@@ -48,6 +48,12 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
             "ms",
         ),
         _target("REST /v1/complete at 300 contacts (PNG in, npy out), median", rest, 100.0, "ms"),
+        _target(
+            "the same with one pass (tta=none), median",
+            get(res, "e2e", "rest_npy_one_pass", "median"),
+            100.0,
+            "ms",
+        ),
         _target("gRPC median ≤ REST median", get(res, "e2e", "grpc", "median"), rest, "ms"),
         _target(
             "global_fill at 300 contacts, median",

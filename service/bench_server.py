@@ -118,21 +118,26 @@ class ServerProcess:
 
 
 def rest_call(
-    client: httpx.Client, frame: Frame, accept: str, method: str = "network"
+    client: httpx.Client,
+    frame: Frame,
+    accept: str,
+    method: str = "network",
+    tta: str | None = None,
 ) -> httpx.Response:
-    """POST /v1/complete as multipart (PNG image + JSON contacts)."""
+    """POST /v1/complete as multipart (PNG image + JSON contacts); tta None: the server's."""
     files = {
         "image": ("frame.png", frame.png, "image/png"),
         "contacts": ("contacts.json", frame.contacts_json, JSON),
     }
-    return client.post(
-        "/v1/complete", files=files, data={"method": method}, headers={"Accept": accept}
-    )
+    data = {"method": method, **({"tta": tta} if tta else {})}
+    return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
 
 
-def _rest_fn(client: httpx.Client, frame: Frame, accept: str, method: str) -> Callable[[], None]:
+def _rest_fn(
+    client: httpx.Client, frame: Frame, accept: str, method: str, tta: str | None = None
+) -> Callable[[], None]:
     def call() -> None:
-        response = rest_call(client, frame, accept, method)
+        response = rest_call(client, frame, accept, method, tta)
         response.raise_for_status()
         if accept == NPY:
             np.load(io.BytesIO(response.content))
@@ -144,7 +149,8 @@ def _rest_fn(client: httpx.Client, frame: Frame, accept: str, method: str) -> Ca
 
 def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) -> dict[str, Any]:
     """Sequential latency (ms, client side, answer decoded) per transport and answer type,
-    with method=delaunay beside method=network, and the server's CPU ms per request.
+    with method=delaunay beside method=network (the server's test-time ensemble, and one pass:
+    tta=none), and the server's CPU ms per request.
 
     The variants take turns call by call, so drift in a shared machine's load hits all alike.
     """
@@ -156,6 +162,10 @@ def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) 
             "rest_npy": _rest_fn(client, frame, NPY, "network"),
             "rest_json": _rest_fn(client, frame, JSON, "network"),
             "grpc": partial(grpc.complete, frame.png, frame.contacts_json, None, "network"),
+            "rest_npy_one_pass": _rest_fn(client, frame, NPY, "network", "none"),
+            "grpc_one_pass": partial(
+                grpc.complete, frame.png, frame.contacts_json, None, "network", "none"
+            ),
             "rest_npy_delaunay": _rest_fn(client, frame, NPY, "delaunay"),
             "grpc_delaunay": lambda: grpc.complete(
                 frame.png, frame.contacts_json, None, "delaunay"
