@@ -4,7 +4,10 @@ A diagnostic for choosing between recipes on synthetic dev scenes (never a test 
 selection itself uses held-out contacts, see training.residual_sweep). Per scene a seeded
 random ``count`` of its contacts is the input (rng 0, one permutation per scene, in order).
 
-    python benchmarks/dense_dev_check.py DEV_DIR MODEL.onnx 50,150,300 [r0,r1,sigma,clip ...]
+    python benchmarks/dense_dev_check.py DEV_DIR MODEL.onnx 50,150,300 [tta=MODE] [r0,r1,s,clip ...]
+
+``tta=MODE`` scores with that test-time symmetry ensemble (service.core.symmetry) instead of
+the model's own.
 
 Prints, per count, the mean MAE (µm) vs depth/ for no correction and for each setting given.
 """
@@ -17,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from service.core import symmetry
 from service.core.residual import ResidualCorrection
 from training.dataset import Dataset
 from training.evaluate import OnnxDepthModel
@@ -25,8 +29,13 @@ from training.evaluate import OnnxDepthModel
 def main(argv: list[str]) -> int:
     data, model_path, counts = argv[0], argv[1], [int(c) for c in argv[2].split(",")]
     ds, model = Dataset(data), OnnxDepthModel(model_path)
+    rest = argv[3:]
+    for arg in [a for a in rest if a.startswith("tta=")]:
+        model.tta = symmetry.check_mode(arg.removeprefix("tta="), "tta")
     variants: dict[str, ResidualCorrection | None] = {"none": None}
-    variants |= {v: ResidualCorrection(*map(float, v.split(","))) for v in argv[3:]}
+    variants |= {
+        v: ResidualCorrection(*map(float, v.split(","))) for v in rest if not v.startswith("tta=")
+    }
     for count in counts:
         rng = np.random.default_rng(0)
         acc: dict[str, list[float]] = {k: [] for k in variants}

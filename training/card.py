@@ -64,6 +64,8 @@ def build_card(
         "validation_metrics": meta.get("metrics"),
         "training_data": _training_data(report.get("train_data")),
         "postprocess": meta.get("postprocess"),
+        "tta": meta.get("tta", "none"),
+        "retagged_from": meta.get("retagged_from"),
         "supervision": "weak: contacts only (70/30 input/held-out split per iteration); "
         "dense depth never read in training",
         "test_data": {
@@ -94,6 +96,15 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
             for d in card["training_data"]
         ),
         f"- post-processing: {_post_md(card.get('postprocess'))}",
+        f"- test-time ensemble: {_tta_md(card.get('tta'))}",
+        *(
+            [
+                f"- retagged from sha256 `{r.get('sha256')}` (version {r.get('version')}; "
+                f"changed {', '.join(r.get('changed', []))}; same graph and weights)"
+            ]
+            if isinstance((r := card.get("retagged_from")), dict)
+            else []
+        ),
         "",
         *(["## Notes and limitations", "", notes.strip(), ""] if notes.strip() else []),
         "## Inputs and output",
@@ -114,6 +125,13 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
         evaluation_md.replace("# Evaluation of", "## Evaluation of"),
     ]
     return "\n".join(lines) + "\n"
+
+
+def _tta_md(tta: Any) -> str:
+    passes = {"none": 1, "hflip": 2, "flip4": 4, "d4": 8}.get(str(tta or "none"), "?")
+    if passes == 1:
+        return "none (one pass)"
+    return f"{tta} ({passes} mirrored/transposed passes averaged; service.core.symmetry)"
 
 
 def _post_md(post: Any) -> str:
@@ -140,3 +158,39 @@ def write_card(
     js.write_text(json.dumps(card, indent=1, default=str) + "\n")
     md.write_text(card_md(card, evaluation_md, notes))
     return js, md
+
+
+def add_arguments(p: Any) -> None:
+    p.add_argument("model", type=Path, help="the evaluated .onnx model")
+    p.add_argument("--report", type=Path, required=True, help="evaluate's --out folder")
+    p.add_argument("--train-data", nargs="*", default=[], help="training dataset folder(s)")
+    p.add_argument("--card-notes", type=Path, help="markdown notes/limitations file")
+    p.add_argument("--card-command", nargs="*", default=[], metavar="STEP=COMMAND")
+
+
+def run(args: Any) -> int:
+    """Rewrite MODEL.json/.md from an existing report (no re-evaluation); the report must be of
+    this very file (same sha256)."""
+    import hashlib
+    import sys
+
+    from training.evaluate import OnnxDepthModel, _parse_pairs
+
+    report = json.loads((args.report / "evaluation.json").read_text())
+    sha = hashlib.sha256(Path(args.model).read_bytes()).hexdigest()
+    if report["model"]["sha256"] != sha:
+        print(
+            f"card: {args.report}/evaluation.json is of sha256 {report['model']['sha256'][:12]}, "
+            f"not of {args.model} ({sha[:12]}); re-run evaluate",
+            file=sys.stderr,
+        )
+        return 1
+    report["train_data"] = [str(p) for p in args.train_data]
+    commands = dict(_parse_pairs(args.card_command, "--card-command"))
+    commands["evaluate"] = report["command"]
+    notes = args.card_notes.read_text() if args.card_notes else ""
+    md_text = (args.report / "evaluation.md").read_text()
+    meta = OnnxDepthModel(args.model).meta
+    for path in write_card(args.model, report, meta, commands, md_text, notes):
+        print(f"wrote {path}")
+    return 0

@@ -1,4 +1,4 @@
-"""`celldepth-train`: simulate, show, train, export, evaluate.
+"""`celldepth-train`: simulate, show, train, export, evaluate, card, retag.
 
 Each subcommand lives in its own module, which provides
 ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
@@ -19,6 +19,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "train": ("training.train", "train the network from contacts only (weak supervision)"),
     "export": ("training.export", "export a checkpoint to ONNX with the NSPN unrolled"),
     "evaluate": ("training.evaluate", "Table I/II and baseline comparison on a dataset"),
+    "card": ("training.card", "rewrite a model card from an existing evaluation report"),
+    "retag": ("training.retag", "change an exported model's serving metadata, weights untouched"),
 }
 
 

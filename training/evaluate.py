@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from service.core import baselines, metrics, preprocess, rescale, residual
+from service.core import baselines, metrics, preprocess, rescale, residual, symmetry
 from service.core.residual import ResidualCorrection
 from service.modelcard import model_flag
 
@@ -108,6 +108,8 @@ class OnnxDepthModel:
         # the contact-consistency correction the model ships with (None: off); settable,
         # for training.residual_sweep
         self.residual: ResidualCorrection | None = residual.from_metadata(self.meta)
+        # the test-time symmetry ensemble it ships with ("none": one pass); settable likewise
+        self.tta: str = symmetry.from_metadata(self.meta)
         self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
 
     def predict(self, image: np.ndarray, points: np.ndarray, pixel_size_um: float) -> np.ndarray:
@@ -124,14 +126,19 @@ class OnnxDepthModel:
         inputs = preprocess.network_inputs(
             img, pts, self.tip_diameter_um, self.pixel_size_um, self.use_local, self.use_global
         )
+        out = symmetry.ensemble(self._run, inputs, self.tta)
+        out = out.reshape(out.shape[-2:])
+        return RawPrediction(out, pts, inputs["sparse"], inputs["weight"], shape)
+
+    def _run(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
+        """One ONNX pass: pad (1, 1, H, W) inputs, run, crop back -> float32 (1, 1, H, W) µm."""
         padded, crop_shape = preprocess.pad_inputs(inputs)
         feed = {
             k: np.ascontiguousarray(padded[k], dtype=np.float32)
             for k in ("image", "sparse", "weight", "fill")
         }
         (depth,) = self.session.run(["depth"], feed)
-        out = preprocess.crop(depth, crop_shape).reshape(crop_shape)
-        return RawPrediction(out, pts, inputs["sparse"], inputs["weight"], shape)
+        return np.asarray(preprocess.crop(depth, crop_shape), dtype=np.float32)
 
     @staticmethod
     def finish(raw: RawPrediction, post: ResidualCorrection | None) -> np.ndarray:

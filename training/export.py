@@ -6,7 +6,8 @@ The graph has inputs ``image, sparse, weight, fill`` and output ``depth``, all f
 op (opset 19, run by onnxruntime ≥ 1.25 on CPU) and the NSPN loop is unrolled to its fixed
 iteration count. Metadata (JSON strings in ``metadata_props``): name, version, model_config,
 training_config, pixel_size_um, tip_diameter_um, pad_multiple, normalization,
-nspn_iterations, metrics, created, torch/onnxruntime versions, opset.
+nspn_iterations, metrics, created, torch/onnxruntime versions, opset, tta and (optional)
+postprocess.
 
 After export the model must pass ``onnx.checker`` and match the PyTorch model (torch deform
 impl) on fresh realistic inputs at two sizes to ≤ 1e-3 µm (max abs); otherwise the output
@@ -31,7 +32,7 @@ import onnxruntime as ort
 import torch
 from torch import nn
 
-from service.core import preprocess
+from service.core import preprocess, symmetry
 from service.core.residual import ResidualCorrection
 from training.perf import gflops, inputs_for, ort_latency_ms
 
@@ -111,9 +112,11 @@ def metadata(
     version: str,
     opset: int,
     post: ResidualCorrection | None = None,
+    tta: str = "none",
 ) -> dict[str, str]:
     """metadata_props: every value a JSON string. ``post``: the contact-consistency
-    correction the engine applies after the network (service.core.residual), if any."""
+    correction the engine applies after the network (service.core.residual), if any;
+    ``tta``: the test-time symmetry ensemble it runs with (service.core.symmetry)."""
     train_cfg = ckpt.get("train_config", {}) or {}
     normalization = {
         "function": "service.core.preprocess.normalize_image",
@@ -144,6 +147,7 @@ def metadata(
     }
     if post is not None:
         props["postprocess"] = {"residual_correction": post.to_json()}
+    props["tta"] = symmetry.check_mode(tta)
     return {k: json.dumps(v, default=str) for k, v in props.items()}
 
 
@@ -202,6 +206,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         '\'{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 8, "clip_um": 1}\' '
         "(choose them with python -m training.residual_sweep)",
     )
+    p.add_argument(
+        "--tta",
+        choices=list(symmetry.MODES),
+        default="none",
+        help="test-time symmetry ensemble the engine runs the model with (1/2/4/8 passes)",
+    )
 
 
 def _residual_arg(text: str) -> ResidualCorrection:
@@ -222,7 +232,8 @@ def run(args: argparse.Namespace) -> int:
     net, model_cfg = build_from_checkpoint(ckpt, "onnx", args.iterations)
     reference, _ = build_from_checkpoint(ckpt, "torch", args.iterations)
     post = getattr(args, "residual_correction", None)
-    props = metadata(ckpt, model_cfg, args.name, args.version, args.opset, post)
+    tta = getattr(args, "tta", "none")
+    props = metadata(ckpt, model_cfg, args.name, args.version, args.opset, post, tta)
     t0 = time.perf_counter()
     model = attach_metadata(to_onnx_bytes(net, args.opset), props)
     args.out.parent.mkdir(parents=True, exist_ok=True)

@@ -7,7 +7,8 @@ contacts held out, the model given ``--counts`` of the rest) and prints, for no 
 for each parameter set of a small grid (ring radii, Gaussian sigma, residual clip), the mean
 held-out-contact MAE per count and over all counts. Dense depth is never read, so this is safe
 on real rig data and never touches a test set. The chosen set is written into the model at
-export (``celldepth-train export … --residual-correction JSON``).
+export (``celldepth-train export … --residual-correction JSON``). ``--tta MODE`` scores with
+a test-time symmetry ensemble; ``--shipped-only`` scores just none and the model's own setting.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from service.core import symmetry
 from service.core.metrics import heldout_metrics
 from service.core.residual import ResidualCorrection
 from training.dataset_union import open_datasets
@@ -69,10 +71,22 @@ def main(argv: list[str] | None = None) -> int:
         "--val-names-from",
         help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
     )
+    p.add_argument(
+        "--tta",
+        choices=list(symmetry.MODES),
+        help="test-time symmetry ensemble to score with (default: the model's own)",
+    )
+    p.add_argument(
+        "--shipped-only",
+        action="store_true",
+        help="score only no correction and the model's own (e.g. to compare --tta modes)",
+    )
     args = p.parse_args(argv)
     names = names_from(args.val_names_from, args.data)
     model = OnnxDepthModel(args.model, threads=0)
-    variants = grid()
+    if args.tta is not None:
+        model.tta = args.tta
+    variants = [None, model.residual] if args.shipped_only else grid()
     results = sweep(model, args.data, names, args.counts, args.scenes, variants)
     head = " ".join(f"{n:>7d}" for n in args.counts)
     print(f"{'correction':58s} {head}    mean")

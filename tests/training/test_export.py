@@ -160,3 +160,43 @@ def test_unet_baseline_exports(tmp_path: Path) -> None:
 
 def test_old_opset_rejected(checkpoint: Path, tmp_path: Path) -> None:
     assert export.run(_args(checkpoint, tmp_path / "m.onnx", "--opset", "17")) == 2
+
+
+def test_tta_is_shipped_and_retag_changes_only_metadata(checkpoint: Path, tmp_path: Path) -> None:
+    from service.core import preprocess
+    from training import retag
+    from training.evaluate import OnnxDepthModel
+
+    src, out = tmp_path / "src.onnx", tmp_path / "retagged.onnx"
+    assert export.run(_args(checkpoint, src, "--iterations", "1", "--tta", "hflip")) == 0
+    assert OnnxDepthModel(src).tta == "hflip"
+    parser = argparse.ArgumentParser()
+    retag.add_arguments(parser)
+    argv = [str(src), "--out", str(out), "--tta", "none", "--version", "9.9.9"]
+    assert retag.run(parser.parse_args(argv)) == 0
+    a, b = onnx.load(str(src)), onnx.load(str(out))
+    assert a.graph.SerializeToString() == b.graph.SerializeToString()
+    props = {p.key: json.loads(p.value) for p in b.metadata_props}
+    assert props["tta"] == "none" and props["version"] == "9.9.9"
+    assert props["retagged_from"]["version"] == "0.1.0"
+    assert props["retagged_from"]["changed"] == ["tta", "version"]
+    assert len(props["retagged_from"]["sha256"]) == 64
+    assert retag.run(parser.parse_args([str(src), "--out", str(tmp_path / "x.onnx")])) == 2
+
+    # the ensemble equals the mean of the one-pass model on the inputs and on their mirror
+    rng = np.random.default_rng(3)
+    image = (rng.random((64, 96)) * 255).astype(np.uint8)
+    pts = np.column_stack([rng.uniform(0, 95, 40), rng.uniform(0, 63, 40), rng.uniform(0, 5, 40)])
+    two, one = OnnxDepthModel(src), OnnxDepthModel(out)
+    x = preprocess.network_inputs(image, pts, 0.5, 0.293)
+    direct = one._run(x)[0, 0]
+    flipped = one._run({k: np.ascontiguousarray(v[..., ::-1]) for k, v in x.items()})[0, 0]
+    ensemble = two.predict_raw(image, pts, 0.293).depth
+    assert float(np.abs(direct - flipped[:, ::-1]).max()) > 1e-3  # the passes do differ
+    np.testing.assert_allclose(one.predict_raw(image, pts, 0.293).depth, direct, atol=1e-6)
+    np.testing.assert_allclose(ensemble, (direct + flipped[:, ::-1]) / 2, atol=1e-5)
+    # and the mirror pass is the model on the mirrored scene (contacts re-rasterized there)
+    mirrored = pts.copy()
+    mirrored[:, 0] = 95 - pts[:, 0]
+    scene = one.predict_raw(np.ascontiguousarray(image[:, ::-1]), mirrored, 0.293).depth
+    np.testing.assert_allclose(scene, flipped, atol=5e-3)

@@ -1,0 +1,100 @@
+"""`celldepth-train retag MODEL.onnx --out NEW.onnx`: new serving metadata, same network.
+
+Changes only what the engine does around the network — ``version``, ``tta`` (the test-time
+symmetry ensemble) and ``postprocess`` (the contact-consistency correction) — and records
+where the file came from (``retagged_from``: the source's sha256, version and the keys
+changed). The graph (every node and weight) must come out byte-identical to the source's;
+otherwise nothing is written and the command exits 1. The output passes ``onnx.checker``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import onnx
+
+from service.core import symmetry
+from training.export import _residual_arg
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", type=Path, help="exported .onnx model")
+    p.add_argument("--out", type=Path, required=True, help="where to write the retagged model")
+    p.add_argument("--version", help="new model version")
+    p.add_argument("--tta", choices=list(symmetry.MODES), help="test-time symmetry ensemble")
+    p.add_argument(
+        "--residual-correction",
+        type=_residual_arg,
+        metavar="JSON",
+        help="new contact-consistency correction parameters (as for export)",
+    )
+    p.add_argument(
+        "--no-residual-correction", action="store_true", help="drop the correction entry"
+    )
+
+
+def retag(source: bytes, changes: dict[str, object | None]) -> onnx.ModelProto:
+    """The model in ``source`` with metadata keys set (value) or removed (None).
+
+    Raises ValueError if the result's graph differs from the source's.
+    """
+    model = onnx.load_from_string(source)
+    before = model.graph.SerializeToString()
+    props = {p.key: p.value for p in model.metadata_props}
+    old_version = json.loads(props.get("version", '"0"'))
+    for key, value in changes.items():
+        if value is None:
+            props.pop(key, None)
+        else:
+            props[key] = json.dumps(value)
+    props["retagged_from"] = json.dumps(
+        {
+            "sha256": hashlib.sha256(source).hexdigest(),
+            "version": old_version,
+            "changed": sorted(changes),
+        }
+    )
+    del model.metadata_props[:]
+    for key, value in props.items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = key, value
+    if model.graph.SerializeToString() != before:
+        raise ValueError("graph changed while retagging")
+    onnx.checker.check_model(model, full_check=True)
+    return model
+
+
+def run(args: argparse.Namespace) -> int:
+    changes: dict[str, object | None] = {}
+    if args.version is not None:
+        changes["version"] = args.version
+    if args.tta is not None:
+        changes["tta"] = args.tta
+    if args.residual_correction is not None and args.no_residual_correction:
+        print(
+            "retag: give --residual-correction or --no-residual-correction, not both",
+            file=sys.stderr,
+        )
+        return 2
+    if args.residual_correction is not None:
+        changes["postprocess"] = {"residual_correction": args.residual_correction.to_json()}
+    if args.no_residual_correction:
+        changes["postprocess"] = None
+    if not changes:
+        print(
+            "retag: nothing to change (give --version, --tta or a correction flag)", file=sys.stderr
+        )
+        return 2
+    try:
+        model = retag(args.model.read_bytes(), changes)
+    except (ValueError, onnx.checker.ValidationError) as exc:
+        print(f"retag FAILED: {exc}; nothing written", file=sys.stderr)
+        return 1
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(args.out))
+    print(f"wrote {args.out}: {', '.join(f'{k}={v}' for k, v in changes.items())}")
+    return 0
