@@ -1,4 +1,5 @@
-# Training config of the bundled model service/models/celldepth-default.onnx (2.1.0), all stages.
+# Training config of the bundled model's network (service/models/celldepth-default.onnx 2.2.0 =
+# the 2.1.0 network retagged with tta d4), all stages.
 # One process, batch 8, on 2 CPU cores (one intra-op thread for the network, one data worker);
 # two DDP processes with batch 4 each trained clearly worse models here (reports/ablation/NOTES.md).
 #   stage 1: OMP_NUM_THREADS=1 celldepth-train train --data data/train --out runs/full-1p \
@@ -13,6 +14,8 @@
 #  celldepth-train simulate --out data/train-v2 --count 240 --seed 11 --modality mixed
 #  --confluence 0.2 1.0 --contacts 300; the 2.0.0 runs passed --batch-size 8, now the default here;
 #  a 56-min stage 1 followed by stage 2 made a worse model, see the model card)
+# then: export --residual-correction '{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 32,
+#  "clip_um": 0.3}' --version 2.1.0, and celldepth-train retag … --version 2.2.0 --tta d4
 arch: celldepth
 model_width: 24
 nspn_iterations: 6
