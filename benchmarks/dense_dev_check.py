@@ -29,13 +29,12 @@ from training.evaluate import OnnxDepthModel
 def main(argv: list[str]) -> int:
     data, model_path, counts = argv[0], argv[1], [int(c) for c in argv[2].split(",")]
     ds, model = Dataset(data), OnnxDepthModel(model_path)
-    rest = argv[3:]
-    for arg in [a for a in rest if a.startswith("tta=")]:
-        model.tta = symmetry.check_mode(arg.removeprefix("tta="), "tta")
     variants: dict[str, ResidualCorrection | None] = {"none": None}
-    variants |= {
-        v: ResidualCorrection(*map(float, v.split(","))) for v in rest if not v.startswith("tta=")
-    }
+    for arg in argv[3:]:
+        if arg.startswith("tta="):
+            model.tta = symmetry.check_mode(arg.removeprefix("tta="), "tta")
+        else:
+            variants[arg] = ResidualCorrection(*map(float, arg.split(",")))
     for count in counts:
         rng = np.random.default_rng(0)
         acc: dict[str, list[float]] = {k: [] for k in variants}

@@ -310,7 +310,8 @@ class Engine:
         return name
 
     def _tta(self, value: str | None) -> str:
-        if value is None or (isinstance(value, str) and not value.strip()):
+        """A request's tta (empty: the server's); InvalidInput naming the field if unknown."""
+        if not value or not value.strip():
             return self.tta
         try:
             return symmetry.check_mode(value, "tta")

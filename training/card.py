@@ -11,6 +11,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from service.core import symmetry
+
 INPUTS = {
     "image": "normalized grey image, float32 (1, 1, H, W) (preprocess.normalize_image)",
     "sparse": "local-spread contact heights, float32 (1, 1, H, W) µm",
@@ -128,10 +130,10 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
 
 
 def _tta_md(tta: Any) -> str:
-    passes = {"none": 1, "hflip": 2, "flip4": 4, "d4": 8}.get(str(tta or "none"), "?")
+    passes = len(symmetry.MODES.get(str(tta or "none"), ()))
     if passes == 1:
         return "none (one pass)"
-    return f"{tta} ({passes} mirrored/transposed passes averaged; service.core.symmetry)"
+    return f"{tta} ({passes or '?'} mirrored/transposed passes averaged; service.core.symmetry)"
 
 
 def _post_md(post: Any) -> str:
@@ -160,6 +162,24 @@ def write_card(
     return js, md
 
 
+def write_from_report(
+    model_path: str | Path,
+    report_dir: str | Path,
+    report: dict[str, Any],
+    meta: dict[str, Any],
+    train_data: list[Any],
+    commands: dict[str, str],
+    notes_path: str | Path | None,
+) -> tuple[Path, Path]:
+    """The card of an evaluation report in ``report_dir`` (its evaluation.md is embedded);
+    ``commands`` gain the report's own evaluate command."""
+    report = {**report, "train_data": [str(p) for p in train_data]}
+    commands = {**commands, "evaluate": report["command"]}
+    notes = Path(notes_path).read_text() if notes_path else ""
+    md_text = (Path(report_dir) / "evaluation.md").read_text()
+    return write_card(model_path, report, meta, commands, md_text, notes)
+
+
 def add_arguments(p: Any) -> None:
     p.add_argument("model", type=Path, help="the evaluated .onnx model")
     p.add_argument("--report", type=Path, required=True, help="evaluate's --out folder")
@@ -171,26 +191,23 @@ def add_arguments(p: Any) -> None:
 def run(args: Any) -> int:
     """Rewrite MODEL.json/.md from an existing report (no re-evaluation); the report must be of
     this very file (same sha256)."""
-    import hashlib
     import sys
 
     from training.evaluate import OnnxDepthModel, _parse_pairs
 
     report = json.loads((args.report / "evaluation.json").read_text())
-    sha = hashlib.sha256(Path(args.model).read_bytes()).hexdigest()
-    if report["model"]["sha256"] != sha:
+    model = OnnxDepthModel(args.model)
+    if report["model"]["sha256"] != model.sha256:
         print(
             f"card: {args.report}/evaluation.json is of sha256 {report['model']['sha256'][:12]}, "
-            f"not of {args.model} ({sha[:12]}); re-run evaluate",
+            f"not of {args.model} ({model.sha256[:12]}); re-run evaluate",
             file=sys.stderr,
         )
         return 1
-    report["train_data"] = [str(p) for p in args.train_data]
     commands = dict(_parse_pairs(args.card_command, "--card-command"))
-    commands["evaluate"] = report["command"]
-    notes = args.card_notes.read_text() if args.card_notes else ""
-    md_text = (args.report / "evaluation.md").read_text()
-    meta = OnnxDepthModel(args.model).meta
-    for path in write_card(args.model, report, meta, commands, md_text, notes):
+    paths = write_from_report(
+        args.model, args.report, report, model.meta, args.train_data, commands, args.card_notes
+    )
+    for path in paths:
         print(f"wrote {path}")
     return 0

@@ -132,3 +132,15 @@ def validate_config(cfg: TrainConfig) -> None:
         raise ValueError(f"schedule must be cosine, onecycle or constant, got {cfg.schedule!r}")
     if cfg.arch not in ("celldepth", "unet"):
         raise ValueError(f"arch must be celldepth or unet, got {cfg.arch!r}")
+
+
+def residual_correction_arg(text: str) -> Any:
+    """argparse type of ``--residual-correction JSON`` (export, retag) -> ResidualCorrection."""
+    import argparse
+
+    from service.core.residual import from_params
+
+    try:
+        return from_params(json.loads(text))
+    except (ValueError, TypeError) as exc:
+        raise argparse.ArgumentTypeError(f"--residual-correction: {exc}") from None

@@ -355,14 +355,11 @@ def run(args: argparse.Namespace) -> int:
     (out / "evaluation.md").write_text(report_md(report, order))
     plots.plot_comparison(figure_examples, ["network", *args.methods], out / "evaluation.png")
     if args.card:
-        from training.card import write_card
+        from training.card import write_from_report
 
-        report["train_data"] = args.train_data
         commands = dict(_parse_pairs(args.card_command, "--card-command"))
-        commands["evaluate"] = report["command"]
-        notes = Path(args.card_notes).read_text() if args.card_notes else ""
-        md_text = (out / "evaluation.md").read_text()
-        write_card(args.model, report, models["network"].meta, commands, md_text, notes)
+        meta = models["network"].meta
+        write_from_report(args.model, out, report, meta, args.train_data, commands, args.card_notes)
     print((out / "evaluation.md").read_text())
     return 0
 

@@ -34,6 +34,7 @@ from torch import nn
 
 from service.core import preprocess, symmetry
 from service.core.residual import ResidualCorrection
+from training.config import residual_correction_arg
 from training.perf import gflops, inputs_for, ort_latency_ms
 
 INPUT_NAMES = list(preprocess.INPUT_NAMES)
@@ -200,7 +201,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-bench", action="store_true", help="skip params/GFLOPs/latency figures")
     p.add_argument(
         "--residual-correction",
-        type=_residual_arg,
+        type=residual_correction_arg,
         metavar="JSON",
         help="ship the contact-consistency correction with these parameters, e.g. "
         '\'{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 8, "clip_um": 1}\' '
@@ -212,16 +213,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="none",
         help="test-time symmetry ensemble the engine runs the model with (1/2/4/8 passes)",
     )
-
-
-def _residual_arg(text: str) -> ResidualCorrection:
-    try:
-        data = json.loads(text)
-        if not isinstance(data, dict):
-            raise ValueError("expected a JSON object")
-        return ResidualCorrection(**{k: float(v) for k, v in data.items()})
-    except (ValueError, TypeError) as exc:
-        raise argparse.ArgumentTypeError(f"--residual-correction: {exc}") from None
 
 
 def run(args: argparse.Namespace) -> int:

@@ -18,7 +18,7 @@ from pathlib import Path
 import onnx
 
 from service.core import symmetry
-from training.export import _residual_arg
+from training.config import residual_correction_arg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -28,7 +28,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--tta", choices=list(symmetry.MODES), help="test-time symmetry ensemble")
     p.add_argument(
         "--residual-correction",
-        type=_residual_arg,
+        type=residual_correction_arg,
         metavar="JSON",
         help="new contact-consistency correction parameters (as for export)",
     )

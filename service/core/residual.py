@@ -65,8 +65,14 @@ def from_metadata(meta: dict[str, Any]) -> ResidualCorrection | None:
     params = post.get("residual_correction")
     if params is None:
         return None
+    return from_params(params, "postprocess.residual_correction")
+
+
+def from_params(params: Any, where: str | None = None) -> ResidualCorrection:
+    """A correction from its JSON object ({ring_inner_px: …, …}); ValueError (prefixed with
+    ``where`` if given) if it is not an object, TypeError/ValueError for bad keys or values."""
     if not isinstance(params, dict):
-        raise ValueError("postprocess.residual_correction: expected a JSON object")
+        raise ValueError(f"{where + ': ' if where else ''}expected a JSON object")
     return ResidualCorrection(**{k: float(v) for k, v in params.items()})
 
 

@@ -91,8 +91,10 @@ def ensemble(
     run: maps such a dict to one float map (..., H', W') for the dict's own H', W'.
     Returns float32 (..., H, W): the mean of each pass's answer mapped back.
     """
-    total: np.ndarray | None = None
     syms = MODES[check_mode(mode)]
+    if len(syms) == 1:  # the identity: no copies, no float64 accumulation on the hot path
+        return np.asarray(run(inputs), dtype=np.float32)
+    total: np.ndarray | None = None
     for sym in syms:
         out = sym.inverse(np.asarray(run({k: sym.forward(v) for k, v in inputs.items()})))
         total = out.astype(np.float64) if total is None else total + out
