@@ -13,13 +13,13 @@ $(BIN)/python:
 
 $(STAMP_RUN): pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q -e .
-	$(BIN)/python -m service.grpc.build
+	$(BIN)/python -m service.api.grpc.build
 	touch $@
 
 $(STAMP_DEV): pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q "torch==2.13.0"
 	$(BIN)/pip install -q -e ".[train,dev]"
-	$(BIN)/python -m service.grpc.build
+	$(BIN)/python -m service.api.grpc.build
 	touch $@ $(STAMP_RUN)
 
 serve: $(STAMP_RUN)
@@ -51,4 +51,4 @@ bench: $(STAMP_DEV)
 	$(BIN)/celldepth bench --model $(BENCH_MODEL) --out benchmarks/results
 
 clean:
-	rm -rf $(VENV) build *.egg-info service/grpc/_gen .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build *.egg-info service/api/grpc/_gen .pytest_cache .mypy_cache .ruff_cache

@@ -1,7 +1,7 @@
 """Planner × classical fill on simulated scenes: MAE (µm) against the true height map.
 
-Scenes come from the synthetic rig (training/simulate.py) with seeded random modality and
-confluence; contacts are measured at each strategy's targets by training/contacts_sim.py
+Scenes come from the synthetic rig (training/sim/simulate.py) with seeded random modality and
+confluence; contacts are measured at each strategy's targets by training/sim/contacts_sim.py
 (tip disc, z step, bias, noise, failures). Also prints segmentation quality (foreground IoU,
 fraction of cells recovered with IoU > 0.5) and planning time. Numbers only, no gating.
 
@@ -16,8 +16,8 @@ import time
 import numpy as np
 
 from service.core import baselines, planner, segment
-from training.contacts_sim import simulate_contacts
-from training.simulate import SceneConfig, simulate_scene
+from training.sim.contacts_sim import simulate_contacts
+from training.sim.simulate import SceneConfig, simulate_scene
 
 
 def cells_recovered(truth: np.ndarray, labels: np.ndarray, min_px: int = 500) -> tuple[int, int]:

@@ -16,8 +16,8 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from training.render import RenderConfig
-from training.simulate import Scene, SceneConfig, simulate_scene
+from training.sim.render import RenderConfig
+from training.sim.simulate import Scene, SceneConfig, simulate_scene
 
 
 def contrast(sc: Scene) -> dict[str, float]:

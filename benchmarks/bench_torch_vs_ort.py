@@ -23,12 +23,12 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from service.bench_common import loadavg, time_ms
-from service.bench_stages import ort_session
+from service.bench.common import loadavg, time_ms
+from service.bench.stages import ort_session
 from service.settings import BUNDLED_MODEL
-from training import export
-from training.model import ModelConfig, build_model
-from training.perf import inputs_for
+from training.export import onnx as export
+from training.export.perf import inputs_for
+from training.modeling.model import ModelConfig, build_model
 
 
 def _model_config(model: Path) -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """Dense-truth MAE of an exported model on a *development* set, with and without corrections.
 
 A diagnostic for choosing between recipes on synthetic dev scenes (never a test set; model
-selection itself uses held-out contacts, see training.residual_sweep). Per scene a seeded
+selection itself uses held-out contacts, see training.tuning.residual_sweep). Per scene a seeded
 random ``count`` of its contacts is the input (rng 0, one permutation per scene, in order).
 
     python benchmarks/dense_dev_check.py DEV_DIR MODEL.onnx 50,150,300 [tta=MODE] [r0,r1,s,clip ...]
@@ -21,9 +21,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from service.core import symmetry
+from service.core.dataset import Dataset
 from service.core.residual import ResidualCorrection
-from training.dataset import Dataset
-from training.evaluate import OnnxDepthModel
+from training.eval.evaluate import OnnxDepthModel
 
 
 def main(argv: list[str]) -> int:

@@ -18,12 +18,12 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from training import export
-from training.model import ModelConfig, build_model
+from training.export import onnx as export
+from training.modeling.model import ModelConfig, build_model
 
 
 def write_checkpoint(path: Path, width: int, iterations: int, seed: int) -> Path:
-    """torch.save a random CellDepthNet in the checkpoint format of training.train."""
+    """torch.save a random CellDepthNet in the checkpoint format of training.loop.train."""
     torch.manual_seed(seed)
     cfg = ModelConfig(width=width, nspn_iterations=iterations)
     net = build_model(cfg)

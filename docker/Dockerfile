@@ -35,16 +35,16 @@ RUN python3 -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb')
 # service/, training/ -- no tests, no data, no host venv, no generated code.
 COPY . /src/
 
-# Generate the gRPC code from proto/ (service/grpc/_gen, never committed), then
+# Generate the gRPC code from proto/ (service/api/grpc/_gen, never committed), then
 # install the package itself, non-editable. Build tools (grpcio-tools, pip,
 # setuptools) and the numpy/scipy test suites do not go into the runtime venv;
 # the installed package must import without /src on the path.
-RUN /opt/venv/bin/python -m service.grpc.build \
+RUN /opt/venv/bin/python -m service.api.grpc.build \
  && /opt/venv/bin/pip install --no-deps /src \
  && /opt/venv/bin/pip uninstall -y grpcio-tools setuptools pip \
  && find /opt/venv/lib/python3*/site-packages/numpy /opt/venv/lib/python3*/site-packages/scipy \
       -type d -name tests -prune -exec rm -rf {} + \
- && /opt/venv/bin/python -I -c "import service.grpc._gen, service.serve, service.rest.app"
+ && /opt/venv/bin/python -I -c "import service.api.grpc._gen, service.serve, service.api.rest.app"
 
 # -------------------------------------------------------------- runtime stage
 FROM ${BASE_IMAGE} AS runtime

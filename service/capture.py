@@ -2,7 +2,7 @@
 
 Each successful /v1/complete becomes one sample of the dataset format (DESIGN.md):
 ``contacts/NAME.csv`` then ``images/NAME.png|tif``. Every file is written to a hidden temporary
-name, fsynced and renamed. ``training.dataset.Dataset`` lists samples by their image, so the
+name, fsynced and renamed. ``service.core.dataset.Dataset`` lists samples by their image, so the
 image is renamed into place LAST: a sample is visible exactly when it is complete, and a crash
 (even kill -9) never exposes half a sample. Leftover temporary files and contacts without an
 image are removed when capture starts. A failing write

@@ -20,7 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "send an image + contacts to a server, save the depth map",
     ),
     "plan": ("service.client.cli_plan", "ask a server where to place contacts"),
-    "bench": ("service.bench", "benchmark stages, end-to-end latency and load on this machine"),
+    "bench": ("service.bench.cli", "benchmark stages, end-to-end latency and load on this machine"),
 }
 
 

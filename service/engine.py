@@ -39,8 +39,13 @@ from service.engine_types import (
     PlanResult,
 )
 from service.metrics import Metrics
-from service.modelcard import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard, ModelError
-from service.onnx_session import SHRINK_ABOVE_PIXELS
+from service.runtime.card import (
+    DEFAULT_PIXEL_SIZE_UM,
+    DEFAULT_TIP_DIAMETER_UM,
+    ModelCard,
+    ModelError,
+)
+from service.runtime.session import SHRINK_ABOVE_PIXELS
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
@@ -91,7 +96,7 @@ class Engine:
     # -- lifecycle ---------------------------------------------------------------------------
     def load(self) -> None:
         """Open the model (if the file exists) and check its interface; ModelError if broken."""
-        from service.onnx_session import open_session, shrink_run_options
+        from service.runtime.session import open_session, shrink_run_options
 
         path = self.settings.model
         if not path.is_file():

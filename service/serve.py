@@ -23,7 +23,7 @@ from pydantic import ValidationError
 
 from service import logs
 from service.engine import Engine
-from service.modelcard import ModelError
+from service.runtime.card import ModelError
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.serve")
@@ -73,7 +73,7 @@ class Service:
     """Both servers over one engine; ``run()`` blocks until shutdown is complete."""
 
     def __init__(self, settings: Settings) -> None:
-        from service.rest.app import create_app
+        from service.api.rest.app import create_app
 
         self.settings = settings
         self.engine = Engine(settings)
@@ -81,7 +81,7 @@ class Service:
         self.grpc: Any = None
         self.grpc_port: int | None = None
         if settings.grpc_port >= 0:
-            from service.grpc.server import create_server
+            from service.api.grpc.server import create_server
 
             self.grpc, self.grpc_port = create_server(self.engine, settings)
         config = uvicorn.Config(

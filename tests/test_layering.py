@@ -30,7 +30,7 @@ FORBIDDEN_IN_CORE = FORBIDDEN_IN_SERVICE | {
     "pydantic_settings",
 }
 # service.core must not reach outward into the rest of the service either.
-OUTER_SERVICE_MODULES = ("service.engine", "service.rest", "service.grpc", "service.client")
+OUTER_SERVICE_MODULES = ("service.engine", "service.api.rest", "service.api.grpc", "service.client")
 
 
 def _source_files(root: Path) -> list[Path]:

@@ -14,13 +14,16 @@ import sys
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("training.simulate_cli", "generate a synthetic dataset (images, contacts, depth)"),
-    "show": ("training.show", "draw image | true height | contacts for one sample"),
-    "train": ("training.train", "train the network from contacts only (weak supervision)"),
-    "export": ("training.export", "export a checkpoint to ONNX with the NSPN unrolled"),
-    "evaluate": ("training.evaluate", "Table I/II and baseline comparison on a dataset"),
-    "card": ("training.card", "rewrite a model card from an existing evaluation report"),
-    "retag": ("training.retag", "change an exported model's serving metadata, weights untouched"),
+    "simulate": ("training.sim.cli", "generate a synthetic dataset (images, contacts, depth)"),
+    "show": ("training.eval.show", "draw image | true height | contacts for one sample"),
+    "train": ("training.loop.train", "train the network from contacts only (weak supervision)"),
+    "export": ("training.export.onnx", "export a checkpoint to ONNX with the NSPN unrolled"),
+    "evaluate": ("training.eval.evaluate", "Table I/II and baseline comparison on a dataset"),
+    "card": ("training.eval.card", "rewrite a model card from an existing evaluation report"),
+    "retag": (
+        "training.export.retag",
+        "change an exported model's serving metadata, weights untouched",
+    ),
 }
 
 

@@ -17,12 +17,12 @@ CONTACT_MODELS = ("point", "tip_max")  # how the loss reads the map at a contact
 class TrainConfig:
     """Everything that defines a training run (all lengths in pixels, heights in µm).
 
-    Model: ``arch`` is ``"celldepth"`` (training/model.py, the paper's network) or
-    ``"unet"`` (training/unet.py, the plain image-guided U-Net baseline).
+    Model: ``arch`` is ``"celldepth"`` (training/modeling/model.py, the paper's network) or
+    ``"unet"`` (training/modeling/unet.py, the plain image-guided U-Net baseline).
     Data: crops of ``crop`` px (a multiple of 32); per sample the contacts are split
     into input (1 - ``heldout_fraction``) / held-out, and the input set is subsampled
     to a uniform random count in [``count_min``, ``count_max``] (capped by availability).
-    Loss weights: see training/losses.py.
+    Loss weights: see training/loop/losses.py.
     """
 
     # model
@@ -68,7 +68,7 @@ class TrainConfig:
     w_smooth: float = 0.02
     edge_alpha: float = 10.0
     # how a contact reads the map in the loss: "point" (the map at the contact) or "tip_max"
-    # (the max over the tip disc, as a real tip touches: training.losses module docstring)
+    # (the max over the tip disc, as a real tip touches: training.loop.losses module docstring)
     contact_model: str = "point"
     # overrides of the dataset's own metadata (None: take from dataset.json)
     pixel_size_um: float | None = None

@@ -1,4 +1,4 @@
-"""gRPC transport of the SDK (generated stubs from service/grpc/_gen; no server imports)."""
+"""gRPC transport of the SDK (generated stubs from service/api/grpc/_gen; no server imports)."""
 
 from __future__ import annotations
 
@@ -70,7 +70,7 @@ def error_from(err: grpc.RpcError) -> CellDepthClientError:
 
 class GrpcTransport:
     def __init__(self, target: str, token: str | None, timeout: float, max_bytes: int) -> None:
-        from service.grpc.build import load
+        from service.api.grpc.build import load
 
         self.pb2, pb2_grpc = load()
         options = [

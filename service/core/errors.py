@@ -1,8 +1,8 @@
 """Plain exceptions raised by the core and the engine.
 
 Each transport maps them exactly once (REST: RFC 9457 problem+json in
-``service/rest/errors.py``; gRPC: status codes with ``google.rpc.BadRequest``
-details in ``service/grpc/errors.py``). The docstring of each class names the
+``service/api/rest/errors.py``; gRPC: status codes with ``google.rpc.BadRequest``
+details in ``service/api/grpc/errors.py``). The docstring of each class names the
 status it becomes.
 """
 

@@ -1,6 +1,6 @@
 """Synthetic test scenes for the vision tests: textured elliptical blobs on a noisy dish.
 
-Independent of the simulator (training/simulate.py) on purpose: these fixtures test the
+Independent of the simulator (training/sim/simulate.py) on purpose: these fixtures test the
 classical code paths, with a known label map and a known height field.
 """
 

@@ -17,8 +17,8 @@ import pytest
 import uvicorn
 from fastapi.testclient import TestClient
 
+from service.api.rest.app import create_app
 from service.engine import Engine
-from service.rest.app import create_app
 from service.settings import Settings
 
 H, W = 48, 64
@@ -152,7 +152,7 @@ class LiveServer:
     """uvicorn (thread) + gRPC over one engine on free loopback ports; the real transports."""
 
     def __init__(self, **overrides: Any) -> None:
-        from service.grpc.server import create_server
+        from service.api.grpc.server import create_server
         from service.serve import _Server
 
         self.engine = make_engine(**overrides)

@@ -14,7 +14,7 @@ from fastapi.testclient import TestClient
 from google.rpc import error_details_pb2
 from grpc_status import rpc_status
 
-from service.grpc.build import load
+from service.api.grpc.build import load
 from tests.service.badinput import ACCEPTED, CASES, GOOD, GOOD_CONTACTS
 from tests.service.conftest import Live
 
@@ -24,7 +24,7 @@ GRPC_CODES = {400: grpc.StatusCode.INVALID_ARGUMENT, 413: grpc.StatusCode.INVALI
 
 @pytest.fixture(scope="module")
 def client() -> Iterator[TestClient]:
-    from service.rest.app import create_app
+    from service.api.rest.app import create_app
     from tests.service.conftest import make_engine
 
     engine = make_engine(max_body_bytes=4 * 1024 * 1024)
@@ -34,7 +34,7 @@ def client() -> Iterator[TestClient]:
 
 @pytest.fixture(scope="module")
 def stub() -> Iterator[Any]:
-    from service.grpc.server import create_server
+    from service.api.grpc.server import create_server
     from tests.service.conftest import make_engine
 
     engine = make_engine()

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 
-from service import bench
-from service.bench_flops import node_flops
-from service.bench_markdown import markdown
+from service.bench import cli as bench
+from service.bench.flops import node_flops
+from service.bench.markdown import markdown
 
 STAGES = (
     "decode_png",
@@ -77,7 +77,7 @@ def test_conv_flops_count_multiply_adds() -> None:
 
 
 def test_targets_compare_measured_with_limits() -> None:
-    from service.bench_report import targets
+    from service.bench.report import targets
 
     level = {"throughput_per_s": 18.0, "latency_ok_ms": {"p99": 200.0}}
     res = {

@@ -23,7 +23,7 @@ from service.engine import CompleteRequest, Engine
 from service.metrics import Metrics
 from tests.service.conftest import CONTACTS, contacts_json, make_image, png
 
-dataset = pytest.importorskip("training.dataset")
+dataset = pytest.importorskip("service.core.dataset")
 
 
 def complete_samples(root: Path) -> list[str]:

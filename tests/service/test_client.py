@@ -146,7 +146,7 @@ def test_sdk_imports_without_onnxruntime_or_torch() -> None:
         "c.DepthClient('http://127.0.0.1:1')\n"
         "c.DepthClient('127.0.0.1:1', transport='grpc')\n"
         "import service.client.cli_complete, service.client.cli_plan\n"
-        "server = ('service.engine', 'service.rest', 'fastapi')\n"
+        "server = ('service.engine', 'service.api.rest', 'fastapi')\n"
         "bad = [m for m in sys.modules if m.startswith(server)]\n"
         "assert not bad, bad\n"
         "print('ok')\n"

@@ -13,7 +13,7 @@ from service.admission import Admission
 from service.core import baselines, preprocess, residual
 from service.core.errors import InvalidInput, NotReady, Overloaded
 from service.engine import CompleteRequest, Engine, PlanRequest
-from service.modelcard import ModelError
+from service.runtime.card import ModelError
 from tests.service.conftest import (
     CONTACTS,
     contacts_json,

@@ -16,7 +16,7 @@ import pytest
 
 from service.core import preprocess
 from service.engine import CompleteRequest, Engine
-from service.modelcard import ModelError
+from service.runtime.card import ModelError
 from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
 
 H, W = 64, 96  # multiples of 32: no padding, so the expected maps need no pad rule
@@ -170,9 +170,9 @@ def test_every_spelled_out_mode_list_matches_symmetry_modes() -> None:
     import argparse
     from typing import get_args
 
+    from service.api.rest.schemas import TTA
     from service.client.cli_complete import add_arguments
     from service.core import symmetry
-    from service.rest.schemas import TTA
     from service.settings import Settings
 
     modes = list(symmetry.MODES)

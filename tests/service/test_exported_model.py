@@ -16,8 +16,8 @@ pytestmark = pytest.mark.slow
 
 def test_engine_runs_an_exported_random_model(tmp_path: Path) -> None:
     torch = pytest.importorskip("torch")
-    export = pytest.importorskip("training.export")
-    from training.model import ModelConfig, build_model
+    export = pytest.importorskip("training.export.onnx")
+    from training.modeling.model import ModelConfig, build_model
 
     torch.manual_seed(0)
     cfg = ModelConfig(width=8, nspn_iterations=1, deform_impl="onnx")

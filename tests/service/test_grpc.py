@@ -14,9 +14,9 @@ import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 
+from service.api.grpc.build import load
+from service.api.grpc.server import GrpcServer, create_server
 from service.engine import CompleteRequest, Engine
-from service.grpc.build import load
-from service.grpc.server import GrpcServer, create_server
 from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
 
 pb2, pb2_grpc = load()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from training.contacts_sim import (
+from training.sim.contacts_sim import (
     FALSE_EARLY,
     MISSED,
     OK,

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from training.dataset import (
+from service.core.dataset import (
     Dataset,
     DatasetError,
     DatasetMeta,

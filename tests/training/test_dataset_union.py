@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from service.core.dataset import Dataset, DatasetError
 from tests.training.tiny_scenes import write_dataset
-from training.dataset import Dataset, DatasetError
-from training.dataset_union import DatasetUnion, open_datasets
+from training.data.union import DatasetUnion, open_datasets
 
 
 @pytest.fixture(scope="module")
@@ -66,7 +66,7 @@ def test_needs_a_folder() -> None:
 def test_training_reads_two_folders(two: tuple[Path, Path], tmp_path: Path) -> None:
     import argparse
 
-    from training import train
+    from training.loop import train
 
     parser = argparse.ArgumentParser()
     train.add_arguments(parser)

@@ -13,8 +13,8 @@ import torch
 
 from service.core import rescale
 from tests.training.tiny_scenes import write_dataset
-from training import evaluate
-from training.unet import UNetConfig, build_unet
+from training.eval import evaluate
+from training.modeling.unet import UNetConfig, build_unet
 
 
 class _DepthOnly(torch.nn.Module):
@@ -120,7 +120,7 @@ def test_rescale_round_trip_and_points() -> None:
 
 
 def test_ablation_models_are_fed_as_they_were_trained() -> None:
-    from training.evaluate import preprocessing_flags
+    from training.eval.evaluate import preprocessing_flags
 
     assert preprocessing_flags({}) == (True, True)
     assert preprocessing_flags({"use_local": False, "use_global": True}) == (False, True)

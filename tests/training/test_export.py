@@ -13,9 +13,9 @@ import onnxruntime as ort
 import pytest
 import torch
 
-from training import export
-from training.model import ModelConfig, build_model
-from training.perf import inputs_for
+from training.export import onnx as export
+from training.export.perf import inputs_for
+from training.modeling.model import ModelConfig, build_model
 
 torch.set_num_threads(1)
 
@@ -95,7 +95,7 @@ def test_export_writes_checked_model_with_metadata(checkpoint: Path, tmp_path: P
 
 def test_export_ships_the_residual_correction_when_asked(checkpoint: Path, tmp_path: Path) -> None:
     from service.core.residual import ResidualCorrection
-    from training.evaluate import OnnxDepthModel
+    from training.eval.evaluate import OnnxDepthModel
 
     plain, post = tmp_path / "plain.onnx", tmp_path / "post.onnx"
     spec = '{"ring_inner_px": 2, "ring_outer_px": 4, "sigma_px": 16, "clip_um": 0.3}'
@@ -141,7 +141,7 @@ def test_parity_failure_deletes_output(
 
 
 def test_unet_baseline_exports(tmp_path: Path) -> None:
-    from training.unet import UNetConfig, build_unet
+    from training.modeling.unet import UNetConfig, build_unet
 
     cfg = UNetConfig(width=4)
     path = tmp_path / "unet.pt"
@@ -164,8 +164,8 @@ def test_old_opset_rejected(checkpoint: Path, tmp_path: Path) -> None:
 
 def test_tta_is_shipped_and_retag_changes_only_metadata(checkpoint: Path, tmp_path: Path) -> None:
     from service.core import preprocess
-    from training import retag
-    from training.evaluate import OnnxDepthModel
+    from training.eval.evaluate import OnnxDepthModel
+    from training.export import retag
 
     src, out = tmp_path / "src.onnx", tmp_path / "retagged.onnx"
     assert export.run(_args(checkpoint, src, "--iterations", "1", "--tta", "hflip")) == 0

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
-from training.data import crop_points, dihedral, dihedral_points, split_contacts
-from training.losses import (
+from training.data.samples import crop_points, dihedral, dihedral_points, split_contacts
+from training.loop.losses import (
     LossWeights,
     contact_l1,
     edge_aware_smoothness,
@@ -102,8 +102,8 @@ def test_crop_points_keeps_inside_and_shifts() -> None:
 def test_tip_disc_matches_the_simulators_contact_model() -> None:
     import numpy as np
 
-    from training.contacts_sim import tip_max_map
-    from training.losses import tip_disc_offsets, tip_max
+    from training.loop.losses import tip_disc_offsets, tip_max
+    from training.sim.contacts_sim import tip_max_map
 
     for px in (0.293, 0.1465, 0.6):
         offsets = tip_disc_offsets(0.5, px)
@@ -114,7 +114,7 @@ def test_tip_disc_matches_the_simulators_contact_model() -> None:
 
 
 def test_tip_max_contact_model_reads_the_rim_on_a_slope() -> None:
-    from training.losses import tip_disc_offsets
+    from training.loop.losses import tip_disc_offsets
 
     ramp = torch.arange(16, dtype=torch.float32).repeat(16, 1)[None, None]  # height = x (µm)
     pts = torch.tensor([[[5.0, 8.0, 6.0]]])  # a tip at x = 5 reads 6 on a slope of 1 µm/px

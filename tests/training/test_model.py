@@ -7,7 +7,7 @@ from dataclasses import asdict
 import pytest
 import torch
 
-from training.model import ModelConfig, build_model
+from training.modeling.model import ModelConfig, build_model
 
 torch.set_num_threads(1)
 

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from training.simulate import Scene, SceneConfig, simulate_scene
+from training.sim.simulate import Scene, SceneConfig, simulate_scene
 
 # A 320×240 frame at 0.586 µm/px covers the same 187.5 × 140.6 µm field as 640×480 at
 # 0.293 µm/px (so cell counts match the rig's) at a quarter of the cost.
@@ -117,7 +117,7 @@ def test_bad_config() -> None:
 
 
 def _cli_args(out: object, workers: int) -> argparse.Namespace:
-    from training import simulate_cli
+    from training.sim import cli as simulate_cli
 
     parser = argparse.ArgumentParser()
     simulate_cli.add_arguments(parser)
@@ -148,8 +148,9 @@ def _cli_args(out: object, workers: int) -> argparse.Namespace:
 def test_cli_writes_readable_dataset_independent_of_workers(tmp_path: object) -> None:
     from pathlib import Path
 
-    from training import show, simulate_cli
-    from training.dataset import Dataset
+    from service.core.dataset import Dataset
+    from training.eval import show
+    from training.sim import cli as simulate_cli
 
     root = Path(str(tmp_path))
     assert simulate_cli.run(_cli_args(root / "a", 1)) == 0

@@ -10,12 +10,12 @@ from pathlib import Path
 import pytest
 import torch
 
+from service.core.dataset import Dataset
 from tests.training.tiny_scenes import write_dataset
-from training import train
 from training.config import TrainConfig, build_config, load_config_file
-from training.data import ContactSamples, SampleSpec, collate
-from training.dataset import Dataset
-from training.losses import LossWeights, weak_supervision_loss
+from training.data.samples import ContactSamples, SampleSpec, collate
+from training.loop import train
+from training.loop.losses import LossWeights, weak_supervision_loss
 
 torch.set_num_threads(1)
 
@@ -140,7 +140,7 @@ def test_no_local_aug_keeps_the_sparse_input_and_tells_the_engine() -> None:
     """Table II's row: single-pixel contacts in, and the exported model says so."""
     from dataclasses import asdict
 
-    from training import export
+    from training.export import onnx as export
 
     cfg = train.config_from_args(_args("--data", "d", "--out", "o", "--no-local-aug"))
     _, mcfg = train.build_network(cfg)

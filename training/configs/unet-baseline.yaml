@@ -1,4 +1,4 @@
-# Plain four-level image-guided U-Net (training/unet.py), the comparison baseline.
+# Plain four-level image-guided U-Net (training/modeling/unet.py), the comparison baseline.
 # Same data, losses and sampling as the default model; a SHORTER run (20 min wall) for lack of time.
 #   OMP_NUM_THREADS=1 celldepth-train train \
 #     --data /work/data/train --out runs/unet --config training/configs/unet-baseline.yaml

@@ -1,0 +1,118 @@
+"""celldepth.v1.DepthCompletion: translate messages to engine requests and back; nothing else."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from concurrent.futures import TimeoutError as FutureTimeout
+from types import ModuleType
+from typing import Any, TypeVar
+
+import grpc
+import numpy as np
+
+from service.api.grpc.errors import REQUEST_ID
+from service.core.contacts import Contact
+from service.core.errors import FieldError, InvalidInput
+from service.engine import CompleteRequest, Engine, PlanRequest
+from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM
+
+T = TypeVar("T")
+
+
+def _optional(msg: Any, name: str) -> Any:
+    return getattr(msg, name) if msg.HasField(name) else None
+
+
+class DepthCompletionServicer:
+    """Unary handlers; errors raised here are mapped by errors.GatewayInterceptor."""
+
+    def __init__(self, engine: Engine, pb2: ModuleType) -> None:
+        self.engine = engine
+        self.pb2 = pb2
+
+    def _run(self, fn: Callable[[Any], T], req: Any, context: grpc.ServicerContext) -> T:
+        """Admit, compute on the engine pool, honour the deadline."""
+        context.send_initial_metadata(
+            (
+                ("x-request-id", req.request_id),
+                ("x-model-version", self.engine.model_ref()["version"]),
+            )
+        )
+        future = self.engine.submit(fn, req)
+        try:
+            return future.result(timeout=context.time_remaining())
+        except FutureTimeout:
+            future.cancel()
+            context.abort(grpc.StatusCode.DEADLINE_EXCEEDED, "deadline exceeded before the answer")
+            raise
+
+    def Complete(self, request: Any, context: grpc.ServicerContext) -> Any:
+        contacts: Any
+        if request.contacts:
+            contacts = [
+                Contact(c.x, c.y, c.height_um, c.kind or "unknown") for c in request.contacts
+            ]
+        elif request.contacts_text:
+            contacts = request.contacts_text
+        else:
+            reason = "is required (contacts or contacts_text)"
+            raise InvalidInput(f"contacts {reason}", [FieldError("contacts", reason)])
+        req = CompleteRequest(
+            request.image,
+            contacts,
+            _optional(request, "pixel_size_um"),
+            request.method or None,
+            REQUEST_ID.get(),
+            request.tta or None,
+        )
+        r = self._run(self.engine.complete, req, context)
+        h, w = r.depth.shape
+        return self.pb2.CompleteResponse(
+            width=w,
+            height=h,
+            units="um",
+            dtype="float32",
+            depth=np.ascontiguousarray(r.depth, dtype="<f4").tobytes(),
+            model=self.pb2.ModelRef(**r.model),
+            method=r.method,
+            pixel_size_um=r.pixel_size_um,
+            contacts_used=r.contacts_used,
+            contacts_merged=r.contacts_merged,
+            request_id=r.request_id,
+            timings_ms=r.timings_ms,
+            tta=r.tta,
+        )
+
+    def Plan(self, request: Any, context: grpc.ServicerContext) -> Any:
+        req = PlanRequest(
+            request.image,
+            request.count or 300,
+            request.strategy or "regions",
+            int(request.seed),
+            _optional(request, "pixel_size_um"),
+            _optional(request, "tip_diameter_um"),
+            REQUEST_ID.get(),
+        )
+        r = self._run(self.engine.plan, req, context)
+        targets = [self.pb2.Target(x=int(t.x), y=int(t.y), region=int(t.region)) for t in r.targets]
+        return self.pb2.PlanResponse(
+            targets=targets, strategy=r.strategy, request_id=r.request_id, timings_ms=r.timings_ms
+        )
+
+    def GetModel(self, request: Any, context: grpc.ServicerContext) -> Any:
+        card = self.engine.card
+        return self.pb2.ModelCard(
+            **self.engine.model_ref(),
+            pixel_size_um=self.engine.pixel_size_default,
+            tip_diameter_um=card.tip_diameter_um if card else DEFAULT_TIP_DIAMETER_UM,
+            pad_multiple=card.pad_multiple if card else DEFAULT_PAD_MULTIPLE,
+            inputs=card.inputs if card else [],
+            outputs=card.outputs if card else [],
+            methods=self.engine.methods(),
+            default_method="network",
+            network_available=self.engine.network_available,
+            default_tta=self.engine.tta,
+            metrics_json=json.dumps(card.metrics if card else {}, default=str),
+            metadata_json=json.dumps(card.metadata if card else {}, default=str),
+        )

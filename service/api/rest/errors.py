@@ -1,0 +1,170 @@
+"""The one table from errors to RFC 9457 ``application/problem+json`` answers.
+
+Body: ``type`` (``urn:celldepth:problem:<slug>``), ``title``, ``status``, ``detail``,
+``instance`` (``urn:celldepth:request:<request id>``), ``request_id`` and ``errors[]`` of
+``{field, index, reason}``. 429 and 503 carry ``Retry-After``; 401 carries ``WWW-Authenticate``.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from http import HTTPStatus
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+from starlette.exceptions import HTTPException as StarletteHTTPException
+
+from service.core.errors import (
+    CellDepthError,
+    FieldError,
+    InvalidInput,
+    MalformedInput,
+    NotReady,
+    Overloaded,
+    PayloadTooLarge,
+    Unauthorized,
+    UnsupportedMediaType,
+)
+from service.engine import NoNetworkModel
+
+log = logging.getLogger("celldepth.rest")
+PROBLEM_JSON = "application/problem+json"
+
+
+class NotAcceptable(CellDepthError):
+    """No supported representation matches the Accept header -> REST 406."""
+
+    title = "Not acceptable"
+
+
+class RequestTimeout(CellDepthError):
+    """The client stopped sending the body -> REST 408."""
+
+    title = "Request timeout"
+
+
+# error class -> (HTTP status, slug)
+STATUS: dict[type[CellDepthError], tuple[int, str]] = {
+    MalformedInput: (400, "malformed-input"),
+    Unauthorized: (401, "unauthorized"),
+    NotAcceptable: (406, "not-acceptable"),
+    RequestTimeout: (408, "request-timeout"),
+    PayloadTooLarge: (413, "payload-too-large"),
+    UnsupportedMediaType: (415, "unsupported-media-type"),
+    InvalidInput: (422, "invalid-input"),
+    Overloaded: (429, "overloaded"),
+    NotReady: (503, "not-ready"),
+}
+
+
+def status_of(exc: CellDepthError) -> tuple[int, str]:
+    for cls in type(exc).__mro__:
+        if cls in STATUS:
+            return STATUS[cls]
+    return 500, "internal-error"
+
+
+def request_id_of(request: Request) -> str:
+    return str(getattr(request.state, "request_id", "") or request.headers.get("x-request-id", ""))
+
+
+def problem(
+    request: Request,
+    status: int,
+    slug: str,
+    title: str,
+    detail: str,
+    errors: list[FieldError] | None = None,
+    headers: dict[str, str] | None = None,
+) -> JSONResponse:
+    body = problem_body(status, slug, title, detail, request_id_of(request), errors)
+    return JSONResponse(body, status_code=status, headers=headers, media_type=PROBLEM_JSON)
+
+
+def problem_body(
+    status: int,
+    slug: str,
+    title: str,
+    detail: str,
+    rid: str,
+    errors: list[FieldError] | None = None,
+) -> dict[str, Any]:
+    """The RFC 9457 object itself (also used by middleware that answers before the app)."""
+    return {
+        "type": f"urn:celldepth:problem:{slug}",
+        "title": title,
+        "status": status,
+        "detail": detail,
+        "instance": f"urn:celldepth:request:{rid}",
+        "request_id": rid,
+        "errors": [{"field": e.field, "index": e.index, "reason": e.reason} for e in errors or []],
+    }
+
+
+def problem_from_error(request: Request, exc: CellDepthError) -> JSONResponse:
+    status, slug = status_of(exc)
+    headers: dict[str, str] = {}
+    if isinstance(exc, Overloaded):
+        headers["Retry-After"] = str(max(1, math.ceil(exc.retry_after_s)))
+    elif status == 503 and not isinstance(exc, NoNetworkModel):
+        headers["Retry-After"] = "1"
+    elif status == 401:
+        headers["WWW-Authenticate"] = 'Bearer realm="celldepth"'
+    return problem(request, status, slug, exc.title, exc.detail, exc.errors, headers)
+
+
+async def _on_core_error(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, CellDepthError)
+    return problem_from_error(request, exc)
+
+
+async def _on_validation(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, RequestValidationError)
+    errors = []
+    for err in exc.errors():
+        loc = [str(p) for p in err.get("loc", ()) if p not in ("body", "query", "path", "header")]
+        index = next((int(p) for p in loc if p.isdigit()), None)
+        field = ".".join(p for p in loc if not p.isdigit()) or "body"
+        errors.append(FieldError(field, str(err.get("msg", "invalid")), index))
+    detail = "; ".join(str(e) for e in errors) or "request validation failed"
+    return problem(request, 422, "invalid-input", "Invalid input", detail, errors)
+
+
+async def _on_http(request: Request, exc: Exception) -> JSONResponse:
+    assert isinstance(exc, StarletteHTTPException)
+    title = HTTPStatus(exc.status_code).phrase
+    slug = title.lower().replace(" ", "-")
+    detail = exc.detail if isinstance(exc.detail, str) else title
+    return problem(request, exc.status_code, slug, title, detail, headers=dict(exc.headers or {}))
+
+
+async def _on_unexpected(request: Request, exc: Exception) -> JSONResponse:
+    log.exception("unhandled error in %s %s", request.method, request.url.path)
+    rid = request_id_of(request)
+    detail = f"internal error; quote request id {rid} when reporting it"
+    return problem(request, 500, "internal-error", "Internal server error", detail)
+
+
+def install(app: FastAPI) -> None:
+    """Register the handlers; every error path of the app goes through this table."""
+    app.add_exception_handler(CellDepthError, _on_core_error)
+    app.add_exception_handler(RequestValidationError, _on_validation)
+    app.add_exception_handler(StarletteHTTPException, _on_http)
+    app.add_exception_handler(Exception, _on_unexpected)
+
+
+def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
+    """OpenAPI ``responses=`` entries for the given error statuses (problem+json schema)."""
+    from service.api.rest.schemas import Problem
+
+    out: dict[int | str, dict[str, Any]] = {}
+    for status in statuses:
+        out[status] = {
+            "description": HTTPStatus(status).phrase,
+            "model": Problem,
+            "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}},
+        }
+    return out

@@ -1,0 +1,146 @@
+"""POST /v1/complete and POST /v1/plan: parse, hand to the engine, encode. No computing here."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Any
+
+from fastapi import APIRouter, Request, Response
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import JSONResponse
+
+from service.api.rest import parsing
+from service.api.rest.deps import EngineDep
+from service.api.rest.errors import problem_responses
+from service.api.rest.representations import ENCODERS, JSON, NPY, PNG, TIFF, choose, depth_b64
+from service.api.rest.schemas import CompleteResponse, ModelRef, PlanResponse, TargetOut
+from service.core import symmetry
+from service.core.planner import STRATEGIES
+from service.engine import METHODS, CompleteResult
+
+router = APIRouter(prefix="/v1", tags=["depth"])
+PIXEL_SIZE = {"type": "number", "minimum": 0.01, "maximum": 10.0, "description": "µm per pixel"}
+BINARY = {"schema": {"type": "string", "format": "binary"}}
+CONTACTS_DOC = (
+    'JSON array of {"x","y","height_um"[,"kind"]} or CSV with header x,y,height_um[,kind]; '
+    "x = column, y = row in pixels, height in µm"
+)
+COMPLETE_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["image", "contacts"],
+                "properties": {
+                    "image": {
+                        "type": "string",
+                        "format": "binary",
+                        "description": "PNG/TIFF/JPEG/BMP",
+                    },
+                    "contacts": {"type": "string", "format": "binary", "description": CONTACTS_DOC},
+                    "pixel_size_um": PIXEL_SIZE,
+                    "method": {"type": "string", "enum": list(METHODS)},
+                    "tta": {"type": "string", "enum": list(symmetry.MODES)},
+                },
+            }
+        },
+        "application/json": {"schema": {"$ref": "#/components/schemas/CompleteJSONRequest"}},
+    },
+}
+PLAN_BODY: dict[str, Any] = {
+    "required": True,
+    "content": {
+        "multipart/form-data": {
+            "schema": {
+                "type": "object",
+                "required": ["image"],
+                "properties": {
+                    "image": {"type": "string", "format": "binary"},
+                    "count": {"type": "integer", "minimum": 1, "maximum": 20000, "default": 300},
+                    "strategy": {"type": "string", "enum": list(STRATEGIES), "default": "regions"},
+                    "seed": {"type": "integer", "minimum": 0, "default": 0},
+                    "pixel_size_um": PIXEL_SIZE,
+                    "tip_diameter_um": {"type": "number", "exclusiveMinimum": 0, "maximum": 50},
+                },
+            }
+        },
+        "application/json": {"schema": {"$ref": "#/components/schemas/PlanJSONRequest"}},
+    },
+}
+ERRORS = (400, 401, 406, 408, 413, 415, 422, 429, 503)
+
+
+def _headers(result: CompleteResult) -> dict[str, str]:
+    timing = ", ".join(f"{k};dur={v:.2f}" for k, v in result.timings_ms.items())
+    h, w = result.depth.shape
+    return {
+        "Server-Timing": timing,
+        "X-Method": result.method,
+        "X-Contacts-Used": str(result.contacts_used),
+        "X-Depth-Shape": f"{h},{w}",
+        "X-TTA": result.tta,
+    }
+
+
+@router.post(
+    "/complete",
+    summary="Dense height map (µm) from an image and sparse contacts",
+    openapi_extra={"requestBody": COMPLETE_BODY},
+    response_class=Response,
+    responses={
+        200: {
+            "description": "float32 height map in µm, in the representation chosen by Accept",
+            "model": CompleteResponse,
+            "content": {NPY: BINARY, TIFF: BINARY, PNG: {**BINARY, "description": "uint16 nm"}},
+        },
+        **problem_responses(*ERRORS),
+    },
+)
+async def complete_depth(request: Request, engine: EngineDep) -> Response:
+    media = choose(request.headers.get("accept"))
+    engine.admission.check()  # full: 429 before reading the body
+    rid = request.state.request_id
+    req = await parsing.complete_request(request, engine.settings.max_body_bytes, rid)
+    result = await asyncio.wrap_future(engine.submit(engine.complete, req))
+    headers = _headers(result)
+    if media == JSON:
+        h, w = result.depth.shape
+        body = CompleteResponse(
+            width=w,
+            height=h,
+            depth_b64=depth_b64(result.depth),
+            model=ModelRef(**result.model),
+            method=result.method,
+            pixel_size_um=result.pixel_size_um,
+            contacts_used=result.contacts_used,
+            contacts_merged=result.contacts_merged,
+            request_id=rid,
+            timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
+            tta=result.tta,
+        )
+        return JSONResponse(body.model_dump(), headers=headers)
+    data = await run_in_threadpool(ENCODERS[media], result.depth)
+    return Response(data, media_type=media, headers=headers)
+
+
+@router.post(
+    "/plan",
+    summary="Where to place the next contacts",
+    openapi_extra={"requestBody": PLAN_BODY},
+    response_model=PlanResponse,
+    responses=problem_responses(400, 401, 408, 413, 415, 422, 429, 503),
+)
+async def plan_contacts(request: Request, engine: EngineDep) -> PlanResponse:
+    engine.admission.check()
+    rid = request.state.request_id
+    req = await parsing.plan_request(request, engine.settings.max_body_bytes, rid)
+    result = await asyncio.wrap_future(engine.submit(engine.plan, req))
+    targets = [TargetOut(x=int(t.x), y=int(t.y), region=int(t.region)) for t in result.targets]
+    return PlanResponse(
+        targets=targets,
+        count=len(targets),
+        strategy=result.strategy,
+        request_id=rid,
+        timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
+    )

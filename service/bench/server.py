@@ -1,0 +1,219 @@
+"""A real ``celldepth serve`` subprocess on free loopback ports, and one-client latencies.
+
+The server's memory (RSS) and CPU time are read from /proc, so the suite needs no psutil.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+
+from service.bench.common import Frame, stats
+
+NPY = "application/x-npy"
+JSON = "application/json"
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+class ServerProcess:
+    """``python -m service.cli serve`` with the given flags; ``with`` starts and stops it."""
+
+    def __init__(
+        self, model: Path, workers: int, threads: int, queue_size: int, max_pixels: int
+    ) -> None:
+        self.http_port, self.grpc_port = free_port(), free_port()
+        self.flags = {
+            "model": str(model),
+            "workers": workers,
+            "threads": threads,
+            "queue_size": queue_size,
+            "max_pixels": max_pixels,
+            "http_port": self.http_port,
+            "grpc_port": self.grpc_port,
+            "log_level": "warning",
+        }
+        self.url = f"http://127.0.0.1:{self.http_port}"
+        self.grpc_target = f"127.0.0.1:{self.grpc_port}"
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._log = tempfile.TemporaryFile()  # noqa: SIM115 - open while the server runs
+
+    def __enter__(self) -> ServerProcess:
+        cmd = [sys.executable, "-m", "service.cli", "serve"]
+        for key, value in self.flags.items():
+            cmd += ["--" + key.replace("_", "-"), str(value)]
+        self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT)
+        self._wait_ready(120.0)
+        return self
+
+    def _wait_ready(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        assert self.proc is not None
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"celldepth serve exited {self.proc.returncode}: {self.log()}")
+            try:
+                if httpx.get(self.url + "/readyz", timeout=2.0).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                pass
+            time.sleep(0.2)
+        raise RuntimeError(f"celldepth serve not ready after {timeout_s} s: {self.log()}")
+
+    def log(self) -> str:
+        self._log.seek(0)
+        return self._log.read()[-2000:].decode("utf-8", "replace")
+
+    def __exit__(self, *exc: object) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(30)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        self._log.close()
+
+    def _status(self) -> dict[str, int]:
+        assert self.proc is not None
+        out: dict[str, int] = {}
+        with open(f"/proc/{self.proc.pid}/status", encoding="ascii") as fh:
+            for line in fh:
+                key, _, value = line.partition(":")
+                if key in ("VmRSS", "VmHWM"):
+                    out[key] = int(value.split()[0])  # kB
+        return out
+
+    def rss_mb(self) -> float:
+        """Current resident set size of the server process, MB."""
+        return round(self._status()["VmRSS"] / 1024, 1)
+
+    def peak_rss_mb(self) -> float:
+        """High-water mark of the resident set since the server started, MB."""
+        return round(self._status()["VmHWM"] / 1024, 1)
+
+    def cpu_s(self) -> float:
+        """User + system CPU seconds of the server process (all its threads) so far."""
+        assert self.proc is not None
+        with open(f"/proc/{self.proc.pid}/stat", encoding="ascii") as fh:
+            fields = fh.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def rest_call(
+    client: httpx.Client,
+    frame: Frame,
+    accept: str,
+    method: str = "network",
+    tta: str | None = None,
+) -> httpx.Response:
+    """POST /v1/complete as multipart (PNG image + JSON contacts); tta None: the server's."""
+    files = {
+        "image": ("frame.png", frame.png, "image/png"),
+        "contacts": ("contacts.json", frame.contacts_json, JSON),
+    }
+    data = {"method": method, **({"tta": tta} if tta else {})}
+    return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
+
+
+def _rest_fn(
+    client: httpx.Client, frame: Frame, accept: str, method: str, tta: str | None = None
+) -> Callable[[], None]:
+    def call() -> None:
+        response = rest_call(client, frame, accept, method, tta)
+        response.raise_for_status()
+        if accept == NPY:
+            np.load(io.BytesIO(response.content))
+        else:
+            response.json()
+
+    return call
+
+
+def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) -> dict[str, Any]:
+    """Sequential latency (ms, client side, answer decoded) per transport and answer type,
+    with method=delaunay beside method=network (the server's test-time ensemble, and one pass:
+    tta=none), and the server's CPU ms per request.
+
+    The variants take turns call by call, so drift in a shared machine's load hits all alike.
+    """
+    from service.client.grpc_transport import GrpcTransport
+
+    grpc = GrpcTransport(server.grpc_target, None, 60.0, 64 * 1024 * 1024)
+    with httpx.Client(base_url=server.url, timeout=60.0) as client:
+        variants: dict[str, Callable[[], object]] = {
+            "rest_npy": _rest_fn(client, frame, NPY, "network"),
+            "rest_json": _rest_fn(client, frame, JSON, "network"),
+            "grpc": partial(grpc.complete, frame.png, frame.contacts_json, None, "network"),
+            "rest_npy_one_pass": _rest_fn(client, frame, NPY, "network", "none"),
+            "grpc_one_pass": partial(
+                grpc.complete, frame.png, frame.contacts_json, None, "network", "none"
+            ),
+            "rest_npy_delaunay": _rest_fn(client, frame, NPY, "delaunay"),
+            "grpc_delaunay": lambda: grpc.complete(
+                frame.png, frame.contacts_json, None, "delaunay"
+            ),
+        }
+        times: dict[str, list[float]] = {name: [] for name in variants}
+        cpu: dict[str, float] = dict.fromkeys(variants, 0.0)
+        for i in range(warmup + runs):
+            for name, fn in variants.items():
+                cpu0, t0 = server.cpu_s(), time.perf_counter()
+                fn()
+                if i >= warmup:
+                    times[name].append((time.perf_counter() - t0) * 1000.0)
+                    cpu[name] += server.cpu_s() - cpu0
+    grpc.close()
+    results: dict[str, Any] = {}
+    for name in variants:
+        results[name] = stats(times[name])
+        results[name]["server_cpu_ms_per_request"] = round(1000 * cpu[name] / runs, 2)
+    return results
+
+
+def memory_probe(server: ServerProcess, max_pixels: int, seed: int = 0) -> dict[str, Any]:
+    """The image size where the pixel limit starts rejecting: one network request at the
+    largest accepted size (side × side with side² ≤ max_pixels) and one a row larger."""
+    from service.bench.common import synthetic_frame
+
+    side = int(np.sqrt(max_pixels))
+    probes = []
+    with httpx.Client(base_url=server.url, timeout=120.0) as client:
+        for w, h in ((side, side), (side, side + 1)):
+            frame = synthetic_frame(300, seed, (h, w))
+            t0 = time.perf_counter()
+            status = rest_call(client, frame, NPY).status_code
+            probes.append(
+                {
+                    "width": w,
+                    "height": h,
+                    "pixels": w * h,
+                    "status": status,
+                    "ms": round((time.perf_counter() - t0) * 1000.0, 1),
+                    "peak_rss_mb": server.peak_rss_mb(),
+                    "rss_after_mb": server.rss_mb(),
+                }
+            )
+    rejected = [p for p in probes if p["status"] != 200]
+    return {
+        "max_pixels": max_pixels,
+        "probes": probes,
+        "rejected_from": rejected[0]["pixels"] if rejected else None,
+    }

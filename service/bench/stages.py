@@ -1,0 +1,148 @@
+"""In-process stage timings of one /v1/complete at 640×480: what the engine does, step by step.
+
+Each stage is timed alone (median / p95 over ``runs`` after warm-up) on the same synthetic
+frame, then the whole ``Engine.complete`` (network and delaunay) for comparison.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from service.api.rest.representations import depth_b64
+from service.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
+from service.core import augment, contacts, imageio, preprocess
+from service.engine import CompleteRequest, Engine
+from service.settings import Settings
+
+
+def make_engine(model: Path, threads: int, workers: int = 1) -> Engine:
+    """A warm in-process engine over ``model`` (ORT ``threads`` intra-op threads)."""
+    engine = Engine(Settings(model=model, threads=threads, workers=workers, grpc_port=-1))
+    engine.load()
+    engine.warm_up()
+    return engine
+
+
+def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
+    card = engine.card
+    assert card is not None, "stage timings need a network model"
+    shape = frame.image.shape[:2]
+    pts = frame.points
+    tip, px = card.tip_diameter_um, card.pixel_size_um
+    parsed = contacts.parse_contacts(frame.contacts_json)
+    feeds, _ = preprocess.pad_inputs(
+        preprocess.network_inputs(frame.image, pts, tip, px), card.pad_multiple
+    )
+    depth = augment.global_fill(pts, shape)
+    session = engine._session
+    return {
+        "decode_png": lambda: imageio.decode_image(frame.png),
+        "parse_contacts": lambda: contacts.parse_contacts(frame.contacts_json),
+        "validate": lambda: contacts.validate(parsed, shape),
+        "normalize": lambda: preprocess.normalize_image(frame.image),
+        "local_spread": lambda: augment.local_spread(pts, shape, tip, px),
+        "global_fill": lambda: augment.global_fill(pts, shape),
+        "onnx_inference": lambda: session.run(["depth"], feeds),
+        "encode_npy": lambda: imageio.encode_npy(depth),
+        "encode_json_b64": lambda: depth_b64(depth),
+        "encode_png16": lambda: imageio.encode_png16(depth),
+        "encode_tiff_f32": lambda: imageio.encode_tiff_f32(depth),
+    }
+
+
+def _engine_fn(engine: Engine, frame: Frame, method: str) -> Callable[[], object]:
+    req = CompleteRequest(frame.png, frame.contacts_json, None, method, "bench")
+    return lambda: engine.complete(req)
+
+
+def stage_timings(
+    engine: Engine, runs: int, counts: tuple[int, ...] = CONTACT_COUNTS, seed: int = 0
+) -> dict[str, Any]:
+    """{contacts: {stage: stats}} for each contact count, plus engine totals per method."""
+    out: dict[str, Any] = {}
+    for n in counts:
+        frame = synthetic_frame(n, seed)
+        rows = {name: time_ms(fn, runs) for name, fn in _stage_fns(frame, engine).items()}
+        for method in ("network", "delaunay"):
+            rows[f"engine_complete_{method}"] = time_ms(_engine_fn(engine, frame, method), runs)
+        out[str(n)] = rows
+    return out
+
+
+def ort_session(model: Path, threads: int, level: str = "all", spinning: bool = True) -> Any:
+    """A CPU session as the engine opens it, with the lever settings under test."""
+    import onnxruntime as ort
+
+    levels = {
+        "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
+        "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
+        "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
+    }
+    opts = ort.SessionOptions()
+    opts.intra_op_num_threads = threads
+    opts.inter_op_num_threads = 1
+    opts.graph_optimization_level = levels[level]
+    opts.add_session_config_entry("session.intra_op.allow_spinning", str(int(spinning)))
+    return ort.InferenceSession(str(model), opts, providers=["CPUExecutionProvider"])
+
+
+def inference_variants(model: Path, runs: int, seed: int = 0) -> list[dict[str, Any]]:
+    """ORT levers at 640×480, one caller: intra-op threads × optimization level × spinning."""
+    feeds = feeds_640x480(seed)
+    rows = []
+    for threads in (1, 2):
+        for level in ("basic", "extended", "all"):
+            for spin in (True, False):
+                session = ort_session(model, threads, level, spin)
+                res = time_ms(partial(session.run, ["depth"], feeds), runs)
+                rows.append({"threads": threads, "level": level, "spinning": spin, **res})
+    return rows
+
+
+def _throughput(session: Any, feeds: dict[str, np.ndarray], callers: int, runs: int) -> float:
+    """Inference runs per second with ``callers`` threads sharing ``session``."""
+    call = partial(session.run, ["depth"], feeds)
+    with ThreadPoolExecutor(callers) as pool:
+        list(pool.map(lambda _i: call(), range(callers * 2)))
+        t0 = time.perf_counter()
+        list(pool.map(lambda _i: call(), range(runs)))
+        return runs / (time.perf_counter() - t0)
+
+
+def concurrent_inference(model: Path, runs: int, seed: int = 0) -> list[dict[str, Any]]:
+    """Throughput of one shared session under 1 or 2 concurrent callers (the engine's
+    ``workers``) for each intra-op thread count and spinning setting."""
+    feeds = feeds_640x480(seed)
+    rows = []
+    for threads in (1, 2):
+        for spin in (True, False):
+            session = ort_session(model, threads, "all", spin)
+            for callers in (1, 2):
+                per_s = _throughput(session, feeds, callers, runs)
+                rows.append(
+                    {
+                        "threads": threads,
+                        "spinning": spin,
+                        "callers": callers,
+                        "runs": runs,
+                        "per_s": round(per_s, 2),
+                        "ms_per_run": round(1000 / per_s, 2),
+                    }
+                )
+    return rows
+
+
+def feeds_640x480(seed: int = 0) -> dict[str, np.ndarray]:
+    """Padded network inputs of the synthetic 640×480 frame with 300 contacts."""
+    frame = synthetic_frame(300, seed)
+    feeds, _ = preprocess.pad_inputs(
+        preprocess.network_inputs(frame.image, frame.points, 0.5, 0.293)
+    )
+    return feeds

@@ -1,1 +1,0 @@
-"""REST adapter (FastAPI): ``service.rest.app.create_app(engine, settings)``."""

@@ -1,0 +1,117 @@
+"""End of a training epoch (rank 0): validation, metrics.jsonl, checkpoints, plots.
+
+Validation = held-out-contact MAE (µm) on full frames of the validation split of the
+*training* folder (contacts only), per input count, for the network and for the Delaunay
+fill it starts from; ``val_mae`` (the mean over counts) selects ``best.pt``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+from torch import nn
+from tqdm import tqdm
+
+from training.eval import plots
+
+if TYPE_CHECKING:
+    from training.loop.train import Runner
+
+
+@torch.no_grad()
+def validate(model: nn.Module, items: list[dict[str, Any]], device: torch.device) -> dict[str, Any]:
+    """Held-out-contact MAE (µm) per count for the network and for the Delaunay fill input."""
+    from service.core import preprocess
+    from training.loop.losses import sample_at
+
+    model.eval()
+    net: dict[str, list[float]] = {}
+    fill: dict[str, list[float]] = {}
+    examples: list[tuple[np.ndarray, np.ndarray, np.ndarray, str]] = []
+    for it in items:
+        x = {
+            k: torch.from_numpy(np.asarray(it["inputs"][k], np.float32)).to(device)
+            for k in ("image", "sparse", "weight", "fill")
+        }
+        depth = model(x["image"], x["sparse"], x["weight"], x["fill"])["depth"]
+        pred = preprocess.crop(depth.cpu().numpy(), it["shape"]).reshape(it["shape"])
+        base = preprocess.crop(it["inputs"]["fill"], it["shape"]).reshape(it["shape"])
+        held = torch.from_numpy(it["held_points"].astype(np.float32))[None]
+        for store, arr in ((net, pred), (fill, base)):
+            vals = sample_at(torch.from_numpy(np.ascontiguousarray(arr))[None, None], held)
+            err = (vals - held[..., 2]).abs().mean().item() if held.shape[1] else 0.0
+            store.setdefault(str(it["count"]), []).append(err)
+        if len(examples) < 2 and it["count"] == max(i["count"] for i in items):
+            img = preprocess.crop(it["inputs"]["image"], it["shape"]).reshape(it["shape"])
+            examples.append((img, pred, it["input_points"], it["name"]))
+    val = {c: float(np.mean(v)) for c, v in net.items()}
+    return {
+        "val": val,
+        "val_delaunay": {c: float(np.mean(v)) for c, v in fill.items()},
+        "val_mae": float(np.mean(list(val.values()))),
+        "examples": examples,
+    }
+
+
+def save_checkpoint(r: Runner, path: Path, record: dict[str, Any]) -> None:
+    """Checkpoint in the interface format (model, model_config, train_config, epoch, metrics…)."""
+    tmp = path.with_suffix(".tmp")
+    torch.save(
+        {
+            "model": r.model.state_dict(),
+            "model_config": r.model_config,
+            "train_config": r.cfg.to_dict(),
+            "arch": r.cfg.arch,
+            "epoch": r.epoch,
+            "step": r.step,
+            "elapsed_s": r.elapsed,
+            "best": r.best,
+            "metrics": record,
+            "history": r.history,
+            "optimizer": r.opt.state_dict(),
+            "rng": {"torch": torch.get_rng_state()},
+            "val_names": r.val_names,
+        },
+        tmp,
+    )
+    tmp.replace(path)
+
+
+def finish_epoch(r: Runner, train_parts: dict[str, float], val_items: list[dict[str, Any]]) -> None:
+    """Rank 0: validate, log a metrics.jsonl line, save last/best, draw the plots."""
+    res: dict[str, Any] = {"val": {}, "val_delaunay": {}, "examples": []}
+    res["val_mae"] = train_parts.get("heldout_l1", math.inf)
+    if val_items:
+        res = validate(r.model, val_items, r.device)
+    record = {
+        "epoch": r.epoch,
+        "step": r.step,
+        "elapsed_s": round(r.elapsed, 1),
+        "lr": r.opt.param_groups[0]["lr"],
+        "train": train_parts,
+        "val": res["val"],
+        "val_delaunay": res["val_delaunay"],
+        "val_mae": res["val_mae"],
+    }
+    r.history.append(record)
+    with open(r.out / "metrics.jsonl", "a") as fh:
+        fh.write(json.dumps(record) + "\n")
+    improved = res["val_mae"] < r.best
+    if improved:
+        r.best = res["val_mae"]
+    save_checkpoint(r, r.out / "last.pt", record)
+    if improved:
+        save_checkpoint(r, r.out / "best.pt", record)
+    if r.cfg.plot_every and r.epoch % r.cfg.plot_every == 0:
+        plots.plot_curves(r.history, r.out / "curves.png")
+        plots.plot_examples(res["examples"], r.out / "examples.png")
+    tqdm.write(
+        f"epoch {r.epoch} step {r.step} {r.elapsed / 60:.1f} min "
+        f"train {train_parts.get('heldout_l1', math.nan):.4f} val {res['val']} "
+        f"delaunay {res['val_delaunay']}{' *' if improved else ''}"
+    )
