@@ -12,13 +12,13 @@ $(BIN)/python:
 	$(BIN)/pip install -q --upgrade pip setuptools wheel
 
 $(STAMP_RUN): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e .
+	$(BIN)/pip install -q -e ".[serve]" "grpcio-tools>=1.66"
 	$(BIN)/python -m service.api.grpc.build
 	touch $@
 
 $(STAMP_DEV): pyproject.toml | $(BIN)/python
 	$(BIN)/pip install -q "torch==2.13.0"
-	$(BIN)/pip install -q -e ".[train,dev]"
+	$(BIN)/pip install -q -e ".[serve,train,dev]"
 	$(BIN)/python -m service.api.grpc.build
 	touch $@ $(STAMP_RUN)
 
@@ -26,8 +26,8 @@ serve: $(STAMP_RUN)
 	$(BIN)/celldepth serve
 
 lint: $(STAMP_DEV)
-	$(BIN)/ruff check service training tests benchmarks
-	$(BIN)/ruff format --check service training tests benchmarks
+	$(BIN)/ruff check service training tests benchmarks setup.py
+	$(BIN)/ruff format --check service training tests benchmarks setup.py
 	$(BIN)/mypy service training benchmarks
 
 test: lint

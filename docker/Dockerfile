@@ -24,11 +24,11 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN python3 -m venv /opt/venv
 WORKDIR /src
 
-# Runtime dependencies first, read from pyproject.toml alone: this layer stays
-# cached until the dependencies change. grpcio-tools only generates the gRPC
-# code below; the image ships that code, so grpcio-tools is removed afterwards.
+# Runtime dependencies first (the base list and the `serve` extra), read from
+# pyproject.toml alone: this layer stays cached until the dependencies change.
+# grpcio-tools is a build tool: it generates the gRPC code below and is removed.
 COPY pyproject.toml /src/
-RUN python3 -c "import tomllib; print(*tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies'], sep='\n')" > /tmp/requirements.txt \
+RUN python3 -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(*p['dependencies'], *p['optional-dependencies']['serve'], sep='\n')" > /tmp/requirements.txt \
  && /opt/venv/bin/pip install -r /tmp/requirements.txt "grpcio-tools>=1.66"
 
 # The context is a whitelist (.dockerignore): pyproject.toml, README.md, proto/,

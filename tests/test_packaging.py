@@ -1,0 +1,42 @@
+"""The distribution's dependency split: the base install is the SDK alone.
+
+`pip install celldepth` (or ``celldepth[client]``) must not pull the server's or training's
+heavy parts; the server's runtime needs no build tool (grpcio-tools generates code at build
+time only). The import side of the same rule is in tests/test_layering.py.
+"""
+
+from __future__ import annotations
+
+import re
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))["project"]
+NOT_IN_CLIENT = {"onnxruntime", "numba", "fastapi", "uvicorn", "starlette", "torch", "scipy"}
+
+
+def _names(requirements: list[str]) -> set[str]:
+    return {re.split(r"[\s<>=!~\[;]", r, maxsplit=1)[0].lower() for r in requirements}
+
+
+def test_base_dependencies_are_the_client_sdk_only() -> None:
+    base = _names(PROJECT["dependencies"])
+    assert {"numpy", "httpx", "grpcio", "protobuf"} <= base
+    assert not base & NOT_IN_CLIENT, base & NOT_IN_CLIENT
+
+
+def test_no_build_tool_at_run_time() -> None:
+    extras = PROJECT["optional-dependencies"]
+    runtime = _names(PROJECT["dependencies"]) | _names(extras["serve"])
+    assert "grpcio-tools" not in runtime
+    assert {"onnxruntime", "fastapi", "uvicorn", "numba"} <= _names(extras["serve"])
+    assert "client" in extras
+
+
+def test_wheels_get_the_generated_grpc_code() -> None:
+    """setup.py's build hook generates service/api/grpc/_gen into the wheel (never committed)."""
+    text = (ROOT / "setup.py").read_text(encoding="utf-8")
+    assert "build_py" in text and "_gen" in text
+    build_requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]
+    assert "grpcio-tools" in _names(build_requires["requires"])
