@@ -11,7 +11,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from typing import Any
 
+# What a subcommand needs beyond the base install (the SDK), for the error message.
+EXTRAS = {"serve": "serve", "bench": "serve"}
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
     "serve": ("service.serve", "run the REST + gRPC service over one engine"),
@@ -31,7 +34,7 @@ def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.Nam
         sub.add_parser(name, help=help_text, add_help=False)
     if not argv or argv[0] not in COMMANDS:
         return parser, None
-    module = importlib.import_module(COMMANDS[argv[0]][0])
+    module = _import(argv[0])
     cmd = argparse.ArgumentParser(prog=f"celldepth {argv[0]}", description=COMMANDS[argv[0]][1])
     module.add_arguments(cmd)
     return cmd, cmd.parse_args(argv[1:])
@@ -43,8 +46,23 @@ def main(argv: list[str] | None = None) -> int:
     if args is None:
         parser.print_help()
         return 0 if not argv or argv[0] in ("-h", "--help") else 2
-    module = importlib.import_module(COMMANDS[argv[0]][0])
-    return int(module.run(args) or 0)
+    return int(_import(argv[0]).run(args) or 0)
+
+
+def _import(command: str) -> Any:
+    """The subcommand's module; SystemExit(2) naming the extra to install if one is missing."""
+    try:
+        return importlib.import_module(COMMANDS[command][0])
+    except ModuleNotFoundError as exc:
+        extra = EXTRAS.get(command)
+        if extra is None or (exc.name or "").startswith("service"):
+            raise
+        print(
+            f"celldepth {command}: needs {exc.name!r}, which the client-only install lacks; "
+            f'install the server: pip install "celldepth[{extra}]"',
+            file=sys.stderr,
+        )
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":
