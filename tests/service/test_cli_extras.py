@@ -14,10 +14,10 @@ def test_missing_server_package_names_the_extra(
 ) -> None:
     real = importlib.import_module
 
-    def fake(name: str, *args: object) -> object:
+    def fake(name: str, package: str | None = None) -> object:
         if name == "service.serve":
             raise ModuleNotFoundError("No module named 'fastapi'", name="fastapi")
-        return real(name, *args)
+        return real(name, package)
 
     monkeypatch.setattr(cli.importlib, "import_module", fake)
     with pytest.raises(SystemExit) as exc:
@@ -28,7 +28,7 @@ def test_missing_server_package_names_the_extra(
 
 
 def test_a_missing_project_module_is_still_an_error(monkeypatch: pytest.MonkeyPatch) -> None:
-    def fake(name: str, *args: object) -> object:
+    def fake(name: str, package: str | None = None) -> object:
         raise ModuleNotFoundError(f"No module named {name!r}", name=name)
 
     monkeypatch.setattr(cli.importlib, "import_module", fake)
