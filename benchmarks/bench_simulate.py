@@ -1,10 +1,12 @@
-"""Synthetic rig numbers: time per 640×480 scene and bright-field contrast vs defocus.
+"""Synthetic rig numbers: time per scene and bright-field contrast vs defocus.
 
 Usage: OMP_NUM_THREADS=1 .venv/bin/python benchmarks/bench_simulate.py [--scenes 10]
-Contrast is |I / local background − 1| (background: 60-px Gaussian blur of the image):
+Timing: median seconds per 640×480 scene at 0.293 µm/px over ``--scenes`` scenes
+(confluence 0.3–1) for every family × contrast mode. Contrast (HeLa, bright field, no
+focus tilt) is |I / local background − 1| (background: 60-px Gaussian blur of the image):
 mean over nuclei, 95th percentile in a ~4-px band around the outlines of spread (not
-rounded) cells, and 99.5th percentile over those cells (nucleoli, granules; debris lying
-on cells counts too). Prints numbers; gates nothing.
+rounded) cells, and 99.5th percentile over those cells (nucleoli, granules; debris lying on
+cells counts too). Prints numbers; gates nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import cv2
 import numpy as np
 
 from training.sim.render import RenderConfig
-from training.sim.simulate import Scene, SceneConfig, simulate_scene
+from training.sim.simulate import CONTRASTS, FAMILIES, Scene, SceneConfig, simulate_scene
 
 
 def contrast(sc: Scene) -> dict[str, float]:
@@ -37,23 +39,36 @@ def contrast(sc: Scene) -> dict[str, float]:
     }
 
 
+def timing(scenes: int) -> None:
+    """Print the median time per scene for every family × contrast mode."""
+    print(f"median s per 640x480 scene over {scenes} (rows: family, columns: contrast)")
+    print(f"{'':11s}" + "".join(f"{c:>12s}" for c in CONTRASTS))
+    for family in FAMILIES:
+        cols = []
+        for modality in CONTRASTS:
+            times = []
+            for i in range(scenes):
+                conf = 0.3 + 0.7 * i / max(scenes - 1, 1)
+                cfg = SceneConfig(family=family, modality=modality, confluence=conf)
+                t0 = time.perf_counter()
+                simulate_scene(cfg, np.random.default_rng(i))
+                times.append(time.perf_counter() - t0)
+            cols.append(f"{np.median(times):12.3f}")
+        print(f"{family:11s}" + "".join(cols))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenes", type=int, default=10)
     args = parser.parse_args()
-    for modality in ("brightfield", "phase"):
-        times = []
-        for i in range(args.scenes):
-            cfg = SceneConfig(modality=modality, confluence=0.3 + 0.7 * i / max(args.scenes - 1, 1))
-            t0 = time.perf_counter()
-            simulate_scene(cfg, np.random.default_rng(i))
-            times.append(time.perf_counter() - t0)
-        print(
-            f"{modality:11s} 640x480 scene: median {np.median(times):.3f} s, "
-            f"min {min(times):.3f} s, max {max(times):.3f} s over {args.scenes}"
-        )
+    timing(args.scenes)
     for dz in (0.5, 1.0, 2.0, 3.0, -2.0):
-        rc = replace(RenderConfig(), defocus_um=(abs(dz), abs(dz)), defocus_sign=int(np.sign(dz)))
+        rc = replace(
+            RenderConfig(),
+            defocus_um=(abs(dz), abs(dz)),
+            defocus_sign=int(np.sign(dz)),
+            focus_tilt_um=(0.0, 0.0),
+        )
         rows = [
             contrast(
                 simulate_scene(

@@ -24,23 +24,20 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from service.bench.common import loadavg, time_ms
-from service.bench.stages import ort_session
+from service.runtime.card import decode_metadata
+from service.runtime.session import open_session
 from service.settings import BUNDLED_MODEL
 from training.export import onnx as export
 from training.export.perf import inputs_for
-from training.modeling.model import ModelConfig, build_model
+from training.modeling.build import build_from_checkpoint, build_from_config
 
 
 def _model_config(model: Path) -> dict[str, Any]:
     """The model_config stored in an exported model's metadata ({} if none)."""
-    import onnxruntime as ort
-
     if not model.is_file():
         return {}
-    meta = ort.InferenceSession(str(model), providers=["CPUExecutionProvider"])
-    raw = meta.get_modelmeta().custom_metadata_map.get("model_config", "{}")
-    cfg: dict[str, Any] = json.loads(raw)
-    return cfg
+    meta = decode_metadata(dict(open_session(model).get_modelmeta().custom_metadata_map))
+    return dict(meta.get("model_config") or {})
 
 
 def _networks(args: argparse.Namespace) -> tuple[torch.nn.Module, torch.nn.Module, dict[str, Any]]:
@@ -48,13 +45,11 @@ def _networks(args: argparse.Namespace) -> tuple[torch.nn.Module, torch.nn.Modul
     if args.checkpoint:
         ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     else:
-        cfg = ModelConfig.from_dict(_model_config(args.model) or {"width": 24})
         torch.manual_seed(0)
-        from dataclasses import asdict
-
-        ckpt = {"model": build_model(cfg).state_dict(), "model_config": asdict(cfg)}
-    eager, cfg_used = export.build_from_checkpoint(ckpt, "torch")
-    exportable, _ = export.build_from_checkpoint(ckpt, "onnx")
+        net, cfg = build_from_config(_model_config(args.model) or {"width": 24})
+        ckpt = {"model": net.state_dict(), "model_config": cfg}
+    eager, cfg_used = build_from_checkpoint(ckpt, "torch")
+    exportable, _ = build_from_checkpoint(ckpt, "onnx")
     return eager, exportable, cfg_used
 
 
@@ -73,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "net.onnx"
         path.write_bytes(export.to_onnx_bytes(exportable))
-        session = ort_session(path, args.threads)  # as the service opens it (no spinning)
+        session = open_session(path, args.threads)  # as the service opens it (no spinning)
     load_before = loadavg()
     # ORT first: PyTorch's OpenMP threads keep spinning for a while after eager work
     t_ort = time_ms(lambda: session.run(["depth"], feeds), args.runs)

@@ -2,7 +2,9 @@
 
 A diagnostic for choosing between recipes on synthetic dev scenes (never a test set; model
 selection itself uses held-out contacts, see training.tuning.residual_sweep). Per scene a seeded
-random ``count`` of its contacts is the input (rng 0, one permutation per scene, in order).
+random ``count`` of its contacts is the input (training.data.split.choose_inputs, rng 0, one
+permutation per scene, in order), validated as the engine validates it; the model runs through
+the engine's pipeline (service.runtime.predictor).
 
     python benchmarks/dense_dev_check.py DEV_DIR MODEL.onnx 50,150,300 [tta=MODE] [r0,r1,s,clip ...]
 
@@ -20,15 +22,16 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from service.core import symmetry
+from service.core import contacts, symmetry
 from service.core.dataset import Dataset
 from service.core.residual import ResidualCorrection
-from training.eval.evaluate import OnnxDepthModel
+from service.runtime.predictor import Predictor
+from training.data.split import choose_inputs
 
 
 def main(argv: list[str]) -> int:
     data, model_path, counts = argv[0], argv[1], [int(c) for c in argv[2].split(",")]
-    ds, model = Dataset(data), OnnxDepthModel(model_path)
+    ds, model = Dataset(data), Predictor.open(model_path)
     variants: dict[str, ResidualCorrection | None] = {"none": None}
     for arg in argv[3:]:
         if arg.startswith("tta="):
@@ -42,9 +45,10 @@ def main(argv: list[str]) -> int:
             gt = ds.depth(name)
             if gt is None:
                 raise SystemExit(f"{data}: scene {name} has no depth/ (a dev set needs it)")
-            pts = ds.contacts(name).points
-            given = pts[rng.permutation(len(pts))[:count]]
-            raw = model.predict_raw(ds.image(name), given, ds.meta.pixel_size_um)
+            image = ds.image(name)
+            given, _ = choose_inputs(ds.contacts(name).points, count, rng)
+            cset = contacts.validate(given, image.shape[:2])
+            raw = model.predict_raw(image, cset, ds.meta.pixel_size_um)
             for key, post in variants.items():
                 acc[key].append(float(np.abs(model.finish(raw, post) - gt).mean()))
         print(count, {k: round(float(np.mean(v)), 4) for k, v in acc.items()})

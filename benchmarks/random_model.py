@@ -2,35 +2,33 @@
 
 Same architecture and cost as the bundled model (width and NSPN iterations of
 ``training/configs/celldepth-default.yaml`` unless given), so inference timings are
-representative while the real model is still training. Writes a checkpoint in the training
+representative without a trained model. Writes a checkpoint in the training
 format (never commit it) and runs ``celldepth-train export`` on it.
 
-    python benchmarks/random_model.py --out /tmp/celldepth-random.onnx [--width 24]
+    python benchmarks/random_model.py --out runs/celldepth-random.onnx [--width 24]
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict
 from pathlib import Path
 
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from training.export import onnx as export
-from training.modeling.model import ModelConfig, build_model
+from training.modeling.build import build_from_config
 
 
 def write_checkpoint(path: Path, width: int, iterations: int, seed: int) -> Path:
     """torch.save a random CellDepthNet in the checkpoint format of training.loop.train."""
     torch.manual_seed(seed)
-    cfg = ModelConfig(width=width, nspn_iterations=iterations)
-    net = build_model(cfg)
+    net, model_config = build_from_config({"width": width, "nspn_iterations": iterations})
     train_cfg = {"pixel_size_um": 0.293, "tip_diameter_um": 0.5, "note": "random init (bench)"}
     ckpt = {
         "model": net.state_dict(),
-        "model_config": asdict(cfg),
+        "model_config": model_config,
         "train_config": train_cfg,
         "epoch": 0,
         "metrics": {},
@@ -44,7 +42,7 @@ def write_checkpoint(path: Path, width: int, iterations: int, seed: int) -> Path
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("/tmp/celldepth-random.onnx"))
+    parser.add_argument("--out", type=Path, default=Path("runs/celldepth-random.onnx"))
     parser.add_argument("--width", type=int, default=24, help="as the bundled model's config")
     parser.add_argument("--iterations", type=int, default=6, help="NSPN iterations")
     parser.add_argument("--seed", type=int, default=0)

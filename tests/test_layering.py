@@ -1,8 +1,9 @@
-"""Imports point inward: service/ never needs torch or training/, service/core is numeric only.
+"""Imports point inward: service/ never needs torch or training/, service/core is numeric only,
+the client SDK installs alone, and no project modules import each other in a cycle.
 
 Static part: every ``import``/``from ... import`` in the source files (ast, so imports
-inside functions count too). Dynamic part: importing service.core modules in a fresh
-interpreter must not load torch.
+inside functions and under ``TYPE_CHECKING`` count too). Dynamic part: importing service.core
+modules, or service.client, in a fresh interpreter must not load what they must not need.
 """
 
 from __future__ import annotations
@@ -31,6 +32,17 @@ FORBIDDEN_IN_CORE = FORBIDDEN_IN_SERVICE | {
 }
 # service.core must not reach outward into the rest of the service either.
 OUTER_SERVICE_MODULES = ("service.engine", "service.api.rest", "service.api.grpc", "service.client")
+# the SDK (`pip install celldepth[client]`): no server, no model runtime, no JIT compiler
+FORBIDDEN_IN_CLIENT = FORBIDDEN_IN_SERVICE | {
+    "onnxruntime",
+    "onnx",
+    "numba",
+    "fastapi",
+    "starlette",
+    "uvicorn",
+    "pydantic_settings",
+}
+PROJECT_ROOTS = ("service", "training")
 
 
 def _source_files(root: Path) -> list[Path]:
@@ -113,6 +125,138 @@ def test_importing_core_does_not_load_torch_or_transports() -> None:
         f"for m in {modules!r}:\n"
         "    importlib.import_module(m)\n"
         "heavy = ['torch', 'training', 'onnxruntime', 'fastapi', 'grpc']\n"
+        "print(json.dumps(sorted(h for h in heavy if h in sys.modules)))\n"
+    )
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert json.loads(result.stdout.strip().splitlines()[-1]) == []
+
+
+def import_targets(path: Path, modules: set[str], root: Path = ROOT) -> set[str]:
+    """The project modules a file imports, each import naming its deepest module:
+    ``from a.b import c`` is a.b.c when that is a module (a.b runs only as its parent
+    package), else a.b; ``import a.b.c`` is the longest prefix that is a module."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    package = _module_name(path, root).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                prefixes = [".".join(parts[:k]) for k in range(len(parts), 0, -1)]
+                found.update([m for m in prefixes if m in modules][:1])
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - node.level + 1]
+                name = ".".join([*base, node.module] if node.module else base)
+            else:
+                name = node.module or ""
+            for alias in node.names:
+                sub = f"{name}.{alias.name}"
+                found.add(sub if sub in modules else name)
+    return found & modules
+
+
+def project_graph() -> dict[str, set[str]]:
+    """{module: the project modules it imports} over service/ and training/ (_gen excluded)."""
+    files = {_module_name(p): p for r in PROJECT_ROOTS for p in _source_files(ROOT / r)}
+    names = set(files)
+    return {m: import_targets(p, names) - {m} for m, p in files.items()}
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components with more than one module (Tarjan), each sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    found: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_no_import_cycles_among_project_modules() -> None:
+    graph = project_graph()
+    assert "training.loop.train" in graph and "service.engine" in graph
+    assert cycles(graph) == []
+
+
+def test_import_targets_name_the_deepest_module(tmp_path: Path) -> None:
+    pkg = tmp_path / "service" / "core"
+    pkg.mkdir(parents=True)
+    probe = pkg / "probe.py"
+    probe.write_text(
+        "from service.core import augment, CONSTANT\nimport service.core.errors.FieldError\n"
+        "def f():\n    from . import planner\n",
+        encoding="utf-8",
+    )
+    modules = {
+        "service.core",
+        "service.core.augment",
+        "service.core.errors",
+        "service.core.planner",
+    }
+    assert import_targets(probe, modules, tmp_path) == modules
+
+
+def test_the_cycle_finder_finds_cycles() -> None:
+    graph = {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}, "e": {"e"}, "f": {"g"}, "g": {"f"}}
+    assert sorted(cycles(graph)) == [["a", "b", "c"], ["f", "g"]]
+
+
+def _closure(graph: dict[str, set[str]], start: list[str]) -> set[str]:
+    seen, todo = set(start), list(start)
+    while todo:
+        for n in graph.get(todo.pop(), ()):
+            if n not in seen:
+                seen.add(n)
+                todo.append(n)
+    return seen
+
+
+def test_client_imports_nothing_of_the_server_or_the_model_runtime() -> None:
+    """Every project module the SDK can reach (imports inside functions included) imports none
+    of onnxruntime, numba, fastapi, starlette, uvicorn, torch, training."""
+    graph = project_graph()
+    client = [m for m in graph if m == "service.client" or m.startswith("service.client.")]
+    reach = _closure(graph, client)
+    assert "service.core.errors" in reach  # the client's one core module: plain exceptions
+    files = [ROOT / (m.replace(".", "/") + ".py") for m in sorted(reach)]
+    files = [f if f.exists() else f.with_suffix("") / "__init__.py" for f in files]
+    assert _violations(files, FORBIDDEN_IN_CLIENT) == []
+
+
+@pytest.mark.timeout(120)
+def test_importing_the_client_loads_no_server_or_model_runtime() -> None:
+    code = (
+        "import json, sys\n"
+        "import service.client, service.client.cli_complete, service.client.cli_plan\n"
+        "heavy = ['onnxruntime', 'numba', 'fastapi', 'starlette', 'uvicorn', 'torch']\n"
         "print(json.dumps(sorted(h for h in heavy if h in sys.modules)))\n"
     )
     result = subprocess.run(

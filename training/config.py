@@ -144,3 +144,14 @@ def residual_correction_arg(text: str) -> Any:
         return from_params(json.loads(text))
     except (ValueError, TypeError) as exc:
         raise argparse.ArgumentTypeError(f"--residual-correction: {exc}") from None
+
+
+def name_value_pairs(items: list[str], flag: str) -> list[tuple[str, str]]:
+    """``NAME=VALUE`` command-line items -> [(NAME, VALUE)]; SystemExit naming ``flag`` if bad."""
+    pairs = []
+    for item in items:
+        name, sep, value = item.partition("=")
+        if not sep or not name or not value:
+            raise SystemExit(f"{flag}: expected NAME=VALUE, got {item!r}")
+        pairs.append((name, value))
+    return pairs

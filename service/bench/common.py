@@ -93,14 +93,8 @@ def loadavg() -> list[float]:
 
 
 def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo", encoding="utf-8") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+    """The CPU architecture (e.g. x86_64); results name no machine, the flags tell its class."""
+    return platform.machine() or "unknown"
 
 
 def _cpu_flags() -> list[str]:
@@ -117,7 +111,7 @@ def _cpu_flags() -> list[str]:
 
 
 def machine() -> dict[str, Any]:
-    """CPU model, cores (machine and this process's affinity), memory, versions, load."""
+    """CPU architecture and flags, cores (machine and process affinity), memory, versions, load."""
     from service.settings import available_cores
 
     try:

@@ -50,20 +50,11 @@ def node_flops(op: str, inputs: list[list[int]], outputs: list[list[int]]) -> fl
 
 def profile_events(model: Path, feeds: dict[str, np.ndarray], optimized: bool) -> list[Any]:
     """Node events of ORT's profile of one run (after one warm-up run), single-threaded."""
-    import onnxruntime as ort
+    from service.runtime.session import open_session
 
     with tempfile.TemporaryDirectory() as tmp:
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = 1
-        opts.inter_op_num_threads = 1
-        opts.graph_optimization_level = (
-            ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-            if optimized
-            else ort.GraphOptimizationLevel.ORT_DISABLE_ALL
-        )
-        opts.enable_profiling = True
-        opts.profile_file_prefix = str(Path(tmp) / "prof")
-        session = ort.InferenceSession(str(model), opts, providers=["CPUExecutionProvider"])
+        level = "all" if optimized else "disabled"
+        session = open_session(model, 1, level=level, profile_prefix=Path(tmp) / "prof")
         session.run(None, feeds)
         session.run(None, feeds)
         path = session.end_profiling()

@@ -97,7 +97,7 @@ def _memory_lines(res: dict[str, Any]) -> list[str]:
 
 def markdown(res: dict[str, Any]) -> str:
     """bench.md: machine, targets, stages, cost, levers, one-client latency, load, memory."""
-    out = [*_header(res), "", "## Targets (issue 4)", "", *targets_table(res["targets"])]
+    out = [*_header(res), "", "## Targets", "", *targets_table(res["targets"])]
     if "stages" in res:
         out += ["", "## Stages at 640×480 (in process)", "", *stage_table(res["stages"])]
     if "flops" in res:

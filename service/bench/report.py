@@ -1,4 +1,5 @@
-"""The targets of issue 4 checked against a bench result, and the markdown table (bench.md)."""
+"""The performance targets (docs/performance.md) checked against a bench result, and the
+markdown table (bench.md)."""
 
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def _target(
 
 
 def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
-    """Each target of issue 4 §2 with measured value, limit, met and gap."""
+    """Each performance target with measured value, limit, met and gap."""
     rest = get(res, "e2e", "rest_npy", "median")
     cpu_ms = get(res, "e2e", "rest_npy", "server_cpu_ms_per_request")
     cores = get(res, "machine", "cores_available")

@@ -19,6 +19,7 @@ from service.api.rest.representations import depth_b64
 from service.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
 from service.core import augment, contacts, imageio, preprocess
 from service.engine import CompleteRequest, Engine
+from service.runtime.session import open_session
 from service.settings import Settings
 
 
@@ -31,8 +32,8 @@ def make_engine(model: Path, threads: int, workers: int = 1) -> Engine:
 
 
 def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
-    card = engine.card
-    assert card is not None, "stage timings need a network model"
+    assert engine.predictor is not None, "stage timings need a network model"
+    card, session = engine.predictor.card, engine.predictor.session
     shape = frame.image.shape[:2]
     pts = frame.points
     tip, px = card.tip_diameter_um, card.pixel_size_um
@@ -41,7 +42,6 @@ def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
         preprocess.network_inputs(frame.image, pts, tip, px), card.pad_multiple
     )
     depth = augment.global_fill(pts, shape)
-    session = engine._session
     return {
         "decode_png": lambda: imageio.decode_image(frame.png),
         "parse_contacts": lambda: contacts.parse_contacts(frame.contacts_json),
@@ -76,23 +76,6 @@ def stage_timings(
     return out
 
 
-def ort_session(model: Path, threads: int, level: str = "all", spinning: bool = True) -> Any:
-    """A CPU session as the engine opens it, with the lever settings under test."""
-    import onnxruntime as ort
-
-    levels = {
-        "basic": ort.GraphOptimizationLevel.ORT_ENABLE_BASIC,
-        "extended": ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED,
-        "all": ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
-    }
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.graph_optimization_level = levels[level]
-    opts.add_session_config_entry("session.intra_op.allow_spinning", str(int(spinning)))
-    return ort.InferenceSession(str(model), opts, providers=["CPUExecutionProvider"])
-
-
 def inference_variants(model: Path, runs: int, seed: int = 0) -> list[dict[str, Any]]:
     """ORT levers at 640×480, one caller: intra-op threads × optimization level × spinning."""
     feeds = feeds_640x480(seed)
@@ -100,7 +83,7 @@ def inference_variants(model: Path, runs: int, seed: int = 0) -> list[dict[str, 
     for threads in (1, 2):
         for level in ("basic", "extended", "all"):
             for spin in (True, False):
-                session = ort_session(model, threads, level, spin)
+                session = open_session(model, threads, level=level, spinning=spin)
                 res = time_ms(partial(session.run, ["depth"], feeds), runs)
                 rows.append({"threads": threads, "level": level, "spinning": spin, **res})
     return rows
@@ -117,13 +100,13 @@ def _throughput(session: Any, feeds: dict[str, np.ndarray], callers: int, runs: 
 
 
 def concurrent_inference(model: Path, runs: int, seed: int = 0) -> list[dict[str, Any]]:
-    """Throughput of one shared session under 1 or 2 concurrent callers (the engine's
+    """Throughput of one shared ORT session under 1 or 2 concurrent callers (the engine's
     ``workers``) for each intra-op thread count and spinning setting."""
     feeds = feeds_640x480(seed)
     rows = []
     for threads in (1, 2):
         for spin in (True, False):
-            session = ort_session(model, threads, "all", spin)
+            session = open_session(model, threads, spinning=spin)
             for callers in (1, 2):
                 per_s = _throughput(session, feeds, callers, runs)
                 rows.append(

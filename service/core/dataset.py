@@ -2,15 +2,22 @@
 
 ```
 ROOT/dataset.json          {"pixel_size_um", "tip_diameter_um", "modality", "source", ...}
-ROOT/images/NAME.png|tif   8- or 16-bit, grey or RGB (also .tiff, .jpg, .jpeg, .bmp on read)
+ROOT/images/NAME.png|tif   8- or 16-bit, grey or RGB(A); float32 TIFF (also .tiff, .jpg, .jpeg,
+                           .bmp on read)
 ROOT/contacts/NAME.csv     header x,y,height_um[,kind]; x = column, y = row in pixels, µm
 ROOT/depth/NAME.tif        optional float32 (H, W) µm dense ground truth (synthetic only)
 ```
 
 Every field of ``dataset.json`` is optional (defaults: 0.293 µm/px, 0.5 µm tip,
 modality and source ``"unknown"``); unknown keys are kept in ``DatasetMeta.extra``.
-A folder with no ``dataset.json`` reads with the defaults. Writes are atomic
-(temporary file in the same folder, fsync, rename) so a crash leaves no partial sample.
+A folder with no ``dataset.json`` reads with the defaults.
+
+Images are read by the service's own decoder (service.core.imageio.decode_image: a TIFF's
+first page, bool as uint8 0/255, other floats as float32), so a sample reads back exactly as
+the engine decodes the same file. Writes are atomic: a hidden temporary ``.NAME.*.tmp`` in
+the same folder (never matched by the reader), fsync, rename, fsync of the folder; a sample's
+image is renamed into place last, so a reader never sees half a sample, even after a crash.
+Contacts are written with Python's shortest round-trip float repr: they read back exactly.
 """
 
 from __future__ import annotations
@@ -29,6 +36,9 @@ from typing import Any
 import cv2
 import numpy as np
 import tifffile
+
+from service.core import imageio
+from service.core.errors import CellDepthError
 
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
 KINDS = ("cell", "substrate", "unknown")
@@ -90,8 +100,9 @@ class SampleContacts:
         return len(self.kinds)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temporary file in the same folder, fsync and rename."""
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path``: hidden temporary file ``.NAME.*.tmp`` in the same folder,
+    fsync, rename over ``path``, fsync of the folder (so the rename survives a power loss)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -104,6 +115,11 @@ def _atomic_write(path: Path, data: bytes) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    dir_fd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
 
 
 def parse_contacts_csv(text: str, where: str = "contacts") -> SampleContacts:
@@ -135,32 +151,39 @@ def parse_contacts_csv(text: str, where: str = "contacts") -> SampleContacts:
 
 
 def format_contacts_csv(points: np.ndarray, kinds: Sequence[str]) -> str:
-    """CSV text ``x,y,height_um,kind`` for (N, 3) points (pixels, µm)."""
+    """CSV text ``x,y,height_um,kind`` for (N, 3) points (pixels, µm), each number in Python's
+    shortest round-trip repr (it parses back to the same float64)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(kinds) != len(pts):
         raise ValueError(f"kinds: {len(kinds)} entries for {len(pts)} points")
     lines = ["x,y,height_um,kind"]
-    for (x, y, h), k in zip(pts, kinds, strict=True):
+    for (x, y, h), k in zip(pts.tolist(), kinds, strict=True):
         if k not in KINDS:
             raise ValueError(f"kinds: {k!r} is not one of {KINDS}")
-        lines.append(f"{x:.6g},{y:.6g},{h:.4f},{k}")
+        lines.append(f"{x!r},{y!r},{h!r},{k}")
     return "\n".join(lines) + "\n"
 
 
 def read_image(path: Path) -> np.ndarray:
-    """Read an image as stored: (H, W) or (H, W, 3|4) uint8/uint16, colour in RGB(A) order."""
-    if path.suffix.lower() in (".tif", ".tiff"):
-        tif = np.asarray(tifffile.imread(path))
-        if tif.ndim == 3 and tif.shape[0] in (3, 4) and tif.shape[-1] not in (3, 4):
-            tif = np.moveaxis(tif, 0, -1)
-        return tif
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    if img is None:
-        raise DatasetError(f"{path}: cannot decode image")
-    if img.ndim == 3:
-        code = cv2.COLOR_BGRA2RGBA if img.shape[2] == 4 else cv2.COLOR_BGR2RGB
-        img = cv2.cvtColor(img, code)
-    return np.asarray(img)
+    """The image as the engine decodes the same bytes (service.core.imageio.decode_image, no
+    size limits): (H, W) or (H, W, 3|4) uint8/uint16 (float32 for float TIFFs), RGB(A) order."""
+    data = path.read_bytes()
+    try:
+        return imageio.decode_image(data, max_bytes=len(data), max_pixels=2**62)
+    except CellDepthError as exc:  # its errors name the request field "image": name the file
+        reason = exc.errors[0].reason if exc.errors else exc.detail
+        raise DatasetError(f"{path}: cannot decode image ({reason})") from None
+
+
+def encode_image(image: np.ndarray) -> tuple[str, bytes]:
+    """(extension, bytes) storing ``image`` losslessly: uint8/uint16 (H, W) or (H, W, 3|4) as
+    PNG, float32 (H, W) or (H, W, 3|4) as a float32 TIFF."""
+    img = np.asarray(image)
+    if img.dtype == np.float32:
+        out = io.BytesIO()
+        tifffile.imwrite(out, img, photometric="minisblack" if img.ndim == 2 else "rgb")
+        return ".tif", out.getvalue()
+    return ".png", encode_png(img)
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -186,7 +209,7 @@ def encode_depth_tiff(depth: np.ndarray) -> bytes:
 def write_meta(root: str | Path, meta: DatasetMeta) -> None:
     """Write ``ROOT/dataset.json`` (atomic)."""
     text = json.dumps(meta.to_json(), indent=2, sort_keys=False) + "\n"
-    _atomic_write(Path(root) / "dataset.json", text.encode())
+    atomic_write(Path(root) / "dataset.json", text.encode())
 
 
 def write_sample(
@@ -196,12 +219,13 @@ def write_sample(
     points: np.ndarray,
     kinds: Sequence[str],
     depth: np.ndarray | None = None,
-) -> None:
-    """Write ``images/NAME.png``, ``contacts/NAME.csv`` and optionally ``depth/NAME.tif``.
+) -> Path:
+    """Write ``contacts/NAME.csv``, optionally ``depth/NAME.tif``, then ``images/NAME.png``
+    (``.tif`` for a float32 image, :func:`encode_image`); returns the image's path.
 
-    ``image`` uint8/uint16 (H, W) or (H, W, 3); ``points`` (N, 3) x, y (px), height (µm);
-    ``depth`` float32 (H, W) µm. The image is written last so that a sample is listed only
-    once all its files exist.
+    ``image`` uint8/uint16/float32 (H, W) or (H, W, 3|4); ``points`` (N, 3) x, y (px), height
+    (µm); ``depth`` float32 (H, W) µm. The image is written last so that a sample is listed
+    only once all its files exist.
     """
     if not name or "/" in name or "\\" in name or name.startswith("."):
         raise ValueError(f"name: {name!r} is not a plain file stem")
@@ -211,9 +235,11 @@ def write_sample(
         d = np.asarray(depth, dtype=np.float32)
         if d.shape != img.shape[:2]:
             raise ValueError(f"depth: shape {d.shape} differs from image shape {img.shape[:2]}")
-        _atomic_write(root / "depth" / f"{name}.tif", encode_depth_tiff(d))
-    _atomic_write(root / "contacts" / f"{name}.csv", format_contacts_csv(points, kinds).encode())
-    _atomic_write(root / "images" / f"{name}.png", encode_png(img))
+        atomic_write(root / "depth" / f"{name}.tif", encode_depth_tiff(d))
+    atomic_write(root / "contacts" / f"{name}.csv", format_contacts_csv(points, kinds).encode())
+    ext, data = encode_image(img)
+    atomic_write(root / "images" / f"{name}{ext}", data)
+    return root / "images" / f"{name}{ext}"
 
 
 class Dataset:
@@ -292,18 +318,3 @@ class Dataset:
             return None
         d = tifffile.imread(self.root / "depth" / f"{name}.tif")
         return np.asarray(d, dtype=np.float32)
-
-
-def split_names(names: Sequence[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """Deterministic split of ``names`` into (first ``round(fraction·N)``, rest), both sorted.
-
-    Depends only on the set of names, ``fraction`` and ``seed`` (not on the input order).
-    """
-    if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"fraction: must be in [0, 1], got {fraction}")
-    ordered = sorted(names)
-    perm = np.random.default_rng(seed).permutation(len(ordered))
-    k = round(fraction * len(ordered))
-    a = sorted(ordered[i] for i in perm[:k])
-    b = sorted(ordered[i] for i in perm[k:])
-    return a, b

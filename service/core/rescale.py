@@ -33,6 +33,19 @@ def scaled_shape(shape: tuple[int, int], factor: float) -> tuple[int, int]:
     return max(1, round(h * factor)), max(1, round(w * factor))
 
 
+def model_shape(
+    shape: tuple[int, int], pixel_size_um: float, model_pixel_size_um: float
+) -> tuple[int, int]:
+    """(H', W') an image of ``shape`` (H, W) at ``pixel_size_um`` has at the model's pixel size.
+
+    Pure arithmetic (no image needed), so a caller can refuse an oversize request before
+    :func:`to_model_scale` allocates the resampled frame.
+    """
+    h, w = int(shape[0]), int(shape[1])
+    factor = scale_factor(pixel_size_um, model_pixel_size_um)
+    return (h, w) if factor == 1.0 else scaled_shape((h, w), factor)
+
+
 def scale_points(
     points: np.ndarray, shape: tuple[int, int], new_shape: tuple[int, int]
 ) -> np.ndarray:
@@ -58,11 +71,11 @@ def to_model_scale(
     factor = scale_factor(pixel_size_um, model_pixel_size_um)
     if factor == 1.0:
         return image, np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    shape = image.shape[:2]
-    nh, nw = scaled_shape((int(shape[0]), int(shape[1])), factor)
+    shape = (int(image.shape[0]), int(image.shape[1]))
+    nh, nw = scaled_shape(shape, factor)
     interp = cv2.INTER_AREA if factor < 1.0 else cv2.INTER_LINEAR
     resized = cv2.resize(image, (nw, nh), interpolation=interp)
-    return resized, scale_points(points, (int(shape[0]), int(shape[1])), (nh, nw))
+    return resized, scale_points(points, shape, (nh, nw))
 
 
 def from_model_scale(depth: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

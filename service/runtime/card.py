@@ -60,6 +60,11 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
+def decode_metadata(raw_meta: dict[str, str]) -> dict[str, Any]:
+    """ONNX metadata_props with each JSON value decoded (strings that are not JSON kept)."""
+    return {k: _loads(v) for k, v in raw_meta.items()}
+
+
 def _loads(value: str) -> Any:
     try:
         return json.loads(value)
@@ -93,7 +98,7 @@ def build_card(
         raise ModelError(f"{path}: model inputs {inputs} lack {missing}")
     if REQUIRED_OUTPUT not in outputs:
         raise ModelError(f"{path}: model outputs {outputs} lack {REQUIRED_OUTPUT!r}")
-    meta = {k: _loads(v) for k, v in raw_meta.items()}
+    meta = decode_metadata(raw_meta)
     sidecar = path.with_suffix(".json")
     if sidecar.is_file():
         extra = json.loads(sidecar.read_text())

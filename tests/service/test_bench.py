@@ -1,17 +1,21 @@
-"""Smoke test of `celldepth bench --quick` on the tiny test model: the JSON has every section
-and its numbers are positive. Never compares timings with targets (that is the suite's job)."""
+"""`celldepth bench --quick` on the tiny test model: the JSON has every section, its numbers are
+positive and reach the markdown tables; the FLOP count of the bundled model agrees with an
+independent count from ONNX shape inference. Never compares timings with targets (that is the
+suite's job)."""
 
 from __future__ import annotations
 
 import argparse
 import json
+from math import prod
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from service.bench import cli as bench
 from service.bench.flops import node_flops
-from service.bench.markdown import markdown
+from service.core.preprocess import INPUT_NAMES
 
 STAGES = (
     "decode_png",
@@ -46,7 +50,8 @@ def test_quick_suite_writes_positive_numbers(tiny_model: Path, tmp_path: Path) -
         for name in STAGES:
             assert rows[name]["n"] == 3 and rows[name]["median"] > 0, name
             assert rows[name]["p95"] >= rows[name]["median"], name
-    assert res["flops"]["gflops"] >= 0  # the tiny model has no conv: 0 is right
+    # the tiny model is elementwise only: no counted op, 0 FLOPs
+    assert res["flops"]["gflops"] == 0.0 and res["flops"]["by_op_gflops"] == {}
     assert all(v > 0 for v in res["matmul_gflops"].values())
     for name in ("rest_npy", "rest_json", "rest_npy_delaunay", "grpc", "grpc_delaunay"):
         assert res["e2e"][name]["median"] > 0 and res["e2e"][name]["n"] == 3, name
@@ -60,9 +65,63 @@ def test_quick_suite_writes_positive_numbers(tiny_model: Path, tmp_path: Path) -
     statuses = [p["status"] for p in res["memory"]["probes"]]
     assert statuses == [200, 413]
     assert {t["target"] for t in res["targets"]} and all("met" in t for t in res["targets"])
-    md = (tmp_path / "bench.md").read_text()
-    assert md == markdown(res) and "| target |" in md
+    md = (tmp_path / "bench.md").read_text().splitlines()
+    for name in STAGES:  # one table row per stage, with the measured median / p95 per count
+        cells = [
+            f"{_num(r[name]['median'])} / {_num(r[name]['p95'])}" for r in res["stages"].values()
+        ]
+        assert f"| {name} | " + " | ".join(cells) + " |" in md, name
+    for name, row in res["e2e"].items():
+        assert any(line.startswith(f"| {name} | {_num(row['median'])} | ") for line in md), name
+    assert any(line.startswith("| target |") for line in md)
+    assert any(f"{res['flops']['gflops']:.2f} GFLOPs per 640×480" in line for line in md)
     assert (tmp_path / "performance.md").read_text().startswith("## Performance")
+
+
+def _num(value: float) -> str:
+    """A number as the bench tables print it (2 decimals below 100, else none)."""
+    return f"{value:.2f}" if abs(value) < 100 else f"{value:.0f}"
+
+
+def shape_inference_gflops(model: Path, size: tuple[int, int]) -> dict[str, float]:
+    """GFLOPs by op of Conv / ConvTranspose / DeformConv (2 per multiply-add) from the graph
+    alone: weight shapes from the initializers, output shapes from onnx shape inference with
+    the inputs fixed at (1, 1, H, W). Independent of ONNX Runtime and of the bench code."""
+    onnx = pytest.importorskip("onnx")
+    m = onnx.load(str(model))
+    for value in m.graph.input:
+        for dim, n in zip(value.type.tensor_type.shape.dim, (1, 1, *size), strict=True):
+            dim.ClearField("dim_param")
+            dim.dim_value = n
+    inferred = onnx.shape_inference.infer_shapes(m, data_prop=True)
+    shapes = {
+        v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
+        for v in [*inferred.graph.value_info, *inferred.graph.output]
+    }
+    weights = {t.name: list(t.dims) for t in m.graph.initializer}
+    out: dict[str, float] = {}
+    for node in inferred.graph.node:
+        if node.op_type in ("Conv", "ConvTranspose", "DeformConv"):
+            w = weights[node.input[1]]
+            scattered = node.op_type == "ConvTranspose"  # each input pixel scatters a kernel
+            pixels = prod(shapes[node.input[0] if scattered else node.output[0]])
+            out[node.op_type] = out.get(node.op_type, 0.0) + 2.0 * pixels * prod(w[1:]) / 1e9
+    return out
+
+
+def test_bundled_model_flops_match_an_independent_count() -> None:
+    from service.bench.flops import count_flops
+    from service.settings import BUNDLED_MODEL
+
+    rng = np.random.default_rng(0)
+    feeds = {k: rng.random((1, 1, 480, 640), dtype=np.float32) for k in INPUT_NAMES}
+    measured = count_flops(BUNDLED_MODEL, feeds)
+    expected = shape_inference_gflops(BUNDLED_MODEL, (480, 640))
+    assert set(measured["by_op_gflops"]) == set(expected) == {"Conv", "ConvTranspose", "DeformConv"}
+    for op, value in expected.items():
+        assert measured["by_op_gflops"][op] == pytest.approx(value, rel=1e-3, abs=1e-4), op
+    # the bundled width-24 network: ~3 GFLOPs per 640×480 frame (benchmarks/results/bench.md)
+    assert 2.5 < measured["gflops"] < 3.5
 
 
 def test_conv_flops_count_multiply_adds() -> None:

@@ -1,8 +1,10 @@
-"""Capture for retraining: dataset format, atomicity under kill -9, full disk, scale folders."""
+"""Capture for retraining: dataset format, the very frame the engine decoded, atomicity (a reader
+never sees half a sample, also under kill -9), full disk, scale folders."""
 
 from __future__ import annotations
 
 import errno
+import io
 import json
 import os
 import re
@@ -17,8 +19,10 @@ from pathlib import Path
 import httpx
 import numpy as np
 import pytest
+import tifffile
 
 from service.capture import Capture
+from service.core import imageio
 from service.engine import CompleteRequest, Engine
 from service.metrics import Metrics
 from tests.service.conftest import CONTACTS, contacts_json, make_image, png
@@ -54,12 +58,78 @@ def test_request_becomes_a_dataset_sample(
     assert meta["pixel_size_um"] == pytest.approx(0.293)
 
 
+def _tiff(*pages: np.ndarray) -> bytes:
+    """A TIFF with one page per array (one series: a stack reader sees (pages, H, W))."""
+    buf = io.BytesIO()
+    tifffile.imwrite(buf, np.stack(pages) if len(pages) > 1 else pages[0], photometric="minisblack")
+    return buf.getvalue()
+
+
+def _tiffs() -> dict[str, bytes]:
+    rng = np.random.default_rng(4)
+    page = (rng.random((48, 64)) * 255).astype(np.uint8)
+    return {
+        "3 pages": _tiff(page, page // 2, page // 3),
+        "4 pages": _tiff(*[page] * 4),
+        "bool": _tiff(page > 128),
+        "float64": _tiff(rng.random((48, 64)) * 3.0),
+    }
+
+
+@pytest.mark.parametrize("kind", list(_tiffs()))
+def test_the_captured_sample_is_the_frame_the_engine_decoded(
+    engine_factory: Callable[..., Engine], tmp_path: Path, kind: str
+) -> None:
+    data = _tiffs()[kind]
+    served = imageio.decode_image(data)  # what the engine runs on: page 0, uint8 / float32
+    engine = engine_factory(capture_dir=tmp_path / "cap")
+    result = engine.complete(CompleteRequest(data, contacts_json(), method="delaunay"))
+    assert result.depth.shape == served.shape[:2]
+    engine.capture.close()
+    (name,) = complete_samples(tmp_path / "cap")
+    stored = dataset.Dataset(tmp_path / "cap").image(name)
+    assert (stored.shape, stored.dtype) == (served.shape, served.dtype)
+    np.testing.assert_array_equal(stored, served)
+
+
+def test_contacts_read_back_exactly(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    pts = np.column_stack([rng.uniform(0, 63, 50), rng.uniform(0, 47, 50), rng.uniform(0, 9, 50)])
+    name = Capture(tmp_path, Metrics()).write(make_image(), pts, ["cell"] * 50, 0.293, "x")
+    np.testing.assert_array_equal(dataset.Dataset(tmp_path).contacts(name).points, pts)
+
+
+def test_a_reader_never_sees_a_partial_sample(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Before and after every rename of a write, the reader lists only complete samples."""
+    real_replace = os.replace
+    seen: list[list[str]] = []
+
+    def listed() -> list[str]:
+        return complete_samples(tmp_path) if (tmp_path / "images").is_dir() else []
+
+    def replace(src: str | Path, dst: str | Path) -> None:
+        assert Path(src).name.startswith(".") and str(src).endswith(".tmp")
+        seen.append(listed())
+        real_replace(src, dst)
+        seen.append(listed())
+
+    cap = Capture(tmp_path, Metrics())
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
+    monkeypatch.setattr(dataset.os, "replace", replace)
+    first = cap.write(make_image(), pts, ["unknown"] * len(pts), 0.293, "a")
+    second = cap.write(make_image(seed=1), pts, ["unknown"] * len(pts), 0.293, "b")
+    # dataset.json, then per sample its contacts and (last) its image
+    assert seen == [[], [], [], [], [], [first], [first], [first], [first], [first, second]]
+
+
 def test_other_pixel_size_goes_to_its_own_dataset(tmp_path: Path) -> None:
     cap = Capture(tmp_path, Metrics())
     pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
     kinds = ["unknown"] * len(pts)
-    cap.write(png(make_image()), pts, kinds, 0.293, "a")
-    cap.write(png(make_image()), pts, kinds, 0.1465, "b")
+    cap.write(make_image(), pts, kinds, 0.293, "a")
+    cap.write(make_image(), pts, kinds, 0.1465, "b")
     assert len(complete_samples(tmp_path)) == 1
     assert len(complete_samples(tmp_path / "px0.1465um")) == 1
     meta = json.loads((tmp_path / "px0.1465um" / "dataset.json").read_text())
@@ -75,7 +145,7 @@ def test_full_disk_is_logged_and_does_not_fail_the_request(
     def no_space(path: Path, data: bytes) -> None:
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr("service.capture.atomic_write", no_space)
+    monkeypatch.setattr("service.core.dataset.atomic_write", no_space)
     engine = engine_factory(capture_dir=tmp_path / "cap")
     result = engine.complete(CompleteRequest(png(make_image()), contacts_json(), method="delaunay"))
     assert result.depth.shape == (48, 64)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import threading
+import tracemalloc
 from collections.abc import Callable
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 import pytest
 
 from service.admission import Admission
-from service.core import baselines, preprocess, residual
+from service.core import baselines, preprocess, rescale, residual
 from service.core.errors import InvalidInput, NotReady, Overloaded
 from service.engine import CompleteRequest, Engine, PlanRequest
 from service.runtime.card import ModelError
@@ -101,6 +102,29 @@ def test_other_pixel_size_resamples_and_returns_input_grid(
     assert result.depth.shape == (96, 128)
     assert result.pixel_size_um == pytest.approx(0.1465)
     assert float(result.depth.min()) >= 0.0 and float(result.depth.max()) <= 4.0 + 1e-3
+
+
+def test_oversize_at_the_model_scale_is_refused_before_resampling(
+    engine_factory: Callable[..., Engine], tiny_model: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A 48×64 PNG at 10 µm/px is 1638×2184 px at the model's 0.293 µm/px: refused naming
+    pixel_size_um, and no resampled frame is ever allocated."""
+    engine = engine_factory(model=tiny_model, max_pixels=1_000_000)
+
+    def no_resize(*args: object, **kwargs: object) -> None:
+        raise AssertionError("the image was resampled before the size check")
+
+    monkeypatch.setattr(rescale.cv2, "resize", no_resize)
+    tracemalloc.start()
+    try:
+        with pytest.raises(InvalidInput) as info:
+            engine.complete(CompleteRequest(png(make_image()), contacts_json(), 10.0))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    (error,) = info.value.errors
+    assert error.field == "pixel_size_um" and "2184x1638" in error.reason
+    assert peak < 1_000_000  # bytes: the 1638×2184 uint8 frame alone would be 3.6 MB
 
 
 @pytest.mark.parametrize("method", ["magic", "network2"])

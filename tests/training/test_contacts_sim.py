@@ -106,3 +106,73 @@ def test_targets_outside_raise() -> None:
         simulate_contacts(
             np.zeros((10, 10), np.float32), np.array([[10.0, 2.0]]), np.random.default_rng(0)
         )
+
+
+def test_contact_models_bracket_the_height_under_the_tip() -> None:
+    from training.sim.contacts_sim import CONTACT_MODELS, tip_height_map
+
+    rng = np.random.default_rng(4)
+    height = np.abs(rng.normal(0, 2.0, (40, 50))).astype(np.float32)
+    maps = {m: tip_height_map(height, 0.15, 0.5, m) for m in CONTACT_MODELS}
+    np.testing.assert_array_equal(maps["point"], height)
+    np.testing.assert_array_equal(maps["tip_max"], tip_max_map(height, 0.15, 0.5))
+    inner = (slice(3, -3), slice(3, -3))
+    assert (maps["tip_mean"][inner] <= maps["tip_max"][inner] + 1e-6).all()
+    assert (maps["tip_mean"][inner] < maps["tip_max"][inner] - 0.1).mean() > 0.5
+    assert abs(float(maps["tip_mean"].mean()) - float(height.mean())) < 0.05
+    with pytest.raises(ValueError, match="model"):
+        tip_height_map(height, 0.15, 0.5, "soft")
+
+
+def test_contact_model_changes_readings_on_a_peak() -> None:
+    height = np.zeros((40, 40), np.float32)
+    height[20, 20] = 4.0
+    tg = np.array([[21.0, 20.0]])  # next to the peak: the disc catches it, the centre does not
+    rng = np.random.default_rng
+    hi = simulate_contacts(height, tg, rng(0), 0.293, rates=NO_FAIL, model="tip_max")[0]
+    pt, kinds = simulate_contacts(height, tg, rng(0), 0.293, rates=NO_FAIL, model="point")
+    assert hi[0, 2] > 3.0 and abs(pt[0, 2]) < 0.2 and kinds == ["substrate"]
+
+
+def test_sim_strategies_keep_spacing_and_budget() -> None:
+    from service.core.planner import min_spacing_px
+    from training.sim.contact_plans import CONTACT_STRATEGIES, plan_contacts
+
+    rng = np.random.default_rng(5)
+    labels = np.zeros((120, 160), np.int32)
+    yy, xx = np.mgrid[0:120, 0:160]
+    for i, (cx, cy) in enumerate(((40, 40), (110, 70), (60, 95))):
+        labels[(xx - cx) ** 2 + (yy - cy) ** 2 < 20**2] = i + 1
+    image = np.where(labels > 0, 90, 140).astype(np.uint8)
+    spacing = min_spacing_px(0.5, 0.293)
+    for strategy in CONTACT_STRATEGIES:
+        pts = plan_contacts(image, labels, 80, strategy, rng, 0.5, 0.293)
+        assert 60 <= len(pts) <= 80, strategy
+        assert (pts >= 0).all() and (pts[:, 0] <= 159).all() and (pts[:, 1] <= 119).all()
+        d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        assert d[np.triu_indices(len(pts), 1)].min() >= spacing, strategy
+
+    def under(strategy: str) -> np.ndarray:
+        pts = plan_contacts(image, labels, 80, strategy, rng, 0.5, 0.293).astype(int)
+        return labels[pts[:, 1], pts[:, 0]]
+
+    on_cells, rand = under("clusters"), under("random")
+    assert (on_cells > 0).mean() > (rand > 0).mean() + 0.2  # clusters sit on chosen cells
+    assert len(np.unique(on_cells[on_cells > 0])) <= 3
+    with pytest.raises(ValueError, match="strategy"):
+        plan_contacts(image, labels, 10, "spiral", rng, 0.5, 0.293)
+
+
+def test_planner_fingerprint_is_stable_and_sensitive(monkeypatch: pytest.MonkeyPatch) -> None:
+    from service.core import planner
+    from training.sim import contact_plans
+
+    first = contact_plans.planner_fingerprint()
+    assert first == contact_plans.planner_fingerprint() and len(first) == 64
+    real = planner.plan
+
+    def shifted(*args: object, **kw: object) -> list[planner.Target]:
+        return [planner.Target(t.x + 1, t.y, t.region) for t in real(*args, **kw)]  # type: ignore[arg-type]
+
+    monkeypatch.setattr(planner, "plan", shifted)
+    assert contact_plans.planner_fingerprint() != first

@@ -15,7 +15,6 @@ from service.core.dataset import (
     DatasetError,
     DatasetMeta,
     parse_contacts_csv,
-    split_names,
     write_meta,
     write_sample,
 )
@@ -113,9 +112,28 @@ def test_bad_meta(tmp_path: Path) -> None:
         Dataset(tmp_path)
 
 
-def test_split_names_deterministic() -> None:
-    names = [f"n{i}" for i in range(20)]
-    a, b = split_names(names, 0.25, seed=3)
-    assert len(a) == 5 and len(b) == 15 and set(a) | set(b) == set(names)
-    assert split_names(list(reversed(names)), 0.25, seed=3) == (a, b)
-    assert split_names(names, 0.25, seed=4) != (a, b)
+def test_float_and_rgba_images_and_exact_contacts_round_trip(tmp_path: Path) -> None:
+    rng = np.random.default_rng(1)
+    frame = (rng.random((24, 32)) * 3).astype(np.float32)
+    rgba = rng.integers(0, 65535, size=(24, 32, 4), dtype=np.uint16)
+    points = np.column_stack([rng.uniform(0, 31, 9), rng.uniform(0, 23, 9), rng.uniform(0, 5, 9)])
+    assert write_sample(tmp_path, "f", frame, points, ["cell"] * 9).name == "f.tif"
+    assert write_sample(tmp_path, "c", rgba, points, ["cell"] * 9).name == "c.png"
+    ds = Dataset(tmp_path)
+    for name, want in (("f", frame), ("c", rgba)):
+        got = ds.image(name)
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(ds.contacts(name).points, points)  # not rounded
+
+
+def test_a_multi_page_tiff_reads_as_the_engine_decodes_it(tmp_path: Path) -> None:
+    (tmp_path / "images").mkdir()
+    page = np.arange(24 * 32, dtype=np.uint16).reshape(24, 32)
+    with tifffile.TiffWriter(tmp_path / "images" / "m.tif") as tif:
+        for k in range(3):
+            tif.write(page + k, photometric="minisblack")
+    np.testing.assert_array_equal(Dataset(tmp_path).image("m"), page)  # the first page
+    (tmp_path / "images" / "bad.png").write_bytes(b"\x89PNG\r\n\x1a\nnot really")
+    with pytest.raises(DatasetError, match=r"bad\.png: cannot decode image"):
+        Dataset(tmp_path).image("bad")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnx
@@ -119,9 +120,54 @@ def test_rescale_round_trip_and_points() -> None:
     assert same is image
 
 
-def test_ablation_models_are_fed_as_they_were_trained() -> None:
-    from training.eval.evaluate import preprocessing_flags
+def test_ablation_models_are_fed_as_they_were_trained(tmp_path: Path) -> None:
+    """The Predictor reads the preprocessing flags from the metadata as the engine does."""
+    from service.runtime.predictor import Predictor
+    from tests.service.conftest import write_tiny_model
 
-    assert preprocessing_flags({}) == (True, True)
-    assert preprocessing_flags({"use_local": False, "use_global": True}) == (False, True)
-    assert preprocessing_flags({"training_config": {"use_global": False}}) == (True, False)
+    metas: dict[str, dict[str, Any]] = {
+        "plain": {},
+        "no-local": {"use_local": False, "use_global": True},
+        "no-global": {"training_config": {"use_global": False}},
+    }
+    flags = {}
+    for name, meta in metas.items():
+        card = Predictor.open(write_tiny_model(tmp_path / f"{name}.onnx", extra_meta=meta)).card
+        flags[name] = (card.use_local, card.use_global)
+    assert flags == {"plain": (True, True), "no-local": (False, True), "no-global": (True, False)}
+
+
+def test_evaluation_scores_exactly_what_the_engine_serves(tmp_path: Path) -> None:
+    """Same model, image and contacts (with duplicates, merged by validation): the map
+    evaluation scores is the engine's answer, for the network and for a classical fill."""
+    import cv2
+
+    from service.core.dataset import DatasetMeta, write_meta, write_sample
+    from service.engine import CompleteRequest, Engine
+    from service.runtime.predictor import Predictor
+    from tests.service.conftest import make_settings, write_tiny_model
+    from tests.training.tiny_scenes import make_scene
+
+    rng = np.random.default_rng(8)
+    image, height = make_scene(rng, (64, 96))
+    ys, xs = np.divmod(rng.choice(64 * 96, size=60, replace=False), 96)
+    points = np.column_stack([xs, ys, height[ys, xs]]).astype(np.float64)
+    shifted = points[:10] + np.array([0.2, -0.1, 0.5])
+    points = np.vstack([points, shifted])  # 10 more at the same pixels: merged
+    write_meta(tmp_path / "d", DatasetMeta(pixel_size_um=0.2))  # resampled to the model's
+    write_sample(tmp_path / "d", "s", image, points, ["unknown"] * 70, depth=height)
+    model = write_tiny_model(tmp_path / "m.onnx", extra_meta={"tta": "hflip"})
+    res = evaluate.evaluate_dataset(
+        {"network": Predictor.open(model, 1)}, str(tmp_path / "d"), [70], ["delaunay"], 0, None, 1
+    )
+    (example,) = res["examples"]
+    assert len(example["points"]) == 60  # validated: the 10 duplicates merged
+    engine = Engine(make_settings(model=model))
+    engine.load()
+    engine.warm_up()
+    png = cv2.imencode(".png", image)[1].tobytes()
+    csv = "x,y,height_um\n" + "\n".join(",".join(map(repr, p)) for p in points.tolist())
+    for method in ("network", "delaunay"):
+        served = engine.complete(CompleteRequest(png, csv, 0.2, method)).depth
+        np.testing.assert_array_equal(example["preds"][method], served)
+    engine.shutdown(5)

@@ -9,12 +9,14 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 import pytest
 import torch
 
+from service.runtime.predictor import Predictor
+from service.runtime.session import open_session
 from training.export import onnx as export
 from training.export.perf import inputs_for
+from training.modeling.build import build_from_checkpoint
 from training.modeling.model import ModelConfig, build_model
 
 torch.set_num_threads(1)
@@ -88,14 +90,16 @@ def test_export_writes_checked_model_with_metadata(checkpoint: Path, tmp_path: P
     assert props["nspn_iterations"] == 2
     assert props["metrics"] == {"val_mae": 0.25}
     assert props["normalization"]["function"] == "service.core.preprocess.normalize_image"
-    assert any(n.op_type == "DeformConv" for n in model.graph.node)
+    ops = [n.op_type for n in model.graph.node]
+    assert ops.count("DeformConv") == 2 and not {"Loop", "Scan", "If"} & set(ops)
+    # NSPN unrolled: one gather per step and one for the confidence (training/modeling/nspn.py)
+    assert ops.count("GatherElements") == props["nspn_iterations"] + 1 == 3
     assert [i.name for i in model.graph.input] == ["image", "sparse", "weight", "fill"]
     assert [o.name for o in model.graph.output] == ["depth"]
 
 
 def test_export_ships_the_residual_correction_when_asked(checkpoint: Path, tmp_path: Path) -> None:
     from service.core.residual import ResidualCorrection
-    from training.eval.evaluate import OnnxDepthModel
 
     plain, post = tmp_path / "plain.onnx", tmp_path / "post.onnx"
     spec = '{"ring_inner_px": 2, "ring_outer_px": 4, "sigma_px": 16, "clip_um": 0.3}'
@@ -103,8 +107,8 @@ def test_export_ships_the_residual_correction_when_asked(checkpoint: Path, tmp_p
     assert (
         export.run(_args(checkpoint, post, "--iterations", "1", "--residual-correction", spec)) == 0
     )
-    assert OnnxDepthModel(plain).residual is None
-    assert OnnxDepthModel(post).residual == ResidualCorrection(2.0, 4.0, 16.0, 0.3)
+    assert Predictor.open(plain).residual is None
+    assert Predictor.open(post).residual == ResidualCorrection(2.0, 4.0, 16.0, 0.3)
     with pytest.raises(SystemExit):
         _args(checkpoint, post, "--residual-correction", '{"sigma_px": -1}')
 
@@ -114,9 +118,9 @@ def test_exported_model_has_dynamic_size_and_matches_torch(
 ) -> None:
     out = tmp_path / "model.onnx"
     assert export.run(_args(checkpoint, out)) == 0
-    session = ort.InferenceSession(str(out), providers=["CPUExecutionProvider"])
+    session = open_session(out)
     ckpt = torch.load(checkpoint, weights_only=False)
-    reference, _ = export.build_from_checkpoint(ckpt, "torch")
+    reference, _ = build_from_checkpoint(ckpt, "torch")
     for size in ((32, 64), (96, 64)):
         feeds = inputs_for(size, np.random.default_rng(size[0]))
         got = session.run(None, feeds)[0]
@@ -125,6 +129,49 @@ def test_exported_model_has_dynamic_size_and_matches_torch(
         assert got.shape == (1, 1, *size)
         assert float(got.min()) >= 0.0
         assert float(np.abs(got - ref.numpy()).max()) <= 1e-3
+
+
+def test_parity_with_random_nonzero_deformable_offsets() -> None:
+    """The offset convs start at zero (an ordinary conv); trained ones are not: with random
+    offsets (±~2 px, many off the edge) and masks ORT's DeformConv still matches torch.
+    BatchNorm statistics are calibrated on random inputs so the deep features (and with them
+    the offsets) carry through to the output as in a trained network."""
+    torch.manual_seed(3)
+    cfg = ModelConfig(width=8, nspn_iterations=2)
+    net = build_model(cfg)
+    _randomize_heads(net, 4)
+    gen = torch.Generator().manual_seed(5)
+    offset_convs = [n for n, _ in net.named_parameters() if ".offset_conv." in n]
+    assert len(offset_convs) == 4  # weight and bias of both deformable blocks
+    with torch.no_grad():
+        for name, param in net.named_parameters():
+            if ".offset_conv." in name:
+                scale = 0.05 if name.endswith("weight") else 1.5
+                param.copy_(scale * torch.randn(param.shape, generator=gen))
+    for module in net.modules():
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.reset_running_stats()
+            module.momentum = None  # running stats = the plain mean over the calibration
+    with torch.no_grad():
+        for _ in range(3):
+            net.train()(*(torch.rand(2, 1, 64, 96, generator=gen) for _ in range(4)))
+    ckpt = {"model": net.state_dict(), "model_config": asdict(cfg)}
+    reference, _ = build_from_checkpoint(ckpt, "torch")
+    exportable, _ = build_from_checkpoint(ckpt, "onnx")
+    session = open_session(export.to_onnx_bytes(exportable), threads=1)
+    plain = build_model(cfg)
+    plain.load_state_dict(
+        {k: (0 * v if ".offset_conv." in k else v) for k, v in ckpt["model"].items()}
+    )
+    for size in ((64, 96), (96, 64)):
+        feeds = inputs_for(size, np.random.default_rng(size[0]))
+        args = [torch.from_numpy(feeds[n]) for n in export.INPUT_NAMES]
+        got = session.run(None, feeds)[0]
+        with torch.no_grad():
+            ref = reference(*args)["depth"].numpy()
+            zero_offsets = plain.eval()(*args)["depth"].numpy()
+        assert float(np.abs(ref - zero_offsets).max()) > 1e-2  # the offsets do matter
+        assert float(np.abs(got - ref).max()) <= export.PARITY_TOL_UM
 
 
 def test_parity_failure_deletes_output(
@@ -163,13 +210,12 @@ def test_old_opset_rejected(checkpoint: Path, tmp_path: Path) -> None:
 
 
 def test_tta_is_shipped_and_retag_changes_only_metadata(checkpoint: Path, tmp_path: Path) -> None:
-    from service.core import preprocess
-    from training.eval.evaluate import OnnxDepthModel
+    from service.core import contacts, preprocess
     from training.export import retag
 
     src, out = tmp_path / "src.onnx", tmp_path / "retagged.onnx"
     assert export.run(_args(checkpoint, src, "--iterations", "1", "--tta", "hflip")) == 0
-    assert OnnxDepthModel(src).tta == "hflip"
+    assert Predictor.open(src).tta == "hflip"
     parser = argparse.ArgumentParser()
     retag.add_arguments(parser)
     argv = [str(src), "--out", str(out), "--tta", "none", "--version", "9.9.9"]
@@ -187,16 +233,18 @@ def test_tta_is_shipped_and_retag_changes_only_metadata(checkpoint: Path, tmp_pa
     rng = np.random.default_rng(3)
     image = (rng.random((64, 96)) * 255).astype(np.uint8)
     pts = np.column_stack([rng.uniform(0, 95, 40), rng.uniform(0, 63, 40), rng.uniform(0, 5, 40)])
-    two, one = OnnxDepthModel(src), OnnxDepthModel(out)
-    x = preprocess.network_inputs(image, pts, 0.5, 0.293)
-    direct = one._run(x)[0, 0]
-    flipped = one._run({k: np.ascontiguousarray(v[..., ::-1]) for k, v in x.items()})[0, 0]
-    ensemble = two.predict_raw(image, pts, 0.293).depth
+    two, one = Predictor.open(src), Predictor.open(out)
+    cset = contacts.validate(pts, image.shape)
+    x = preprocess.network_inputs(image, cset.points, 0.5, 0.293)
+    direct = one.run_once(x)[0, 0]
+    flipped = one.run_once({k: np.ascontiguousarray(v[..., ::-1]) for k, v in x.items()})[0, 0]
+    ensemble = two.predict_raw(image, cset, 0.293).depth
     assert float(np.abs(direct - flipped[:, ::-1]).max()) > 1e-3  # the passes do differ
-    np.testing.assert_allclose(one.predict_raw(image, pts, 0.293).depth, direct, atol=1e-6)
+    np.testing.assert_allclose(one.predict_raw(image, cset, 0.293).depth, direct, atol=1e-6)
     np.testing.assert_allclose(ensemble, (direct + flipped[:, ::-1]) / 2, atol=1e-5)
     # and the mirror pass is the model on the mirrored scene (contacts re-rasterized there)
-    mirrored = pts.copy()
-    mirrored[:, 0] = 95 - pts[:, 0]
-    scene = one.predict_raw(np.ascontiguousarray(image[:, ::-1]), mirrored, 0.293).depth
+    mirrored = cset.points.copy()
+    mirrored[:, 0] = 95 - mirrored[:, 0]
+    flipped_image = np.ascontiguousarray(image[:, ::-1])
+    scene = one.predict_raw(flipped_image, contacts.validate(mirrored, image.shape), 0.293).depth
     np.testing.assert_allclose(scene, flipped, atol=5e-3)

@@ -62,14 +62,20 @@ def test_no_global_means_residual_only() -> None:
     assert float(out.abs().max()) == 0.0  # zero heads, no fill: residual alone is zero
 
 
-def test_ablation_inputs_are_ignored() -> None:
-    """With use_local off, sparse/weight must not influence the output."""
-    model = build_model(ModelConfig(width=8, use_local=False)).eval()
+def test_no_local_ablation_is_preprocessing_and_the_net_still_reads_contacts() -> None:
+    """Table II's no-local run feeds single-pixel contacts; its network keeps its sparse input."""
+    from training.config import TrainConfig
+    from training.modeling.build import build_for_training
+
+    torch.manual_seed(0)
+    model, mcfg = build_for_training(TrainConfig(model_width=8, use_local=False))
+    assert "use_local" not in mcfg
+    assert ModelConfig.from_dict({**mcfg, "use_local": False}) == ModelConfig.from_dict(mcfg)
     image, sparse, weight, fill = _inputs(1, 32, 32)
     with torch.no_grad():
-        a = model(image, sparse, weight, fill)["depth"]
+        a = model.eval()(image, sparse, weight, fill)["depth"]
         b = model(image, torch.zeros_like(sparse), torch.zeros_like(weight), fill)["depth"]
-    torch.testing.assert_close(a, b)
+    assert float((a - b).abs().max()) > 1e-3
 
 
 def test_backward_reaches_every_parameter_group() -> None:

@@ -171,13 +171,13 @@ def test_sweep_takes_given_scenes_and_resamples_other_pixel_sizes(tmp_path: Path
 
 
 def test_residual_sweep_scores_no_correction_and_the_grid(tmp_path: Path) -> None:
+    from service.runtime.predictor import Predictor
     from tests.service.conftest import write_tiny_model
     from tests.training.tiny_scenes import write_dataset
-    from training.eval.evaluate import OnnxDepthModel
     from training.tuning.residual_sweep import grid, sweep
 
     data = write_dataset(tmp_path / "data", count=2, seed=5)
-    model = OnnxDepthModel(write_tiny_model(tmp_path / "tiny.onnx"), threads=1)
+    model = Predictor.open(write_tiny_model(tmp_path / "tiny.onnx"), threads=1)
     variants = grid()[:4]
     scores = sweep(model, [data], None, [30, 60], 2, variants)
     assert set(scores) == {(k, n) for k in range(4) for n in (30, 60)}

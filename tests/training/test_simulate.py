@@ -114,6 +114,8 @@ def test_bad_config() -> None:
         SceneConfig(modality="fluorescence")
     with pytest.raises(ValueError, match="confluence"):
         SceneConfig(confluence=3.0)
+    with pytest.raises(ValueError, match="family"):
+        SceneConfig(family="yeast")
 
 
 def _cli_args(out: object, workers: int) -> argparse.Namespace:
@@ -168,3 +170,77 @@ def test_cli_writes_readable_dataset_independent_of_workers(tmp_path: object) ->
     assert simulate_cli.run(_cli_args(root / "a", 1)) == 2  # refuses to overwrite
     show.draw(a, "scene_0000", root / "fig.png")
     assert (root / "fig.png").stat().st_size > 10_000
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    from training.sim import cli as simulate_cli
+
+    parser = argparse.ArgumentParser()
+    simulate_cli.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def _broad_args(out: object, workers: int) -> argparse.Namespace:
+    return _parse(
+        [
+            *("--out", str(out), "--count", "4", "--seed", "3", "--contacts", "30"),
+            *("--width", "96", "--height", "72", "--workers", str(workers)),
+            *("--family", "mixed", "--contrast", "mixed", "--bit-depth", "8", "16"),
+            *("--pixel-size", "0.15", "0.6", "--contact-strategy", "random", "clusters"),
+            *("--contact-model", "mixed"),
+        ]
+    )
+
+
+def test_cli_broad_settings_recorded_and_independent_of_workers(tmp_path: object) -> None:
+    import json
+    from pathlib import Path
+
+    from service.core.dataset import Dataset
+    from training.sim import GENERATOR_VERSION, contact_plans
+    from training.sim import cli as simulate_cli
+
+    root = Path(str(tmp_path))
+    assert simulate_cli.run(_broad_args(root / "a", 1)) == 0
+    assert simulate_cli.run(_broad_args(root / "b", 2)) == 0
+    a, b = Dataset(root / "a"), Dataset(root / "b")
+    for name in a.names:
+        np.testing.assert_array_equal(a.image(name), b.image(name))
+        np.testing.assert_array_equal(a.depth(name), b.depth(name))
+        np.testing.assert_array_equal(a.contacts(name).points, b.contacts(name).points)
+    extra = a.meta.extra
+    assert extra["generator"] == GENERATOR_VERSION
+    assert extra["planner"]["fingerprint"] == contact_plans.planner_fingerprint()
+    assert extra["pixel_size_um_range"] == [0.15, 0.6] and a.meta.modality == "mixed"
+    rows = [json.loads(line) for line in (root / "a" / "scenes.jsonl").read_text().splitlines()]
+    assert (root / "a" / "scenes.jsonl").read_bytes() == (root / "b" / "scenes.jsonl").read_bytes()
+    for row, name in zip(rows, a.names, strict=True):
+        image = a.image(name)
+        assert image.dtype == (np.uint8 if row["bit_depth"] == 8 else np.uint16)
+        assert 0.15 <= row["pixel_size_um"] <= 0.6
+        assert row["contact_strategy"] in ("random", "clusters")
+        assert row["contact_model"] in ("tip_max", "tip_mean", "point")
+        assert row["family"] in extra["generator_settings"]["family"]
+        for key in ("contrast", "objective", "na", "focus_tilt_um", "full_well_e"):
+            assert key in row, key
+    assert len({r["family"] for r in rows} | {r["modality"] for r in rows}) >= 4
+
+
+def test_cli_legacy_flags_map_onto_the_new_ones() -> None:
+    from training.sim import cli as simulate_cli
+
+    base = ["--out", "x", "--count", "1", "--seed", "0"]
+    s = simulate_cli._settings(_parse([*base, "--modality", "mixed", "--strategy", "uniform"]))
+    assert s["contrast"] == ["brightfield", "phase"] and s["contact_strategy"] == ["uniform"]
+    s = simulate_cli._settings(_parse([*base, "--family", "mixed", "--contrast", "dic"]))
+    assert len(s["family"]) >= 3 and s["contrast"] == ["dic"] and s["modality"] == "dic"
+    for flag, value in (
+        ("--family", "yeast"),
+        ("--contrast", "fluorescence"),
+        ("--bit-depth", "10"),
+        ("--contact-model", "soft"),
+    ):
+        with pytest.raises(SystemExit, match=flag):
+            simulate_cli._settings(_parse([*base, flag, value]))
+    with pytest.raises(SystemExit, match="--pixel-size"):
+        simulate_cli._settings(_parse([*base, "--pixel-size", "0.1", "0.2", "0.3"]))

@@ -16,6 +16,7 @@ from training.config import TrainConfig, build_config, load_config_file
 from training.data.samples import ContactSamples, SampleSpec, collate
 from training.loop import train
 from training.loop.losses import LossWeights, weak_supervision_loss
+from training.modeling.build import build_for_training
 
 torch.set_num_threads(1)
 
@@ -46,7 +47,7 @@ def _heldout(model: torch.nn.Module, batches: list[dict[str, torch.Tensor]]) -> 
 def test_few_steps_lower_heldout_loss(tiny: Path, arch: str) -> None:
     torch.manual_seed(0)
     cfg = TrainConfig(arch=arch, model_width=8, nspn_iterations=2)
-    model, _ = train.build_network(cfg)
+    model, _ = build_for_training(cfg)
     spec = SampleSpec(crop=64, count_min=20, count_max=60)
     names = Dataset(tiny).names
     samples = ContactSamples(Dataset(tiny), names, spec, seed=0, length=16)
@@ -130,6 +131,15 @@ def test_config_file_then_flags(tmp_path: Path) -> None:
         build_config({}, {"crop": 100})
 
 
+CONFIGS = sorted((Path(__file__).resolve().parents[2] / "training" / "configs").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", CONFIGS, ids=[p.name for p in CONFIGS])
+def test_every_shipped_config_is_a_valid_training_config(path: Path) -> None:
+    cfg = build_config(load_config_file(path), {})
+    assert cfg.arch in ("celldepth", "unet") and cfg.crop % 32 == 0
+
+
 def test_ablation_flags_reach_the_config() -> None:
     args = _args("--data", "d", "--out", "o", "--no-local-aug", "--no-refine")
     cfg = train.config_from_args(args)
@@ -143,8 +153,8 @@ def test_no_local_aug_keeps_the_sparse_input_and_tells_the_engine() -> None:
     from training.export import onnx as export
 
     cfg = train.config_from_args(_args("--data", "d", "--out", "o", "--no-local-aug"))
-    _, mcfg = train.build_network(cfg)
-    assert cfg.use_local is False and mcfg["use_local"] is True
+    _, mcfg = build_for_training(cfg)
+    assert cfg.use_local is False and "use_local" not in mcfg  # the net reads sparse/weight
     props = export.metadata({"train_config": asdict(cfg)}, mcfg, "n", "1", 19)
     assert json.loads(props["use_local"]) is False
     assert json.loads(props["use_global"]) is True

@@ -12,7 +12,7 @@
 #              --config training/configs/celldepth-default.yaml --lr 0.00025 --time-budget-min 24 --seed 3
 # (data: celldepth-train simulate --out data/train --count 240 --seed 1 --contacts 300 and
 #  celldepth-train simulate --out data/train-v2 --count 240 --seed 11 --modality mixed
-#  --confluence 0.2 1.0 --contacts 300; the 2.0.0 runs passed --batch-size 8, now the default here;
+#  --confluence 0.2 1.0 --contacts 300; the 2.0.0 runs passed --batch-size 8, the default here;
 #  a 56-min stage 1 followed by stage 2 made a worse model, see the model card)
 # then: export --residual-correction '{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 32,
 #  "clip_um": 0.3}' --version 2.1.0, and celldepth-train retag … --version 2.2.0 --tta d4

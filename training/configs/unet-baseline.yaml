@@ -1,7 +1,7 @@
 # Plain four-level image-guided U-Net (training/modeling/unet.py), the comparison baseline.
-# Same data, losses and sampling as the default model; a SHORTER run (20 min wall) for lack of time.
+# Same data, losses and sampling as the default model; a shorter run (20 min wall), like the ablation rows.
 #   OMP_NUM_THREADS=1 celldepth-train train \
-#     --data /work/data/train --out runs/unet --config training/configs/unet-baseline.yaml
+#     --data data/train --out runs/unet --config training/configs/unet-baseline.yaml
 arch: unet
 model_width: 8
 batch_size: 8

@@ -25,6 +25,7 @@ import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from service.core import preprocess, rescale
+from training.data import split
 
 MAP_KEYS = ("image", "sparse", "weight", "fill")
 
@@ -57,15 +58,13 @@ def split_contacts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Random input / held-out split of ``points`` (N, 3) -> (input (n, 3), held (m, 3)).
 
-    The held-out set is round(N·fraction) points; the input set is the rest subsampled to a
-    uniform random count in ``count_range`` (capped by availability, at least 3).
+    The held-out set is round(N·fraction) points (training.data.split.holdout); the input set
+    is the rest subsampled to a uniform random count in ``count_range`` (capped by
+    availability, at least 3).
     """
-    order = rng.permutation(len(points))
-    n_held = round(len(points) * heldout_fraction)
-    held, rest = points[order[:n_held]], points[order[n_held:]]
+    held, rest = split.holdout(points, heldout_fraction, rng)
     lo, hi = count_range
-    count = min(int(rng.integers(lo, hi + 1)), len(rest))
-    return rest[: max(count, min(3, len(rest)))], held
+    return split.input_subset(rest, int(rng.integers(lo, hi + 1))), held
 
 
 def jitter_image(gray: np.ndarray, spec: SampleSpec, rng: np.random.Generator) -> np.ndarray:
@@ -225,8 +224,9 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
 def validation_items(
     dataset: Any, names: list[str], counts: list[int], spec: SampleSpec, seed: int
 ) -> list[dict[str, Any]]:
-    """Fixed full-frame validation items: per scene one seeded 70/30 split, per count the input
-    set's first ``count`` points. Maps padded to multiples of 32 (preprocess.pad_inputs).
+    """Fixed full-frame validation items: per scene one seeded held-out split
+    (training.data.split.holdout), per count the input set's first ``count`` points. Maps
+    padded to multiples of 32 (preprocess.pad_inputs).
 
     Each item: "name", "count", "inputs" (padded dict of (1, 1, H', W')), "shape" (H, W),
     "input_points" (n, 3), "held_points" (m, 3).
@@ -236,11 +236,9 @@ def validation_items(
         rng = np.random.default_rng([seed, 7919, j])
         gray = preprocess.to_gray(dataset.image(name))
         points = np.asarray(dataset.contacts(name).points, dtype=np.float64)
-        order = rng.permutation(len(points))
-        n_held = round(len(points) * spec.heldout_fraction)
-        held, rest = points[order[:n_held]], points[order[n_held:]]
+        held, rest = split.holdout(points, spec.heldout_fraction, rng)
         for count in counts:
-            given = rest[: max(3, min(count, len(rest)))]
+            given = split.input_subset(rest, count)
             inputs = preprocess.network_inputs(
                 gray,
                 given,

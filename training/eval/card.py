@@ -193,20 +193,22 @@ def run(args: Any) -> int:
     this very file (same sha256)."""
     import sys
 
-    from training.eval.evaluate import OnnxDepthModel, _parse_pairs
+    from service.runtime.predictor import Predictor
+    from training.config import name_value_pairs
 
     report = json.loads((args.report / "evaluation.json").read_text())
-    model = OnnxDepthModel(args.model)
-    if report["model"]["sha256"] != model.sha256:
+    model = Predictor.open(args.model)
+    if report["model"]["sha256"] != model.card.sha256:
         print(
             f"card: {args.report}/evaluation.json is of sha256 {report['model']['sha256'][:12]}, "
-            f"not of {args.model} ({model.sha256[:12]}); re-run evaluate",
+            f"not of {args.model} ({model.card.sha256[:12]}); re-run evaluate",
             file=sys.stderr,
         )
         return 1
-    commands = dict(_parse_pairs(args.card_command, "--card-command"))
+    commands = dict(name_value_pairs(args.card_command, "--card-command"))
+    meta = model.metadata()
     paths = write_from_report(
-        args.model, args.report, report, model.meta, args.train_data, commands, args.card_notes
+        args.model, args.report, report, meta, args.train_data, commands, args.card_notes
     )
     for path in paths:
         print(f"wrote {path}")

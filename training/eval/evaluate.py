@@ -1,32 +1,32 @@
 """`celldepth-train evaluate`: Table I / II and the classical baselines on any dataset.
 
 For every scene and every count in ``--counts`` a seeded random subset of the scene's contacts
-is the input (capped by availability) and the rest are held out. Each method — the ONNX network
-(run exactly as the engine runs it: service.core.rescale to the model's pixel size,
-preprocess.network_inputs, pad_inputs, ONNX Runtime, crop, resample back), any ``--ablation``
-models and the classical fills — is scored (a) against dense ``depth/`` where present
-(metrics.depth_metrics, averaged over images) and (b) at the held-out contacts
-(metrics.heldout_metrics, averaged over images that have any). Writes evaluation.md,
-evaluation.json and evaluation.png into ``--out``.
+is the input (training.data.split.choose_inputs, capped by availability) and the rest are held
+out. The input is validated as the engine validates a request (service.core.contacts.validate:
+duplicates merged). Each method — the ONNX network (run by the engine's own pipeline,
+service.runtime.predictor.Predictor: rescale, network inputs, test-time ensemble, correction,
+resample back), any ``--ablation`` models and the classical fills — is scored (a) against
+dense ``depth/`` where present (metrics.depth_metrics, averaged over images) and (b) at the
+held-out contacts (metrics.heldout_metrics, averaged over images that have any). Writes
+evaluation.md, evaluation.json and evaluation.png into ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from tqdm import tqdm
 
-from service.core import baselines, metrics, preprocess, rescale, residual, symmetry
-from service.core.residual import ResidualCorrection
-from service.runtime.card import model_flag
+from service.core import baselines, contacts, metrics
+from service.runtime.predictor import Predictor
+from training.config import name_value_pairs
+from training.data.split import choose_inputs
 
 BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")
 DEPTH_KEYS = ("mae", "rmse", "imae", "irmse")
@@ -73,108 +73,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def preprocessing_flags(meta: dict[str, Any]) -> tuple[bool, bool]:
-    """(use_local, use_global) of a model's decoded metadata, read as the engine reads them
-    (service.runtime.card): Table II's ablation models were trained with one of them off."""
-    return model_flag(meta, "use_local"), model_flag(meta, "use_global")
-
-
-@dataclass
-class RawPrediction:
-    """The network's map (h, w) µm at model scale with the inputs the correction needs."""
-
-    depth: np.ndarray
-    points: np.ndarray
-    sparse: np.ndarray
-    weight: np.ndarray
-    shape: tuple[int, int]  # the image's (H, W)
-
-
-class OnnxDepthModel:
-    """An exported model run like the engine runs it: (image, contacts) -> height map µm."""
-
-    def __init__(self, path: str | Path, threads: int = 0) -> None:
-        import onnxruntime as ort
-
-        opts = ort.SessionOptions()
-        opts.intra_op_num_threads = threads
-        self.path = Path(path)
-        self.session = ort.InferenceSession(str(path), opts, providers=["CPUExecutionProvider"])
-        raw = self.session.get_modelmeta().custom_metadata_map
-        self.meta: dict[str, Any] = {k: _maybe_json(v) for k, v in raw.items()}
-        self.pixel_size_um = float(self.meta.get("pixel_size_um", 0.293))
-        self.tip_diameter_um = float(self.meta.get("tip_diameter_um", 0.5))
-        self.use_local, self.use_global = preprocessing_flags(self.meta)
-        # the contact-consistency correction the model ships with (None: off); settable,
-        # for training.tuning.residual_sweep
-        self.residual: ResidualCorrection | None = residual.from_metadata(self.meta)
-        # the test-time symmetry ensemble it ships with ("none": one pass); settable likewise
-        self.tta: str = symmetry.from_metadata(self.meta)
-        self.sha256 = hashlib.sha256(self.path.read_bytes()).hexdigest()
-
-    def predict(self, image: np.ndarray, points: np.ndarray, pixel_size_um: float) -> np.ndarray:
-        """Image (H, W[, C]) and contacts (N, 3) at ``pixel_size_um`` -> float32 (H, W) µm."""
-        raw = self.predict_raw(image, points, pixel_size_um)
-        return self.finish(raw, self.residual)
-
-    def predict_raw(
-        self, image: np.ndarray, points: np.ndarray, pixel_size_um: float
-    ) -> RawPrediction:
-        """The network's map at model scale, before any post-processing."""
-        shape = (int(image.shape[0]), int(image.shape[1]))
-        img, pts = rescale.to_model_scale(image, points, pixel_size_um, self.pixel_size_um)
-        inputs = preprocess.network_inputs(
-            img, pts, self.tip_diameter_um, self.pixel_size_um, self.use_local, self.use_global
-        )
-        out = symmetry.ensemble(self._run, inputs, self.tta)
-        out = out.reshape(out.shape[-2:])
-        return RawPrediction(out, pts, inputs["sparse"], inputs["weight"], shape)
-
-    def _run(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
-        """One ONNX pass: pad (1, 1, H, W) inputs, run, crop back -> float32 (1, 1, H, W) µm."""
-        padded, crop_shape = preprocess.pad_inputs(inputs)
-        feed = {
-            k: np.ascontiguousarray(padded[k], dtype=np.float32)
-            for k in ("image", "sparse", "weight", "fill")
-        }
-        (depth,) = self.session.run(["depth"], feed)
-        return np.asarray(preprocess.crop(depth, crop_shape), dtype=np.float32)
-
-    @staticmethod
-    def finish(raw: RawPrediction, post: ResidualCorrection | None) -> np.ndarray:
-        """Apply ``post`` (the engine's correction) at model scale, back to the image's size."""
-        out = raw.depth
-        if post is not None:
-            out = residual.correct(out, raw.points, raw.sparse, raw.weight, post)
-        return rescale.from_model_scale(out, raw.shape)
-
-
-def _maybe_json(value: str) -> Any:
-    try:
-        return json.loads(value)
-    except (TypeError, ValueError):
-        return value
-
-
-def _parse_pairs(items: list[str], flag: str) -> list[tuple[str, str]]:
-    pairs = []
-    for item in items:
-        name, sep, value = item.partition("=")
-        if not sep or not name or not value:
-            raise SystemExit(f"{flag}: expected NAME=PATH, got {item!r}")
-        pairs.append((name, value))
-    return pairs
-
-
-def choose_inputs(
-    points: np.ndarray, count: int, rng: np.random.Generator
-) -> tuple[np.ndarray, np.ndarray]:
-    """Seeded random ``count`` contacts (capped by availability) as input; the rest held out."""
-    order = rng.permutation(len(points))
-    k = min(count, len(points))
-    return points[order[:k]], points[order[k:]]
-
-
 def score_scene(
     preds: dict[str, np.ndarray], gt: np.ndarray | None, held: np.ndarray
 ) -> dict[str, dict[str, float]]:
@@ -192,7 +90,7 @@ def score_scene(
 
 
 def evaluate_dataset(
-    models: dict[str, OnnxDepthModel],
+    models: dict[str, Predictor],
     data: str,
     counts: list[int],
     methods: list[str],
@@ -214,18 +112,19 @@ def evaluate_dataset(
         gt = ds.depth(name)
         for count in counts:
             given, held = choose_inputs(points, count, np.random.default_rng([seed, i, count]))
+            cset = contacts.validate(given, points_shape(image))
             preds: dict[str, np.ndarray] = {}
             for label, model in models.items():
                 t0 = time.perf_counter()
-                preds[label] = model.predict(image, given, px)
+                preds[label] = model.predict(image, cset, px)
                 times.setdefault(label, []).append(time.perf_counter() - t0)
             for method in methods:
-                preds[method] = baselines.fill(method, given, points_shape(image), image)
+                preds[method] = baselines.fill(method, cset.points, points_shape(image), image)
             for method, row in score_scene(preds, gt, held).items():
                 scores[count].setdefault(method, []).append(row)
             if len(examples) < keep_examples and count == max(counts) and gt is not None:
                 examples.append(
-                    {"name": name, "image": image, "gt": gt, "points": given, "preds": preds}
+                    {"name": name, "image": image, "gt": gt, "points": cset.points, "preds": preds}
                 )
     return {
         "scores": scores,
@@ -302,7 +201,9 @@ def report_md(report: dict[str, Any], order: list[str]) -> str:
         )
         parts.append(table_md(ds["rows"], order))
         secs = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in ds["seconds_per_image"].items())
-        parts.append(f"\nMedian network time per image (rescale + preprocess + ONNX): {secs}\n")
+        parts.append(
+            f"\nMedian network time per image (the engine's pipeline, rescale to restore): {secs}\n"
+        )
     if report.get("ablation_rows"):
         parts.append("## Table II: ablation\n")
         parts.append(table_md(report["ablation_rows"], order))
@@ -312,18 +213,19 @@ def report_md(report: dict[str, Any], order: list[str]) -> str:
 def run(args: argparse.Namespace) -> int:
     from training.eval import plots
 
-    models = {"network": OnnxDepthModel(args.model, args.threads)}
-    ablations = _parse_pairs(args.ablation, "--ablation")
-    datasets = [("main", args.data), *_parse_pairs(args.data_ood, "--data-ood")]
+    models = {"network": Predictor.open(args.model, args.threads)}
+    meta = models["network"].metadata()
+    ablations = name_value_pairs(args.ablation, "--ablation")
+    datasets = [("main", args.data), *name_value_pairs(args.data_ood, "--data-ood")]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     report: dict[str, Any] = {
         "model": {
             "path": str(args.model),
-            "sha256": models["network"].sha256,
+            "sha256": models["network"].card.sha256,
             "meta": {
                 k: v
-                for k, v in models["network"].meta.items()
+                for k, v in meta.items()
                 if k in ("name", "version", "pixel_size_um", "tip_diameter_um")
             },
         },
@@ -337,7 +239,7 @@ def run(args: argparse.Namespace) -> int:
     for name, path in datasets:
         use = dict(models)
         if name == "main":
-            use.update({n: OnnxDepthModel(p, args.threads) for n, p in ablations})
+            use.update({n: Predictor.open(p, args.threads) for n, p in ablations})
         res = evaluate_dataset(use, path, args.counts, args.methods, args.seed, args.max_scenes)
         rows = summarize(res["scores"])
         report["datasets"][name] = {
@@ -357,8 +259,7 @@ def run(args: argparse.Namespace) -> int:
     if args.card:
         from training.eval.card import write_from_report
 
-        commands = dict(_parse_pairs(args.card_command, "--card-command"))
-        meta = models["network"].meta
+        commands = dict(name_value_pairs(args.card_command, "--card-command"))
         write_from_report(args.model, out, report, meta, args.train_data, commands, args.card_notes)
     print((out / "evaluation.md").read_text())
     return 0

@@ -34,8 +34,10 @@ from torch import nn
 
 from service.core import preprocess, symmetry
 from service.core.residual import ResidualCorrection
+from service.runtime.session import open_session
 from training.config import residual_correction_arg
-from training.export.perf import gflops, inputs_for, ort_latency_ms
+from training.export.perf import gflops, inputs_for, median_p95, run_times_ms
+from training.modeling.build import build_from_checkpoint
 
 INPUT_NAMES = list(preprocess.INPUT_NAMES)
 OUTPUT_NAME = "depth"
@@ -57,30 +59,6 @@ class DepthOnly(nn.Module):
     ) -> torch.Tensor:
         out: torch.Tensor = self.net(image, sparse, weight, fill)["depth"]
         return out
-
-
-def build_from_checkpoint(
-    ckpt: dict[str, Any], deform_impl: str, iterations: int | None = None
-) -> tuple[nn.Module, dict[str, Any]]:
-    """The checkpoint's network in eval mode (CellDepthNet, or the U-Net baseline) + config."""
-    cfg = dict(ckpt["model_config"])
-    state = ckpt["model"]
-    if ckpt.get("arch", cfg.get("arch")) == "unet":
-        from training.modeling.unet import UNetConfig, build_unet
-
-        cfg.pop("arch", None)
-        net: nn.Module = build_unet(UNetConfig(**cfg))
-    else:
-        from training.modeling.model import ModelConfig, build_model
-
-        mcfg = ModelConfig.from_dict(cfg)
-        mcfg.deform_impl = deform_impl
-        if iterations is not None:
-            mcfg.nspn_iterations = iterations
-        net = build_model(mcfg)
-        cfg = {**cfg, "nspn_iterations": mcfg.nspn_iterations}
-    net.load_state_dict(state)
-    return net.eval(), cfg
 
 
 def to_onnx_bytes(net: nn.Module, opset: int = DEFAULT_OPSET) -> bytes:
@@ -166,7 +144,7 @@ def attach_metadata(model_bytes: bytes, props: dict[str, str]) -> onnx.ModelProt
 
 
 def parity(
-    session: ort.InferenceSession,
+    session: Any,
     reference: nn.Module,
     pixel_size_um: float,
     tip_diameter_um: float,
@@ -233,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
         f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, opset {args.opset}) "
         f"in {time.perf_counter() - t0:.1f} s"
     )
-    session = ort.InferenceSession(str(args.out), providers=["CPUExecutionProvider"])
+    session = open_session(args.out)
     pixel, tip = json.loads(props["pixel_size_um"]), json.loads(props["tip_diameter_um"])
     diffs = parity(session, reference, pixel, tip, args.seed)
     for (h, w), diff in diffs:
@@ -256,10 +234,7 @@ def report(args: argparse.Namespace, reference: nn.Module) -> None:
     params = sum(p.numel() for p in reference.parameters())
     print(f"parameters: {params:,}  GFLOPs at 640x480: {gflops(reference, (480, 640)):.2f}")
     if args.optimized_out:
-        opts = ort.SessionOptions()
-        opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_EXTENDED
-        opts.optimized_model_filepath = str(args.optimized_out)
-        ort.InferenceSession(str(args.out), opts, providers=["CPUExecutionProvider"])
+        open_session(args.out, level="extended", optimized_out=args.optimized_out)
         print(f"wrote ORT-optimized model {args.optimized_out}")
-    med, p95 = ort_latency_ms(str(args.out), (480, 640), threads=args.threads)
+    med, p95 = median_p95(run_times_ms(str(args.out), (480, 640), threads=args.threads))
     print(f"ORT latency at 640x480, {args.threads} threads: median {med:.1f} ms, p95 {p95:.1f} ms")

@@ -6,14 +6,15 @@ Used by ``celldepth-train export`` (parity inputs and the printed figures) and b
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 
 import numpy as np
-import onnxruntime as ort
 import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
 from service.core import preprocess
+from service.runtime.session import open_session
 
 CONTACTS_PER_PIXEL = 300 / (480 * 640)  # the paper's density: ~300 contacts per frame
 
@@ -70,38 +71,31 @@ def gflops(net: nn.Module, size: tuple[int, int]) -> float:
     return float(counter.get_total_flops()) / 1e9
 
 
-def ort_session(
-    model: str | bytes,
-    threads: int = 2,
-    level: ort.GraphOptimizationLevel = ort.GraphOptimizationLevel.ORT_ENABLE_ALL,
-) -> ort.InferenceSession:
-    """CPU session with ``threads`` intra-op threads and sequential execution."""
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = threads
-    opts.inter_op_num_threads = 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    opts.graph_optimization_level = level
-    return ort.InferenceSession(model, opts, providers=["CPUExecutionProvider"])
-
-
-def ort_latency_ms(
+def run_times_ms(
     model: str | bytes,
     size: tuple[int, int] = (480, 640),
     threads: int = 2,
     runs: int = 10,
     warmup: int = 3,
     seed: int = 0,
-) -> tuple[float, float]:
-    """(median, p95) wall time in ms of one ORT run on realistic inputs of ``size``."""
-    session = ort_session(model, threads)
+    clock: Callable[[], float] = time.perf_counter,
+) -> list[float]:
+    """``runs`` times (ms, by ``clock``) of one ORT run on realistic inputs of ``size`` after
+    ``warmup`` runs, the ORT session opened as the service opens it (service.runtime.session)."""
+    session = open_session(model, threads)
     feeds = inputs_for(size, np.random.default_rng(seed))
     for _ in range(warmup):
         session.run(None, feeds)
     times = []
     for _ in range(runs):
-        t0 = time.perf_counter()
+        t0 = clock()
         session.run(None, feeds)
-        times.append((time.perf_counter() - t0) * 1000)
+        times.append((clock() - t0) * 1000)
+    return times
+
+
+def median_p95(times: list[float]) -> tuple[float, float]:
+    """(median, p95) of run times (ms), e.g. of :func:`run_times_ms`."""
     return float(np.median(times)), float(np.percentile(times, 95))
 
 
@@ -110,15 +104,7 @@ def cpu_ms_one_thread(
 ) -> float:
     """Median CPU time (ms) of one single-threaded ORT run: robust to other processes' load
     (wall time on a shared machine is not); two threads take roughly half of it."""
-    session = ort_session(model, threads=1)
-    feeds = inputs_for(size, np.random.default_rng(seed))
-    session.run(None, feeds)
-    times = []
-    for _ in range(runs):
-        t0 = time.thread_time()
-        session.run(None, feeds)
-        times.append((time.thread_time() - t0) * 1000)
-    return float(np.median(times))
+    return float(np.median(run_times_ms(model, size, 1, runs, 1, seed, time.thread_time)))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -132,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=30)
     args = p.parse_args(argv)
     print(f"load average before: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
-    med, p95 = ort_latency_ms(args.model, threads=args.threads, runs=args.runs)
+    med, p95 = median_p95(run_times_ms(args.model, threads=args.threads, runs=args.runs))
     print(f"ORT 640x480, {args.threads} threads: median {med:.1f} ms, p95 {p95:.1f} ms (wall)")
     print(f"ORT 640x480, 1 thread: {cpu_ms_one_thread(args.model):.1f} ms CPU time (median)")
     print(f"load average after: {os.getloadavg()[0]:.2f}")

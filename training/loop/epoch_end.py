@@ -10,17 +10,44 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 import torch
 from torch import nn
 from tqdm import tqdm
 
+from training.config import TrainConfig
 from training.eval import plots
 
-if TYPE_CHECKING:
-    from training.loop.train import Runner
+
+class RunState(Protocol):
+    """What the end of an epoch reads of a run (training.loop.train.Runner); it sets ``best``."""
+
+    best: float
+
+    @property
+    def model(self) -> nn.Module: ...
+    @property
+    def model_config(self) -> dict[str, Any]: ...
+    @property
+    def cfg(self) -> TrainConfig: ...
+    @property
+    def opt(self) -> torch.optim.Optimizer: ...
+    @property
+    def out(self) -> Path: ...
+    @property
+    def device(self) -> torch.device: ...
+    @property
+    def epoch(self) -> int: ...
+    @property
+    def step(self) -> int: ...
+    @property
+    def elapsed(self) -> float: ...
+    @property
+    def history(self) -> list[dict[str, Any]]: ...
+    @property
+    def val_names(self) -> list[str]: ...
 
 
 @torch.no_grad()
@@ -58,7 +85,7 @@ def validate(model: nn.Module, items: list[dict[str, Any]], device: torch.device
     }
 
 
-def save_checkpoint(r: Runner, path: Path, record: dict[str, Any]) -> None:
+def save_checkpoint(r: RunState, path: Path, record: dict[str, Any]) -> None:
     """Checkpoint in the interface format (model, model_config, train_config, epoch, metrics…)."""
     tmp = path.with_suffix(".tmp")
     torch.save(
@@ -82,7 +109,9 @@ def save_checkpoint(r: Runner, path: Path, record: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def finish_epoch(r: Runner, train_parts: dict[str, float], val_items: list[dict[str, Any]]) -> None:
+def finish_epoch(
+    r: RunState, train_parts: dict[str, float], val_items: list[dict[str, Any]]
+) -> None:
     """Rank 0: validate, log a metrics.jsonl line, save last/best, draw the plots."""
     res: dict[str, Any] = {"val": {}, "val_delaunay": {}, "examples": []}
     res["val_mae"] = train_parts.get("heldout_l1", math.inf)

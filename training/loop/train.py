@@ -17,7 +17,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
@@ -32,8 +31,10 @@ from training.config import (
     validate_config,
 )
 from training.data.samples import ContactSamples, SampleSpec, collate, validation_items
+from training.data.split import split_scenes
 from training.loop.epoch_end import finish_epoch
 from training.loop.losses import LossWeights, tip_disc_offsets, weak_supervision_loss
+from training.modeling.build import build_for_training
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -84,30 +85,6 @@ def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = Non
     return build_config(values, flags)
 
 
-def build_network(cfg: TrainConfig) -> tuple[nn.Module, dict[str, Any]]:
-    """The network named by ``cfg.arch`` and its config dict (stored in checkpoints)."""
-    from dataclasses import asdict
-
-    if cfg.arch == "unet":
-        from training.modeling.unet import UNetConfig, build_unet
-
-        ucfg = UNetConfig(width=cfg.model_width, use_local=cfg.use_local, use_global=cfg.use_global)
-        return build_unet(ucfg), {"arch": "unet", **asdict(ucfg)}
-    from training.modeling.model import ModelConfig, build_model
-
-    # Table II's "no local augmentation" means contacts enter as single pixels (the
-    # preprocessing's use_local=False), not that the network loses its sparse input, so
-    # the model keeps reading sparse/weight; the export records the preprocessing flags.
-    mcfg = ModelConfig(
-        width=cfg.model_width,
-        nspn_iterations=cfg.nspn_iterations,
-        refine=cfg.refine,
-        use_local=True,
-        use_global=cfg.use_global,
-    )
-    return build_model(mcfg), asdict(mcfg)
-
-
 def lr_factor(cfg: TrainConfig, progress: float) -> float:
     """LR multiplier at ``progress`` in [0, 1] (max of step and wall-time fractions)."""
     p = min(max(progress, 0.0), 1.0)
@@ -156,10 +133,10 @@ class Runner:
             pixel_size_um=cfg.pixel_size_um,
             tip_diameter_um=cfg.tip_diameter_um,
         )
-        self.train_names, self.val_names = split_validation(
+        self.train_names, self.val_names = split_scenes(
             list(self.dataset.names), cfg.val_fraction, cfg.seed
         )
-        self.model, self.model_config = build_network(cfg)
+        self.model, self.model_config = build_for_training(cfg)
         self.model.to(self.device)
         self.opt = torch.optim.AdamW(
             self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
@@ -269,14 +246,6 @@ def _data_record(data: str | list[str]) -> str | list[str]:
     if isinstance(data, str):
         return data
     return str(data[0]) if len(data) == 1 else [str(d) for d in data]
-
-
-def split_validation(names: list[str], fraction: float, seed: int) -> tuple[list[str], list[str]]:
-    """Seeded (train, validation) split of scene names; at least one of each when possible."""
-    n_val = min(max(round(len(names) * fraction), 1 if fraction > 0 else 0), len(names) - 1)
-    rng = np.random.default_rng([seed, 104729])
-    val = set(rng.choice(sorted(names), size=max(n_val, 0), replace=False).tolist())
-    return [n for n in names if n not in val], sorted(val)
 
 
 def train_epoch(

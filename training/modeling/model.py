@@ -46,7 +46,8 @@ class ModelConfig:
     width: int = 32  # channels per branch at 1/4 (see ``channels``)
     nspn_iterations: int = 6
     refine: bool = True
-    use_local: bool = True  # False: sparse and weight inputs zeroed (Table II ablation)
+    # Table II's "no local augmentation" is a preprocessing flag (contacts as single pixels,
+    # service.core.preprocess.network_inputs), not a network option: the net always reads them
     use_global: bool = True  # False: fill zeroed and the output is the residual alone
     deform_impl: str = "torch"  # "torch" (bilinear sampling) | "onnx" (export path)
     nspn_scale: int = 4  # NSPN runs at 1/nspn_scale resolution (1, 2 or 4)
@@ -187,8 +188,6 @@ class CellDepthNet(nn.Module):
     def forward(
         self, image: Tensor, sparse: Tensor, weight: Tensor, fill: Tensor
     ) -> dict[str, Any]:
-        if not self.cfg.use_local:
-            sparse, weight = torch.zeros_like(sparse), torch.zeros_like(weight)
         if not self.cfg.use_global:
             fill = torch.zeros_like(fill)
         residuals, guides = self.decoder(

@@ -1,9 +1,15 @@
 """`celldepth-train simulate`: write a synthetic dataset (images, contacts, dense depth).
 
 Scene ``i`` is drawn from ``numpy.random.default_rng([seed, i])`` alone, so a dataset is
-identical whatever ``--workers`` is. Contacts are placed by ``service.core.planner.plan``
-and measured by :mod:`training.sim.contacts_sim`. Per-scene parameters go to ``scenes.jsonl``;
-``dataset.json`` records the generator settings and a summary.
+identical whatever ``--workers`` is (:mod:`training.sim.sample`). Contacts are placed by a
+strategy of :mod:`training.sim.contact_plans` (the service planner's or the simulator's)
+and measured by :mod:`training.sim.contacts_sim`. Per-scene parameters go to
+``scenes.jsonl``; ``dataset.json`` records the generator version and settings, the ranges
+drawn from, the planner's fingerprint and a summary.
+
+Flags that take several values choose one per scene; ``mixed`` means all. ``--modality``
+is the older spelling of ``--contrast`` (its ``mixed`` = bright field or phase contrast);
+``--strategy`` is the older spelling of ``--contact-strategy``.
 """
 
 from __future__ import annotations
@@ -12,17 +18,27 @@ import argparse
 import json
 import multiprocessing as mp
 import sys
-from dataclasses import asdict, replace
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 
 from service.core import dataset
-from training.sim import contacts_sim, render, simulate
+from training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim, render
+from training.sim.families import FAMILIES
+from training.sim.optics import CONTRASTS
+from training.sim.sample import make_sample
 
-GENERATOR_VERSION = "celldepth-sim 1"
+__all__ = ["GENERATOR_VERSION", "add_arguments", "make_sample", "run"]
+
+CHOICES: dict[str, tuple[str, ...]] = {
+    "family": tuple(FAMILIES),
+    "contrast": tuple(CONTRASTS),
+    "bit_depth": tuple(str(b) for b in camera.BIT_DEPTHS),
+    "contact_strategy": contact_plans.CONTACT_STRATEGIES,
+    "contact_model": contacts_sim.CONTACT_MODELS,
+}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,9 +46,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--out", required=True, type=Path, help="dataset folder to create")
     p.add_argument("--count", required=True, type=int, help="number of scenes")
     p.add_argument("--seed", required=True, type=int, help="scene i uses rng([seed, i])")
-    p.add_argument("--contacts", type=int, default=300, help="planned contacts per scene")
-    p.add_argument("--strategy", default="regions", help="planner strategy (regions|uniform|...)")
-    p.add_argument("--modality", default="brightfield", choices=["brightfield", "phase", "mixed"])
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--overwrite", action="store_true", help="write into an existing dataset")
+    _add_scene_arguments(p)
+    _add_contact_arguments(p)
+
+
+def _add_scene_arguments(p: argparse.ArgumentParser) -> None:
+    many: dict[str, Any] = {"nargs": "+", "metavar": "NAME"}
+    p.add_argument("--family", **many, default=["hela"], help=f"{'|'.join(FAMILIES)}|mixed")
+    p.add_argument("--contrast", **many, default=None, help=f"{'|'.join(CONTRASTS)}|mixed")
+    p.add_argument(
+        "--modality",
+        default="brightfield",
+        choices=["brightfield", "phase", "mixed"],
+        help="older --contrast; mixed = brightfield|phase (used without --contrast)",
+    )
+    p.add_argument("--bit-depth", **many, default=["8"], help="camera output: 8|12|16|mixed")
     p.add_argument(
         "--defocus-sign",
         default="mixed",
@@ -40,79 +70,48 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="bright field: side of focus (default: either, per scene)",
     )
     p.add_argument("--confluence", nargs=2, type=float, default=[0.3, 1.0], metavar=("LO", "HI"))
-    p.add_argument("--pixel-size", type=float, default=0.293, help="µm per pixel")
+    p.add_argument(
+        "--pixel-size",
+        nargs="+",
+        type=float,
+        default=[0.293],
+        metavar="UM",
+        help="µm per pixel, or LO HI: log-uniform per scene (0.15-0.6: 40x-10x)",
+    )
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
+    p.add_argument("--mitotic-fraction", type=float, default=0.04)
+
+
+def _add_contact_arguments(p: argparse.ArgumentParser) -> None:
+    many: dict[str, Any] = {"nargs": "+", "metavar": "NAME"}
+    p.add_argument("--contacts", type=int, default=300, help="planned contacts per scene")
+    p.add_argument(
+        "--contact-strategy",
+        "--strategy",
+        dest="contact_strategy",
+        **many,
+        default=["regions"],
+        help=f"{'|'.join(contact_plans.CONTACT_STRATEGIES)}|mixed",
+    )
+    p.add_argument(
+        "--contact-model",
+        **many,
+        default=["tip_max"],
+        help=f"{'|'.join(contacts_sim.CONTACT_MODELS)}|mixed",
+    )
     p.add_argument("--tip-diameter", type=float, default=0.5, help="pipette tip, µm")
     p.add_argument("--z-step", type=float, default=0.1, help="contact z step, µm")
-    p.add_argument("--mitotic-fraction", type=float, default=0.04)
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--overwrite", action="store_true", help="write into an existing dataset")
 
 
-def scene_config(settings: dict[str, Any], rng: np.random.Generator) -> simulate.SceneConfig:
-    """The SceneConfig of one scene: confluence and (for mixed) modality drawn from ``rng``."""
-    modality = settings["modality"]
-    if modality == "mixed":
-        modality = str(rng.choice(simulate.MODALITIES))
-    sign = {"mixed": 0, "+": 1, "-": -1}[settings["defocus_sign"]]
-    return simulate.SceneConfig(
-        height=settings["height"],
-        width=settings["width"],
-        pixel_size_um=settings["pixel_size"],
-        modality=modality,
-        confluence=float(rng.uniform(*settings["confluence"])),
-        mitotic_fraction=settings["mitotic_fraction"],
-        render=replace(render.RenderConfig(), defocus_sign=sign),
-    )
-
-
-def plan_targets(
-    image: np.ndarray, count: int, strategy: str, seed: int, tip: float, pixel: float
-) -> np.ndarray:
-    """Planned targets (N, 2) x, y px from the service planner."""
-    from service.core import planner
-
-    targets = planner.plan(
-        image, count, strategy=strategy, seed=seed, tip_diameter_um=tip, pixel_size_um=pixel
-    )
-    return np.array([[t.x, t.y] for t in targets], dtype=np.float64).reshape(-1, 2)
-
-
-def make_sample(job: tuple[str, int, dict[str, Any]]) -> dict[str, Any]:
-    """Simulate and write scene ``index``; returns its summary row for scenes.jsonl."""
-    root, index, settings = job
-    cv2.setNumThreads(1)
-    rng = np.random.default_rng([settings["seed"], index])
-    cfg = scene_config(settings, rng)
-    scene = simulate.simulate_scene(cfg, rng)
-    targets = plan_targets(
-        scene.image,
-        settings["contacts"],
-        settings["strategy"],
-        int(rng.integers(2**31)),
-        settings["tip_diameter"],
-        cfg.pixel_size_um,
-    )
-    points, kinds = contacts_sim.simulate_contacts(
-        scene.height,
-        targets,
-        rng,
-        cfg.pixel_size_um,
-        settings["tip_diameter"],
-        settings["z_step"],
-    )
-    name = f"scene_{index:04d}"
-    dataset.write_sample(root, name, scene.image, points, kinds, scene.height)
-    return {
-        "name": name,
-        "modality": scene.modality,
-        "n_cells": scene.n_cells,
-        "n_contacts": len(kinds),
-        "n_substrate": kinds.count("substrate"),
-        "max_height_um": round(float(scene.height.max()), 3),
-        **{k: (round(v, 4) if isinstance(v, float) else v) for k, v in scene.params.items()},
-    }
+def _names(flag: str, key: str, values: list[str]) -> list[str]:
+    """Validated choice list: ``mixed`` expands to all; unknown names exit naming the flag."""
+    if "mixed" in values:
+        return list(CHOICES[key])
+    bad = [v for v in values if v not in CHOICES[key]]
+    if bad:
+        raise SystemExit(f"{flag}: unknown {bad}; valid: {', '.join(CHOICES[key])}, mixed")
+    return list(dict.fromkeys(values))
 
 
 def _settings(args: argparse.Namespace) -> dict[str, Any]:
@@ -121,15 +120,24 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
         raise SystemExit(f"--confluence: values must be in [0.05, 1.2], got {lo} {hi}")
     if args.count < 1 or args.contacts < 3 or args.workers < 1:
         raise SystemExit("--count and --workers must be >= 1, --contacts >= 3")
+    px = sorted(args.pixel_size)
+    if len(px) > 2 or px[0] <= 0:
+        raise SystemExit(f"--pixel-size: one value or LO HI, all > 0, got {args.pixel_size}")
+    legacy = ["brightfield", "phase"] if args.modality == "mixed" else [args.modality]
+    contrast = _names("--contrast", "contrast", args.contrast or legacy)
     return {
         "seed": args.seed,
         "count": args.count,
         "contacts": args.contacts,
-        "strategy": args.strategy,
-        "modality": args.modality,
+        "family": _names("--family", "family", args.family),
+        "contrast": contrast,
+        "modality": contrast[0] if len(contrast) == 1 else "mixed",
+        "contact_strategy": _names("--contact-strategy", "contact_strategy", args.contact_strategy),
+        "contact_model": _names("--contact-model", "contact_model", args.contact_model),
+        "bit_depth": [int(b) for b in _names("--bit-depth", "bit_depth", args.bit_depth)],
         "defocus_sign": args.defocus_sign,
         "confluence": [lo, hi],
-        "pixel_size": args.pixel_size,
+        "pixel_size": [px[0], px[-1]],
         "width": args.width,
         "height": args.height,
         "tip_diameter": args.tip_diameter,
@@ -139,19 +147,28 @@ def _settings(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _meta(settings: dict[str, Any], summary: dict[str, Any] | None) -> dataset.DatasetMeta:
+    lo, hi = settings["pixel_size"]
     extra: dict[str, Any] = {
         "generator": GENERATOR_VERSION,
         "generator_settings": settings,
         "render_ranges": asdict(render.RenderConfig()),
+        "cameras": {str(k): asdict(v) for k, v in camera.CAMERAS.items()},
         "contact_failure_rates": asdict(contacts_sim.FailureRates()),
-        "planner_strategy": settings["strategy"],
+        "planner_strategy": " ".join(settings["contact_strategy"]),
+        "planner": {
+            "module": "service.core.planner",
+            "strategies": list(contact_plans.PLANNER_STRATEGIES),
+            "fingerprint": contact_plans.planner_fingerprint(),
+        },
         "scenes_file": "scenes.jsonl",
         "command": "celldepth-train simulate " + " ".join(sys.argv[2:]),
     }
+    if lo != hi:  # one pixel size per dataset in the format: the geometric mean; per scene
+        extra["pixel_size_um_range"] = [lo, hi]  # in scenes.jsonl
     if summary is not None:
         extra["summary"] = summary
     return dataset.DatasetMeta(
-        pixel_size_um=settings["pixel_size"],
+        pixel_size_um=float(np.sqrt(lo * hi)),
         tip_diameter_um=settings["tip_diameter"],
         modality=settings["modality"],
         source="synthetic",
@@ -164,18 +181,49 @@ def _summary(rows: list[dict[str, Any]]) -> dict[str, Any]:
         v = np.array([r[key] for r in rows], dtype=np.float64)
         return {"min": float(v.min()), "mean": round(float(v.mean()), 3), "max": float(v.max())}
 
+    def counts(key: str) -> dict[str, int]:
+        keys = sorted({str(r[key]) for r in rows})
+        return {k: sum(str(r[key]) == k for r in rows) for k in keys}
+
     return {
         "scenes": len(rows),
         "n_cells": stat("n_cells"),
         "n_contacts": stat("n_contacts"),
         "coverage": stat("coverage"),
         "max_height_um": stat("max_height_um"),
+        "pixel_size_um": stat("pixel_size_um"),
+        **{
+            f"by_{k}": counts(k)
+            for k in ("family", "modality", "bit_depth", "contact_strategy", "contact_model")
+        },
     }
 
 
-def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+class _Progress:
+    """A progress bar: tqdm's when the train extra is installed, else a line per scene."""
 
+    def __init__(self, total: int, desc: str) -> None:
+        try:
+            from tqdm import tqdm
+        except ImportError:  # `pip install -e .` alone: simulate needs no train extra
+            self._bar = None
+        else:
+            self._bar = tqdm(total=total, desc=desc, unit="scene")
+        self.total, self.desc, self.done = total, desc, 0
+
+    def update(self) -> None:
+        self.done += 1
+        if self._bar is not None:
+            self._bar.update()
+        else:
+            print(f"{self.desc}: {self.done}/{self.total}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def run(args: argparse.Namespace) -> int:
     settings = _settings(args)
     root = Path(args.out)
     if (root / "dataset.json").exists() and not args.overwrite:
@@ -185,7 +233,7 @@ def run(args: argparse.Namespace) -> int:
     dataset.write_meta(root, _meta(settings, None))
     jobs = [(str(root), i, settings) for i in range(args.count)]
     rows: list[dict[str, Any]] = []
-    bar = tqdm(total=args.count, desc=f"simulate {root.name}", unit="scene")
+    bar = _Progress(args.count, f"simulate {root.name}")
     if args.workers == 1:
         for job in jobs:
             rows.append(make_sample(job))
@@ -197,7 +245,7 @@ def run(args: argparse.Namespace) -> int:
                 bar.update()
     bar.close()
     lines = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
-    dataset._atomic_write(root / "scenes.jsonl", lines.encode())
+    dataset.atomic_write(root / "scenes.jsonl", lines.encode())
     summary = _summary(rows)
     dataset.write_meta(root, _meta(settings, summary))
     print(json.dumps(summary))

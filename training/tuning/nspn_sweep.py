@@ -3,10 +3,12 @@
 ``python -m training.tuning.nspn_sweep RUN/best.pt --data DIR [DIR…] [--iterations 0 6 12 18]``
 scores the checkpoint on the validation scenes it records (``val_names``; else the last 12 of the
 dataset; ``--val-names-from RUN/config.json`` takes another run's, ``--val-names-from
-dataset`` the dataset's first ``--scenes``) with the held-out-contact protocol: per scene 30 %
-of the contacts are held out, the network gets ``--counts`` of the rest, and the MAE is taken
-at the held-out contacts (bilinear sample of the map). A dataset at another pixel size is
-resampled to the model's and back, as the engine does (service.core.rescale). Dense depth is
+dataset`` the dataset's first ``--scenes``) with the held-out-contact protocol
+(training.data.split.heldout_scenes): per scene 30 % of the contacts are held out, the network
+gets ``--counts`` of the rest, and the MAE is taken at the held-out contacts (bilinear sample
+of the map). The checkpoint runs through the engine's pipeline (service.runtime.predictor:
+contacts validated, resampled to the model's pixel size and back, one pass, no correction),
+with the pixel size, tip and preprocessing flags of its train_config. Dense depth is
 never read, so this is safe on real rig data and never touches a test set. Prints one line per
 (count, iterations). Also how the bundled model was chosen (see its card).
 """
@@ -15,33 +17,51 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
-from service.core import preprocess, rescale
+from service.core import contacts, preprocess
+from service.core.dataset import DatasetMeta
 from service.core.metrics import heldout_metrics
+from service.runtime.card import ModelCard
+from service.runtime.predictor import Predictor
+from training.data.split import heldout_scenes, input_subset
 from training.data.union import open_datasets
-from training.export.onnx import build_from_checkpoint
-
-HELDOUT_FRACTION = 0.3
+from training.modeling.build import build_from_checkpoint
 
 
-def heldout_scenes(
-    ds: Any, names: list[str] | None, scenes: int
-) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-    """(image, held (M, 3), rest (N, 3)) per validation scene: the first ``scenes`` of
-    ``names`` that ``ds`` has (else its last ``scenes``); scene j's contacts are split by a
-    permutation seeded with j, HELDOUT_FRACTION of them held out."""
-    pool = names if names is not None else ds.names[-scenes:]
-    for j, name in enumerate([n for n in pool if n in ds.names][:scenes]):
-        pts = ds.contacts(name).points
-        perm = np.random.default_rng(j).permutation(len(pts))
-        cut = int(len(pts) * HELDOUT_FRACTION)
-        yield ds.image(name), pts[perm[:cut]], pts[perm[cut:]]
+class TorchSession:
+    """A torch network behind ONNX Runtime's ``run`` interface, for
+    service.runtime.predictor.Predictor: feeds of float32 (1, 1, H, W) -> [depth (1, 1, H, W)]."""
+
+    def __init__(self, net: torch.nn.Module) -> None:
+        self.net = net
+
+    def run(self, names: list[str], feed: dict[str, np.ndarray], options: Any = None) -> list:
+        args = [torch.from_numpy(feed[k]) for k in preprocess.INPUT_NAMES]
+        with torch.no_grad():
+            return [self.net(*args)["depth"].numpy()]
+
+
+def checkpoint_predictor(ckpt: dict, iterations: int, meta: DatasetMeta) -> Predictor:
+    """The checkpoint's network (``iterations`` NSPN steps) run as the engine runs a model:
+    pixel size, tip and preprocessing flags from its train_config (else the dataset's)."""
+    net, _ = build_from_checkpoint(ckpt, "torch", iterations)
+    train = ckpt.get("train_config") or {}
+    card = ModelCard(
+        name="checkpoint",
+        version=str(ckpt.get("epoch", "0")),
+        sha256="",
+        path="",
+        pixel_size_um=float(train.get("pixel_size_um") or meta.pixel_size_um),
+        tip_diameter_um=float(train.get("tip_diameter_um") or meta.tip_diameter_um),
+        use_local=bool(train.get("use_local", True)),
+        use_global=bool(train.get("use_global", True)),
+    )
+    return Predictor(TorchSession(net), card)
 
 
 def names_from(value: str | None, data: Path | list[Path]) -> list[str] | None:
@@ -65,21 +85,15 @@ def sweep(
     """{(count, iterations): mean held-out-contact MAE (µm)} over the validation scenes
     (``val_names`` if given, else the checkpoint's)."""
     ds = open_datasets(data)
-    meta = ds.meta
-    model_px = float((ckpt.get("train_config") or {}).get("pixel_size_um") or meta.pixel_size_um)
-    nets = {it: build_from_checkpoint(ckpt, "torch", it)[0] for it in iterations}
+    px = float(ds.meta.pixel_size_um)
+    models = {it: checkpoint_predictor(ckpt, it, ds.meta) for it in iterations}
     scores: dict[tuple[int, int], list[float]] = {(n, it): [] for n in counts for it in iterations}
     pool = val_names if val_names is not None else ckpt.get("val_names") or None
     for image, held, rest in heldout_scenes(ds, pool, scenes):
         for n in counts:
-            img, given = rescale.to_model_scale(image, rest[:n], meta.pixel_size_um, model_px)
-            inputs = preprocess.network_inputs(img, given, meta.tip_diameter_um, model_px)
-            padded, size = preprocess.pad_inputs(inputs)
-            args = [torch.from_numpy(padded[k]) for k in preprocess.INPUT_NAMES]
-            for it, net in nets.items():
-                with torch.no_grad():
-                    depth = net(*args)["depth"][0, 0].numpy()
-                depth = rescale.from_model_scale(preprocess.crop(depth, size), image.shape[:2])
+            given = contacts.validate(input_subset(rest, n), image.shape[:2])
+            for it, model in models.items():
+                depth = model.predict(image, given, px)
                 scores[(n, it)].append(heldout_metrics(depth, held)["mae"])
     return {k: float(np.mean(v)) for k, v in scores.items()}
 

@@ -1,14 +1,16 @@
 """Choose the contact-consistency correction's parameters from contacts alone.
 
 ``python -m training.tuning.residual_sweep MODEL.onnx --data DIR [DIR…] [--val-names-from
-RUN/config.json | dataset] [--counts 50 150 205]`` runs an exported model on validation
-scenes with the held-out-contact protocol of :mod:`training.tuning.nspn_sweep` (per scene 30 % of
-the contacts held out, the model given ``--counts`` of the rest) and prints, for no correction and
-for each parameter set of a small grid (ring radii, Gaussian sigma, residual clip), the mean
-held-out-contact MAE per count and over all counts. Dense depth is never read, so this is safe
-on real rig data and never touches a test set. The chosen set is written into the model at
-export (``celldepth-train export … --residual-correction JSON``). ``--tta MODE`` scores with
-a test-time symmetry ensemble; ``--shipped-only`` scores just none and the model's own setting.
+RUN/config.json | dataset] [--counts 50 150 205]`` runs an exported model (the engine's
+pipeline, service.runtime.predictor) on validation scenes with the held-out-contact protocol
+of training.data.split.heldout_scenes (per scene 30 % of the contacts held out, the model
+given ``--counts`` of the rest, validated as the engine validates them) and prints, for no
+correction and for each parameter set of a small grid (ring radii, Gaussian sigma, residual
+clip), the mean held-out-contact MAE per count and over all counts. Dense depth is never
+read, so this is safe on real rig data and never touches a test set. The chosen set is
+written into the model at export (``celldepth-train export … --residual-correction JSON``).
+``--tta MODE`` scores with a test-time symmetry ensemble; ``--shipped-only`` scores just none
+and the model's own setting.
 """
 
 from __future__ import annotations
@@ -20,12 +22,13 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core import symmetry
+from service.core import contacts, symmetry
 from service.core.metrics import heldout_metrics
 from service.core.residual import ResidualCorrection
+from service.runtime.predictor import Predictor
+from training.data.split import heldout_scenes
 from training.data.union import open_datasets
-from training.eval.evaluate import OnnxDepthModel
-from training.tuning.nspn_sweep import heldout_scenes, names_from
+from training.tuning.nspn_sweep import names_from
 
 RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0), (5.0, 9.0))
 SIGMAS = (0.0, 8.0, 16.0, 32.0)
@@ -41,7 +44,7 @@ def grid() -> list[ResidualCorrection | None]:
 
 
 def sweep(
-    model: OnnxDepthModel,
+    model: Predictor,
     data: list[Path],
     names: list[str] | None,
     counts: list[int],
@@ -54,7 +57,8 @@ def sweep(
     scores: dict[tuple[int, int], list[float]] = {}
     for image, held, rest in heldout_scenes(ds, names, scenes):
         for n in counts:
-            raw = model.predict_raw(image, rest[:n], px)
+            given = contacts.validate(rest[:n], image.shape[:2])
+            raw = model.predict_raw(image, given, px)
             for k, post in enumerate(variants):
                 depth = model.finish(raw, post)
                 scores.setdefault((k, n), []).append(heldout_metrics(depth, held)["mae"])
@@ -83,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = p.parse_args(argv)
     names = names_from(args.val_names_from, args.data)
-    model = OnnxDepthModel(args.model, threads=0)
+    model = Predictor.open(args.model)
     if args.tta is not None:
         model.tta = args.tta
     variants = [None, model.residual] if args.shipped_only else grid()

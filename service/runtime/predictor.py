@@ -1,0 +1,172 @@
+"""The network pipeline: (image, validated contacts, pixel size) -> height map µm.
+
+One definition used by the engine and by evaluation and tuning (training.eval, training.tuning,
+benchmarks), so what is scored is what is served:
+
+1. rescale image and contacts to the model's pixel size (service.core.rescale), after checking
+   the scaled size against ``max_pixels`` without allocating anything;
+2. network inputs (service.core.preprocess.network_inputs: normalized image, local spread,
+   global fill), with the model's tip diameter and preprocessing flags;
+3. per pass of the test-time ensemble (service.core.symmetry): pad to the model's multiple,
+   one ONNX Runtime run, crop back; the passes' mean;
+4. the contact-consistency correction the model ships with (service.core.residual), if any;
+5. resample the map back to the request's (H, W).
+
+Each step is timed into a ``timings`` dict (ms per stage name: rescale, augment, infer,
+correct, restore), the names the engine's metrics report.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypedDict, Unpack
+
+import numpy as np
+
+from service.core import preprocess, rescale, residual, symmetry
+from service.core.contacts import ContactSet
+from service.core.errors import FieldError, InvalidInput
+from service.runtime.card import ModelCard, decode_metadata
+from service.runtime.session import SHRINK_ABOVE_PIXELS, load_model, shrink_run_options
+
+
+@contextmanager
+def stage(timings: dict[str, float], name: str) -> Iterator[None]:
+    """Add the wall time of the ``with`` body to ``timings[name]`` (ms)."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[name] = timings.get(name, 0.0) + (time.perf_counter() - start) * 1000.0
+
+
+class RunOptions(TypedDict, total=False):
+    """Keyword options of :meth:`Predictor.predict` and :meth:`Predictor.predict_raw`."""
+
+    tta: str | None  # test-time ensemble mode (service.core.symmetry.MODES); None: the predictor's
+    timings: dict[str, float]  # ms per stage are added here
+    max_pixels: int | None  # refuse a model-scale frame over this many pixels (before resampling)
+
+
+@dataclass
+class ModelScaleMap:
+    """The network's answer on the model's grid, before the correction.
+
+    depth (h, w) float32 µm; points (N, 3) x, y (model px), height µm; sparse, weight (h, w)
+    float32 (µm, [0, 1]): the local-spread inputs the correction needs; shape: the request
+    image's (H, W).
+    """
+
+    depth: np.ndarray
+    points: np.ndarray
+    sparse: np.ndarray
+    weight: np.ndarray
+    shape: tuple[int, int]
+
+
+class Predictor:
+    """One ONNX Runtime session and its model card, run as the service runs it.
+
+    ``tta`` (the ensemble mode) and ``residual`` (the correction, None: off) start as the
+    model's own and may be set, e.g. by training.tuning.residual_sweep.
+    """
+
+    def __init__(self, session: Any, card: ModelCard) -> None:
+        self.session = session
+        self.card = card
+        self.tta: str = card.tta
+        self.residual: residual.ResidualCorrection | None = card.residual
+        self._shrink: Any = None  # RunOptions of frames over SHRINK_ABOVE_PIXELS, made on first use
+
+    @classmethod
+    def open(cls, path: str | Path, threads: int = 0) -> Predictor:
+        """The model at ``path`` (service.runtime.session.load_model; ModelError if unusable)."""
+        session, card = load_model(Path(path), threads)
+        return cls(session, card)
+
+    def metadata(self) -> dict[str, Any]:
+        """The ONNX file's own metadata_props, JSON values decoded (no sidecar card)."""
+        return decode_metadata(dict(self.session.get_modelmeta().custom_metadata_map))
+
+    def model_shape(self, shape: tuple[int, int], pixel_size_um: float) -> tuple[int, int]:
+        """(h, w) of an image of ``shape`` (H, W) at ``pixel_size_um`` on the model's grid."""
+        return rescale.model_shape(shape, pixel_size_um, self.card.pixel_size_um)
+
+    def check_size(self, shape: tuple[int, int], pixel_size_um: float, max_pixels: int) -> None:
+        """InvalidInput naming ``pixel_size_um`` if the model-scale frame exceeds max_pixels."""
+        h, w = self.model_shape(shape, pixel_size_um)
+        if h * w > max_pixels:
+            reason = f"is {w}x{h} at the model's pixel size, over max_pixels"
+            raise InvalidInput(f"image {reason}", [FieldError("pixel_size_um", reason)])
+
+    def predict(
+        self,
+        image: np.ndarray,
+        contacts: ContactSet,
+        pixel_size_um: float,
+        **options: Unpack[RunOptions],
+    ) -> np.ndarray:
+        """Image (H, W[, C]) and contacts validated against it (service.core.contacts.validate)
+        at ``pixel_size_um`` -> float32 (H, W) µm, with the :attr:`residual` correction."""
+        t = options.setdefault("timings", {})
+        raw = self.predict_raw(image, contacts, pixel_size_um, **options)
+        return self.finish(raw, self.residual, t)
+
+    def predict_raw(
+        self,
+        image: np.ndarray,
+        contacts: ContactSet,
+        pixel_size_um: float,
+        **options: Unpack[RunOptions],
+    ) -> ModelScaleMap:
+        """Steps 1-3 of the module docstring: the ensemble's map on the model's grid."""
+        t = options.get("timings", {})
+        tta = options.get("tta") or self.tta
+        max_pixels = options.get("max_pixels")
+        card = self.card
+        shape = (int(image.shape[0]), int(image.shape[1]))
+        if max_pixels is not None:
+            self.check_size(shape, pixel_size_um, max_pixels)
+        with stage(t, "rescale"):
+            img, pts = rescale.to_model_scale(
+                image, contacts.points, pixel_size_um, card.pixel_size_um
+            )
+        with stage(t, "augment"):
+            inputs = preprocess.network_inputs(
+                img, pts, card.tip_diameter_um, card.pixel_size_um, card.use_local, card.use_global
+            )
+        with stage(t, "infer"):
+            out = symmetry.ensemble(self.run_once, inputs, tta)
+        depth = np.asarray(out, dtype=np.float32).reshape(img.shape[:2])
+        return ModelScaleMap(depth, pts, inputs["sparse"], inputs["weight"], shape)
+
+    def finish(
+        self,
+        raw: ModelScaleMap,
+        post: residual.ResidualCorrection | None,
+        timings: dict[str, float] | None = None,
+    ) -> np.ndarray:
+        """Steps 4-5: apply ``post`` on the model's grid, resample to float32 (H, W) µm."""
+        t = {} if timings is None else timings
+        depth = raw.depth
+        if post is not None:
+            with stage(t, "correct"):
+                depth = residual.correct(depth, raw.points, raw.sparse, raw.weight, post)
+        with stage(t, "restore"):
+            depth = rescale.from_model_scale(depth, raw.shape)
+        return np.asarray(depth, dtype=np.float32)
+
+    def run_once(self, inputs: dict[str, np.ndarray]) -> np.ndarray:
+        """One ONNX pass: pad the (1, 1, h, w) inputs, run, crop -> float32 (1, 1, h, w) µm."""
+        padded, size = preprocess.pad_inputs(inputs, self.card.pad_multiple)
+        feed = {k: np.ascontiguousarray(v, dtype=np.float32) for k, v in padded.items()}
+        options = None
+        if size[0] * size[1] > SHRINK_ABOVE_PIXELS:
+            self._shrink = self._shrink or shrink_run_options()
+            options = self._shrink
+        (depth,) = self.session.run(["depth"], feed, options)
+        return np.asarray(preprocess.crop(depth, size), dtype=np.float32)

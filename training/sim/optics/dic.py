@@ -1,0 +1,54 @@
+"""Differential interference contrast, Nomarski (``rig-facts.md``, "More contrast modes").
+
+Two orthogonally polarized beams sheared by s (0.1–0.5 µm) along an axis x' interfere
+after the analyser: I ∝ sin²(π·Δ/λ + β), Δ = OPL(x + s/2) − OPL(x − s/2), with the bias β
+set by the compensator (either sign, 0.15–0.8 rad: near extinction strong relief on a dark
+background, near β = π/4 a linear, greyer image). Shown relative to the background
+sin²(β). The OPL is imaged through the objective's OTF, a partial-coherence blur and, off
+focus, a defocus blur; absorption multiplies. The shear is applied exactly in Fourier space
+(Δ̃ = OPL̃ · 2i·sin(π·s·f_x')).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from training.sim.optics.common import defocus_mtf, freq_grid, freq_xy, objective_otf
+
+
+def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """Scene parameters: shear (µm), shear angle (rad), bias β (rad), condenser blur (µm)."""
+    return {
+        "shear_um": float(rng.uniform(0.1, 0.5)),
+        "shear_angle_rad": float(rng.uniform(0.0, np.pi)),
+        "bias_rad": float(rng.choice([-1.0, 1.0]) * rng.uniform(0.15, 0.8)),
+        "condenser_blur_um": float(rng.uniform(0.1, 0.4)),
+    }
+
+
+def sheared_difference(
+    opl: np.ndarray, px: float, shear: float, angle: float, transfer: np.ndarray
+) -> np.ndarray:
+    """Δ = OPL(x + s/2·u) − OPL(x − s/2·u) (µm, float64 (H, W)), u = (cos, sin)(angle)."""
+    fx, fy = freq_xy(opl.shape, px)
+    fu = fx * np.cos(angle) + fy * np.sin(angle)
+    spec = np.fft.rfft2(opl) * transfer * (2j * np.sin(np.pi * shear * fu))
+    return np.fft.irfft2(spec, s=opl.shape)
+
+
+def form(
+    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: Any, p: dict[str, Any], dz: float
+) -> np.ndarray:
+    """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
+    f = freq_grid(opl.shape, px)
+    otf = objective_otf(f, p["na"], cfg.wavelength_um)
+    otf = otf * defocus_mtf(f, dz, p["na"], cfg.n_medium)
+    otf = otf * np.exp(-2.0 * (np.pi * p["condenser_blur_um"] * f) ** 2)
+    delta = sheared_difference(opl, px, p["shear_um"], p["shear_angle_rad"], otf)
+    beta = p["bias_rad"]
+    rel = np.sin(np.pi * delta / cfg.wavelength_um + beta) ** 2 / np.sin(beta) ** 2
+    mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=opl.shape)
+    out = rel * np.clip(1.0 - 2.0 * mu, 0.02, None)
+    return np.clip(out, 0.02, None).astype(np.float32)

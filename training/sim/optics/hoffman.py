@@ -1,0 +1,71 @@
+"""Hoffman modulation contrast (``rig-facts.md``, "More contrast modes").
+
+An off-axis slit is imaged onto a modulator plate in the objective's back focal plane with
+three zones: dark (t_d ≈ 1 %), grey (t_g ≈ 15 %) and clear (100 %). The slit image covers
+the grey zone; a phase gradient along the slit axis x' deflects the light by
+α = (λ/2π)·∂φ/∂x' and moves a fraction s of the slit image into the clear (s > 0) or dark
+(s < 0) zone, s = k·∂φ/∂x' (k in µm/rad). Relative to the grey background the intensity is
+1 + (1/t_g − 1)·s for s ≥ 0 and 1 − (1 − t_d/t_g)·|s| for s < 0, saturating softly at
+|s| = 1: the linear law I ≈ I0·(1 + k'·∂φ/∂x') for small gradients, with a pseudo-relief
+("shadow-cast") look along the slit's angle, no halo. A polarizer over part of the slit
+passes a fraction b of the background unmodulated (lower contrast). The gradient is taken
+through the objective's incoherent OTF and a Gaussian partial-coherence blur (slit width).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from training.sim.optics.common import defocus_mtf, freq_grid, freq_xy, objective_otf, phase
+
+
+def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+    """Scene parameters: slit angle (rad, any), gain k (µm/rad), zones, unmodulated part."""
+    return {
+        "slit_angle_rad": float(rng.uniform(0.0, 2 * np.pi)),
+        "hoffman_gain_um_per_rad": float(rng.uniform(0.3, 1.5)),
+        "zone_dark": float(rng.uniform(0.005, 0.02)),
+        "zone_grey": float(rng.uniform(0.1, 0.2)),
+        "unmodulated": float(rng.uniform(0.0, 0.5)),
+        "slit_blur_um": float(rng.uniform(0.2, 0.6)),
+    }
+
+
+def _soft_unit(s: np.ndarray) -> np.ndarray:
+    """|s| softly limited to [0, 1): tanh-like saturation of the slit image's shift."""
+    return np.tanh(np.abs(s))
+
+
+def modulator(s: np.ndarray, t_dark: float, t_grey: float) -> np.ndarray:
+    """Relative intensity of the shifted slit image (s in slit widths), 1 at s = 0."""
+    u = _soft_unit(s)
+    return np.where(s >= 0, 1.0 + (1.0 / t_grey - 1.0) * u, 1.0 - (1.0 - t_dark / t_grey) * u)
+
+
+def gradient_along(
+    opl: np.ndarray, px: float, angle: float, transfer: np.ndarray, wavelength: float
+) -> np.ndarray:
+    """∂φ/∂x' (rad/µm, float64 (H, W)) along ``angle`` of φ = 2π·OPL/λ, through ``transfer``."""
+    fx, fy = freq_xy(opl.shape, px)
+    deriv = 2j * np.pi * (fx * np.cos(angle) + fy * np.sin(angle))
+    spec = np.fft.rfft2(phase(opl, wavelength)) * transfer * deriv
+    return np.fft.irfft2(spec, s=opl.shape)
+
+
+def form(
+    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: Any, p: dict[str, Any], dz: float
+) -> np.ndarray:
+    """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
+    f = freq_grid(opl.shape, px)
+    otf = objective_otf(f, p["na"], cfg.wavelength_um)
+    otf = otf * defocus_mtf(f, dz, p["na"], cfg.n_medium)
+    otf = otf * np.exp(-2.0 * (np.pi * p["slit_blur_um"] * f) ** 2)
+    grad = gradient_along(opl, px, p["slit_angle_rad"], otf, cfg.wavelength_um)
+    s = p["hoffman_gain_um_per_rad"] * grad
+    mod = modulator(s, p["zone_dark"], p["zone_grey"])
+    b = p["unmodulated"]
+    mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=opl.shape)
+    out = ((1.0 - b) * mod + b) * np.clip(1.0 - 2.0 * mu, 0.02, None)
+    return np.clip(out, 0.02, None).astype(np.float32)
