@@ -19,8 +19,9 @@ from service.client.exceptions import (
     TransportError,
     Unauthorized,
 )
-from service.client.types import DepthResult, Target
+from service.client.types import DepthResult, RequestWarning, Target
 
+HEALTH_TIMEOUT_S = 5.0
 VIOLATION = re.compile(r"^(?P<head>[^\[.]+)\[(?P<index>\d+)\](?P<rest>.*)$")
 CLASSES: dict[grpc.StatusCode, tuple[type[CellDepthClientError], int]] = {
     grpc.StatusCode.INVALID_ARGUMENT: (InvalidInput, 400),
@@ -69,7 +70,11 @@ def error_from(err: grpc.RpcError) -> CellDepthClientError:
 
 
 class GrpcTransport:
-    def __init__(self, target: str, token: str | None, timeout: float, max_bytes: int) -> None:
+    """Calls of one gRPC channel; ``timeout`` is each call's deadline in seconds (None: none)."""
+
+    def __init__(
+        self, target: str, token: str | None, timeout: float | None, max_bytes: int
+    ) -> None:
         from service.api.grpc.build import load
 
         self.pb2, pb2_grpc = load()
@@ -115,6 +120,7 @@ class GrpcTransport:
             pixel_size_um=r.pixel_size_um,
             timings_ms=dict(r.timings_ms),
             tta=r.tta or "none",
+            warnings=[RequestWarning(w.code, w.message) for w in r.warnings],
         )
 
     def plan(
@@ -126,7 +132,8 @@ class GrpcTransport:
         r = self._call("Plan", req)
         return [Target(t.x, t.y, t.region) for t in r.targets]
 
-    def model(self) -> dict[str, Any]:
+    def model(self, full: bool = False) -> dict[str, Any]:
+        """GetModel's whole card, whatever ``full`` (REST's summary fields are all in it)."""
         from google.protobuf.json_format import MessageToDict
 
         card = MessageToDict(
@@ -144,7 +151,9 @@ class GrpcTransport:
         stub = health_pb2_grpc.HealthStub(self.channel)
         req = health_pb2.HealthCheckRequest(service="celldepth.v1.DepthCompletion")
         try:
-            answer = stub.Check(req, timeout=min(self.timeout, 5.0))
+            answer = stub.Check(
+                req, timeout=min(self.timeout or HEALTH_TIMEOUT_S, HEALTH_TIMEOUT_S)
+            )
         except grpc.RpcError:
             return False
         return bool(answer.status == health_pb2.HealthCheckResponse.SERVING)

@@ -3,10 +3,13 @@ auth, overload, deadlines, message limits."""
 
 from __future__ import annotations
 
+import logging
 import threading
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import grpc
 import numpy as np
@@ -20,6 +23,7 @@ from service.engine import CompleteRequest, Engine
 from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
 
 pb2, pb2_grpc = load()
+T = TypeVar("T")
 
 
 class Running:
@@ -193,3 +197,85 @@ def test_structured_and_text_contacts_agree(running: Any) -> None:
     )
     b = r.stub.Complete(text, timeout=30)
     assert a.depth == b.depth
+
+
+def answered_while_held(engine: Engine, call: Callable[[], T]) -> T:
+    """Run ``call`` while the engine's only worker is busy, so that the server must wait for
+    the answer; release the worker once the call is admitted (in flight), return its result."""
+    gate = threading.Event()
+    held = engine.submit(gate.wait, 30)
+    with ThreadPoolExecutor(1) as pool:
+        pending = pool.submit(call)
+        for _ in range(600):  # until admitted behind the held work; at most 30 s
+            if engine.admission.inflight >= 2 or pending.done():
+                break
+            time.sleep(0.05)
+        gate.set()
+        held.result(10)
+        return pending.result(30)
+
+
+def test_calls_without_a_deadline_are_answered(running: Any) -> None:
+    """No client deadline: the server waits for the engine instead of failing INTERNAL."""
+    r = running(workers=1)
+    req = complete_request(method="delaunay")
+    answer = answered_while_held(r.engine, lambda: r.stub.Complete(req))
+    assert (answer.height, answer.width, answer.contacts_used) == (48, 64, 4)
+    plan_req = pb2.PlanRequest(image=png(make_image(96, 128)), count=5, strategy="uniform")
+    plan = answered_while_held(r.engine, lambda: r.stub.Plan(plan_req))
+    assert 0 < len(plan.targets) <= 5
+
+
+def test_sdk_without_a_deadline(live_factory: Any) -> None:
+    """DepthClient(timeout=None, transport="grpc"): every call waits without a deadline."""
+    from service.client import DepthClient
+
+    live = live_factory(workers=1)
+    with DepthClient(live.grpc_target, transport="grpc", timeout=None, retries=0) as client:
+        client.wait_until_ready(10)
+        image, contacts = make_image(), contacts_json()
+        result = answered_while_held(
+            live.engine, lambda: client.complete(image, contacts, method="delaunay")
+        )
+        assert result.depth.shape == (48, 64) and result.contacts_used == 4
+        targets = answered_while_held(
+            live.engine, lambda: client.plan(make_image(96, 128), count=6, strategy="uniform")
+        )
+        assert 0 < len(targets) <= 6
+        assert "delaunay" in client.model()["methods"]
+
+
+def test_a_cancelled_call_drops_its_queued_work(
+    running: Any, caplog: pytest.LogCaptureFixture
+) -> None:
+    """The client gives up while its call waits for the engine: the work never runs, the
+    admission slot is freed, and the call is logged CANCELLED (not an internal error)."""
+    r = running(workers=1)
+    caplog.set_level(logging.INFO, logger="celldepth.grpc")
+    gate = threading.Event()
+    held = r.engine.submit(gate.wait, 30)
+    try:
+        call = r.stub.Complete.future(complete_request(method="delaunay"))
+        for _ in range(600):  # until admitted behind the held work; at most 30 s
+            if r.engine.admission.inflight >= 2:
+                break
+            time.sleep(0.05)
+        assert r.engine.admission.inflight == 2
+        call.cancel()
+        for _ in range(600):
+            if r.engine.admission.inflight == 1:
+                break
+            time.sleep(0.05)
+        assert r.engine.admission.inflight == 1  # only the held work is left
+    finally:
+        gate.set()
+        held.result(10)
+    for _ in range(600):  # the handler logs once it has returned; at most 30 s
+        if any(rec.name == "celldepth.grpc" for rec in caplog.records):
+            break
+        time.sleep(0.05)
+    statuses = [
+        rec.__dict__["fields"]["status"] for rec in caplog.records if rec.name == "celldepth.grpc"
+    ]
+    assert statuses == ["CANCELLED"]
+    assert not [rec for rec in caplog.records if rec.levelno >= logging.ERROR]

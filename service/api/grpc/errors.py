@@ -1,22 +1,18 @@
-"""The one table from errors to gRPC status codes, and the interceptor that applies it.
+"""The one table from errors to gRPC status codes (applied by gateway.GatewayInterceptor).
 
 InvalidInput / MalformedInput / UnsupportedMediaType / PayloadTooLarge -> INVALID_ARGUMENT with
-``google.rpc.BadRequest`` field violations (``field`` like ``contacts[3].height_um``);
+``google.rpc.BadRequest`` field violations (``field`` like ``contacts[3].height_um``: the core's
+field name with the index after its first part; REST sends the same as ``field`` + ``index``);
 Overloaded -> RESOURCE_EXHAUSTED (+ ``retry-after`` trailing metadata, seconds);
 NotReady -> UNAVAILABLE; Unauthorized -> UNAUTHENTICATED; anything else -> INTERNAL (logged).
-The interceptor also checks the bearer token (``authorization: Bearer TOKEN`` metadata), and
-records one metrics sample and one JSON log line per call of ``celldepth.v1.DepthCompletion``.
+Status messages and violation descriptions are cut to a few hundred characters, so that the
+trailers stay far below grpc's metadata limit (8 KiB) whatever the input was.
 """
 
 from __future__ import annotations
 
-import contextvars
 import hmac
-import logging
 import math
-import time
-import uuid
-from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import grpc
@@ -35,13 +31,11 @@ from service.core.errors import (
     UnsupportedMediaType,
 )
 from service.engine import NoNetworkModel
-from service.metrics import Metrics
 
-log = logging.getLogger("celldepth.grpc")
-SERVICE_PREFIX = "/celldepth.v1.DepthCompletion/"
 DETAILS_KEY = "grpc-status-details-bin"
-# request id of the call being handled (x-request-id metadata, else generated)
-REQUEST_ID: contextvars.ContextVar[str] = contextvars.ContextVar("request_id", default="")
+MESSAGE_MAX_CHARS = 500
+DESCRIPTION_MAX_CHARS = 200
+VIOLATIONS_MAX_CHARS = 3000
 
 CODES: dict[type[CellDepthError], grpc.StatusCode] = {
     MalformedInput: grpc.StatusCode.INVALID_ARGUMENT,
@@ -60,6 +54,7 @@ HTTP_EQUIVALENT = {
     grpc.StatusCode.RESOURCE_EXHAUSTED: 429,
     grpc.StatusCode.UNAVAILABLE: 503,
     grpc.StatusCode.DEADLINE_EXCEEDED: 504,
+    grpc.StatusCode.CANCELLED: 499,
 }
 
 
@@ -86,21 +81,33 @@ def violation_field(err: FieldError) -> str:
     return f"{head}[{err.index}]{dot}{rest}"
 
 
+def _cut(text: str, limit: int) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def violations(errors: list[FieldError]) -> list[Any]:
+    """BadRequest.FieldViolation per error, as many as fit in VIOLATIONS_MAX_CHARS."""
+    out: list[Any] = []
+    budget = VIOLATIONS_MAX_CHARS
+    for e in errors:
+        field = _cut(violation_field(e), DESCRIPTION_MAX_CHARS)
+        description = _cut(e.reason, DESCRIPTION_MAX_CHARS)
+        budget -= len(field) + len(description.encode())
+        if budget < 0:
+            break
+        out.append(
+            error_details_pb2.BadRequest.FieldViolation(field=field, description=description)
+        )
+    return out
+
+
 def to_status(exc: CellDepthError) -> RpcStatus:
     code = code_of(exc)
-    message = f"{exc.title}: {exc.detail}"
+    message = _cut(f"{exc.title}: {exc.detail}", MESSAGE_MAX_CHARS)
     rich = status_pb2.Status(code=getattr(code_pb2, code.name), message=message)
     if exc.errors:
-        bad = error_details_pb2.BadRequest(
-            field_violations=[
-                error_details_pb2.BadRequest.FieldViolation(
-                    field=violation_field(e), description=e.reason
-                )
-                for e in exc.errors
-            ]
-        )
         packed = any_pb2.Any()
-        packed.Pack(bad)
+        packed.Pack(error_details_pb2.BadRequest(field_violations=violations(exc.errors)))
         rich.details.append(packed)
     metadata: list[tuple[str, str | bytes]] = [(DETAILS_KEY, rich.SerializeToString())]
     if isinstance(exc, Overloaded):
@@ -123,73 +130,3 @@ def check_token(token: str | None, metadata: tuple[Any, ...] | None) -> None:
         value.strip().encode(), token.encode()
     ):
         raise Unauthorized("bearer token is wrong", [FieldError("authorization", "wrong token")])
-
-
-class GatewayInterceptor(grpc.ServerInterceptor):
-    """Auth + error mapping + metrics + log for unary calls of DepthCompletion."""
-
-    def __init__(self, token: str | None, metrics: Metrics) -> None:
-        self.token = token
-        self.metrics = metrics
-
-    def intercept_service(
-        self,
-        continuation: Callable[[grpc.HandlerCallDetails], grpc.RpcMethodHandler | None],
-        handler_call_details: grpc.HandlerCallDetails,
-    ) -> grpc.RpcMethodHandler | None:
-        handler = continuation(handler_call_details)
-        method = str(handler_call_details.method)
-        if handler is None or not method.startswith(SERVICE_PREFIX) or not handler.unary_unary:
-            return handler
-        inner = handler.unary_unary
-        metadata = handler_call_details.invocation_metadata
-        endpoint = method.removeprefix(SERVICE_PREFIX)
-
-        def behavior(request: Any, context: grpc.ServicerContext) -> Any:
-            start = time.perf_counter()
-            code = grpc.StatusCode.OK
-            sent = next((str(v) for k, v in metadata or () if k == "x-request-id"), "")
-            rid = getattr(request, "request_id", "") or sent[:128] or uuid.uuid4().hex
-            REQUEST_ID.set(rid)
-            try:
-                check_token(self.token, metadata)
-                return inner(request, context)
-            except CellDepthError as exc:
-                status = to_status(exc)
-                code = status.code
-                context.abort_with_status(status)
-            except Exception:
-                if context.code() not in (None, grpc.StatusCode.OK):  # servicer aborted itself
-                    code = context.code()
-                    raise
-                code = grpc.StatusCode.INTERNAL
-                log.exception("unhandled error in %s", method)
-                context.abort(code, "internal error; see the server log")
-            finally:
-                self._record(endpoint, code, time.perf_counter() - start, context, rid)
-
-        return grpc.unary_unary_rpc_method_handler(
-            behavior,
-            request_deserializer=handler.request_deserializer,
-            response_serializer=handler.response_serializer,
-        )
-
-    def _record(
-        self,
-        endpoint: str,
-        code: grpc.StatusCode,
-        seconds: float,
-        context: grpc.ServicerContext,
-        rid: str,
-    ) -> None:
-        http = HTTP_EQUIVALENT.get(code, 500)
-        self.metrics.observe_request("grpc", endpoint, http, seconds, label=code.name)
-        fields = {
-            "request_id": rid,
-            "transport": "grpc",
-            "method": endpoint,
-            "status": code.name,
-            "duration_ms": round(seconds * 1000.0, 2),
-            "peer": context.peer(),
-        }
-        log.info("request", extra={"fields": fields})

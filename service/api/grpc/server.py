@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -10,12 +11,17 @@ from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
 from service.api.grpc.build import load
-from service.api.grpc.errors import GatewayInterceptor
+from service.api.grpc.gateway import GatewayInterceptor
 from service.api.grpc.servicer import DepthCompletionServicer
+from service.core.errors import CellDepthError
 from service.engine import Engine
 from service.settings import Settings
 
 SERVICE_NAME = "celldepth.v1.DepthCompletion"
+HEADROOM_THREADS = 16
+"""Handler threads beyond the admitted calls: health checks, reflection, refusals."""
+BACKSTOP_RPCS = 1024
+"""grpc's own concurrent-call limit: far above admission, only against a flood of streams."""
 
 
 class GrpcServer:
@@ -47,17 +53,35 @@ class GrpcServer:
         return bool(self.server.wait_for_termination(timeout))
 
 
+def admission_precheck(engine: Engine) -> Callable[[], None]:
+    """Raises what admitting would (Overloaded, NotReady) without admitting; counted as the
+    engine counts its refusals (``celldepth_rejected``)."""
+
+    def precheck() -> None:
+        try:
+            engine.admission.check()
+        except CellDepthError as exc:
+            engine.metrics.rejected.labels(type(exc).__name__.lower()).inc()
+            raise
+
+    return precheck
+
+
 def create_server(engine: Engine, settings: Settings) -> tuple[GrpcServer, int]:
-    """Build (not start) the gRPC server on settings.grpc_host:grpc_port; port 0 = any free."""
+    """Build (not start) the gRPC server on settings.grpc_host:grpc_port; port 0 = any free.
+
+    The engine's admission is the gate: a call over its limit gets the service's
+    RESOURCE_EXHAUSTED with ``retry-after``. Admitted calls hold at most ``queue_size`` handler
+    threads, so HEADROOM_THREADS more keep health checks and refusals answered at once.
+    """
     pb2, pb2_grpc = load()
     limit = settings.grpc_max_message_bytes
-    # admitted requests + headroom for health checks, reflection and fast refusals; beyond
-    # that grpc itself answers RESOURCE_EXHAUSTED instead of queueing calls without bound
-    threads = settings.queue_size + 8
+    threads = settings.queue_size + HEADROOM_THREADS
+    interceptor = GatewayInterceptor(settings.token(), engine.metrics, admission_precheck(engine))
     server = grpc.server(
         ThreadPoolExecutor(max_workers=threads, thread_name_prefix="grpc"),
-        interceptors=[GatewayInterceptor(settings.token(), engine.metrics)],
-        maximum_concurrent_rpcs=threads,
+        interceptors=[interceptor],
+        maximum_concurrent_rpcs=max(BACKSTOP_RPCS, 4 * threads),
         options=[
             ("grpc.max_receive_message_length", limit),
             ("grpc.max_send_message_length", limit),

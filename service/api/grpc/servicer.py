@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Callable
+from concurrent.futures import CancelledError
 from concurrent.futures import TimeoutError as FutureTimeout
 from types import ModuleType
 from typing import Any, TypeVar
@@ -11,17 +12,22 @@ from typing import Any, TypeVar
 import grpc
 import numpy as np
 
-from service.api.grpc.errors import REQUEST_ID
-from service.core.contacts import Contact
-from service.core.errors import FieldError, InvalidInput
-from service.engine import CompleteRequest, Engine, PlanRequest
+from service.api.grpc.gateway import REQUEST_ID
+from service.api.grpc.requests import complete_request, plan_request
+from service.engine import Engine
 from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM
 
 T = TypeVar("T")
+NO_DEADLINE_S = 1e7
+"""``time_remaining()`` above this many seconds (~4 months) means the client set no deadline."""
 
 
-def _optional(msg: Any, name: str) -> Any:
-    return getattr(msg, name) if msg.HasField(name) else None
+def wait_limit(context: grpc.ServicerContext) -> float | None:
+    """Seconds left until the call's deadline; None (wait for the answer) without a deadline."""
+    remaining = context.time_remaining()
+    if remaining is None or remaining > NO_DEADLINE_S:
+        return None
+    return float(remaining)
 
 
 class DepthCompletionServicer:
@@ -32,7 +38,7 @@ class DepthCompletionServicer:
         self.pb2 = pb2
 
     def _run(self, fn: Callable[[Any], T], req: Any, context: grpc.ServicerContext) -> T:
-        """Admit, compute on the engine pool, honour the deadline."""
+        """Admit, compute on the engine pool, honour the deadline (if the client set one)."""
         context.send_initial_metadata(
             (
                 ("x-request-id", req.request_id),
@@ -40,32 +46,19 @@ class DepthCompletionServicer:
             )
         )
         future = self.engine.submit(fn, req)
+        context.add_callback(future.cancel)  # the call ended first: drop the work if not started
         try:
-            return future.result(timeout=context.time_remaining())
+            return future.result(timeout=wait_limit(context))
         except FutureTimeout:
             future.cancel()
             context.abort(grpc.StatusCode.DEADLINE_EXCEEDED, "deadline exceeded before the answer")
             raise
+        except CancelledError:
+            context.abort(grpc.StatusCode.CANCELLED, "the call ended before the answer")
+            raise
 
     def Complete(self, request: Any, context: grpc.ServicerContext) -> Any:
-        contacts: Any
-        if request.contacts:
-            contacts = [
-                Contact(c.x, c.y, c.height_um, c.kind or "unknown") for c in request.contacts
-            ]
-        elif request.contacts_text:
-            contacts = request.contacts_text
-        else:
-            reason = "is required (contacts or contacts_text)"
-            raise InvalidInput(f"contacts {reason}", [FieldError("contacts", reason)])
-        req = CompleteRequest(
-            request.image,
-            contacts,
-            _optional(request, "pixel_size_um"),
-            request.method or None,
-            REQUEST_ID.get(),
-            request.tta or None,
-        )
+        req = complete_request(request, REQUEST_ID.get())
         r = self._run(self.engine.complete, req, context)
         h, w = r.depth.shape
         return self.pb2.CompleteResponse(
@@ -82,18 +75,11 @@ class DepthCompletionServicer:
             request_id=r.request_id,
             timings_ms=r.timings_ms,
             tta=r.tta,
+            warnings=[self.pb2.Warning(code=w.code, message=w.message) for w in r.warnings],
         )
 
     def Plan(self, request: Any, context: grpc.ServicerContext) -> Any:
-        req = PlanRequest(
-            request.image,
-            request.count or 300,
-            request.strategy or "regions",
-            int(request.seed),
-            _optional(request, "pixel_size_um"),
-            _optional(request, "tip_diameter_um"),
-            REQUEST_ID.get(),
-        )
+        req = plan_request(request, REQUEST_ID.get())
         r = self._run(self.engine.plan, req, context)
         targets = [self.pb2.Target(x=int(t.x), y=int(t.y), region=int(t.region)) for t in r.targets]
         return self.pb2.PlanResponse(

@@ -1,0 +1,71 @@
+"""celldepth.v1 request messages -> engine requests, checked by the rules REST applies too.
+
+Names (method, tta, strategy) go through :func:`service.core.fields.name` (bounded length),
+numbers (count, seed, pixel_size_um, tip_diameter_um) through
+:func:`service.core.fields.check_range`, the kinds of structured contacts through
+:func:`service.core.contacts.parse_kinds` (the reading JSON and CSV contacts get). The engine
+checks the rest (image, contact values, whether a name is known). Errors name the proto field
+as REST names its field: ``contacts.kind`` with the contact's index (BadRequest field
+``contacts[3].kind``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from service.core import contacts, fields
+from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
+from service.engine import CompleteRequest, PlanRequest
+from service.engine_types import ContactsIn
+
+DEFAULT_COUNT = 300
+DEFAULT_STRATEGY = "regions"
+
+
+def optional(msg: Any, name: str) -> Any:
+    """The value of a proto3 ``optional`` field, None when it is unset."""
+    return getattr(msg, name) if msg.HasField(name) else None
+
+
+def _contacts(msg: Any) -> ContactsIn:
+    """Structured contacts (x, y px; height_um µm; kind read as in JSON/CSV) or the text."""
+    if len(msg.contacts) > contacts.MAX_CONTACTS:
+        reason = f"too many contacts: {len(msg.contacts)} > {contacts.MAX_CONTACTS}"
+        raise PayloadTooLarge(f"contacts: {reason}", [FieldError("contacts", reason)])
+    if msg.contacts:
+        kinds = contacts.parse_kinds([c.kind for c in msg.contacts])
+        return [
+            contacts.Contact(c.x, c.y, c.height_um, kind)
+            for c, kind in zip(msg.contacts, kinds, strict=True)
+        ]
+    if msg.contacts_text:
+        return str(msg.contacts_text)
+    reason = "is required (contacts or contacts_text)"
+    raise InvalidInput(f"contacts {reason}", [FieldError("contacts", reason)])
+
+
+def complete_request(msg: Any, request_id: str) -> CompleteRequest:
+    """A ``celldepth.v1.CompleteRequest`` as the engine's CompleteRequest; InvalidInput if bad."""
+    method = fields.name(msg.method, "method")
+    tta = fields.name(msg.tta, "tta")
+    pixel_size_um = optional(msg, "pixel_size_um")
+    if pixel_size_um is not None:
+        fields.check_range("pixel_size_um", pixel_size_um)
+    return CompleteRequest(bytes(msg.image), _contacts(msg), pixel_size_um, method, request_id, tta)
+
+
+def plan_request(msg: Any, request_id: str) -> PlanRequest:
+    """A ``celldepth.v1.PlanRequest`` as the engine's PlanRequest (count 0: 300; strategy "":
+    regions); InvalidInput naming ``count``, ``seed``, ``strategy``, ``pixel_size_um`` or
+    ``tip_diameter_um`` if bad."""
+    strategy = fields.name(msg.strategy, "strategy") or DEFAULT_STRATEGY
+    count = int(msg.count) or DEFAULT_COUNT
+    seed = int(msg.seed)
+    fields.check_range("count", count)
+    fields.check_range("seed", seed)
+    pixel_size_um = optional(msg, "pixel_size_um")
+    tip = optional(msg, "tip_diameter_um")
+    for name, value in (("pixel_size_um", pixel_size_um), ("tip_diameter_um", tip)):
+        if value is not None:
+            fields.check_range(name, value)
+    return PlanRequest(bytes(msg.image), count, strategy, seed, pixel_size_um, tip, request_id)
