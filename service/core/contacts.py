@@ -10,7 +10,12 @@ Two wire formats are accepted (see :func:`parse_contacts`):
   object ``{"contacts": [...]}`` wrapping that list. Numbers must be JSON numbers.
 * CSV: a header naming the columns ``x,y,height_um`` and optionally ``kind`` (any order,
   case-insensitive, surrounding whitespace, CRLF line ends and a UTF-8 BOM tolerated;
-  other columns are ignored; blank lines and lines starting with ``#`` are skipped).
+  other columns are ignored; blank lines and lines starting with ``#`` are skipped). Number
+  cells are plain ASCII decimals (:data:`service.core.fields.NUMBER`; no ``nan``/``inf``).
+
+``kind`` follows one rule in every format and transport (:func:`parse_kinds`, also applied by
+:func:`validate`): case and surrounding spaces are ignored, absent/null/blank means
+``"unknown"``, any other value is refused naming ``contacts.kind`` and the index.
 
 Parsing checks structure and types (:class:`MalformedInput` for text that is not JSON/CSV
 of that shape, :class:`InvalidInput` for wrong value types); :func:`validate` checks values
@@ -31,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from service.core.errors import FieldError, InvalidInput, MalformedInput, PayloadTooLarge
+from service.core.fields import NUMBER
 
 KINDS = ("cell", "substrate", "unknown")
 HEIGHT_MIN_UM = -1.0
@@ -123,6 +129,17 @@ def _kind(value: Any, index: int, errors: list[FieldError]) -> str:
     return kind
 
 
+def parse_kinds(values: Sequence[Any]) -> list[str]:
+    """Kinds of structured contacts, read as parse_json and parse_csv read them (None or blank:
+    "unknown"; case and surrounding spaces ignored); InvalidInput naming ``contacts.kind`` and
+    the index of every other value."""
+    errors: list[FieldError] = []
+    kinds = [_kind(value, i, errors) for i, value in enumerate(values)]
+    if errors:
+        _raise(InvalidInput, errors)
+    return kinds
+
+
 def _json_number(obj: dict[str, Any], name: str, index: int, errors: list[FieldError]) -> float:
     if name not in obj:
         errors.append(FieldError(f"contacts.{name}", "missing", index))
@@ -156,6 +173,17 @@ def parse_json(data: bytes | str) -> list[Contact]:
         doc = doc["contacts"]
     if not isinstance(doc, list):
         raise _malformed(f"expected a JSON list of contact objects, got {type(doc).__name__}")
+    return from_objects(doc)
+
+
+def from_objects(doc: list[Any]) -> list[Contact]:
+    """Contacts from decoded JSON objects ``{"x", "y", "height_um"[, "kind"]}``: the rule of
+    :func:`parse_json`, also for a JSON request body's ``contacts`` list.
+
+    x, y and height_um must be JSON numbers (not booleans, not strings); kind as
+    :func:`parse_kinds`. Raises MalformedInput (an item that is not an object), InvalidInput
+    (each wrong value, named ``contacts.<name>`` with its index), PayloadTooLarge.
+    """
     if len(doc) > MAX_CONTACTS:
         raise _too_many(len(doc))
     out: list[Contact] = []
@@ -165,6 +193,8 @@ def parse_json(data: bytes | str) -> list[Contact]:
             raise _malformed(f"expected an object, got {type(obj).__name__}", i)
         x, y, h = (_json_number(obj, name, i, errors) for name in _NUMERIC_FIELDS)
         out.append(Contact(x, y, h, _kind(obj.get("kind"), i, errors)))
+        if len(errors) >= MAX_REPORTED_ERRORS:
+            break
     if errors:
         _raise(InvalidInput, errors)
     return out
@@ -185,12 +215,11 @@ def _csv_header(row: list[str]) -> dict[str, int]:
 
 
 def _csv_number(cell: str, name: str, index: int, errors: list[FieldError]) -> float:
-    try:
-        return float(cell)
-    except ValueError:
+    if NUMBER.fullmatch(cell) is None:  # plain decimal: no "nan", "inf", "1_0", non-ASCII digits
         reason = f"expected a number, got {_show(cell)}"
         errors.append(FieldError(f"contacts.{name}", reason, index))
         return math.nan
+    return float(cell)
 
 
 def _csv_rows(text: str) -> list[list[str]]:
@@ -352,7 +381,7 @@ def validate(
     if isinstance(contacts, np.ndarray):
         kinds = ["unknown"] * points.shape[0]
     else:
-        kinds = [c.kind for c in contacts]
+        kinds = parse_kinds([c.kind for c in contacts])
     errors = _check_values(points, kinds, shape)
     if errors:
         _raise(InvalidInput, errors)

@@ -1,14 +1,20 @@
-"""Image decoding with limits, and depth-map encoders (opencv + tifffile + numpy).
+"""Image decoding with limits (opencv + tifffile + numpy); the depth-map encoders live in
+:mod:`service.core.depthio` and are re-exported here.
 
 ``decode_image`` accepts PNG, TIFF, JPEG and BMP; 8- or 16-bit; grey, RGB or RGBA. It reads
-the declared width and height from the header first (PNG IHDR, BMP info header, JPEG SOFn,
-TIFF first IFD via tifffile) and refuses an image over ``max_pixels`` *before* decoding, so a
-small file declaring 100000×100000 pixels is rejected without allocating. Every error names
-the field ``image``:
+the header first (:mod:`service.core.image_header`: PNG IHDR, BMP info header, JPEG SOFn, TIFF
+first IFD via tifffile) and refuses, *before* decoding, an image over ``max_pixels`` declared
+pixels or whose decoded size (width × height × samples × bytes per sample) is over
+``max_decoded_bytes`` (default ``max_pixels`` × :data:`DECODED_BYTES_PER_PIXEL`, the size of a
+16-bit RGBA image of ``max_pixels``): a small file declaring 100000×100000 pixels, or 2048×2048
+pixels of 64 samples, is rejected without allocating. Every error names the field ``image``:
 
-- empty, corrupt or truncated data → MalformedInput (REST 400)
+- empty, corrupt or truncated data → MalformedInput (REST 400); a JPEG whose scan data libjpeg
+  would only warn about (:mod:`service.core.jpeg_scan`) counts as corrupt; bytes after a PNG's
+  IEND chunk are ignored, as most decoders do
 - not one of the four formats, or an unusual sample type → UnsupportedMediaType (415)
-- more than ``max_bytes`` bytes or ``max_pixels`` declared pixels → PayloadTooLarge (413)
+- more than ``max_bytes`` bytes, ``max_pixels`` declared pixels or ``max_decoded_bytes``
+  decoded bytes → PayloadTooLarge (413)
 - smaller than ``MIN_SIDE`` × ``MIN_SIDE`` (8×8) → InvalidInput (422)
 
 Decoded arrays: (H,W) grey or (H,W,3|4) RGB(A) (opencv's BGR order converted to RGB),
@@ -18,14 +24,21 @@ dtype uint8 or uint16 as stored (float32 for float TIFFs; bool TIFFs become uint
 from __future__ import annotations
 
 import io
-import struct
 
 import cv2
 import numpy as np
 import tifffile
 
+from service.core import image_header, jpeg_scan
+from service.core.depthio import (
+    decode_npy,
+    decode_png16,
+    decode_tiff_f32,
+    encode_npy,
+    encode_png16,
+    encode_tiff_f32,
+)
 from service.core.errors import (
-    FieldError,
     InvalidInput,
     MalformedInput,
     PayloadTooLarge,
@@ -35,12 +48,23 @@ from service.core.errors import (
 MAX_BYTES = 64 * 1024 * 1024
 MAX_PIXELS = 40_000_000
 MIN_SIDE = 8
+DECODED_BYTES_PER_PIXEL = 8
+"""Default decoded-size budget per allowed pixel: 4 channels × 2 bytes (16-bit RGBA)."""
 FORMATS = ("png", "tiff", "jpeg", "bmp")
-_SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
+PNG_IEND = b"\0\0\0\0IEND\xaeB`\x82"  # the whole IEND chunk: length 0, type, CRC
 
 
-def _fail(cls: type[Exception], reason: str) -> Exception:
-    return cls(f"image: {reason}", [FieldError("image", reason)])
+__all__ = [
+    "decode_image",
+    "decode_npy",
+    "decode_png16",
+    "decode_tiff_f32",
+    "encode_npy",
+    "encode_png16",
+    "encode_tiff_f32",
+    "sniff_format",
+]
+_fail = image_header.fail
 
 
 def sniff_format(data: bytes) -> str | None:
@@ -56,48 +80,6 @@ def sniff_format(data: bytes) -> str | None:
     return None
 
 
-def _png_size(data: bytes) -> tuple[int, int]:
-    if len(data) < 24 or data[12:16] != b"IHDR":
-        raise _fail(MalformedInput, "PNG without an IHDR header (corrupt or truncated)")
-    w, h = struct.unpack(">II", data[16:24])
-    return w, h
-
-
-def _bmp_size(data: bytes) -> tuple[int, int]:
-    if len(data) < 26:
-        raise _fail(MalformedInput, "BMP header truncated")
-    (header,) = struct.unpack("<I", data[14:18])
-    if header == 12:  # OS/2 BITMAPCOREHEADER: 16-bit sizes
-        w, h = struct.unpack("<HH", data[18:22])
-        return w, h
-    w, h = struct.unpack("<ii", data[18:26])
-    return abs(w), abs(h)
-
-
-def _jpeg_size(data: bytes) -> tuple[int, int]:
-    i = 2
-    while i + 4 <= len(data):
-        if data[i] != 0xFF:
-            raise _fail(MalformedInput, f"JPEG marker expected at byte {i} (corrupt)")
-        marker = data[i + 1]
-        if marker == 0xFF:  # fill byte
-            i += 1
-            continue
-        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
-            i += 2
-            continue
-        (length,) = struct.unpack(">H", data[i + 2 : i + 4])
-        if marker in _SOF:
-            if i + 9 > len(data):
-                break
-            h, w = struct.unpack(">HH", data[i + 5 : i + 9])
-            return w, h
-        if marker in (0xD9, 0xDA):  # end of image / start of scan before any frame header
-            break
-        i += 2 + length
-    raise _fail(MalformedInput, "JPEG without a frame header (corrupt or truncated)")
-
-
 def _tiff_page(data: bytes) -> tuple[tifffile.TiffFile, tifffile.TiffPage]:
     try:
         tif = tifffile.TiffFile(io.BytesIO(data))
@@ -107,11 +89,18 @@ def _tiff_page(data: bytes) -> tuple[tifffile.TiffFile, tifffile.TiffPage]:
     return tif, page
 
 
-def _check_size(w: int, h: int, max_pixels: int) -> None:
+def _check_size(header: image_header.Declared, max_pixels: int, max_decoded: int) -> None:
+    w, h = header.width, header.height
     if w <= 0 or h <= 0:
         raise _fail(MalformedInput, f"header declares an empty image ({w}×{h})")
     if w * h > max_pixels:
         reason = f"{w}×{h} = {w * h} pixels declared, over the limit of {max_pixels}"
+        raise _fail(PayloadTooLarge, reason)
+    if header.decoded_bytes > max_decoded:
+        reason = (
+            f"{w}×{h} of {header.layout} decodes to {header.decoded_bytes} bytes, "
+            f"over the limit of {max_decoded}"
+        )
         raise _fail(PayloadTooLarge, reason)
     if w < MIN_SIDE or h < MIN_SIDE:
         raise _fail(InvalidInput, f"{w}×{h} is too small (at least {MIN_SIDE}×{MIN_SIDE})")
@@ -120,8 +109,10 @@ def _check_size(w: int, h: int, max_pixels: int) -> None:
 def _decode_cv(data: bytes, fmt: str) -> np.ndarray:
     if fmt == "jpeg" and data.rfind(b"\xff\xd9") < data.find(b"\xff\xda"):
         raise _fail(MalformedInput, "JPEG truncated (no end-of-image marker after the scan)")
-    if fmt == "png" and b"IEND" not in data[-64:]:
+    if fmt == "png" and PNG_IEND not in data:  # bytes after IEND are ignored
         raise _fail(MalformedInput, "PNG truncated (no IEND chunk)")
+    if fmt == "jpeg" and (reason := jpeg_scan.scan_error(data)) is not None:
+        raise _fail(MalformedInput, f"corrupt JPEG: {reason}")
     buf = np.frombuffer(data, np.uint8)
     try:
         img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED)
@@ -187,9 +178,18 @@ def _normalize_shape(img: np.ndarray) -> np.ndarray:
 
 
 def decode_image(
-    data: bytes, max_bytes: int = MAX_BYTES, max_pixels: int = MAX_PIXELS
+    data: bytes,
+    max_bytes: int = MAX_BYTES,
+    max_pixels: int = MAX_PIXELS,
+    max_decoded_bytes: int | None = None,
 ) -> np.ndarray:
-    """Decode PNG/TIFF/JPEG/BMP bytes → (H,W) or (H,W,3|4) uint8/uint16 (see module doc)."""
+    """Decode PNG/TIFF/JPEG/BMP bytes → (H,W) or (H,W,3|4) uint8/uint16 (see module doc).
+
+    ``max_decoded_bytes`` defaults to ``max_pixels × DECODED_BYTES_PER_PIXEL``.
+    """
+    max_decoded = max_pixels * DECODED_BYTES_PER_PIXEL
+    if max_decoded_bytes is not None:
+        max_decoded = max_decoded_bytes
     if not data:
         raise _fail(MalformedInput, "empty")
     if len(data) > max_bytes:
@@ -201,61 +201,13 @@ def decode_image(
     if fmt == "tiff":
         tif, page = _tiff_page(data)
         try:
-            _check_size(int(page.imagewidth), int(page.imagelength), max_pixels)
+            _check_size(image_header.tiff(page), max_pixels, max_decoded)
         except Exception:
             tif.close()
             raise
         img = _decode_tiff(tif, page, data)
     else:
-        size = {"png": _png_size, "bmp": _bmp_size, "jpeg": _jpeg_size}[fmt](data)
-        _check_size(*size, max_pixels)
+        read = {"png": image_header.png, "bmp": image_header.bmp, "jpeg": image_header.jpeg}
+        _check_size(read[fmt](data), max_pixels, max_decoded)
         img = _decode_cv(data, fmt)
     return _normalize_shape(img)
-
-
-def _as_depth(depth: np.ndarray) -> np.ndarray:
-    arr = np.asarray(depth, dtype=np.float32)
-    if arr.ndim != 2:
-        raise ValueError(f"depth must be (H,W), got shape {arr.shape}")
-    return arr
-
-
-def encode_png16(depth: np.ndarray) -> bytes:
-    """Depth µm (H,W) → 16-bit grey PNG in nanometres (round, clip to 0..65535 nm; NaN → 0)."""
-    nm = np.nan_to_num(_as_depth(depth).astype(np.float64) * 1000.0, nan=0.0)
-    ok, buf = cv2.imencode(".png", np.clip(np.round(nm), 0, 65535).astype(np.uint16))
-    if not ok:
-        raise RuntimeError("PNG encoding failed")
-    return buf.tobytes()
-
-
-def encode_tiff_f32(depth: np.ndarray) -> bytes:
-    """Depth µm (H,W) → single-page float32 TIFF (µm)."""
-    out = io.BytesIO()
-    tifffile.imwrite(out, _as_depth(depth), photometric="minisblack")
-    return out.getvalue()
-
-
-def encode_npy(depth: np.ndarray) -> bytes:
-    """Depth µm (H,W) → ``.npy`` bytes, little-endian float32."""
-    out = io.BytesIO()
-    np.save(out, _as_depth(depth).astype("<f4"), allow_pickle=False)
-    return out.getvalue()
-
-
-def decode_png16(data: bytes) -> np.ndarray:
-    """Inverse of :func:`encode_png16`: float32 (H,W) µm."""
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
-    if img is None or img.dtype != np.uint16:
-        raise ValueError("not a 16-bit PNG")
-    return img.astype(np.float32) / 1000.0
-
-
-def decode_tiff_f32(data: bytes) -> np.ndarray:
-    """Inverse of :func:`encode_tiff_f32`: float32 (H,W) µm."""
-    return np.asarray(tifffile.imread(io.BytesIO(data)), np.float32)
-
-
-def decode_npy(data: bytes) -> np.ndarray:
-    """Inverse of :func:`encode_npy` (no pickles)."""
-    return np.asarray(np.load(io.BytesIO(data), allow_pickle=False))

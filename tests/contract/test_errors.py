@@ -1,5 +1,5 @@
 """Every documented REST error except 422 (test_errors_422.py): 400, 401, 406, 408, 413, 415, 429,
-in RFC 9457 problem+json with errors[] naming field, index and reason (issue 3 §2 and §8). Bad
+in RFC 9457 problem+json with errors[] naming field, index and reason (docs/api.md). Bad
 requests alternate with good ones in the run, so a server that falls over shows up as failures."""
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
 """422: semantically invalid requests, in RFC 9457 problem+json whose errors[] name the field,
-the index (contact number) and the reason (issue 3 §2 and §8)."""
+the index (contact number) and the reason (docs/api.md#errors)."""
 
 from __future__ import annotations
 

@@ -18,6 +18,7 @@ from service.core.contacts import (
     MAX_CONTACTS,
     Contact,
     ContactSet,
+    from_objects,
     parse_contacts,
     parse_csv,
     parse_json,
@@ -279,7 +280,11 @@ def test_validate_edges_allow_half_a_pixel() -> None:
             "contacts.height_um",
             "-1.5 µm is implausible: allowed range [-1, 50] µm",
         ),
-        (Contact(5, 5, 1, "nucleus"), "contacts.kind", "unknown kind 'nucleus'"),
+        (
+            Contact(5, 5, 1, "nucleus"),
+            "contacts.kind",
+            "unknown kind 'nucleus'; use ('cell', 'substrate', 'unknown')",
+        ),
     ],
 )
 def test_validate_value_errors_name_index_field_reason(
@@ -436,3 +441,34 @@ _json_values = st.recursive(
 def test_any_json_document_raises_only_celldepth_errors(doc: object) -> None:
     with contextlib.suppress(CellDepthError):
         validate(parse_contacts(json.dumps(doc)), SHAPE)
+
+
+# --- one rule per field, whatever the transport ---------------------------------------------
+@pytest.mark.parametrize("value", [True, "12", None, [1], {"v": 1}])
+def test_from_objects_takes_json_numbers_only(value: object) -> None:
+    """A JSON request body's contact list obeys parse_json's rule: no bools, no strings."""
+    good = {"x": 1, "y": 2, "height_um": 3.5}
+    assert from_objects([good]) == [Contact(1.0, 2.0, 3.5)]
+    with pytest.raises(InvalidInput) as info:
+        from_objects([good, {**good, "x": value}])
+    field, reason, index = _only_error(info.value)
+    assert (field, index) == ("contacts.x", 1) and reason.startswith("expected a number")
+
+
+@pytest.mark.parametrize(
+    ("kind", "canonical"), [("CELL", "cell"), (" Substrate ", "substrate"), ("", "unknown")]
+)
+def test_validate_applies_the_kind_rule_to_structured_contacts(kind: str, canonical: str) -> None:
+    """Contacts built by a transport (gRPC messages) get the kind rule of the text formats."""
+    cset = validate([*TRIANGLE[:2], Contact(300, 400, 3.5, kind)], SHAPE)
+    assert cset.kinds[2] == canonical
+    assert (
+        parse_json(f'[{{"x": 1, "y": 2, "height_um": 3, "kind": "{kind}"}}]')[0].kind == canonical
+    )
+
+
+@pytest.mark.parametrize("cell", ["nan", "inf", "1_0", "\u0661", "0x1"])
+def test_csv_numbers_are_plain_decimals(cell: str) -> None:
+    with pytest.raises(InvalidInput) as info:
+        parse_csv(f"x,y,height_um\n{cell},2,3\n")
+    assert _only_error(info.value)[::2] == ("contacts.x", 0)

@@ -225,3 +225,81 @@ def test_truncated_lzw_tiff_is_malformed() -> None:
     assert ok
     with pytest.raises(MalformedInput, match="image"):
         imageio.decode_image(buf.tobytes()[: len(buf) // 2])
+
+
+def _decoded_peak(data: bytes, **limits: int) -> tuple[Exception | None, int]:
+    """(error of decode_image, peak bytes numpy allocated meanwhile: tracemalloc sees them)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        imageio.decode_image(data, **limits)
+        error = None
+    except Exception as exc:  # the caller asserts the type
+        error = exc
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    return error, peak
+
+
+def test_many_sample_tiff_bomb_is_413_before_decoding() -> None:
+    """2048×2048 × 64 uint16 samples is 512 MiB decoded from a 0.6 MB file: refused unread."""
+    out = io.BytesIO()
+    bomb = np.zeros((2048, 2048, 64), np.uint16)
+    tifffile.imwrite(out, bomb, photometric="minisblack", planarconfig="contig", compression="zlib")
+    del bomb
+    data = out.getvalue()
+    assert len(data) < 1_000_000
+    error, peak = _decoded_peak(data, max_pixels=2048 * 2048)
+    assert isinstance(error, PayloadTooLarge), error
+    assert error.errors[0].field == "image" and "64 samples" in error.errors[0].reason
+    assert peak < 32 * 1024 * 1024, f"{peak} bytes allocated before refusing"
+
+
+def _with_sof_components(jpg: bytes, components: int) -> bytes:
+    sof = jpg.find(b"\xff\xc0")
+    return jpg[: sof + 9] + bytes([components]) + jpg[sof + 10 :]
+
+
+@pytest.mark.parametrize("fmt", ["png16-rgba", "bmp32", "jpeg-components", "tiff-rgba16"])
+def test_decoded_bytes_bound_each_format(fmt: str) -> None:
+    """max_decoded_bytes (from the header: w × h × samples × bytes) holds for every format."""
+    rgba16 = _rgb(64, 64, np.uint16, channels=4)
+    data = {
+        "png16-rgba": lambda: _cv_encode(rgba16, ".png"),
+        "bmp32": lambda: _cv_encode(_rgb(64, 64, channels=4), ".bmp"),
+        "jpeg-components": lambda: _with_sof_components(_cv_encode(_rgb(64, 64), ".jpg"), 200),
+        "tiff-rgba16": lambda: _tiff(rgba16, photometric="rgb", extrasamples=[2]),
+    }[fmt]()
+    limit = 64 * 64 * 3  # fewer bytes than any of them decodes to
+    with pytest.raises(PayloadTooLarge) as err:
+        imageio.decode_image(data, max_decoded_bytes=limit)
+    assert _field(err) == "image" and "bytes" in err.value.errors[0].reason
+    if fmt != "jpeg-components":  # the others are real images within the default budget
+        assert imageio.decode_image(data).shape[:2] == (64, 64)
+
+
+def test_default_decoded_budget_is_16bit_rgba_of_max_pixels() -> None:
+    data = _cv_encode(_rgb(32, 32, np.uint16, channels=4), ".png")
+    assert imageio.decode_image(data, max_pixels=32 * 32).shape == (32, 32, 4)
+    tiff = _tiff(np.zeros((32, 32, 5), np.uint16), photometric="minisblack", planarconfig="contig")
+    with pytest.raises(PayloadTooLarge):  # 5 samples × 2 bytes > 4 × 2 per allowed pixel
+        imageio.decode_image(tiff, max_pixels=32 * 32)
+
+
+def test_png_bytes_after_iend_are_ignored() -> None:
+    img = _rgb(24, 32)
+    data = _cv_encode(img, ".png")
+    for tail in (b"\0" * 100, b"trailing junk" * 20, b"junk after IEND" * 9):
+        np.testing.assert_array_equal(imageio.decode_image(data + tail), img)
+    with pytest.raises(MalformedInput):
+        imageio.decode_image(data[:-12])  # IEND cut off: truncated
+
+
+def test_jpeg_with_corrupt_scan_is_malformed() -> None:
+    data = bytearray(_cv_encode(_rgb(64, 64), ".jpg"))
+    start = data.find(b"\xff\xda") + 20
+    data[start : start + 200] = bytes(200)
+    with pytest.raises(MalformedInput) as err:
+        imageio.decode_image(bytes(data))
+    assert _field(err) == "image" and "corrupt JPEG" in err.value.errors[0].reason

@@ -1,5 +1,5 @@
-"""The bad inputs of issue 3 §8, shared by the REST and gRPC tests: name -> (image, contacts,
-method, expected HTTP status, field named in errors[0])."""
+"""The bad inputs of the error contract, shared by the REST and gRPC tests: name -> (image,
+contacts, method, expected HTTP status, field named in errors[0])."""
 
 from __future__ import annotations
 

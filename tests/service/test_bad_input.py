@@ -1,13 +1,16 @@
-"""Issue 3 §8 through the REST app and gRPC: each bad input is a clear 4xx naming the field,
+"""Bad inputs through the REST app and gRPC: each is a clear 4xx naming the field,
 never a 500, and the server keeps answering."""
 
 from __future__ import annotations
 
+import base64
+import json
 import socket
 import time
 from collections.abc import Callable, Iterator
 from typing import Any
 
+import cv2
 import grpc
 import pytest
 from fastapi.testclient import TestClient
@@ -16,7 +19,7 @@ from grpc_status import rpc_status
 
 from service.api.grpc.build import load
 from tests.service.badinput import ACCEPTED, CASES, GOOD, GOOD_CONTACTS
-from tests.service.conftest import Live
+from tests.service.conftest import CONTACTS, Live, make_image
 
 pb2, pb2_grpc = load()
 GRPC_CODES = {400: grpc.StatusCode.INVALID_ARGUMENT, 413: grpc.StatusCode.INVALID_ARGUMENT}
@@ -148,3 +151,181 @@ def test_slow_and_aborted_uploads_leave_the_server_answering(
     assert httpx.get(live.http_url + "/healthz").status_code == 200
     metrics = httpx.get(live.http_url + "/metrics").text
     assert 'status="500"' not in metrics
+
+
+# --- REST parsing: one rule per field, no 500, no echo of huge values --------------------------
+def _json(client: TestClient, path: str, body: object) -> Any:
+    return client.post(path, content=json.dumps(body), headers={"Content-Type": "application/json"})
+
+
+def _problem(r: Any, status: int, field: str, index: int | None = None) -> dict[str, Any]:
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"] == "application/problem+json"
+    body = r.json()
+    assert body["detail"] and len(body["detail"]) < 400
+    assert any(e["field"] == field and e["index"] == index for e in body["errors"]), body
+    return dict(body)
+
+
+B64 = base64.b64encode(GOOD).decode()
+
+
+@pytest.mark.parametrize("path", ["/v1/complete", "/v1/plan"])
+def test_deeply_nested_json_body_is_400(client: TestClient, path: str) -> None:
+    deep = "[" * 10_000 + "]" * 10_000
+    r = client.post(path, content=deep, headers={"Content-Type": "application/json"})
+    _problem(r, 400, "body")
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [
+        ("seed", "-1"),
+        ("seed", str(2**64)),
+        ("count", "0"),
+        ("count", "2.5"),
+        ("pixel_size_um", "0"),
+        ("pixel_size_um", "inf"),
+        ("tip_diameter_um", "-1"),
+        ("tip_diameter_um", "1_0"),
+    ],
+)
+def test_multipart_plan_numbers_out_of_range_are_422(
+    client: TestClient, name: str, value: str
+) -> None:
+    r = client.post("/v1/plan", files={"image": ("i", GOOD)}, data={name: value})
+    _problem(r, 422, name)
+
+
+@pytest.mark.parametrize(("path", "name"), [("/v1/plan", "seed"), ("/v1/plan", "count")])
+@pytest.mark.parametrize("value", [True, "12", 2.5, -1])
+def test_json_plan_numbers_are_json_numbers_in_range(
+    client: TestClient, path: str, name: str, value: object
+) -> None:
+    _problem(_json(client, path, {"image_b64": B64, name: value}), 422, name)
+
+
+@pytest.mark.parametrize("value", [True, "12"])
+def test_json_contact_numbers_follow_the_multipart_rule(client: TestClient, value: object) -> None:
+    contacts = [dict(c) for c in CONTACTS]
+    contacts[1]["x"] = value
+    body = {"image_b64": B64, "contacts": contacts, "method": "delaunay"}
+    _problem(_json(client, "/v1/complete", body), 422, "contacts.x", 1)
+    r = _post(client, GOOD, json.dumps(contacts).encode())
+    _problem(r, 422, "contacts.x", 1)
+
+
+@pytest.mark.parametrize("kind", ["CELL", "", " substrate "])
+def test_contact_kind_rule_is_the_same_over_json_and_multipart(
+    client: TestClient, kind: str
+) -> None:
+    contacts = [dict(c) for c in CONTACTS]
+    contacts[3]["kind"] = kind
+    body = {"image_b64": B64, "contacts": contacts, "method": "delaunay"}
+    assert _json(client, "/v1/complete", body).status_code == 200
+    assert _post(client, GOOD, json.dumps(contacts).encode()).status_code == 200
+
+
+def test_json_contact_errors_use_the_core_field_names(client: TestClient) -> None:
+    contacts = [dict(c) for c in CONTACTS]
+    contacts[3]["kind"] = "nucleus"
+    body: dict[str, Any] = {"image_b64": B64, "contacts": contacts, "method": "delaunay"}
+    _problem(_json(client, "/v1/complete", body), 422, "contacts.kind", 3)
+    body["contacts"] = {"x": 1}
+    _problem(_json(client, "/v1/complete", body), 422, "contacts")
+
+
+@pytest.mark.parametrize(
+    ("text", "status"),
+    [
+        (base64.encodebytes(GOOD).decode(), 200),  # RFC 2045: 76-character lines, \n
+        (base64.encodebytes(GOOD).decode().replace("\n", "\r\n"), 200),
+        (" " + B64[:40] + "\t" + B64[40:] + " ", 200),
+        (B64[:40] + "*" + B64[40:], 400),
+        ("data:image/png;base64," + B64, 400),
+        (B64[:40] + "\u00e9" + B64[40:], 400),
+    ],
+)
+def test_image_b64_accepts_mime_wrapping_only(client: TestClient, text: str, status: int) -> None:
+    body = {"image_b64": text, "contacts": CONTACTS, "method": "delaunay"}
+    r = _json(client, "/v1/complete", body)
+    if status == 200:
+        assert r.status_code == 200, r.text
+    else:
+        _problem(r, status, "image_b64")
+
+
+def test_truncated_multipart_body_is_400(client: TestClient) -> None:
+    head = (
+        b'--b\r\nContent-Disposition: form-data; name="method"\r\n\r\ndelaunay\r\n--b\r\n'
+        b'Content-Disposition: form-data; name="image"; filename="a.png"\r\n\r\n'
+    )
+    for body in (head + GOOD[:300], head + GOOD + b"\r\n--b\r\n", head + GOOD + b"\r\n--b"):
+        r = client.post(
+            "/v1/complete",
+            content=body,
+            headers={"Content-Type": "multipart/form-data; boundary=b"},
+        )
+        _problem(r, 400, "body")
+
+
+@pytest.mark.parametrize(
+    ("path", "name"),
+    [("/v1/complete", "method"), ("/v1/complete", "tta"), ("/v1/plan", "strategy")],
+)
+def test_long_names_are_refused_without_echo(client: TestClient, path: str, name: str) -> None:
+    huge = "m" * 10_000
+    data = {name: huge} if name != "tta" else {"method": "network", "tta": huge}
+    files: dict[str, Any] = {"image": ("i", GOOD)}
+    if path == "/v1/complete":
+        files["contacts"] = ("c", GOOD_CONTACTS)
+    r = client.post(path, files=files, data=data)
+    body = _problem(r, 422, name)
+    assert "mmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmm" not in r.text, body
+    json_body: dict[str, Any] = {"image_b64": B64, **data}
+    if path == "/v1/complete":
+        json_body["contacts"] = CONTACTS
+    r = _json(client, path, json_body)
+    _problem(r, 422, name)
+    assert "mmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmmm" not in r.text
+
+
+def test_insane_request_id_is_replaced_not_echoed(client: TestClient) -> None:
+    for sent in ("r" * 10_000, "bad id\twith spaces", "é"):
+        r = client.get("/healthz", headers={"X-Request-ID": sent.encode()})
+        assert r.status_code == 200
+        rid = r.headers["x-request-id"]
+        assert rid != sent and len(rid) <= 128 and sent not in r.text
+    assert (
+        client.get("/healthz", headers={"X-Request-ID": "run-7.a:b_c"}).headers["x-request-id"]
+        == "run-7.a:b_c"
+    )
+
+
+def test_png_with_trailing_bytes_and_jpeg_with_corrupt_scan(client: TestClient) -> None:
+    assert _post(client, GOOD + b"\0" * 100, GOOD_CONTACTS).status_code == 200
+    _, buf = cv2.imencode(".jpg", make_image())
+    jpg = bytearray(buf.tobytes())
+    start = jpg.find(b"\xff\xda") + 20
+    jpg[start : start + 200] = bytes(200)
+    _problem(_post(client, bytes(jpg), GOOD_CONTACTS), 400, "image")
+
+
+def test_pydantic_locations_map_to_core_field_names() -> None:
+    from service.api.rest.errors import field_of
+
+    assert field_of(("body", "contacts", "list[ContactIn]", 3, "kind")) == ("contacts.kind", 3)
+    assert field_of(("contacts", "str")) == ("contacts", None)
+    assert field_of(("query", "full")) == ("full", None)
+    assert field_of(("body",)) == ("body", None)
+    assert field_of(("count", "function-after[check(), int]")) == ("count", None)
+
+
+def test_integral_json_numbers_are_integers(client: TestClient) -> None:
+    """JSON Schema's integer (the OpenAPI contract): 5.0 is an integer, 5.5 is not."""
+    assert (
+        _json(client, "/v1/plan", {"image_b64": B64, "count": 5.0, "seed": 1e1}).status_code == 200
+    )
+    r = client.post("/v1/plan", files={"image": ("i", GOOD)}, data={"count": "5.0"})
+    assert r.status_code == 200, r.text
+    _problem(_json(client, "/v1/plan", {"image_b64": B64, "count": 5.5}), 422, "count")

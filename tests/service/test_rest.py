@@ -146,7 +146,8 @@ def test_model_card_and_readiness(rest: Rest, tiny_model: Path) -> None:
     client = rest(model=tiny_model)
     card = client.get("/v1/model").json()
     assert card["name"] == "tiny-test" and card["network_available"] is True
-    assert card["methods"][0] == "network" and card["metrics"] == {"mae": 0.1}
+    assert card["methods"][0] == "network" and card["headline_metrics"] == []
+    assert client.get("/v1/model/card").json()["metrics"] == {"mae": 0.1}
     ready = client.get("/readyz").json()
     assert ready["status"] == "ready" and "network" in ready["methods"]
     r = post(client, data={})

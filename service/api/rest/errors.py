@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 import math
+import re
+from collections.abc import Sequence
 from http import HTTPStatus
 from typing import Any
 
@@ -17,6 +19,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from service.core import fields
 from service.core.errors import (
     CellDepthError,
     FieldError,
@@ -32,6 +35,10 @@ from service.engine import NoNetworkModel
 
 log = logging.getLogger("celldepth.rest")
 PROBLEM_JSON = "application/problem+json"
+FIELD_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
+# pydantic location parts that name no field: request parts and union-member tags
+REQUEST_PARTS = ("body", "query", "path", "header", "cookie")
+LOC_TAGS = frozenset((*REQUEST_PARTS, "str", "int", "float", "bool", "none", "list", "dict"))
 
 
 class NotAcceptable(CellDepthError):
@@ -68,7 +75,10 @@ def status_of(exc: CellDepthError) -> tuple[int, str]:
 
 
 def request_id_of(request: Request) -> str:
-    return str(getattr(request.state, "request_id", "") or request.headers.get("x-request-id", ""))
+    """The request's id (set by the middleware; else the client's header, if it is safe)."""
+    rid = str(getattr(request.state, "request_id", "") or "")
+    sent = request.headers.get("x-request-id", "")
+    return rid or (sent if fields.request_id_ok(sent) else "")
 
 
 def problem(
@@ -121,16 +131,32 @@ async def _on_core_error(request: Request, exc: Exception) -> JSONResponse:
     return problem_from_error(request, exc)
 
 
+def field_of(loc: Sequence[Any]) -> tuple[str, int | None]:
+    """A pydantic error location as the field naming of the core and multipart: the dotted
+    field names and the first list index, e.g. ``("body", "contacts", "list[ContactIn]", 3,
+    "kind")`` -> ``("contacts.kind", 3)``. Request parts (``body``, ``query``…) and union-member
+    tags (``list[ContactIn]``, ``str``, ``function-after[…]``) are dropped."""
+    names: list[str] = []
+    index: int | None = None
+    for part in loc:
+        text = str(part)
+        if isinstance(part, int) or text.isdigit():
+            index = int(text) if index is None else index
+        elif FIELD_NAME.fullmatch(text) and text not in LOC_TAGS:
+            names.append(text)
+    return ".".join(names) or "body", index
+
+
 async def _on_validation(request: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
-    errors = []
+    errors: list[FieldError] = []
     for err in exc.errors():
-        loc = [str(p) for p in err.get("loc", ()) if p not in ("body", "query", "path", "header")]
-        index = next((int(p) for p in loc if p.isdigit()), None)
-        field = ".".join(p for p in loc if not p.isdigit()) or "body"
-        errors.append(FieldError(field, str(err.get("msg", "invalid")), index))
-    detail = "; ".join(str(e) for e in errors) or "request validation failed"
-    return problem(request, 422, "invalid-input", "Invalid input", detail, errors)
+        field, index = field_of(err.get("loc", ()))
+        if any(e.field == field and e.index == index for e in errors):
+            continue  # one error per field: a union reports each of its members
+        errors.append(FieldError(field, fields.show(str(err.get("msg", "invalid")), 200), index))
+    detail = "; ".join(str(e) for e in errors[:5]) or "request validation failed"
+    return problem(request, 422, "invalid-input", "Invalid input", detail, errors[:50])
 
 
 async def _on_http(request: Request, exc: Exception) -> JSONResponse:

@@ -1,71 +1,95 @@
-"""Turn an HTTP request (multipart or JSON) into an engine request. Translation only: every
-semantic check (image, contacts, method, pixel size) is the engine's and the core's."""
+"""Turn an HTTP request (multipart or JSON) into an engine request. Translation only: the type,
+range and length rules of the scalar fields are :mod:`service.core.fields`' (shared with gRPC),
+the contacts' are :mod:`service.core.contacts`', and every semantic check (image, method, tta,
+strategy, pixel size against the image) is the engine's and the core's.
+
+Bodies: a multipart body must end with its closing ``--boundary--`` delimiter (else 400, it was
+cut off); a JSON body must be valid JSON nested less than Python's recursion limit (~1000
+levels; else 400); ``image_b64`` is RFC 4648 base64 where spaces, tabs and line breaks (RFC 2045
+MIME line wrapping) are ignored and any other non-alphabet character is refused.
+"""
 
 from __future__ import annotations
 
 import base64
 import binascii
 import json
-import math
 from typing import Any
 
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
 from pydantic import BaseModel, ValidationError
+from python_multipart.exceptions import FormParserError
+from python_multipart.multipart import parse_options_header
 from starlette.datastructures import FormData, UploadFile
 from starlette.exceptions import HTTPException
 from starlette.requests import ClientDisconnect
 
 from service.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
-from service.core.contacts import Contact
+from service.core import contacts, fields
 from service.core.errors import FieldError, InvalidInput, MalformedInput, UnsupportedMediaType
 from service.engine import CompleteRequest, PlanRequest
+from service.engine_types import ContactsIn
 
 ACCEPTED_BODIES = "multipart/form-data or application/json"
+B64_IGNORED = str.maketrans("", "", " \t\r\n")
 
 
 def _media_type(request: Request) -> str:
     return request.headers.get("content-type", "").split(";")[0].strip().lower()
 
 
+def _malformed(reason: str, field: str = "body") -> MalformedInput:
+    return MalformedInput(f"{field}: {reason}", [FieldError(field, reason)])
+
+
+async def _body(request: Request) -> bytes:
+    try:
+        return await request.body()
+    except ClientDisconnect:
+        raise MalformedInput(
+            "upload aborted by the client", [FieldError("body", "incomplete")]
+        ) from None
+
+
+def _check_closed(request: Request, raw: bytes) -> None:
+    """MalformedInput unless the body holds its closing ``--boundary--`` (RFC 2046 §5.1.1)."""
+    _, params = parse_options_header(request.headers.get("content-type", ""))
+    boundary = params.get(b"boundary")
+    if boundary and b"--" + boundary + b"--" not in raw:
+        raise _malformed("multipart body truncated: no closing --boundary-- delimiter")
+
+
 async def _form(request: Request, max_bytes: int) -> FormData:
+    _check_closed(request, await _body(request))  # the form parser reads the same bytes
     try:
         return await request.form(max_files=8, max_fields=32, max_part_size=max_bytes)
     except HTTPException as exc:  # starlette's MultiPartException -> 400
-        raise MalformedInput(
-            f"multipart body: {exc.detail}", [FieldError("body", str(exc.detail))]
-        ) from None
-    except ClientDisconnect:
-        raise MalformedInput(
-            "upload aborted by the client", [FieldError("body", "incomplete")]
-        ) from None
+        raise _malformed(f"malformed multipart body: {exc.detail}") from None
+    except FormParserError as exc:
+        raise _malformed(f"malformed multipart body: {fields.show(str(exc), 80)}") from None
 
 
 async def _json(request: Request, model: type[BaseModel]) -> Any:
-    try:
-        raw = await request.body()
-    except ClientDisconnect:
-        raise MalformedInput(
-            "upload aborted by the client", [FieldError("body", "incomplete")]
-        ) from None
+    raw = await _body(request)
     try:
         data = json.loads(raw)
+    except RecursionError:
+        raise _malformed("is not JSON: nested too deeply") from None
     except (ValueError, UnicodeDecodeError) as exc:
         raise MalformedInput(
-            f"body is not JSON: {exc}", [FieldError("body", "is not JSON")]
+            f"body is not JSON: {fields.show(str(exc), 120)}", [FieldError("body", "is not JSON")]
         ) from None
     try:
         return model.model_validate(data)
     except ValidationError as exc:
-        raise RequestValidationError(exc.errors()) from None
+        raise RequestValidationError(exc.errors(include_input=False)) from None
 
 
-async def _file_bytes(form: FormData, name: str, required: bool = True) -> bytes | None:
+async def _file_bytes(form: FormData, name: str) -> bytes:
     value = form.get(name)
     if value is None:
-        if required:
-            raise InvalidInput(f"{name} is missing", [FieldError(name, "is required")])
-        return None
+        raise InvalidInput(f"{name} is missing", [FieldError(name, "is required")])
     if isinstance(value, UploadFile):
         return await value.read()
     if name == "image":
@@ -75,37 +99,47 @@ async def _file_bytes(form: FormData, name: str, required: bool = True) -> bytes
     return value.encode()
 
 
+def _form_text(form: FormData, name: str) -> str | None:
+    value = form.get(name)
+    if isinstance(value, UploadFile):
+        reason = "must be a form field, not a file part"
+        raise InvalidInput(f"{name} {reason}", [FieldError(name, reason)])
+    return value
+
+
+def _number(form: FormData, name: str) -> Any:
+    value = _form_text(form, name)
+    if value is None or value.strip() == "":
+        return None
+    return fields.parse_number(name, value)
+
+
+def _name(form: FormData, name: str) -> str | None:
+    return fields.name(_form_text(form, name), name)
+
+
 def _b64(text: str, field: str) -> bytes:
     try:
-        return base64.b64decode(text, validate=True)
+        return base64.b64decode(text.translate(B64_IGNORED), validate=True)
     except (binascii.Error, ValueError):
-        raise MalformedInput(
-            f"{field} is not valid base64", [FieldError(field, "is not base64")]
-        ) from None
+        raise _malformed("is not base64", field) from None
 
 
-def _number(form: FormData, name: str, kind: type = float) -> Any:
-    value = form.get(name)
-    if value is None or isinstance(value, UploadFile) or value.strip() == "":
-        return None
-    try:
-        number = kind(value)
-    except ValueError:
-        reason = f"{value[:40]!r} is not {'an integer' if kind is int else 'a number'}"
-        raise InvalidInput(f"{name}: {reason}", [FieldError(name, reason)]) from None
-    if kind is float and not math.isfinite(number):
-        raise InvalidInput(f"{name} is not finite", [FieldError(name, "is not finite")])
-    return number
-
-
-def _text(form: FormData, name: str) -> str | None:
-    value = form.get(name)
-    return value if isinstance(value, str) and value.strip() else None
+def _json_contacts(value: Any) -> ContactsIn:
+    """The JSON body's contacts: a list of objects (core rule) or JSON/CSV text (engine)."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, list):
+        return contacts.from_objects(value)
+    reason = (
+        f"expected a list of contact objects or their JSON/CSV text, got {type(value).__name__}"
+    )
+    raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])
 
 
 def _unsupported(request: Request) -> UnsupportedMediaType:
-    got = _media_type(request) or "none"
-    reason = f"is {got!r}; send {ACCEPTED_BODIES}"
+    got = fields.show(_media_type(request) or "none", 60)
+    reason = f"is {got}; send {ACCEPTED_BODIES}"
     return UnsupportedMediaType(f"Content-Type {reason}", [FieldError("Content-Type", reason)])
 
 
@@ -114,24 +148,15 @@ async def complete_request(request: Request, max_bytes: int, rid: str) -> Comple
     if media == "multipart/form-data":
         form = await _form(request, max_bytes)
         image = await _file_bytes(form, "image")
-        contacts = await _file_bytes(form, "contacts")
-        assert image is not None and contacts is not None
-        return CompleteRequest(
-            image,
-            contacts,
-            _number(form, "pixel_size_um"),
-            _text(form, "method"),
-            rid,
-            _text(form, "tta"),
-        )
+        text = await _file_bytes(form, "contacts")
+        px, method, tta = _number(form, "pixel_size_um"), _name(form, "method"), _name(form, "tta")
+        return CompleteRequest(image, text, px, method, rid, tta)
     if media == "application/json":
         body = await _json(request, CompleteJSONRequest)
-        if isinstance(body.contacts, str):
-            points: Any = body.contacts
-        else:
-            points = [Contact(c.x, c.y, c.height_um, c.kind) for c in body.contacts]
-        image_bytes = _b64(body.image_b64, "image_b64")
-        return CompleteRequest(image_bytes, points, body.pixel_size_um, body.method, rid, body.tta)
+        method, tta = fields.name(body.method, "method"), fields.name(body.tta, "tta")
+        points = _json_contacts(body.contacts)
+        image = _b64(body.image_b64, "image_b64")
+        return CompleteRequest(image, points, body.pixel_size_um, method, rid, tta)
     raise _unsupported(request)
 
 
@@ -140,13 +165,11 @@ async def plan_request(request: Request, max_bytes: int, rid: str) -> PlanReques
     if media == "multipart/form-data":
         form = await _form(request, max_bytes)
         image = await _file_bytes(form, "image")
-        assert image is not None
-        count = _number(form, "count", int)
-        seed = _number(form, "seed", int)
+        count, seed = _number(form, "count"), _number(form, "seed")
         return PlanRequest(
             image,
             300 if count is None else count,
-            _text(form, "strategy") or "regions",
+            _name(form, "strategy") or "regions",
             0 if seed is None else seed,
             _number(form, "pixel_size_um"),
             _number(form, "tip_diameter_um"),
@@ -154,8 +177,9 @@ async def plan_request(request: Request, max_bytes: int, rid: str) -> PlanReques
         )
     if media == "application/json":
         b = await _json(request, PlanJSONRequest)
-        image_bytes = _b64(b.image_b64, "image_b64")
+        strategy = fields.name(b.strategy, "strategy") or "regions"
+        image = _b64(b.image_b64, "image_b64")
         return PlanRequest(
-            image_bytes, b.count, b.strategy, b.seed, b.pixel_size_um, b.tip_diameter_um, rid
+            image, b.count, strategy, b.seed, b.pixel_size_um, b.tip_diameter_um, rid
         )
     raise _unsupported(request)

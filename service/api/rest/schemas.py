@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, SkipValidation
+
+from service.core.fields import RANGES, integral
 
 Method = Literal["network", "delaunay", "nearest", "bilinear", "ellipse"]
 Strategy = Literal["regions", "uniform", "ellipse5"]
@@ -39,8 +41,23 @@ class ModelRef(BaseModel):
     sha256: str
 
 
+Integer = Annotated[int, BeforeValidator(integral)]
+"""An integer field: JSON Schema's integer (300.0 counts), strict otherwise (no true, no "300")."""
+
+
+def _ranged(name: str, default: Any, **kwargs: Any) -> Any:
+    """Field() of a number field bounded by the one table service.core.fields.RANGES."""
+    low, high, exclusive, integer = RANGES[name]
+    kwargs.update({"le": high, ("gt" if exclusive else "ge"): low})
+    if not integer:
+        kwargs["allow_inf_nan"] = False
+    return Field(default, **kwargs)
+
+
 class ContactIn(BaseModel):
-    """One measured contact: pixel position (x = column, y = row) and height in µm."""
+    """One measured contact: pixel position (x = column, y = row) and height in µm.
+
+    x, y, height_um: JSON numbers; kind: case-insensitive, absent/null/blank = unknown."""
 
     x: float
     y: float
@@ -48,22 +65,39 @@ class ContactIn(BaseModel):
     kind: Literal["cell", "substrate", "unknown"] = "unknown"
 
 
+# The JSON request models check types and ranges strictly (numbers must be JSON numbers, not
+# true or "12": the rule of multipart and gRPC, service.core.fields). Fields marked
+# SkipValidation keep their documented schema but are checked by the core and the engine, as
+# for the other transports: contacts (service.core.contacts.from_objects), method, tta and
+# strategy (the engine; service.core.fields.name bounds their length first).
 class CompleteJSONRequest(BaseModel):
     """application/json form of POST /v1/complete."""
 
-    image_b64: str = Field(description="the encoded image file (PNG, TIFF, JPEG, BMP), base64")
-    contacts: list[ContactIn] | str = Field(
+    model_config = ConfigDict(strict=True)
+
+    image_b64: str = Field(
+        description="the encoded image file (PNG, TIFF, JPEG, BMP), base64 (RFC 4648; line "
+        "breaks and spaces, as in RFC 2045 MIME wrapping, are ignored)"
+    )
+    contacts: SkipValidation[list[ContactIn] | str] = Field(
         description="a list of contacts, or the JSON/CSV text of one"
     )
-    pixel_size_um: float | None = Field(
-        None, ge=0.01, le=10.0, description="µm per pixel; default: the model's"
+    pixel_size_um: float | None = _ranged(
+        "pixel_size_um", None, description="µm per pixel; default: the model's"
     )
-    method: Method | None = Field(None, description="default: network")
-    tta: TTA | None = Field(
+    method: SkipValidation[Method | None] = Field(None, description="default: network")
+    tta: SkipValidation[TTA | None] = Field(
         None,
         description="test-time flip ensemble of method=network (1/2/4/8 passes); "
         "default: the server's (GET /v1/model default_tta)",
     )
+
+
+class WarningOut(BaseModel):
+    """A likely mistake in a valid request (the map is still sent): service.core.warnings."""
+
+    code: str = Field(examples=["contacts_look_like_um", "contacts_clustered"])
+    message: str
 
 
 class CompleteResponse(BaseModel):
@@ -82,17 +116,22 @@ class CompleteResponse(BaseModel):
     request_id: str
     timings_ms: dict[str, float] = Field(description="engine time per stage, milliseconds")
     tta: str = Field("none", description="the test-time ensemble that ran")
+    warnings: list[WarningOut] = Field(
+        default_factory=list, description="likely mistakes in the request; also in X-Warnings"
+    )
 
 
 class PlanJSONRequest(BaseModel):
     """application/json form of POST /v1/plan."""
 
+    model_config = ConfigDict(strict=True)
+
     image_b64: str
-    count: int = Field(300, ge=1, le=20_000)
-    strategy: Strategy = "regions"
-    seed: int = Field(0, ge=0, le=2**63 - 1)
-    pixel_size_um: float | None = Field(None, ge=0.01, le=10.0)
-    tip_diameter_um: float | None = Field(None, gt=0.0, le=50.0)
+    count: Integer = _ranged("count", 300)
+    strategy: SkipValidation[Strategy] = "regions"
+    seed: Integer = _ranged("seed", 0)
+    pixel_size_um: float | None = _ranged("pixel_size_um", None)
+    tip_diameter_um: float | None = _ranged("tip_diameter_um", None)
 
 
 class TargetOut(BaseModel):
@@ -111,25 +150,44 @@ class PlanResponse(BaseModel):
     timings_ms: dict[str, float]
 
 
-class ModelCardOut(BaseModel):
-    """GET /v1/model: the loaded model and the methods this server answers."""
+class HeadlineMetric(BaseModel):
+    """Dense MAE of method=network against true depth on one of the card's test sets."""
+
+    test_set: str = Field(examples=["main"])
+    contacts: int = Field(description="contacts given per scene", examples=[300])
+    mae_um: float = Field(description="mean absolute error, µm", examples=[0.192])
+    mae_vs_delaunay: float | None = Field(
+        None, description="network MAE / method=delaunay MAE on the same scenes", examples=[0.47]
+    )
+
+
+class ModelSummaryOut(BaseModel):
+    """GET /v1/model: which model answers, at what scale, with which methods and how well."""
 
     name: str
     version: str
     sha256: str
-    pixel_size_um: float
+    pixel_size_um: float = Field(description="the model's (the default) pixel size, µm per pixel")
     tip_diameter_um: float
-    pad_multiple: int
-    inputs: list[str]
-    outputs: list[str]
-    metrics: dict[str, Any]
-    metadata: dict[str, Any]
     methods: list[str]
     default_method: str
     network_available: bool
     default_tta: str = Field(
         "none", description="test-time ensemble of method=network when a request names none"
     )
+    headline_metrics: list[HeadlineMetric] = Field(
+        default_factory=list, description="from the card's test metrics (empty if it has none)"
+    )
+
+
+class ModelCardOut(ModelSummaryOut):
+    """GET /v1/model?full=true and GET /v1/model/card: the summary plus the whole model card."""
+
+    pad_multiple: int
+    inputs: list[str]
+    outputs: list[str]
+    metrics: dict[str, Any]
+    metadata: dict[str, Any]
 
 
 class Health(BaseModel):

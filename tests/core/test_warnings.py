@@ -1,0 +1,71 @@
+"""Request warnings (service.core.warnings): µm sent as pixels, clustered contacts, no px size."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from service.core.warnings import box_fraction, look_like_um, request_warnings
+
+SHAPE = (480, 640)  # (H, W) pixels
+
+
+def spread_contacts(
+    rng: np.random.Generator, n: int = 300, shape: tuple[int, int] = SHAPE
+) -> np.ndarray:
+    """(n, 3) contacts uniform over the frame, corners included: x px, y px, height µm."""
+    h, w = shape
+    pts = np.column_stack([rng.uniform(0, w - 1, n), rng.uniform(0, h - 1, n), rng.random(n)])
+    pts[:4, :2] = [[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]]
+    return pts
+
+
+def codes(points: np.ndarray, px: float, given: bool = True) -> list[str]:
+    return [w.code for w in request_warnings(points, SHAPE, px, given)]
+
+
+@pytest.mark.parametrize("px", [0.1465, 0.293, 0.45])
+def test_um_sent_as_pixels_is_named(px: float) -> None:
+    pts = spread_contacts(np.random.default_rng(1))
+    um = pts.copy()
+    um[:, :2] *= px  # what a rig sends when it forgets to divide by the pixel size
+    assert codes(um, px) == ["contacts_look_like_um"]
+    warning = request_warnings(um, SHAPE, px, True)[0]
+    assert f"{px:g} µm/px" in warning.message and "pixels" in warning.message
+
+
+@pytest.mark.parametrize("px", [0.1465, 0.293, 0.586, 2.0])
+def test_contacts_over_the_frame_give_no_warning(px: float) -> None:
+    assert codes(spread_contacts(np.random.default_rng(2)), px) == []
+
+
+def test_corner_rule_needs_every_contact_in_the_corner() -> None:
+    px = 0.293
+    um = spread_contacts(np.random.default_rng(3))
+    um[:, :2] *= px
+    assert look_like_um(um, SHAPE, px)
+    um[7, :2] = [400.0, 20.0]  # one contact outside the corner
+    assert not look_like_um(um, SHAPE, px)
+    # the corner rule is off for coarse pixels, where the corner would be most of the frame
+    assert not look_like_um(um[um[:, 0] < 100], SHAPE, 0.586)
+
+
+def test_clustered_contacts_away_from_the_corner() -> None:
+    rng = np.random.default_rng(4)
+    pts = np.column_stack([rng.uniform(300, 400, 50), rng.uniform(200, 260, 50), rng.random(50)])
+    pts[:2, :2] = [[300, 200], [400, 260]]  # the box: 101 x 61 whole pixels
+    assert box_fraction(pts, SHAPE) == pytest.approx(101 * 61 / (480 * 640))
+    assert codes(pts, 0.293) == ["contacts_clustered"]
+    wide = np.column_stack([rng.uniform(100, 500, 50), rng.uniform(100, 360, 50), rng.random(50)])
+    assert codes(wide, 0.293) == []
+
+
+def test_missing_pixel_size_is_named_with_the_value_used() -> None:
+    pts = spread_contacts(np.random.default_rng(5))
+    found = request_warnings(pts, SHAPE, 0.293, False)
+    assert [w.code for w in found] == ["pixel_size_default"]
+    assert "0.293" in found[0].message
+    # both kinds at once, contacts first
+    um = pts.copy()
+    um[:, :2] *= 0.293
+    assert codes(um, 0.293, given=False) == ["contacts_look_like_um", "pixel_size_default"]
