@@ -66,7 +66,9 @@ RUN apt-get update \
 COPY --from=build /opt/venv /opt/venv
 
 # Every setting is read from CELLDEPTH_* variables (see README); these are the
-# container defaults: listen on all interfaces, standard ports.
+# container defaults: listen on all interfaces, standard ports. REST still answers
+# only Host names in CELLDEPTH_ALLOWED_HOSTS (default: loopback, as with `-p 8080:8080`
+# called on this machine); set the names clients use, or '*'.
 # NUMBA_CACHE_DIR: the root is read-only, so the global fill's compiled code (numba) is
 # cached in /tmp; the engine's warm-up compiles it once (a few seconds) before /readyz.
 # ORT_DISABLE_TELEMETRY: onnxruntime >= 1.32 would otherwise keep a device id and

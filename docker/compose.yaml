@@ -17,6 +17,11 @@ services:
       CELLDEPTH_GRPC_HOST: 0.0.0.0
       CELLDEPTH_GRPC_PORT: "50051"
       CELLDEPTH_THREADS: "2"   # ONNX Runtime threads = the CPU limit below
+      # Host names REST answers (not /healthz, /readyz, /metrics): this machine's loopback
+      # names by default; add the name or address other machines use to call it
+      # ('*' = any; then set a token).
+      CELLDEPTH_ALLOWED_HOSTS: ${CELLDEPTH_ALLOWED_HOSTS:-127.0.0.1,localhost,::1}
+      CELLDEPTH_SHUTDOWN_GRACE_S: "20"   # drain on SIGTERM; below stop_grace_period
       # Optional bearer token for everything but /healthz, /readyz, /metrics:
       # export CELLDEPTH_API_TOKEN=... before `docker compose up`.
       CELLDEPTH_API_TOKEN: ${CELLDEPTH_API_TOKEN:-}
@@ -26,7 +31,7 @@ services:
       - capture:/var/lib/celldepth/capture
     # The image's HEALTHCHECK asks /healthz; readiness (/readyz) is for load balancers.
     restart: unless-stopped
-    stop_grace_period: 30s   # SIGTERM drains admitted requests before exit
+    stop_grace_period: 30s   # SIGTERM drains in-flight requests (20 s) before exit
     read_only: true
     tmpfs:
       - /tmp

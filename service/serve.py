@@ -1,8 +1,13 @@
 """`celldepth serve`: REST (uvicorn) and gRPC in one process over one Engine.
 
 Start: load and check the model, bind both ports (health NOT_SERVING, /readyz 503), warm up,
-then report ready. SIGTERM/SIGINT: report not-ready, stop accepting, finish admitted requests
-(up to ``shutdown_grace_s``), exit 0.
+then report ready. SIGTERM/SIGINT: report not-ready, stop accepting, finish in-flight requests
+and exit 0, all within ``shutdown_grace_s`` (REST requests still running at the drain cutoff,
+shortly before, are answered 503). Keep the grace below the orchestrator's kill timeout
+(Kubernetes ``terminationGracePeriodSeconds``, compose ``stop_grace_period``).
+
+REST runs on uvicorn's h11 protocol with the connection limits of ``api.rest.connections``
+(header timeout, connection limit, rate-limited accept errors).
 """
 
 from __future__ import annotations
@@ -11,9 +16,11 @@ import argparse
 import asyncio
 import contextlib
 import logging
+import math
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -22,6 +29,8 @@ import uvicorn
 from pydantic import ValidationError
 
 from service import logs
+from service.api.rest import connections, origin
+from service.api.rest.middleware import Drain
 from service.engine import Engine
 from service.runtime.card import ModelError
 from service.settings import Settings
@@ -44,8 +53,14 @@ FLAGS: dict[str, tuple[Any, str]] = {
     "grpc_max_message_bytes": (int, "gRPC message limit (default 64 MiB)"),
     "retry_after_s": (float, "Retry-After seconds sent with 429 (default 1)"),
     "body_timeout_s": (float, "408 when the client sends no body data for this long (default 30)"),
+    "body_deadline_s": (float, "408 unless the whole body arrives within this (default 120)"),
+    "header_timeout_s": (float, "close a connection without complete headers after (default 10)"),
+    "keep_alive_s": (int, "close an idle keep-alive connection after this (default 5)"),
+    "max_connections": (int, "open REST connections; more close the longest-idle (default 1000)"),
+    "allowed_hosts": (str, "Host names accepted, comma-separated; '*' = any (default loopback)"),
+    "allowed_origins": (str, "cross-site browser origins allowed, with CORS (default none)"),
     "capture_dir": (Path, "write each successful request as a training sample into DIR"),
-    "shutdown_grace_s": (float, "seconds to finish admitted requests on SIGTERM (default 30)"),
+    "shutdown_grace_s": (float, "seconds to finish in-flight requests on SIGTERM (default 20)"),
     "log_level": (str, "debug, info, warning or error"),
 }
 
@@ -84,16 +99,27 @@ class Service:
             from service.api.grpc.server import create_server
 
             self.grpc, self.grpc_port = create_server(self.engine, settings)
+        self.drain = Drain()
+        self.limits = connections.ConnectionLimits(
+            connections.fit_open_files(settings.max_connections), settings.header_timeout_s
+        )
+        app = create_app(
+            self.engine, settings, allowed_hosts=origin.allowed_hosts(settings), drain=self.drain
+        )
         config = uvicorn.Config(
-            create_app(self.engine, settings),
+            app,
             host=settings.http_host,
             port=settings.http_port,
+            http=connections.protocol_class(self.limits),
+            backlog=connections.BACKLOG,
             log_config=None,
             access_log=False,
             lifespan="off",
-            timeout_graceful_shutdown=max(1, int(settings.shutdown_grace_s)),
+            timeout_keep_alive=settings.keep_alive_s,
+            timeout_graceful_shutdown=max(1, math.ceil(settings.shutdown_grace_s)),
         )
         self.http = _Server(config)
+        self._deadline = math.inf  # monotonic time by which shutdown must be complete
         self._stopping = threading.Event()
         self._grpc_stopped = threading.Event()
         self.failed = False
@@ -103,7 +129,9 @@ class Service:
         if self._stopping.is_set():
             return
         self._stopping.set()
+        self._deadline = time.monotonic() + self.settings.shutdown_grace_s
         log.info("shutting down: finishing admitted requests")
+        self.drain.begin(self.settings.shutdown_grace_s)
         self.engine.begin_drain()
         self.http.should_exit = True
         threading.Thread(target=self._stop_grpc, name="grpc-stop", daemon=True).start()
@@ -119,7 +147,12 @@ class Service:
                 return int(sock.getsockname()[1])
         return self.settings.http_port
 
+    def _left(self) -> float:
+        """Seconds left of the shutdown grace (0 when spent)."""
+        return max(0.0, self._deadline - time.monotonic())
+
     async def _main(self) -> None:
+        self.drain.bind(asyncio.get_running_loop())
         task = asyncio.create_task(self.http.serve())
         while not self.http.started and not task.done():
             await asyncio.sleep(0.02)
@@ -148,9 +181,14 @@ class Service:
             signal.signal(sig, self.stop)
         asyncio.run(self._main())
         self.stop()
-        self._grpc_stopped.wait(self.settings.shutdown_grace_s + 5)
-        finished = self.engine.shutdown(self.settings.shutdown_grace_s)
-        log.info("stopped", extra={"fields": {"all_requests_finished": finished}})
+        self._grpc_stopped.wait(self._left() + 1.0)
+        finished = self.engine.shutdown(self._left())
+        fields = {
+            "all_requests_finished": finished,
+            "connections": self.limits.counts,
+            "log_suppressed": logs.suppressed(),  # rate-limited warnings not yet counted
+        }
+        log.info("stopped", extra={"fields": fields})
         return 2 if self.failed else 0
 
 

@@ -3,6 +3,9 @@
 Defaults bind to loopback (127.0.0.1) so a rig PC does not expose an unauthenticated service to
 the lab network by accident; containers set ``CELLDEPTH_HTTP_HOST=0.0.0.0`` and
 ``CELLDEPTH_GRPC_HOST=0.0.0.0`` explicitly. A port of 0 binds a free port (logged at start).
+For the same reason REST answers only requests addressed to a loopback name or the bind address
+(``Host``; DNS rebinding) and refuses state-changing requests from other web sites (``Origin``)
+unless ``CELLDEPTH_ALLOWED_HOSTS`` / ``CELLDEPTH_ALLOWED_ORIGINS`` allow them.
 """
 
 from __future__ import annotations
@@ -54,8 +57,42 @@ class Settings(BaseSettings):
     body_timeout_s: float = Field(
         default=30.0, gt=0, description="max wait for the next body chunk"
     )
+    body_deadline_s: float = Field(
+        default=120.0, gt=0, description="the whole body must arrive within this (else 408)"
+    )
+    header_timeout_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="request line + headers must arrive within this of a connection opening "
+        "or of the previous response (else the connection is closed)",
+    )
+    keep_alive_s: int = Field(
+        default=5, ge=1, description="an idle keep-alive connection is closed after this"
+    )
+    max_connections: int = Field(
+        default=1000,
+        ge=1,
+        description="open REST connections; one more closes the longest-idle one, "
+        "or is answered 503 when all have a request in progress",
+    )
     shutdown_grace_s: float = Field(
-        default=30.0, ge=0, description="time to finish admitted requests"
+        default=20.0,
+        ge=0,
+        description="SIGTERM: time to finish in-flight requests, then exit; keep it below "
+        "the orchestrator's kill timeout (k8s terminationGracePeriodSeconds)",
+    )
+    allowed_hosts: str = Field(
+        default="127.0.0.1,localhost,::1",
+        description="Host header names REST accepts (any port), comma-separated, plus the "
+        "bind address; '*' = any. /healthz, /readyz, /metrics accept any Host",
+    )
+    allowed_origins: str = Field(
+        default="",
+        description="browser origins (scheme://host[:port]) allowed to call the API "
+        "cross-site, comma-separated, with CORS; '*' = any. Empty = same-origin only",
+    )
+    docs: bool = Field(
+        default=False, description="serve /docs and /redoc (their scripts load from a CDN)"
     )
     capture_dir: Path | None = Field(
         default=None, description="write each request as a training sample"

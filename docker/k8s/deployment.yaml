@@ -26,7 +26,9 @@ spec:
         prometheus.io/port: "8080"
         prometheus.io/path: /metrics
     spec:
-      # SIGTERM -> the server stops admitting, finishes admitted requests, exits.
+      # SIGTERM -> the server stops admitting, finishes in-flight requests, exits within
+      # CELLDEPTH_SHUTDOWN_GRACE_S (20 s); keep that at least 5 s below this, or the pod is
+      # killed mid-drain.
       terminationGracePeriodSeconds: 30
       securityContext:
         runAsNonRoot: true
@@ -54,6 +56,14 @@ spec:
               value: 0.0.0.0
             - name: CELLDEPTH_GRPC_PORT
               value: "50051"
+            # Drain time on SIGTERM; below terminationGracePeriodSeconds (30) above.
+            - name: CELLDEPTH_SHUTDOWN_GRACE_S
+              value: "20"
+            # Host names REST answers (probes excepted). Clients here call it by the Service's
+            # names (celldepth, celldepth.<namespace>.svc...), so any Host is accepted; list
+            # them instead (comma-separated) where browsers can reach it, e.g. via an Ingress.
+            - name: CELLDEPTH_ALLOWED_HOSTS
+              value: "*"
             # ONNX Runtime threads: the CPU limit below, not the node's core count
             # (a container sees every core of the node in its affinity mask).
             - name: CELLDEPTH_THREADS

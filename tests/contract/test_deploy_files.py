@@ -10,8 +10,13 @@ from typing import Any
 import pytest
 import yaml
 
+from service.api.rest.origin import EXEMPT_PATHS
+from service.settings import Settings
+
 DOCKER = Path(__file__).resolve().parents[2] / "docker"
 HTTP_PORT, GRPC_PORT = 8080, 50051
+# Seconds between the end of the server's drain and the orchestrator's SIGKILL, at least.
+KILL_MARGIN_S = 5.0
 # The oldest Kubernetes the manifests promise to work on (autoscaling/v2 is GA since 1.23).
 K8S_VERSION = "1.27.0"
 
@@ -68,6 +73,31 @@ def test_deployment_probes_and_resources(dockerfile: str) -> None:
     assert float(env["CELLDEPTH_THREADS"]) <= float(container["resources"]["limits"]["cpu"])
     selector = deployment["spec"]["selector"]["matchLabels"]
     assert selector.items() <= deployment["spec"]["template"]["metadata"]["labels"].items()
+
+
+def _grace(env: dict[str, Any]) -> float:
+    value = env.get("CELLDEPTH_SHUTDOWN_GRACE_S")
+    return float(value if value is not None else Settings.model_fields["shutdown_grace_s"].default)
+
+
+def test_deployment_drains_before_it_is_killed_and_probes_pass_the_host_check() -> None:
+    deployment = load_yaml("k8s/deployment.yaml")
+    container = _container(deployment)
+    env = {e["name"]: e.get("value") for e in container["env"]}
+    kill_after = deployment["spec"]["template"]["spec"]["terminationGracePeriodSeconds"]
+    assert _grace(env) + KILL_MARGIN_S <= kill_after, (_grace(env), kill_after)
+    # kubelet probes send the pod IP as Host: their paths must be exempt from the Host check
+    for probe in ("readinessProbe", "livenessProbe", "startupProbe"):
+        assert container[probe]["httpGet"]["path"] in EXEMPT_PATHS, probe
+    # clients call the pod by the Service's names, not by a loopback name
+    assert env.get("CELLDEPTH_ALLOWED_HOSTS"), "set CELLDEPTH_ALLOWED_HOSTS for the Service"
+
+
+def test_compose_drains_before_it_is_killed() -> None:
+    service = load_yaml("compose.yaml")["services"]["celldepth"]
+    stop = re.fullmatch(r"(\d+)s", str(service["stop_grace_period"]))
+    assert stop, service["stop_grace_period"]
+    assert _grace(service["environment"]) + KILL_MARGIN_S <= int(stop.group(1))
 
 
 def test_service_and_hpa_point_at_the_deployment() -> None:

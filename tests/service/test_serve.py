@@ -7,6 +7,7 @@ import json
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -33,15 +34,18 @@ def test_env_then_flags(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv("CELLDEPTH_HTTP_PORT", "9000")
     monkeypatch.setenv("CELLDEPTH_GRPC_HOST", "0.0.0.0")
     monkeypatch.setenv("CELLDEPTH_API_TOKEN", "env-token")
-    s = settings_from(parse(["--http-port", "9100", "--capture-dir", "/tmp/c"]))
+    s = settings_from(parse(["--http-port", "9100", "--capture-dir", "captured"]))
     assert (s.http_port, s.grpc_host, s.token()) == (9100, "0.0.0.0", "env-token")
-    assert s.capture_dir == Path("/tmp/c") and s.grpc_max_message_bytes == 64 * 1024 * 1024
+    assert s.capture_dir == Path("captured") and s.grpc_max_message_bytes == 64 * 1024 * 1024
 
 
 def test_defaults() -> None:
     s = Settings()
     assert (s.http_host, s.http_port, s.grpc_port) == ("127.0.0.1", 8080, 50051)
     assert s.threads == available_cores() and s.token() is None and s.capture_dir is None
+    # drain well inside a 30 s kill timeout; only loopback Host names; no CDN-backed /docs
+    assert s.shutdown_grace_s == 20 and s.allowed_hosts == "127.0.0.1,localhost,::1"
+    assert s.allowed_origins == "" and not s.docs
 
 
 def test_invalid_setting_exits_2(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -82,7 +86,43 @@ def _start(extra: list[str]) -> tuple[subprocess.Popen[str], str, str, list[str]
     return proc, url, f"127.0.0.1:{grpc_port}", log
 
 
+def _hold(url: str, files: dict[str, tuple[str, bytes]]) -> tuple[socket.socket, bytes]:
+    """Send the headers of a multipart POST /v1/complete with ``Expect: 100-continue`` and
+    return (socket, body) once the server answers 100 Continue: the request has passed the
+    admission check and the handler is waiting for its body."""
+    request = httpx.Request(
+        "POST",
+        url + "/v1/complete",
+        files=files,
+        data={"method": "nearest"},
+        headers={"Expect": "100-continue", "Connection": "close"},
+    )
+    body = request.read()
+    head = "".join(f"{k}: {v}\r\n" for k, v in request.headers.items())
+    sock = socket.create_connection((request.url.host, request.url.port or 80), timeout=60)
+    sock.sendall(f"POST /v1/complete HTTP/1.1\r\n{head}\r\n".encode())
+    interim = b""
+    while b"\r\n\r\n" not in interim:
+        chunk = sock.recv(4096)
+        assert chunk, "server closed before asking for the body"
+        interim += chunk
+    assert interim.startswith(b"HTTP/1.1 100 "), interim[:200]
+    return sock, body
+
+
+def _finish(sock: socket.socket, body: bytes) -> int:
+    """Send the held request's body; the final status code (the server closes afterwards)."""
+    with sock:
+        sock.sendall(body)
+        answer = b""
+        while chunk := sock.recv(65536):
+            answer += chunk
+    return int(answer.split(b" ", 2)[1]) if answer.startswith(b"HTTP/1.1 ") else -1
+
+
 def test_sigterm_finishes_admitted_requests_then_exits_0() -> None:
+    """Three requests inside the handler at SIGTERM (event: 100 Continue) are all answered 200
+    before the process exits 0."""
     proc, url, target, log = _start(["--workers", "1", "--threads", "1", "--queue-size", "4"])
     try:
         with grpc.insecure_channel(target) as channel:
@@ -93,28 +133,10 @@ def test_sigterm_finishes_admitted_requests_then_exits_0() -> None:
         contacts = json.dumps(
             [{**c, "x": c["x"] * 16, "y": c["y"] * 16} for c in CONTACTS]
         ).encode()
-        codes: list[int] = []
-
-        def call() -> None:
-            files: dict[str, tuple[str, bytes]] = {
-                "image": ("a.png", image),
-                "contacts": ("c.json", contacts),
-            }
-            r = httpx.post(
-                url + "/v1/complete", files=files, data={"method": "nearest"}, timeout=60
-            )
-            codes.append(r.status_code)
-
-        threads = [threading.Thread(target=call) for _ in range(3)]
-        for t in threads:
-            t.start()
-        deadline = time.monotonic() + 30
-        while "celldepth_inflight_requests 3.0" not in httpx.get(url + "/metrics").text:
-            assert time.monotonic() < deadline, "requests never admitted"
-            time.sleep(0.02)
+        files = {"image": ("a.png", image), "contacts": ("c.json", contacts)}
+        held = [_hold(url, files) for _ in range(3)]
         proc.send_signal(signal.SIGTERM)
-        for t in threads:
-            t.join(60)
+        codes = [_finish(sock, body) for sock, body in held]
         assert proc.wait(60) == 0
     finally:
         proc.kill()

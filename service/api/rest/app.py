@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib.metadata
+from collections.abc import Collection
 from typing import Any
 
 from fastapi import Depends, FastAPI
@@ -10,9 +11,11 @@ from fastapi.openapi.utils import get_openapi
 
 from service.api.rest import errors
 from service.api.rest.deps import require_token
-from service.api.rest.middleware import RequestContextMiddleware
+from service.api.rest.middleware import Drain, RequestContextMiddleware
+from service.api.rest.origin import CrossSiteMiddleware, allowed_origins
 from service.api.rest.routes_depth import router as depth_router
 from service.api.rest.routes_meta import router as meta_router
+from service.api.rest.routes_viewer import router as viewer_router
 from service.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
 from service.engine import Engine
 from service.settings import Settings
@@ -43,19 +46,43 @@ def _version() -> str:
         return "0.0.0"
 
 
-def create_app(engine: Engine, settings: Settings | None = None) -> FastAPI:
-    """The REST app. ``settings`` defaults to the engine's (they must be the same object)."""
+def create_app(
+    engine: Engine,
+    settings: Settings | None = None,
+    *,
+    allowed_hosts: Collection[str] | None = None,
+    drain: Drain | None = None,
+) -> FastAPI:
+    """The REST app. ``settings`` defaults to the engine's (they must be the same object).
+
+    ``allowed_hosts``: Host names accepted (``celldepth serve`` passes
+    ``origin.allowed_hosts(settings)``); None = no Host check, for in-process clients.
+    ``drain``: the shutdown cutoff of in-flight requests (see middleware.Drain).
+    /docs and /redoc (scripts from a CDN) exist only with ``settings.docs``; /openapi.json always.
+    """
     settings = settings or engine.settings
-    app = FastAPI(title="celldepth", version=_version(), description=DESCRIPTION)
+    app = FastAPI(
+        title="celldepth",
+        version=_version(),
+        description=DESCRIPTION,
+        docs_url="/docs" if settings.docs else None,
+        redoc_url="/redoc" if settings.docs else None,
+    )
     app.state.engine = engine
     app.state.settings = settings
     errors.install(app)
     app.include_router(depth_router, dependencies=[Depends(require_token)])
     app.include_router(meta_router)
+    app.include_router(viewer_router)  # GET / : the browser viewer (no token: it asks)
+    app.add_middleware(
+        CrossSiteMiddleware, hosts=allowed_hosts, origins=allowed_origins(settings)
+    )  # inside the request context: refusals get a request id, a log line and metrics
     app.add_middleware(
         RequestContextMiddleware,
         max_body_bytes=settings.max_body_bytes,
         body_timeout_s=settings.body_timeout_s,
+        body_deadline_s=settings.body_deadline_s,
+        drain=drain,
         metrics=engine.metrics,
         model_version=lambda: engine.model_ref()["version"],
     )
