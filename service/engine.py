@@ -10,26 +10,16 @@ from __future__ import annotations
 import logging
 import math
 import threading
-import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
-from contextlib import contextmanager
 from typing import Any, TypeVar
 
 import numpy as np
 
 from service.admission import Admission
-from service.core import (
-    baselines,
-    contacts,
-    imageio,
-    planner,
-    preprocess,
-    rescale,
-    residual,
-    symmetry,
-)
+from service.core import baselines, contacts, imageio, planner, symmetry
 from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
+from service.core.warnings import request_warnings
 from service.engine_types import (
     CompleteRequest,
     CompleteResult,
@@ -45,7 +35,8 @@ from service.runtime.card import (
     ModelCard,
     ModelError,
 )
-from service.runtime.session import SHRINK_ABOVE_PIXELS
+from service.runtime.predictor import Predictor
+from service.runtime.predictor import stage as _stage
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
@@ -64,15 +55,6 @@ METHODS = ("network", *CLASSICAL)
 PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
 
 
-@contextmanager
-def _stage(timings: dict[str, float], name: str) -> Iterator[None]:
-    start = time.perf_counter()
-    try:
-        yield
-    finally:
-        timings[name] = timings.get(name, 0.0) + (time.perf_counter() - start) * 1000.0
-
-
 class Engine:
     """One ONNX Runtime session (if a model exists) shared by all requests of both transports."""
 
@@ -82,8 +64,7 @@ class Engine:
         self.admission = Admission(settings.queue_size, settings.retry_after_s)
         self.metrics.track_inflight(lambda: float(self.admission.inflight))
         self.card: ModelCard | None = None
-        self._session: Any = None
-        self._shrink: Any = None
+        self.predictor: Predictor | None = None
         self._pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine")
         self._warm = threading.Event()
         self._draining = False
@@ -96,14 +77,12 @@ class Engine:
     # -- lifecycle ---------------------------------------------------------------------------
     def load(self) -> None:
         """Open the model (if the file exists) and check its interface; ModelError if broken."""
-        from service.runtime.session import open_session, shrink_run_options
-
         path = self.settings.model
         if not path.is_file():
             log.warning("no network model at %s: method=network answers 503", path)
             return
-        self._session, self.card = open_session(path, self.settings.threads)
-        self._shrink = shrink_run_options()
+        self.predictor = Predictor.open(path, self.settings.threads)
+        self.card = self.predictor.card
         log.info(
             "model %s %s loaded (%s), test-time ensemble %s",
             self.card.name,
@@ -129,9 +108,10 @@ class Engine:
         image = (rng.random(shape) * 255).astype(np.uint8)
         pts = np.array([[5, 5, 0.0], [70, 8, 1.0], [40, 60, 2.0], [10, 50, 0.5]], np.float64)
         baselines.fill("delaunay", pts, shape, image)
-        if self._session is not None:
+        if self.predictor is not None:
             try:
-                depth = self._network(image, pts, self.pixel_size_default, {}, self.tta)
+                cset = contacts.validate(pts, shape)
+                depth = self._network(image, cset, self.pixel_size_default, {}, self.tta)
             except Exception as exc:
                 raise ModelError(f"{self.settings.model}: warm-up inference failed: {exc}") from exc
             if depth.shape != shape:
@@ -151,7 +131,7 @@ class Engine:
 
     @property
     def network_available(self) -> bool:
-        return self._session is not None
+        return self.predictor is not None
 
     @property
     def pixel_size_default(self) -> float:
@@ -199,24 +179,24 @@ class Engine:
         t: dict[str, float] = {}
         method = self._method(req.method)
         px = self._pixel_size(req.pixel_size_um)
-        with _stage(t, "decode"):
-            image = imageio.decode_image(
-                req.image,
-                max_bytes=self.settings.max_body_bytes,
-                max_pixels=self.settings.max_pixels,
-            )
+        image = self._decode(req.image, t)
         with _stage(t, "validate"):
             cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
         tta = self._tta(req.tta) if method == "network" else "none"
         if method == "network":
-            depth = self._network(image, cset.points, px, t, tta)
+            depth = self._network(image, cset, px, t, tta)
         else:
             with _stage(t, "fill"):
                 depth = baselines.fill(method, cset.points, image.shape[:2], image)
         depth = np.ascontiguousarray(depth, dtype=np.float32)
         self.metrics.observe_stages(method, t)
         if self.capture is not None:
-            self.capture.submit(req.image, cset.points, cset.kinds, px, req.request_id)
+            self.capture.submit(image, cset.points, cset.kinds, px, req.request_id)
+        notes = request_warnings(cset.points, image.shape[:2], px, req.pixel_size_um is not None)
+        if notes:
+            codes = [n.code for n in notes]
+            fields = {"request_id": req.request_id, "warnings": codes}
+            log.warning("request warnings: %s", ", ".join(codes), extra={"fields": fields})
         return CompleteResult(
             depth,
             method,
@@ -227,6 +207,7 @@ class Engine:
             req.request_id,
             t,
             tta,
+            notes,
         )
 
     def plan(self, req: PlanRequest) -> PlanResult:
@@ -244,12 +225,7 @@ class Engine:
         tip = req.tip_diameter_um or (
             self.card.tip_diameter_um if self.card else DEFAULT_TIP_DIAMETER_UM
         )
-        with _stage(t, "decode"):
-            image = imageio.decode_image(
-                req.image,
-                max_bytes=self.settings.max_body_bytes,
-                max_pixels=self.settings.max_pixels,
-            )
+        image = self._decode(req.image, t)
         with _stage(t, "plan"):
             targets = planner.plan(image, req.count, req.strategy, req.seed, tip, px)
         self.metrics.observe_stages("plan", t)
@@ -258,55 +234,29 @@ class Engine:
     def _network(
         self,
         image: np.ndarray,
-        points: np.ndarray,
+        cset: contacts.ContactSet,
         px: float,
         t: dict[str, float],
         tta: str,
     ) -> np.ndarray:
-        card = self.card
-        if self._session is None or card is None:
+        """The model's map float32 (H, W) µm (service.runtime.predictor), stages timed into t."""
+        if self.predictor is None:
             raise NoNetworkModel(
                 "no network model bundled; use method=delaunay (or nearest, bilinear, ellipse)",
                 [FieldError("method", "network model not available on this server")],
             )
-        shape = image.shape[:2]
-        with _stage(t, "rescale"):
-            img_m, pts_m = rescale.to_model_scale(image, points, px, card.pixel_size_um)
-        if img_m.shape[0] * img_m.shape[1] > self.settings.max_pixels:
-            reason = (
-                f"is {img_m.shape[1]}x{img_m.shape[0]} at the model's pixel size, over max_pixels"
-            )
-            raise InvalidInput(f"image {reason}", [FieldError("pixel_size_um", reason)])
-        with _stage(t, "augment"):
-            inputs = preprocess.network_inputs(
-                img_m,
-                pts_m,
-                card.tip_diameter_um,
-                card.pixel_size_um,
-                card.use_local,
-                card.use_global,
-            )
-        hw = (int(img_m.shape[0]), int(img_m.shape[1]))
-        big = hw[0] * hw[1] > SHRINK_ABOVE_PIXELS
-        options = self._shrink if big else None
-
-        def run(feed: dict[str, np.ndarray]) -> np.ndarray:
-            padded, size = preprocess.pad_inputs(feed, card.pad_multiple)
-            return preprocess.crop(self._session.run(["depth"], padded, options)[0], size)
-
-        with _stage(t, "infer"):
-            out = symmetry.ensemble(run, inputs, tta)
-        depth = np.asarray(out, dtype=np.float32).reshape(hw)
-        if card.residual is not None:
-            with _stage(t, "correct"):
-                depth = residual.correct(
-                    depth, pts_m, inputs["sparse"], inputs["weight"], card.residual
-                )
-        with _stage(t, "restore"):
-            depth = rescale.from_model_scale(depth, shape)
-        return np.asarray(depth, dtype=np.float32)
+        return self.predictor.predict(
+            image, cset, px, tta=tta, timings=t, max_pixels=self.settings.max_pixels
+        )
 
     # -- validation helpers ------------------------------------------------------------------
+    def _decode(self, data: bytes, t: dict[str, float]) -> np.ndarray:
+        """The request's image (service.core.imageio.decode_image within the settings' limits)."""
+        with _stage(t, "decode"):
+            return imageio.decode_image(
+                data, max_bytes=self.settings.max_body_bytes, max_pixels=self.settings.max_pixels
+            )
+
     def _method(self, method: str | None) -> str:
         name = (method or "network").strip().lower()
         if name not in METHODS:

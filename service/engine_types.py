@@ -9,6 +9,7 @@ import numpy as np
 
 from service.core import contacts, planner
 from service.core.errors import NotReady
+from service.core.warnings import RequestWarning
 
 ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
 
@@ -34,7 +35,9 @@ class CompleteRequest:
 
 @dataclass
 class CompleteResult:
-    """depth: float32 (H, W) µm, same size as the input image."""
+    """depth: float32 (H, W) µm, same size as the input image; pixel_size_um: the pixel size
+    used (µm per pixel, the request's or the default); warnings: likely mistakes in the request
+    (service.core.warnings), also logged."""
 
     depth: np.ndarray
     method: str
@@ -45,6 +48,7 @@ class CompleteResult:
     request_id: str
     timings_ms: dict[str, float] = field(default_factory=dict)
     tta: str = "none"  # the test-time ensemble that ran ("none" for classical methods)
+    warnings: list[RequestWarning] = field(default_factory=list)
 
 
 @dataclass

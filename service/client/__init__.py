@@ -16,7 +16,7 @@ from service.client.exceptions import (
     TransportError,
     Unauthorized,
 )
-from service.client.types import DepthResult, Target
+from service.client.types import DepthResult, RequestWarning, Target
 
 __all__ = [
     "CellDepthClientError",
@@ -26,6 +26,7 @@ __all__ = [
     "InvalidInput",
     "NotReady",
     "Overloaded",
+    "RequestWarning",
     "ServerError",
     "Target",
     "TransportError",

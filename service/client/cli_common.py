@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 
 from service.client.client import DepthClient
 
@@ -35,3 +36,10 @@ def client_from(args: argparse.Namespace) -> DepthClient:
         timeout=args.timeout,
         retries=args.retries,
     )
+
+
+def refuse_overwrite(path: Path, force: bool) -> str | None:
+    """Why ``path`` may not be written (it exists and ``force`` is off), or None if it may."""
+    if force or not path.exists():
+        return None
+    return f"{path} exists; not overwritten (use --force to replace it)"

@@ -1,4 +1,8 @@
-"""`celldepth plan IMAGE --count 300 --url URL`: where to place contacts (CSV x,y,region)."""
+"""`celldepth plan IMAGE --count 300 --url URL`: where to place contacts.
+
+Writes CSV ``x,y,region`` (integer pixels, x = column, y = row; region id) to stdout or to
+``-o FILE``; an existing FILE is kept unless ``--force`` is given (exit code 2).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +10,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from service.client.cli_common import add_connection_arguments, client_from
+from service.client.cli_common import add_connection_arguments, client_from, refuse_overwrite
 from service.client.exceptions import CellDepthClientError
 
 
@@ -19,10 +23,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pixel-size-um", type=float)
     parser.add_argument("-o", "--output", type=Path, help="CSV file (default: stdout)")
+    parser.add_argument("-f", "--force", action="store_true", help="overwrite an existing output")
     add_connection_arguments(parser)
 
 
 def run(args: argparse.Namespace) -> int:
+    problem = refuse_overwrite(args.output, args.force) if args.output is not None else None
+    if problem:
+        print(f"celldepth plan: {problem}", file=sys.stderr)
+        return 2
     try:
         with client_from(args) as client:
             targets = client.plan(
@@ -36,7 +45,19 @@ def run(args: argparse.Namespace) -> int:
     text = "x,y,region\n" + "".join(f"{t.x},{t.y},{t.region}\n" for t in targets)
     if args.output is None:
         sys.stdout.write(text)
-    else:
-        args.output.write_text(text)
-        print(f"wrote {args.output}: {len(targets)} targets", file=sys.stderr)
+        return 0
+    try:
+        with args.output.open("w" if args.force else "x", encoding="utf-8") as out:
+            out.write(text)
+    except FileExistsError:
+        print(f"celldepth plan: {refuse_overwrite(args.output, False)}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"celldepth plan: {exc}", file=sys.stderr)
+        return 1
+    print(
+        f"wrote {args.output}: CSV x,y,region, {len(targets)} targets (integer pixels, "
+        f"x = column, y = row)",
+        file=sys.stderr,
+    )
     return 0

@@ -27,7 +27,7 @@ class DepthClient:
         url: ``http://host:8080`` (REST) or ``host:50051`` / ``grpc://host:50051`` (gRPC).
         transport: "rest" or "grpc".
         token: bearer token, when the server sets CELLDEPTH_API_TOKEN.
-        timeout: seconds per attempt (gRPC deadline).
+        timeout: seconds per attempt (gRPC deadline); None waits without a limit.
         retries: extra attempts on 429 / 503 / UNAVAILABLE / RESOURCE_EXHAUSTED / connection
             errors, waiting the server's Retry-After or else backoff_s · 2^attempt (max 10 s).
             A 503 without Retry-After (no network model on the server) is not retried.
@@ -38,7 +38,7 @@ class DepthClient:
         url: str,
         transport: Literal["rest", "grpc"] = "rest",
         token: str | None = None,
-        timeout: float = 30.0,
+        timeout: float | None = 30.0,
         retries: int = 3,
         backoff_s: float = 0.25,
         max_message_bytes: int = 64 * MIB,
@@ -111,9 +111,12 @@ class DepthClient:
             lambda: self._transport.plan(img, count, strategy, seed, pixel_size_um)
         )
 
-    def model(self) -> dict[str, Any]:
-        """The server's model card (name, version, sha256, pixel size, methods, metrics, ...)."""
-        return self._retrying(self._transport.model)
+    def model(self, full: bool = False) -> dict[str, Any]:
+        """The server's model: name, version, sha256, pixel_size_um, tip_diameter_um, methods,
+        default_method, network_available, default_tta and (REST) headline_metrics; with
+        ``full`` also the whole card (inputs, outputs, metrics, metadata, ...). gRPC's GetModel
+        always sends the whole card."""
+        return self._retrying(lambda: self._transport.model(full))
 
     def wait_until_ready(self, timeout: float = 60.0, interval: float = 0.25) -> None:
         """Poll readiness until the server answers ready; NotReady after ``timeout`` seconds."""

@@ -14,7 +14,7 @@ from service.client.exceptions import (
     TransportError,
     for_status,
 )
-from service.client.types import DepthResult, Target
+from service.client.types import DepthResult, RequestWarning, Target
 
 
 def _retry_after(response: httpx.Response) -> float | None:
@@ -45,7 +45,7 @@ def error_from(response: httpx.Response) -> CellDepthClientError:
 
 
 class RestTransport:
-    def __init__(self, url: str, token: str | None, timeout: float) -> None:
+    def __init__(self, url: str, token: str | None, timeout: float | None) -> None:
         headers = {"Authorization": f"Bearer {token}"} if token else {}
         self.client = httpx.Client(base_url=url.rstrip("/"), headers=headers, timeout=timeout)
 
@@ -93,6 +93,11 @@ class RestTransport:
             pixel_size_um=float(body["pixel_size_um"]),
             timings_ms=dict(body.get("timings_ms", {})),
             tta=str(body.get("tta", "none")),
+            warnings=[
+                RequestWarning(str(w.get("code", "")), str(w.get("message", "")))
+                for w in body.get("warnings") or []
+                if isinstance(w, dict)
+            ],
         )
 
     def plan(
@@ -105,8 +110,9 @@ class RestTransport:
         body = self._send("POST", "/v1/plan", files=files, data=data).json()
         return [Target(int(t["x"]), int(t["y"]), int(t["region"])) for t in body["targets"]]
 
-    def model(self) -> dict[str, Any]:
-        result: dict[str, Any] = self._send("GET", "/v1/model").json()
+    def model(self, full: bool = False) -> dict[str, Any]:
+        params = {"full": "true"} if full else {}
+        result: dict[str, Any] = self._send("GET", "/v1/model", params=params).json()
         return result
 
     def ready(self) -> bool:

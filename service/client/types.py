@@ -11,13 +11,20 @@ from typing import Any
 
 import numpy as np
 
+from service.core.warnings import RequestWarning
+
 ImageIn = np.ndarray | bytes | str | Path
 ContactsIn = np.ndarray | bytes | str | Path | Iterable[Any]
 
 
 @dataclass
 class DepthResult:
-    """depth: float32 (H, W) height map in µm, on the input image's pixel grid."""
+    """depth: float32 (H, W) height map in µm, on the input image's pixel grid.
+
+    pixel_size_um: the pixel size the server used (µm per pixel: yours, or the model's default
+    when you sent none); warnings: likely mistakes in the request (``code``, ``message``; codes in
+    service.core.warnings), empty when it looks right.
+    """
 
     depth: np.ndarray
     model: dict[str, str]
@@ -28,6 +35,7 @@ class DepthResult:
     pixel_size_um: float
     timings_ms: dict[str, float] = field(default_factory=dict)
     tta: str = "none"  # the test-time ensemble the server ran
+    warnings: list[RequestWarning] = field(default_factory=list)
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,14 @@
 """REST calls and answer decoding shared by the contract tests: multipart uploads, the depth map
-of a 200 answer in any representation, and the RFC 9457 problem assertion."""
+of a 200 answer in any representation, warnings, the bundled model's identity and the RFC 9457
+problem assertion."""
 
 from __future__ import annotations
 
+import hashlib
 import io
+import json
+from functools import cache
+from pathlib import Path
 from typing import Any
 
 import cv2
@@ -14,6 +19,8 @@ import tifffile
 from tests.contract import payloads as P
 
 DELAUNAY = {"method": "delaunay"}
+# The model the product ships (the container bundles the same file): what the server must load.
+BUNDLED_ONNX = Path(__file__).resolve().parents[2] / "service" / "models" / "celldepth-default.onnx"
 PROBLEM_KEYS = {"type", "title", "status", "detail", "instance", "errors"}
 
 
@@ -94,3 +101,23 @@ def assert_problem(
         if index is not None:
             assert any(e["index"] == index for e in named), body["errors"]
     return dict(body)
+
+
+@cache
+def bundled_model() -> dict[str, Any]:
+    """The bundled model's card (its JSON sidecar) with the file's own sha256."""
+    card = json.loads(BUNDLED_ONNX.with_suffix(".json").read_text(encoding="utf-8"))
+    card["sha256"] = hashlib.sha256(BUNDLED_ONNX.read_bytes()).hexdigest()
+    return dict(card)
+
+
+def warning_codes(resp: httpx.Response) -> list[str]:
+    """The warning codes of a 200 answer: X-Warnings (every representation), checked against the
+    JSON body's ``warnings`` when the answer is JSON."""
+    header = resp.headers.get("x-warnings", "")
+    codes = [c.strip() for c in header.split(",") if c.strip()]
+    if resp.headers["content-type"].startswith("application/json"):
+        body = resp.json()["warnings"]
+        assert [w["code"] for w in body] == codes, (body, header)
+        assert all(w["message"] for w in body), body
+    return codes

@@ -133,7 +133,9 @@ def server() -> Iterator[Server]:
     yield from _subprocess_server()
 
 
-def _subprocess_server() -> Iterator[Server]:
+def _subprocess_server(overrides: dict[str, str] | None = None) -> Iterator[Server]:
+    """A ``celldepth serve`` subprocess with SUBPROCESS_SETTINGS (and ``overrides``): the
+    bundled model unless ``overrides`` names another ``CELLDEPTH_MODEL``."""
     http_port, grpc_port = _free_port(), _free_port()
     token = secrets.token_urlsafe(16)
     env = {
@@ -147,6 +149,8 @@ def _subprocess_server() -> Iterator[Server]:
         "OMP_NUM_THREADS": "1",
     }
     env.pop("CELLDEPTH_CAPTURE_DIR", None)
+    env.pop("CELLDEPTH_MODEL", None)  # the contract is the product's: the bundled model
+    env.update(overrides or {})
     base_url = f"http://127.0.0.1:{http_port}"
     with tempfile.TemporaryDirectory(prefix="celldepth-contract-") as tmp:
         log = Path(tmp) / "server.log"

@@ -1,19 +1,22 @@
 """Explicit contract tests of POST /v1/complete: every method, input form and response format
-(DESIGN.md, issue 3 §2). The other endpoints are in test_endpoints_meta.py, errors in
-test_errors*.py. The classical methods are checked against an exact answer: contacts on a plane,
-whose linear interpolation is the plane itself.
+(DESIGN.md). The other endpoints are in test_endpoints_meta.py, warnings in test_warnings.py,
+errors in test_errors*.py, a server without a model in test_no_model.py. The classical methods
+are checked against an exact answer: contacts on a plane, whose linear interpolation is the plane
+itself. The server must answer method=network with the bundled model.
 """
 
 from __future__ import annotations
 
+import io
 from typing import Any
 
 import httpx
 import numpy as np
 import pytest
+import tifffile
 
 from tests.contract import payloads as P
-from tests.contract.calls import depth_of, plane_map, post_complete
+from tests.contract.calls import bundled_model, depth_of, plane_map, post_complete
 
 ACCEPTS = ("application/json", "application/x-npy", "image/tiff", "image/png")
 
@@ -83,7 +86,10 @@ def test_complete_json_answer_fields(
     assert body["request_id"] == resp.headers["x-request-id"]
     assert isinstance(body["timings_ms"], dict) and body["timings_ms"]
     assert all(v >= 0 for v in body["timings_ms"].values())
-    assert "x-model-version" in resp.headers
+    assert resp.headers["x-model-version"] == bundled_model()["version"]
+    # no pixel size sent: the model's was used, said in the header and warned about
+    assert float(resp.headers["x-pixel-size-um"]) == body["pixel_size_um"] > 0
+    assert [w["code"] for w in body["warnings"]] == ["pixel_size_default"]
 
 
 @pytest.mark.parametrize("accept", ACCEPTS)
@@ -184,27 +190,59 @@ def test_complete_duplicates_are_merged_and_reported(
     assert body["contacts_used"] == len(contacts)
 
 
-def test_complete_default_method_is_network_or_documented_503(
+@pytest.mark.parametrize(
+    "fields", [{}, {"method": "network"}, {"method": "network", "tta": "none"}], ids=str
+)
+def test_complete_network_answers_with_the_bundled_model(
+    client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], fields: dict[str, str]
+) -> None:
+    """method=network (also the default) answers 200 with the bundled model's map."""
+    image, contacts = scene
+    bundled = bundled_model()
+    resp = post_complete(client, image, P.contacts_json(contacts), form=fields)
+    assert resp.status_code == 200, resp.text
+    body = resp.json()
+    assert body["method"] == "network" == resp.headers["x-method"]
+    assert body["model"] == {k: bundled[k] for k in ("name", "version", "sha256")}
+    assert resp.headers["x-model-version"] == bundled["version"]
+    default_tta = client.get("/v1/model").json()["default_tta"]
+    assert body["tta"] == resp.headers["x-tta"] == fields.get("tta", default_tta)
+    depth = P.decode_depth_json(body)
+    assert depth.shape == P.SHAPE and depth.dtype == np.float32 and np.isfinite(depth).all()
+    assert depth.min() >= 0
+    # the network keeps the contacts and stays near their plane (a broken model would not)
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in contacts])
+    at = depth[pts[:, 1].astype(int), pts[:, 0].astype(int)]
+    np.testing.assert_allclose(at, pts[:, 2], atol=0.05)
+    assert float(np.abs(depth - plane_map()).mean()) < 1.0
+
+
+def test_complete_tiff_is_calibrated_in_um(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
-    """Until the bundled model exists, method=network answers 503 with a problem naming it."""
+    """Accept: image/tiff gives an ImageJ TIFF whose pixel size Fiji reads in µm."""
     image, contacts = scene
-    model = client.get("/v1/model").json()
-    for fields in ({}, {"method": "network"}):
-        resp = post_complete(client, image, P.contacts_json(contacts), form=fields)
-        if model["network_available"]:
-            assert resp.status_code == 200, resp.text
-            body = resp.json()
-            assert body["method"] == "network"
-            depth = P.decode_depth_json(body)
-            assert depth.shape == P.SHAPE and np.isfinite(depth).all() and depth.min() >= 0
-            assert body["model"]["sha256"] == model["sha256"]
-        else:
-            assert resp.status_code == 503, resp.text
-            problem = resp.json()
-            assert any(e["field"] == "method" for e in problem["errors"])
-            # permanent on this server: no Retry-After, so clients do not retry in vain
-            assert "retry-after" not in resp.headers
+    resp = post_complete(
+        client,
+        image,
+        P.contacts_json(contacts),
+        method="delaunay",
+        accept="image/tiff",
+        pixel_size_um="0.1465",
+    )
+    assert resp.status_code == 200, resp.text
+    assert resp.headers["x-pixel-size-um"] == "0.1465"
+    with tifffile.TiffFile(io.BytesIO(resp.content)) as tif:
+        assert tif.is_imagej and tif.imagej_metadata is not None
+        assert tif.imagej_metadata["unit"] == "um"
+        tags = tif.pages.first.tags
+        for name in ("XResolution", "YResolution"):
+            pixels, per_um = tags[name].value  # rational: pixels per unit
+            assert per_um / pixels == pytest.approx(0.1465)
+        assert int(tags["ResolutionUnit"].value) == 1  # NONE: the unit is ImageJ's "um"
+        depth = tif.asarray()
+    assert depth.dtype == np.float32
+    np.testing.assert_allclose(depth, plane_map(), atol=1e-3)
 
 
 def test_request_id_is_echoed_or_generated(

@@ -1,5 +1,5 @@
-"""Explicit contract tests of POST /v1/plan, GET /v1/model, /healthz, /readyz, /metrics and
-/openapi.json (DESIGN.md, issue 3 §2)."""
+"""Explicit contract tests of POST /v1/plan, GET /v1/model (short, ?full=true, /v1/model/card),
+/healthz, /readyz, /metrics and /openapi.json (DESIGN.md)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,22 @@ import numpy as np
 import pytest
 
 from tests.contract import payloads as P
-from tests.contract.calls import post_complete
+from tests.contract.calls import bundled_model, post_complete
+
+# GET /v1/model without ?full: exactly these fields
+SUMMARY = {
+    "name",
+    "version",
+    "sha256",
+    "pixel_size_um",
+    "tip_diameter_um",
+    "methods",
+    "default_method",
+    "network_available",
+    "default_tta",
+    "headline_metrics",
+}
+FULL_ONLY = {"pad_multiple", "inputs", "outputs", "metrics", "metadata"}
 
 
 @pytest.fixture(scope="module")
@@ -68,28 +83,47 @@ def test_plan_application_json(client: httpx.Client, rng: np.random.Generator) -
 
 
 # ----------------------------------------------------------------------------- /v1/model
-def test_model_card(client: httpx.Client) -> None:
+def test_model_is_the_bundled_one_in_short(client: httpx.Client) -> None:
     resp = client.get("/v1/model")
     assert resp.status_code == 200
     card = resp.json()
-    assert set(card) >= {
-        "name",
-        "version",
-        "sha256",
-        "pixel_size_um",
-        "inputs",
-        "metrics",
-        "methods",
-    }
-    assert set(P.CLASSICAL) <= set(card["methods"])
-    assert card["pixel_size_um"] > 0
-    if card["network_available"]:
-        assert "network" in card["methods"]
-        assert len(card["sha256"]) == 64
-        assert card["inputs"] == ["image", "sparse", "weight", "fill"]
-        assert resp.headers["x-model-version"] == card["version"]
-    else:
-        assert "network" not in card["methods"]
+    bundled = bundled_model()
+    assert set(card) == SUMMARY
+    assert (card["name"], card["version"], card["sha256"]) == (
+        bundled["name"],
+        bundled["version"],
+        bundled["sha256"],
+    )
+    assert card["network_available"] is True
+    assert card["methods"] == ["network", *P.CLASSICAL] and card["default_method"] == "network"
+    assert card["pixel_size_um"] == pytest.approx(bundled["pixel_size_um"])
+    assert card["tip_diameter_um"] == pytest.approx(bundled["tip_diameter_um"])
+    assert resp.headers["x-model-version"] == card["version"]
+    # the headline: the card's test-set MAE of the network, and its ratio to Delaunay
+    tests = bundled["test_metrics"]["main"]
+    headline = {m["contacts"]: m for m in card["headline_metrics"]}
+    assert set(headline) == {int(n) for n in tests} and {50, 300} <= set(headline)
+    for count, m in headline.items():
+        network = tests[str(count)]["network"]
+        assert m["test_set"] == "main"
+        assert m["mae_um"] == pytest.approx(network["mae"])
+        assert m["mae_vs_delaunay"] == pytest.approx(network["mae_vs_delaunay"])
+
+
+def test_model_full_card(client: httpx.Client) -> None:
+    short = client.get("/v1/model").json()
+    full = client.get("/v1/model", params={"full": "true"})
+    card = client.get("/v1/model/card")
+    assert full.status_code == card.status_code == 200
+    assert full.json() == card.json()
+    body = card.json()
+    assert set(body) == SUMMARY | FULL_ONLY
+    assert {k: body[k] for k in SUMMARY} == short
+    assert body["inputs"] == ["image", "sparse", "weight", "fill"]
+    assert body["outputs"] == ["depth"]
+    assert body["metadata"]["test_metrics"] == bundled_model()["test_metrics"]
+    assert body["metrics"]  # the training run's validation metrics
+    assert client.get("/v1/model", params={"full": "false"}).json() == short
 
 
 # ----------------------------------------------------------------------------- probes, metrics
@@ -128,6 +162,7 @@ def test_openapi_documents_every_endpoint_and_error(client: httpx.Client) -> Non
         ("/v1/complete", "post"),
         ("/v1/plan", "post"),
         ("/v1/model", "get"),
+        ("/v1/model/card", "get"),
         ("/healthz", "get"),
         ("/readyz", "get"),
         ("/metrics", "get"),
@@ -137,7 +172,10 @@ def test_openapi_documents_every_endpoint_and_error(client: httpx.Client) -> Non
     assert {"200", "400", "401", "406", "408", "413", "415", "422", "429", "503"} <= codes
     codes = set(paths["/v1/plan"]["post"]["responses"])
     assert {"200", "400", "401", "408", "413", "415", "422", "429", "503"} <= codes
-    assert {"200", "401"} <= set(paths["/v1/model"]["get"]["responses"])
+    assert {"200", "401", "422"} <= set(paths["/v1/model"]["get"]["responses"])
+    assert {"200", "401"} <= set(paths["/v1/model/card"]["get"]["responses"])
+    headers = paths["/v1/complete"]["post"]["responses"]["200"]["headers"]
+    assert {"X-Pixel-Size-Um", "X-Warnings"} <= set(headers)
     assert {"200", "503"} <= set(paths["/readyz"]["get"]["responses"])
     content = paths["/v1/complete"]["post"]["requestBody"]["content"]
     assert {"multipart/form-data", "application/json"} <= set(content)

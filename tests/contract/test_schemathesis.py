@@ -4,7 +4,8 @@ positive and negative mode, a bounded number of examples per operation.
 A schema can only say that ``image`` is "binary" and ``contacts`` is text, so positive cases get
 real uploads from custom strategies: an encoded image (PNG 8/16-bit, TIFF, JPEG, BMP; grey, RGB or
 RGBA; 8–64 px a side), contacts inside it and, where the case sends one, an objective's pixel
-size. Negative mode keeps schemathesis' own invalid data.
+size. Negative mode keeps schemathesis' own invalid data. The server has its bundled model, so
+method=network (the default) is held to the schema like every other method: a 503 fails.
 
 ``CELLDEPTH_SCHEMATHESIS_EXAMPLES`` sets the examples per operation and mode (default 25);
 ``CELLDEPTH_SCHEMATHESIS_SHRINK=1`` shrinks a failing example (more requests, a smaller case).
@@ -36,6 +37,7 @@ OPERATIONS = [
     ("POST", "/v1/complete"),
     ("POST", "/v1/plan"),
     ("GET", "/v1/model"),
+    ("GET", "/v1/model/card"),
     ("GET", "/healthz"),
     ("GET", "/readyz"),
     ("GET", "/metrics"),
@@ -92,19 +94,6 @@ def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
         body["pixel_size_um"] = upload["pixel_size_um"]
 
 
-@pytest.fixture(scope="session")
-def network_available(client: Any) -> bool:
-    return bool(client.get("/v1/model").json()["network_available"])
-
-
-def _documented_503(response: Any, network_available: bool) -> bool:
-    """Until a model is bundled, method=network (the default) answers 503 naming ``method``."""
-    if network_available or response.status_code != 503:
-        return False
-    errors = response.json().get("errors", [])
-    return any(e.get("field") == "method" for e in errors)
-
-
 def test_schema_has_the_contract_operations(api_schema: Any) -> None:
     labels = {op.ok().label for op in api_schema.get_all_operations()}
     assert labels == {f"{m} {p}" for m, p in OPERATIONS}
@@ -112,9 +101,7 @@ def test_schema_has_the_contract_operations(api_schema: Any) -> None:
 
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
 @pytest.mark.parametrize(("verb", "path"), OPERATIONS, ids=[f"{m} {p}" for m, p in OPERATIONS])
-def test_operation(
-    api_schema: Any, server: Server, network_available: bool, verb: str, path: str, mode: Any
-) -> None:
+def test_operation(api_schema: Any, server: Server, verb: str, path: str, mode: Any) -> None:
     """Every built-in check on up to MAX_EXAMPLES cases: documented status, content type,
     headers and body schema; positive data accepted, negative data rejected; never a 5xx."""
     operation = api_schema[path][verb]
@@ -136,8 +123,7 @@ def test_operation(
         if mode is GenerationMode.POSITIVE:
             _use_real_upload(case, upload)
         response = case.call(**sent)
-        if not _documented_503(response, network_available):
-            case.validate_response(response, headers=server.auth_headers, transport_kwargs=sent)
+        case.validate_response(response, headers=server.auth_headers, transport_kwargs=sent)
 
     check()
 

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import argparse
+import base64
 import json
 import subprocess
 import sys
 from collections.abc import Callable
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import tifffile
@@ -17,6 +20,7 @@ from service.client import (
     InvalidInput,
     NotReady,
     Overloaded,
+    RequestWarning,
     Unauthorized,
 )
 from service.client.cli_complete import add_arguments as complete_args
@@ -78,7 +82,7 @@ class FlakyTransport:
         self.failures = failures
         self.calls = 0
 
-    def model(self) -> dict[str, str]:
+    def model(self, full: bool = False) -> dict[str, str]:
         self.calls += 1
         if self.failures:
             raise self.failures.pop(0)
@@ -107,23 +111,131 @@ def test_retries_honour_retry_after_then_give_up() -> None:
         client.model()  # never retried
 
 
-def test_cli_complete_writes_a_float32_tiff(live_factory: Factory, tmp_path: Path) -> None:
-    import argparse
-
-    live = live_factory()
-    image, contacts, out = tmp_path / "a.png", tmp_path / "c.json", tmp_path / "depth.tif"
+def cli_args(live: Live, tmp_path: Path, out: Path, *extra: str) -> argparse.Namespace:
+    """Parsed `celldepth complete` arguments for the test image and contacts, method delaunay."""
+    image, contacts = tmp_path / "a.png", tmp_path / "c.json"
     image.write_bytes(png(make_image()))
     contacts.write_text(json.dumps(CONTACTS))
     parser = argparse.ArgumentParser()
     complete_args(parser)
-    args = parser.parse_args(
-        [str(image), str(contacts), "--url", live.http_url, "-o", str(out), "--method", "delaunay"]
-    )
+    argv = [str(image), str(contacts), "--url", live.http_url, "-o", str(out)]
+    return parser.parse_args([*argv, "--method", "delaunay", *extra])
+
+
+def test_cli_complete_writes_a_calibrated_float32_tiff(
+    live_factory: Factory, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    live = live_factory()
+    out = tmp_path / "depth.tif"
+    args = cli_args(live, tmp_path, out, "--pixel-size-um", "0.1465")
     assert complete_run(args) == 0
-    depth = tifffile.imread(out)
+    with tifffile.TiffFile(out) as tif:
+        depth = tif.asarray()
+        assert tif.imagej_metadata is not None and tif.imagej_metadata["unit"] == "um"
+        pixels, per_um = tif.pages.first.tags["XResolution"].value
+        assert per_um / pixels == pytest.approx(0.1465)
     assert depth.dtype == np.float32 and depth.shape == (48, 64)
+    said = capsys.readouterr().err
+    assert f"wrote {out}: TIFF float32 µm" in said and "0.1465 µm/px" in said
     args.method = "magic"
+    args.force = True
     assert complete_run(args) == 1
+
+
+@pytest.mark.parametrize(
+    ("suffix", "said"),
+    [
+        (".npy", "float32 µm"),
+        (".png", "uint16 nm"),
+        (".json", "float32 little-endian µm"),
+    ],
+)
+def test_cli_complete_says_format_unit_and_dtype(
+    live_factory: Factory,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    suffix: str,
+    said: str,
+) -> None:
+    live = live_factory()
+    out = tmp_path / f"depth{suffix}"
+    assert complete_run(cli_args(live, tmp_path, out, "--pixel-size-um", "0.293")) == 0
+    assert said in capsys.readouterr().err
+    if suffix == ".npy":
+        depth = np.load(out)
+        assert depth.dtype == np.float32
+    elif suffix == ".png":
+        nm = cv2.imread(str(out), cv2.IMREAD_UNCHANGED)
+        assert nm is not None and nm.dtype == np.uint16
+        depth = nm.astype(np.float32) / 1000
+    else:
+        body = json.loads(out.read_text())
+        assert body["units"] == "um" and body["pixel_size_um"] == 0.293
+        raw = np.frombuffer(base64.b64decode(body["depth_b64"]), "<f4")
+        depth = raw.reshape(body["height"], body["width"])
+    assert depth.shape == (48, 64)
+    assert depth[4, 3] == pytest.approx(0.0, abs=1e-3) and depth[40, 30] == pytest.approx(4.0)
+
+
+def test_cli_complete_keeps_an_existing_output_without_force(
+    live_factory: Factory, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    live = live_factory()
+    out = tmp_path / "depth.npy"
+    out.write_bytes(b"keep me")
+    args = cli_args(live, tmp_path, out)
+    assert complete_run(args) == 2
+    assert out.read_bytes() == b"keep me"
+    err = capsys.readouterr().err
+    assert "exists" in err and "--force" in err
+    args.force = True
+    assert complete_run(args) == 0
+    assert np.load(out).shape == (48, 64)
+    err = capsys.readouterr().err
+    assert "warning [pixel_size_default]" in err  # no --pixel-size-um: the server's default
+    bad = cli_args(live, tmp_path, tmp_path / "depth.bmp")
+    assert complete_run(bad) == 2 and not (tmp_path / "depth.bmp").exists()
+
+
+def test_cli_plan_keeps_an_existing_output_without_force(
+    live_factory: Factory, tmp_path: Path
+) -> None:
+    live = live_factory()
+    image, out = tmp_path / "a.png", tmp_path / "targets.csv"
+    image.write_bytes(png(make_image(96, 128)))
+    out.write_text("keep me")
+    cmd = [sys.executable, "-m", "service.cli", "plan", str(image), "--count", "5"]
+    cmd += ["--strategy", "uniform", "--url", live.http_url, "-o", str(out)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2 and "--force" in done.stderr
+    assert out.read_text() == "keep me"
+    done = subprocess.run([*cmd, "--force"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert out.read_text().startswith("x,y,region\n")
+    assert f"wrote {out}: CSV x,y,region" in done.stderr
+
+
+def test_sdk_results_carry_warnings_and_the_pixel_size(live_factory: Factory) -> None:
+    live = live_factory()
+    um = [{**c, "x": c["x"] * 0.293, "y": c["y"] * 0.293} for c in CONTACTS]
+    for client in clients(live):
+        with client:
+            good = client.complete(make_image(), CONTACTS, pixel_size_um=0.1465, method="delaunay")
+            assert good.warnings == [] and good.pixel_size_um == pytest.approx(0.1465)
+            bad = client.complete(make_image(), um, method="delaunay")
+            assert [w.code for w in bad.warnings] == ["contacts_look_like_um", "pixel_size_default"]
+            assert all(isinstance(w, RequestWarning) and w.message for w in bad.warnings)
+            assert bad.pixel_size_um == pytest.approx(client.model()["pixel_size_um"])
+
+
+def test_sdk_model_is_short_unless_full(live_factory: Factory) -> None:
+    rest, grpc_ = clients(live_factory())
+    with rest, grpc_:
+        short = rest.model()
+        assert "metadata" not in short and short["headline_metrics"] == []
+        full = rest.model(full=True)
+        assert {k: full[k] for k in short} == short and "metadata" in full
+        assert set(short) - {"headline_metrics"} <= set(grpc_.model())  # GetModel: whole card
 
 
 def test_cli_plan_prints_csv(live_factory: Factory, tmp_path: Path) -> None:

@@ -17,10 +17,11 @@ TIFF = "image/tiff"
 PNG = "image/png"
 # preference order when the client accepts several equally
 OFFERED = (JSON, NPY, TIFF, PNG)
-ENCODERS: dict[str, Callable[[np.ndarray], bytes]] = {
-    NPY: imageio.encode_npy,
+# (depth float32 (H, W) µm, pixel size µm/px) -> body; the TIFF carries the µm calibration
+ENCODERS: dict[str, Callable[[np.ndarray, float], bytes]] = {
+    NPY: lambda depth, _px: imageio.encode_npy(depth),
     TIFF: imageio.encode_tiff_f32,
-    PNG: imageio.encode_png16,
+    PNG: lambda depth, _px: imageio.encode_png16(depth),
 }
 
 

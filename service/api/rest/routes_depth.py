@@ -13,7 +13,13 @@ from service.api.rest import parsing
 from service.api.rest.deps import EngineDep
 from service.api.rest.errors import problem_responses
 from service.api.rest.representations import ENCODERS, JSON, NPY, PNG, TIFF, choose, depth_b64
-from service.api.rest.schemas import CompleteResponse, ModelRef, PlanResponse, TargetOut
+from service.api.rest.schemas import (
+    CompleteResponse,
+    ModelRef,
+    PlanResponse,
+    TargetOut,
+    WarningOut,
+)
 from service.core import symmetry
 from service.core.planner import STRATEGIES
 from service.engine import METHODS, CompleteResult
@@ -71,16 +77,33 @@ PLAN_BODY: dict[str, Any] = {
 ERRORS = (400, 401, 406, 408, 413, 415, 422, 429, 503)
 
 
+ANSWER_HEADERS = {
+    "X-Pixel-Size-Um": {
+        "description": "the pixel size used, µm per pixel (the request's or the model's)",
+        "schema": {"type": "string", "examples": ["0.293"]},
+    },
+    "X-Warnings": {
+        "description": "comma-separated warning codes (the messages are in the JSON answer's "
+        "warnings); absent when there are none",
+        "schema": {"type": "string", "examples": ["contacts_look_like_um, pixel_size_default"]},
+    },
+}
+
+
 def _headers(result: CompleteResult) -> dict[str, str]:
     timing = ", ".join(f"{k};dur={v:.2f}" for k, v in result.timings_ms.items())
     h, w = result.depth.shape
-    return {
+    headers = {
         "Server-Timing": timing,
         "X-Method": result.method,
         "X-Contacts-Used": str(result.contacts_used),
         "X-Depth-Shape": f"{h},{w}",
         "X-TTA": result.tta,
+        "X-Pixel-Size-Um": repr(float(result.pixel_size_um)),
     }
+    if result.warnings:
+        headers["X-Warnings"] = ", ".join(w.code for w in result.warnings)
+    return headers
 
 
 @router.post(
@@ -90,9 +113,11 @@ def _headers(result: CompleteResult) -> dict[str, str]:
     response_class=Response,
     responses={
         200: {
-            "description": "float32 height map in µm, in the representation chosen by Accept",
+            "description": "float32 height map in µm, in the representation chosen by Accept "
+            "(image/tiff: an ImageJ TIFF calibrated in µm, as Fiji reads it)",
             "model": CompleteResponse,
             "content": {NPY: BINARY, TIFF: BINARY, PNG: {**BINARY, "description": "uint16 nm"}},
+            "headers": ANSWER_HEADERS,
         },
         **problem_responses(*ERRORS),
     },
@@ -118,9 +143,10 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
             request_id=rid,
             timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
             tta=result.tta,
+            warnings=[WarningOut(code=w.code, message=w.message) for w in result.warnings],
         )
         return JSONResponse(body.model_dump(), headers=headers)
-    data = await run_in_threadpool(ENCODERS[media], result.depth)
+    data = await run_in_threadpool(ENCODERS[media], result.depth, result.pixel_size_um)
     return Response(data, media_type=media, headers=headers)
 
 

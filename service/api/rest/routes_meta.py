@@ -1,43 +1,100 @@
-"""GET /v1/model, /healthz, /readyz, /metrics."""
+"""GET /v1/model (short; ?full=true or /v1/model/card: the whole card), /healthz, /readyz,
+/metrics."""
 
 from __future__ import annotations
 
-from fastapi import APIRouter, Depends, Response
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Query, Response
 
 from service.api.rest.deps import EngineDep, require_token
 from service.api.rest.errors import problem_responses
-from service.api.rest.schemas import Health, ModelCardOut
+from service.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
 from service.core.errors import NotReady
-from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM
+from service.engine import Engine
+from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM, ModelCard
 
 router = APIRouter()
 
 
-@router.get(
-    "/v1/model",
-    tags=["model"],
-    response_model=ModelCardOut,
-    dependencies=[Depends(require_token)],
-    responses=problem_responses(401),
-    summary="The loaded model and the methods this server answers",
-)
-def read_model(engine: EngineDep) -> ModelCardOut:
+def _headline(card: ModelCard | None) -> list[HeadlineMetric]:
+    """method=network's MAE (and × Delaunay) per contact count on the card's main test set.
+
+    Read from the card's ``test_metrics[SET][COUNT]["network"]`` (the evaluation report's
+    layout); the first set is taken when there is no "main". Empty when the card has none.
+    """
+    tests = card.metadata.get("test_metrics") if card else None
+    if not isinstance(tests, dict) or not tests:
+        return []
+    name = "main" if "main" in tests else next(iter(tests))
+    rows = tests[name] if isinstance(tests[name], dict) else {}
+    out = []
+    for count, methods in rows.items():
+        net = methods.get("network") if isinstance(methods, dict) else None
+        if not str(count).isdigit() or not isinstance(net, dict):
+            continue
+        mae, ratio = net.get("mae"), net.get("mae_vs_delaunay")
+        if isinstance(mae, int | float):
+            ratio = float(ratio) if isinstance(ratio, int | float) else None
+            out.append(
+                HeadlineMetric(
+                    test_set=name, contacts=int(count), mae_um=mae, mae_vs_delaunay=ratio
+                )
+            )
+    return sorted(out, key=lambda m: m.contacts)
+
+
+def _summary(engine: Engine) -> dict[str, Any]:
     card = engine.card
-    ref = engine.model_ref()
+    return {
+        **engine.model_ref(),
+        "pixel_size_um": engine.pixel_size_default,
+        "tip_diameter_um": card.tip_diameter_um if card else DEFAULT_TIP_DIAMETER_UM,
+        "methods": engine.methods(),
+        "default_method": "network",
+        "network_available": engine.network_available,
+        "default_tta": engine.tta,
+        "headline_metrics": _headline(card),
+    }
+
+
+def _full(engine: Engine) -> ModelCardOut:
+    card = engine.card
     return ModelCardOut(
-        **ref,
-        pixel_size_um=engine.pixel_size_default,
-        tip_diameter_um=card.tip_diameter_um if card else DEFAULT_TIP_DIAMETER_UM,
+        **_summary(engine),
         pad_multiple=card.pad_multiple if card else DEFAULT_PAD_MULTIPLE,
         inputs=card.inputs if card else [],
         outputs=card.outputs if card else [],
         metrics=card.metrics if card else {},
         metadata=card.metadata if card else {},
-        methods=engine.methods(),
-        default_method="network",
-        network_available=engine.network_available,
-        default_tta=engine.tta,
     )
+
+
+@router.get(
+    "/v1/model",
+    tags=["model"],
+    response_model=ModelSummaryOut | ModelCardOut,
+    dependencies=[Depends(require_token)],
+    responses=problem_responses(401, 422),
+    summary="The loaded model in short (the whole card with ?full=true)",
+)
+def read_model(
+    engine: EngineDep,
+    full: Annotated[bool, Query(description="the whole model card (as /v1/model/card)")] = False,
+) -> ModelSummaryOut | ModelCardOut:
+    return _full(engine) if full else ModelSummaryOut(**_summary(engine))
+
+
+@router.get(
+    "/v1/model/card",
+    tags=["model"],
+    response_model=ModelCardOut,
+    dependencies=[Depends(require_token)],
+    responses=problem_responses(401),
+    summary="The whole model card: training, evaluation, preprocessing, provenance",
+)
+def read_model_card(engine: EngineDep) -> ModelCardOut:
+    return _full(engine)
 
 
 @router.get(
