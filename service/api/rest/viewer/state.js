@@ -1,0 +1,20 @@
+// The page's shared state: the scene the overlays draw, the maps and answers, the map views.
+// window.celldepthViewer exposes it (maps as Float32Array, targets, …) for scripts and tests.
+
+import { LUTS } from "./colormaps.js";
+
+export const $ = (id) => document.getElementById(id);
+export const scene = { width: 0, height: 0, contacts: null, contactRange: [0, 1], targets: null,
+  line: null, cursor: null, pixelSizeUm: 0 };
+export const state = { scene, image: null, contacts: null, truth: null, result: null, depth: null,
+  uncertainty: null, error: null, model: null, examples: [], lastForm: null, profile: null,
+  luts: LUTS };
+window.celldepthViewer = state;
+
+/** name -> MapView of the panels (image, height, uncertainty, error). */
+export const views = {};
+
+/** Redraw every panel's overlay from the scene. */
+export function redrawOverlays() {
+  for (const v of Object.values(views)) v.redraw();
+}
