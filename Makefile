@@ -52,3 +52,11 @@ bench: $(STAMP_DEV)
 
 clean:
 	rm -rf $(VENV) build *.egg-info service/api/grpc/_gen .pytest_cache .mypy_cache .ruff_cache
+
+# Debian's Chromium for the viewer's browser tests (tests/browser): apt-get, only when missing.
+.PHONY: browser test-browser
+browser:
+	bash tests/browser/install-chromium.sh
+
+test-browser: $(STAMP_DEV) browser
+	$(BIN)/python -m pytest -q tests/browser
