@@ -30,7 +30,7 @@ lint: $(STAMP_DEV)
 	$(BIN)/ruff format --check service training tests benchmarks setup.py
 	$(BIN)/mypy service training benchmarks
 
-test: lint
+test: lint browser
 	$(BIN)/python -m pytest -m "not slow" -q
 
 test-slow: $(STAMP_DEV)
