@@ -49,7 +49,7 @@ HISTORY = [
 SESSION_ALLOWED = re.compile(
     r"InferenceSession|SessionOptions|(ORT|ONNX Runtime|onnxruntime|Runtime|inference) sessions?"
     r"|scope\s*=\s*[\"']session[\"']|\bsession\s*[.=:,)\]]|[\"']session\.|_session|session_"
-    r"|\(session\b|\.session\b|`session`|runtime/session|runtime\.session",
+    r"|\(session\b|\.session\b|=\s*session\b|`session`|runtime/session|runtime\.session",
     re.IGNORECASE,
 )
 SESSION = re.compile(r"\bsessions?\b", re.IGNORECASE)

@@ -34,7 +34,7 @@ def _sample(r: Running, endpoint: str, code: str) -> float:
 
 @contextlib.contextmanager
 def open_reflection_streams(channel: grpc.Channel, n: int) -> Iterator[None]:
-    """n reflection streams held open (as grpcurl sessions or GUI clients keep them), each
+    """n reflection streams held open (as grpcurl or GUI clients keep them), each
     occupying a server handler thread until the block ends."""
     stop = threading.Event()
     stub = reflection_pb2_grpc.ServerReflectionStub(channel)
