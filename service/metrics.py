@@ -4,7 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from prometheus_client import CollectorRegistry, Counter, Gauge, Histogram, generate_latest
+from prometheus_client import (
+    CollectorRegistry,
+    Counter,
+    Gauge,
+    Histogram,
+    Info,
+    generate_latest,
+)
 from prometheus_client.exposition import CONTENT_TYPE_LATEST
 
 LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
@@ -64,6 +71,23 @@ class Metrics:
         self.ready = Gauge(
             "celldepth_ready", "1 when the engine can answer.", registry=self.registry
         )
+        self.model_swaps = Counter(
+            "celldepth_model_swaps",
+            "Live model swaps (POST /v1/admin/model, SIGHUP), by result (ok, failed).",
+            ["result"],
+            registry=self.registry,
+        )
+        for result in ("ok", "failed"):
+            self.model_swaps.labels(result)  # exported as 0 before the first swap
+        self.model = Info(
+            "celldepth_model",
+            "The model serving now: name, version, sha256 (name 'none': no network model).",
+            registry=self.registry,
+        )
+
+    def set_model(self, ref: dict[str, str]) -> None:
+        """Label celldepth_model_info with the serving model's {name, version, sha256}."""
+        self.model.info(ref)
 
     def track_inflight(self, fn: Callable[[], float]) -> None:
         self.inflight.set_function(fn)

@@ -4,7 +4,9 @@ Start: load and check the model, bind both ports (health NOT_SERVING, /readyz 50
 then report ready. SIGTERM/SIGINT: report not-ready, stop accepting, finish in-flight requests
 and exit 0, all within ``shutdown_grace_s`` (REST requests still running at the drain cutoff,
 shortly before, are answered 503). Keep the grace below the orchestrator's kill timeout
-(Kubernetes ``terminationGracePeriodSeconds``, compose ``stop_grace_period``).
+(Kubernetes ``terminationGracePeriodSeconds``, compose ``stop_grace_period``). SIGHUP: load the
+``model`` setting's file again and swap to it live (Engine.swap_model; a file that fails to
+load or warm up is logged at error level and the old model keeps serving).
 
 REST runs on uvicorn's h11 protocol with the connection limits of ``api.rest.connections``
 (header timeout, connection limit, rate-limited accept errors).
@@ -33,6 +35,7 @@ from service.api.rest import connections, origin
 from service.api.rest.middleware import Drain
 from service.engine import Engine
 from service.runtime.card import ModelError
+from service.served import SwapInProgress
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.serve")
@@ -136,6 +139,22 @@ class Service:
         self.http.should_exit = True
         threading.Thread(target=self._stop_grpc, name="grpc-stop", daemon=True).start()
 
+    def reload(self, *_args: object) -> None:
+        """SIGHUP handler: swap to the model setting's file again, on a thread of its own."""
+        threading.Thread(target=self._reload, name="model-reload", daemon=True).start()
+
+    def _reload(self) -> None:
+        if self._stopping.is_set() or not self.engine.ready:
+            log.warning("SIGHUP ignored: the server is starting or shutting down")
+            return
+        log.info("SIGHUP: reloading the model", extra={"fields": {"path": self.settings.model}})
+        try:
+            self.engine.swap_model(self.settings.model)
+        except ModelError:
+            pass  # logged at error level by the engine; the old model keeps serving
+        except SwapInProgress as exc:
+            log.error("SIGHUP: model not reloaded: %s", exc)
+
     def _stop_grpc(self) -> None:
         if self.grpc is not None:
             self.grpc.stop(self.settings.shutdown_grace_s).wait()
@@ -161,6 +180,11 @@ class Service:
             raise SystemExit(1)
         fields = {"http_port": self.http_port(), "grpc_port": self.grpc_port}
         log.info("listening", extra={"fields": fields})
+        model = self.engine.model.ref()
+        log.info(
+            "warming up", extra={"fields": {"model": model["name"], "version": model["version"]}}
+        )
+        start = time.perf_counter()
         try:
             await asyncio.get_running_loop().run_in_executor(None, self.engine.warm_up)
         except ModelError as exc:
@@ -171,7 +195,9 @@ class Service:
             return
         if self.grpc is not None and not self._stopping.is_set():
             self.grpc.set_serving()
-        log.info("ready", extra={"fields": {"methods": self.engine.methods()}})
+        warmup_ms = round((time.perf_counter() - start) * 1000.0, 1)
+        ready = {"methods": self.engine.methods(), "warmup_ms": warmup_ms}
+        log.info("ready", extra={"fields": ready})
         await task
 
     def run(self) -> int:
@@ -179,6 +205,8 @@ class Service:
             self.grpc.start()
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self.stop)
+        if hasattr(signal, "SIGHUP"):  # not on Windows
+            signal.signal(signal.SIGHUP, self.reload)
         asyncio.run(self._main())
         self.stop()
         self._grpc_stopped.wait(self._left() + 1.0)
