@@ -1,7 +1,11 @@
-"""Dense-truth MAE of an exported model on a *development* set, with and without corrections.
+"""DIAGNOSTIC ONLY: dense-truth MAE of an exported model on a development set, with and
+without corrections.
 
-A diagnostic for choosing between recipes on synthetic dev scenes (never a test set; model
-selection itself uses held-out contacts, see training.tuning.residual_sweep). Per scene a seeded
+Not a choice path: nothing in the training recipe or the tuning sweeps calls it, and no
+model, correction or ensemble is chosen from its numbers (choices use held-out contacts only:
+training.tuning.*; tests/training/test_tuning.py checks that nothing under training/ or
+service/ code names this script). It shows how far the held-out-contact choice is from what dense
+truth would have picked. Frozen test sets are refused. Per scene a seeded
 random ``count`` of its contacts is the input (training.data.split.choose_inputs, rng 0, one
 permutation per scene, in order), validated as the engine validates it; the model runs through
 the engine's pipeline (service.runtime.predictor).
@@ -27,10 +31,15 @@ from service.core.dataset import Dataset
 from service.core.residual import ResidualCorrection
 from service.runtime.predictor import Predictor
 from training.data.split import choose_inputs
+from training.eval.manifest import TestSetError, refuse_test_sets
 
 
 def main(argv: list[str]) -> int:
     data, model_path, counts = argv[0], argv[1], [int(c) for c in argv[2].split(",")]
+    try:
+        refuse_test_sets(data, "dense_dev_check")
+    except TestSetError as exc:
+        raise SystemExit(str(exc)) from None
     ds, model = Dataset(data), Predictor.open(model_path)
     variants: dict[str, ResidualCorrection | None] = {"none": None}
     for arg in argv[3:]:

@@ -1,4 +1,4 @@
-"""`celldepth-train`: simulate, show, train, export, evaluate, card, retag.
+"""`celldepth-train`: simulate, split, train, recipe, export, evaluate, card, retag, calibrate….
 
 Each subcommand lives in its own module, which provides
 ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
@@ -16,13 +16,20 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("training.sim.cli", "generate a synthetic dataset (images, contacts, depth)"),
     "show": ("training.eval.show", "draw image | true height | contacts for one sample"),
+    "split": ("training.data.split_cli", "write a dataset's train / validation split file"),
     "train": ("training.loop.train", "train the network from contacts only (weak supervision)"),
+    "recipe": ("training.recipe", "regenerate data, train, export: the reproducible model"),
     "export": ("training.export.onnx", "export a checkpoint to ONNX with the NSPN unrolled"),
     "evaluate": ("training.eval.evaluate", "Table I/II and baseline comparison on a dataset"),
     "card": ("training.eval.card", "rewrite a model card from an existing evaluation report"),
+    "testset": ("training.eval.testset_cli", "freeze, verify, list and make the named test sets"),
     "retag": (
         "training.export.retag",
         "change an exported model's serving metadata, weights untouched",
+    ),
+    "calibrate": (
+        "training.tuning.calibrate",
+        "fit the uncertainty calibration on a dev set's held-out contacts",
     ),
 }
 

@@ -32,15 +32,19 @@ class TrainConfig:
     refine: bool = True
     use_local: bool = True
     use_global: bool = True
-    # optimisation
-    epochs: int = 40
+    # optimisation: the schedule counts optimizer steps (training/loop/schedule.py)
+    steps: int | None = None  # None: epochs × steps per epoch
+    epochs: int = 40  # used only when steps is None
     batch_size: int = 8
     lr: float = 2e-3
     weight_decay: float = 1e-4
-    schedule: str = "cosine"  # "cosine" | "onecycle" | "constant"
-    warmup_fraction: float = 0.03
+    schedule: str = "cosine"  # "cosine" | "onecycle" | "constant", over steps
+    warmup_steps: int = 100  # linear warmup, at most a fifth of the run
     grad_clip: float = 1.0
     seed: int = 0
+    eval_every: int | None = None  # validate / keep best every K steps (None: every epoch)
+    # safety cap only: a run it stops is cut short by wall time, so NOT reproducible; the
+    # run's summary.json and last metrics line record that it triggered
     time_budget_min: float | None = None
     # data
     crop: int = 256
@@ -48,9 +52,12 @@ class TrainConfig:
     count_min: int = 30
     count_max: int = 400
     heldout_fraction: float = 0.3
+    # validation scenes come from each dataset's split.json (training.data.split_file);
+    # val_fraction only splits a folder that has none yet
     val_fraction: float = 0.1
     val_counts: list[int] = field(default_factory=lambda: [50, 300])
-    val_max_scenes: int = 24
+    val_max_scenes: int = 24  # at most this many, evenly spaced over the sorted list
+    val_seed: int = 0  # held-out contacts of the validation items (apart from seed)
     num_workers: int = 1
     jitter_gain: float = 0.15  # multiplicative gain drawn from 1 ± this
     jitter_gamma: float = 0.2  # gamma drawn from exp(± this)
@@ -67,6 +74,14 @@ class TrainConfig:
     w_input: float = 0.1
     w_smooth: float = 0.02
     edge_alpha: float = 10.0
+    # σ head (per-pixel Laplace uncertainty, training/modeling/model.py) and its NLL weight
+    uncertainty: bool = False
+    w_uncertainty: float = 0.1
+    # one-pass distillation of the test-time ensemble (training/loop/distill.py): a term
+    # w_distill · |depth − MODE ensemble of the frozen distill_teacher| on the training crops
+    distill_tta: str = "none"  # none | hflip | flip4 | d4
+    distill_teacher: str | None = None  # checkpoint or exported NAME.pt
+    w_distill: float = 0.5
     # how a contact reads the map in the loss: "point" (the map at the contact) or "tip_max"
     # (the max over the tip disc, as a real tip touches: training.loop.losses module docstring)
     contact_model: str = "point"
@@ -132,6 +147,18 @@ def validate_config(cfg: TrainConfig) -> None:
         raise ValueError(f"schedule must be cosine, onecycle or constant, got {cfg.schedule!r}")
     if cfg.arch not in ("celldepth", "unet"):
         raise ValueError(f"arch must be celldepth or unet, got {cfg.arch!r}")
+    if cfg.uncertainty and cfg.arch != "celldepth":
+        raise ValueError("uncertainty: the σ head exists for arch celldepth only")
+    if cfg.distill_tta not in ("none", "hflip", "flip4", "d4"):
+        raise ValueError(f"distill_tta must be none, hflip, flip4 or d4, got {cfg.distill_tta!r}")
+    if cfg.distill_tta != "none" and not cfg.distill_teacher:
+        raise ValueError("distill_teacher: required with distill_tta (a checkpoint or NAME.pt)")
+    for key in ("steps", "eval_every"):
+        value = getattr(cfg, key)
+        if value is not None and (not isinstance(value, int) or value < 1):
+            raise ValueError(f"{key} must be a positive integer or null, got {value!r}")
+    if cfg.warmup_steps < 0 or cfg.epochs < 1 or cfg.batch_size < 1:
+        raise ValueError("warmup_steps must be >= 0, epochs and batch_size >= 1")
 
 
 def residual_correction_arg(text: str) -> Any:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from tests.training.tiny_scenes import write_dataset
 from training.eval.card import build_card, card_md
@@ -10,13 +11,15 @@ from training.eval.card import build_card, card_md
 
 def test_card_lists_every_training_folder_and_the_post_processing(tmp_path: Path) -> None:
     a, b = write_dataset(tmp_path / "a", 1, 1), write_dataset(tmp_path / "b", 1, 2)
+    ci = {"mae": [0.25, 0.35], "mae_vs_delaunay": [0.35, 0.45]}
     rows = [
-        {"count": 50, "method": "network", "mae": 0.3, "mae_vs_delaunay": 0.4},
+        {"count": 50, "method": "network", "mae": 0.3, "mae_vs_delaunay": 0.4, "ci": ci},
         {"count": 50, "method": "delaunay", "mae": 0.75, "mae_vs_delaunay": 1.0},
     ]
+    ts = {"name": "bf-main-sim2", "sha256": "cd" * 32, "frozen": True, "generator": "sim 2"}
     report = {
         "model": {"sha256": "ab" * 32, "path": str(tmp_path / "m.onnx")},
-        "datasets": {"main": {"path": str(a), "n_scenes": 1, "rows": rows}},
+        "datasets": {"main": {"path": str(a), "n_scenes": 1, "rows": rows, "testset": ts}},
         "seed": 0,
         "train_data": [str(a), str(b)],
     }
@@ -25,6 +28,8 @@ def test_card_lists_every_training_folder_and_the_post_processing(tmp_path: Path
     card = build_card(report, {**meta, "postprocess": post}, {"train": "celldepth-train train"})
     assert [d["path"] for d in card["training_data"]] == [str(a), str(b)]
     assert card["test_metrics"]["main"]["50"]["network"]["mae"] == 0.3
+    assert card["test_metrics"]["main"]["50"]["network"]["ci"] == ci  # intervals kept
+    assert card["test_data"]["main"]["testset"] == ts  # the set's name and content hash
     text = card_md(card, "# Evaluation of m\n")
     assert f"training data: `{a}`" in text and f"training data: `{b}`" in text
     assert "contact-consistency correction" in text and "sigma_px 16.0" in text
@@ -44,7 +49,7 @@ def test_card_command_rebuilds_from_a_report_of_the_same_file_only(tmp_path: Pat
     sha = hashlib.sha256(model.read_bytes()).hexdigest()
     a = write_dataset(tmp_path / "a", 1, 1)
     rows = [{"count": 50, "method": "network", "mae": 0.3, "mae_vs_delaunay": 0.4}]
-    report = {
+    report: dict[str, Any] = {
         "model": {"sha256": sha, "path": str(model)},
         "datasets": {"main": {"path": str(a), "n_scenes": 1, "rows": rows}},
         "seed": 0,

@@ -83,3 +83,9 @@ def test_training_reads_two_folders(two: tuple[Path, Path], tmp_path: Path) -> N
     assert record["data"] == [str(two[0]), str(two[1])]
     assert len(record["val_names"]) == 2
     assert all(n.split(":")[0] in {"a", "b"} for n in record["val_names"])
+    from training.data import split_file
+
+    stored = [f"{p.name}:{n}" for p in two for n in split_file.read_split(p)["val"]]
+    assert record["val_names"] == sorted(stored)  # each folder's own split.json
+    assert [d["path"] for d in record["training_data"]] == [str(p) for p in two]
+    assert len({d["content_sha256"] for d in record["training_data"]}) == 2

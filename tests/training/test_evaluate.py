@@ -14,7 +14,7 @@ import torch
 
 from service.core import rescale
 from tests.training.tiny_scenes import write_dataset
-from training.eval import evaluate
+from training.eval import evaluate, manifest
 from training.modeling.unet import UNetConfig, build_unet
 
 
@@ -59,33 +59,22 @@ def _tiny_onnx(path: Path, seed: int) -> Path:
     return path
 
 
+def _evaluate_args(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    evaluate.add_arguments(parser)
+    return parser.parse_args(argv)
+
+
 def test_two_scene_evaluation_has_every_row(tmp_path: Path) -> None:
     data = write_dataset(tmp_path / "data", count=2, seed=11, shape=(60, 70), contacts=100)
+    sha = manifest.freeze(data, "tiny-sim0", "test")["sha256"]
     model = _tiny_onnx(tmp_path / "m.onnx", 0)
     ablation = _tiny_onnx(tmp_path / "a.onnx", 1)
     out = tmp_path / "report"
-    parser = argparse.ArgumentParser()
-    evaluate.add_arguments(parser)
-    args = parser.parse_args(
-        [
-            "--model",
-            str(model),
-            "--data",
-            str(data),
-            "--counts",
-            "20",
-            "50",
-            "--ablation",
-            f"no-refine={ablation}",
-            "--data-ood",
-            f"copy={data}",
-            "--out",
-            str(out),
-            "--threads",
-            "1",
-        ]
-    )
-    assert evaluate.run(args) == 0
+    argv = ["--model", str(model), "--data", str(data), "--counts", "20", "50"]
+    argv += ["--ablation", f"no-refine={ablation}", "--data-ood", f"copy={data}"]
+    argv += ["--out", str(out), "--threads", "1", "--ledger", str(tmp_path / "ledger.jsonl")]
+    assert evaluate.run(_evaluate_args([*argv, "--bootstrap", "300"])) == 0
     report = json.loads((out / "evaluation.json").read_text())
     methods = {"network", "no-refine", "nearest", "bilinear", "delaunay", "ellipse"}
     rows = report["datasets"]["main"]["rows"]
@@ -95,15 +84,82 @@ def test_two_scene_evaluation_has_every_row(tmp_path: Path) -> None:
         for key in ("mae", "rmse", "heldout_mae", "heldout_rmse", "mae_vs_delaunay"):
             assert r[key] is not None and np.isfinite(r[key]), (r["method"], key)
         assert r["rmse"] >= r["mae"] - 1e-9
+        for key in ("mae", "heldout_mae", "mae_vs_delaunay", "heldout_vs_delaunay"):
+            lo, hi = r["ci"][key]
+            assert lo <= r[key] + 1e-9 and r[key] <= hi + 1e-9, (r["method"], key)
     assert all(
         r["mae_vs_delaunay"] == pytest.approx(1.0) for r in rows if r["method"] == "delaunay"
     )
     assert {r["method"] for r in report["ablation_rows"]} == {"network", "no-refine", "delaunay"}
     assert {r["method"] for r in report["datasets"]["copy"]["rows"]} == methods - {"no-refine"}
+    assert report["datasets"]["main"]["testset"] == {
+        "name": "tiny-sim0",
+        "sha256": sha,
+        "frozen": True,
+        "generator": None,
+    }
     md = (out / "evaluation.md").read_text()
     assert "Table II" in md and "| 50 | ellipse |" in md
+    assert f"`tiny-sim0` (frozen), content sha256 `{sha}`" in md
+    net50 = next(r for r in rows if r["method"] == "network" and r["count"] == 50)
+    lo, hi = net50["ci"]["mae"]
+    assert f"| 50 | network | {net50['mae']:.3f} [{lo:.3f}, {hi:.3f}] |" in md
+    assert net50["sigma_mean"] > 0 and 0 <= net50["coverage_heldout_0.9"] <= 1  # served σ
+    assert "main: uncertainty calibration" in md and (out / "reliability.png").exists()
     png = out / "evaluation.png"
     assert png.exists() and png.stat().st_size < 1_000_000
+    lines = (tmp_path / "ledger.jsonl").read_text().splitlines()
+    scored = [json.loads(line) for line in lines]
+    assert {(e["model"], e["set"]) for e in scored} == {
+        ("m.onnx", "tiny-sim0"),
+        ("a.onnx", "tiny-sim0"),
+    }
+
+
+def test_a_model_is_scored_on_a_test_set_once_unless_a_reason_is_given(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = write_dataset(tmp_path / "data", count=1, seed=3, shape=(48, 48), contacts=40)
+    manifest.freeze(data, "tiny-sim0", "test")
+    model = _tiny_onnx(tmp_path / "m.onnx", 0)
+    book = tmp_path / "ledger.jsonl"
+    argv = ["--model", str(model), "--data", str(data), "--counts", "20", "--methods", "delaunay"]
+    argv += ["--threads", "1", "--ledger", str(book), "--bootstrap", "50", "--no-uncertainty"]
+    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r1")])) == 0
+    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r2")])) == 2
+    assert "already scored on test set 'tiny-sim0'" in capsys.readouterr().err
+    assert not (tmp_path / "r2" / "evaluation.json").exists()  # refused before scoring
+    why = ["--rescore-reason", "figure for the docs"]
+    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r3"), *why])) == 0
+    entries = [json.loads(line) for line in book.read_text().splitlines()]
+    assert [e["rescore_reason"] for e in entries] == [None, "figure for the docs"]
+    assert all(e["model_sha256"] == entries[0]["model_sha256"] for e in entries)
+
+
+def test_changed_or_unfrozen_sets_are_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = write_dataset(tmp_path / "data", count=1, seed=3, shape=(48, 48), contacts=40)
+    model = _tiny_onnx(tmp_path / "m.onnx", 0)
+    book = tmp_path / "ledger.jsonl"
+    argv = ["--model", str(model), "--data", str(data), "--counts", "20", "--methods", "delaunay"]
+    argv += ["--threads", "1", "--ledger", str(book), "--bootstrap", "50"]
+    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r0")])) == 2
+    assert "not a frozen test set" in capsys.readouterr().err
+    loose = _evaluate_args([*argv, "--out", str(tmp_path / "r1"), "--allow-unfrozen"])
+    assert evaluate.run(loose) == 0
+    report = json.loads((tmp_path / "r1" / "evaluation.json").read_text())
+    assert report["datasets"]["main"]["testset"]["name"] == "unfrozen:data"
+    assert not book.exists()  # an unfrozen folder is no test-set score
+    carded = _evaluate_args([*argv, "--out", str(tmp_path / "r1"), "--allow-unfrozen", "--card"])
+    assert evaluate.run(carded) == 2 and not model.with_suffix(".md").exists()
+    assert "--card: every set must be a frozen test set" in capsys.readouterr().err
+    manifest.freeze(data, "tiny-sim0", "test")
+    depth = data / "depth" / "s000.tif"
+    depth.write_bytes(depth.read_bytes()[:-4] + b"\0\0\0\1")  # the truth changed
+    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r2")])) == 2
+    assert "no longer matches its manifest" in capsys.readouterr().err
+    assert evaluate.run(loose) == 2  # --allow-unfrozen never covers a changed frozen set
 
 
 def test_rescale_round_trip_and_points() -> None:
@@ -171,3 +227,91 @@ def test_evaluation_scores_exactly_what_the_engine_serves(tmp_path: Path) -> Non
         served = engine.complete(CompleteRequest(png, csv, 0.2, method)).depth
         np.testing.assert_array_equal(example["preds"][method], served)
     engine.shutdown(5)
+
+
+def test_interval_coverage_is_nominal_for_calibrated_errors_only() -> None:
+    from training.eval.uncertainty import coverage, half_width_factor
+
+    rng = np.random.default_rng(0)
+    assert half_width_factor(0.5, "laplace") == pytest.approx(np.log(2.0))
+    assert half_width_factor(0.9, "gaussian") == pytest.approx(1.6448536, abs=1e-6)
+    sigma = rng.uniform(0.1, 2.0, 200_000)
+    samples = {"laplace": rng.laplace(0.0, sigma), "gaussian": rng.normal(0.0, sigma)}
+    for dist, err in samples.items():
+        got = coverage(err, sigma, (0.5, 0.9), dist)
+        assert got == pytest.approx({"0.5": 0.5, "0.9": 0.9}, abs=0.005), dist
+        over = coverage(err, sigma / 2, (0.5, 0.9), dist)  # over-confident: too narrow
+        assert over["0.5"] < 0.3 and over["0.9"] < 0.7
+    with pytest.raises(ValueError, match="distribution"):
+        half_width_factor(0.5, "cauchy")
+
+
+class _ConstantSigma:
+    """A synthetic predictor: the Delaunay fill with a constant σ (µm) everywhere."""
+
+    def __init__(self, sigma: float) -> None:
+        self.sigma = sigma
+
+    def predict_full(self, image: np.ndarray, cset: Any, px: float, **_: Any) -> Any:
+        from types import SimpleNamespace
+
+        from service.core import baselines
+
+        depth = baselines.fill("delaunay", cset.points, image.shape[:2], image)
+        return SimpleNamespace(depth=depth, uncertainty=np.full(image.shape[:2], self.sigma))
+
+
+def test_evaluation_reports_the_coverage_of_predicted_intervals(tmp_path: Path) -> None:
+    from service.core import baselines, contacts
+    from service.core.dataset import Dataset
+    from service.core.metrics import sample_bilinear
+    from training.data.split import choose_inputs
+    from training.eval import plots, report
+
+    data = write_dataset(tmp_path / "data", count=3, seed=4, shape=(48, 56), contacts=60)
+    res = evaluate.evaluate_dataset({"net": _ConstantSigma(0.4)}, str(data), [25], [], 0, None)
+    (row,) = report.summarize(res["scores"], 100, 0)
+    ds = Dataset(data)
+    pix, held = [], []
+    for i, name in enumerate(ds.names):  # the same splits, coverage recomputed by hand
+        pts = ds.contacts(name).points
+        given, rest = choose_inputs(pts, 25, np.random.default_rng([0, i, 25]))
+        image, gt = ds.image(name), ds.depth(name)
+        cset = contacts.validate(given, image.shape[:2])
+        d = baselines.fill("delaunay", cset.points, image.shape[:2], image)
+        pix.append(np.mean(np.abs(d - gt) <= 0.4 * np.log(2.0)))
+        held.append(
+            np.mean(np.abs(sample_bilinear(d, rest[:, :2]) - rest[:, 2]) <= 0.4 * np.log(10))
+        )
+    assert row["coverage_pixels_0.5"] == pytest.approx(np.mean(pix))
+    assert row["coverage_heldout_0.9"] == pytest.approx(np.mean(held))
+    assert row["sigma_mean"] == pytest.approx(0.4)
+    table = report.coverage_md([row], "laplace")
+    assert "| 25 | net | 0.400 |" in table and f"{np.mean(pix):.2f}" in table
+    assert plots.plot_reliability({"main": {"rows": [row]}}, tmp_path / "rel.png")
+    assert (tmp_path / "rel.png").stat().st_size > 1000
+    assert not plots.plot_reliability(
+        {"main": {"rows": [{**row, "sigma_mean": None}]}}, tmp_path / "x.png"
+    )
+
+
+def test_progress_bars_show_on_a_terminal_only_and_never_when_quiet(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import io
+    import sys
+
+    from training.eval.progress import bar
+
+    class Terminal(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    for stream, quiet, shown in (
+        (Terminal(), False, True),
+        (Terminal(), True, False),
+        (io.StringIO(), False, False),
+    ):
+        monkeypatch.setattr(sys, "stderr", stream)
+        assert list(bar(range(3), "scenes", quiet)) == [0, 1, 2]
+        assert ("scenes:" in stream.getvalue()) is shown, (type(stream).__name__, quiet)

@@ -248,3 +248,65 @@ def test_tta_is_shipped_and_retag_changes_only_metadata(checkpoint: Path, tmp_pa
     flipped_image = np.ascontiguousarray(image[:, ::-1])
     scene = one.predict_raw(flipped_image, contacts.validate(mirrored, image.shape), 0.293).depth
     np.testing.assert_allclose(scene, flipped, atol=5e-3)
+
+
+def test_export_ships_weights_only_checkpoint_and_init_fine_tunes_from_it(
+    checkpoint: Path, tmp_path: Path
+) -> None:
+    """NAME.pt beside NAME.onnx: tensors only, ≤ 5 MB, its sha256 in the metadata; the same
+    weights as the ONNX graph; ``train --init NAME.pt`` starts from them."""
+    import hashlib
+
+    from tests.training.tiny_scenes import write_dataset
+    from training.export import retag, weights
+    from training.loop import train
+
+    ckpt = torch.load(checkpoint, weights_only=False)
+    ckpt["training_data"] = [{"path": "d", "content_sha256": "ab" * 32, "split_sha256": "cd"}]
+    run_ckpt = tmp_path / "best.pt"
+    torch.save(ckpt, run_ckpt)
+    out = tmp_path / "m.onnx"
+    assert export.run(_args(run_ckpt, out, "--iterations", "2")) == 0
+    pt = out.with_suffix(".pt")
+    assert 0 < pt.stat().st_size <= weights.MAX_BYTES
+    props = {p.key: json.loads(p.value) for p in onnx.load(str(out)).metadata_props}
+    assert props["weights_sha256"] == hashlib.sha256(pt.read_bytes()).hexdigest()
+    assert props["training_data"] == ckpt["training_data"]
+    shipped = torch.load(pt, map_location="cpu", weights_only=True)
+    assert set(shipped) == {"state_dict", "model_config"}
+    assert all(torch.equal(shipped["state_dict"][k], v) for k, v in ckpt["model"].items())
+    rebuilt, _ = build_from_checkpoint({"model": shipped["state_dict"], **shipped}, "torch")
+    feeds = inputs_for((64, 64), np.random.default_rng(1))
+    with torch.no_grad():
+        ref = rebuilt(*(torch.from_numpy(feeds[n]) for n in export.INPUT_NAMES))["depth"]
+    got = open_session(out).run(None, feeds)[0]
+    assert float(np.abs(got - ref.numpy()).max()) <= export.PARITY_TOL_UM
+
+    again = tmp_path / "again.onnx"  # deterministic: the same weights give the same file
+    assert export.run(_args(run_ckpt, again, "--iterations", "2")) == 0
+    assert again.with_suffix(".pt").read_bytes() == pt.read_bytes()
+    parser = argparse.ArgumentParser()
+    retag.add_arguments(parser)
+    assert (
+        retag.run(parser.parse_args([str(out), "--out", str(tmp_path / "r.onnx"), "--tta", "d4"]))
+        == 0
+    )
+    assert (tmp_path / "r.pt").read_bytes() == pt.read_bytes()  # retag carries the weights
+
+    data = write_dataset(tmp_path / "data", count=4, seed=2)
+    parser = argparse.ArgumentParser()
+    train.add_arguments(parser)
+    common = ["--data", str(data), "--model-width", "8", "--crop", "64", "--batch-size", "2"]
+    common += ["--samples-per-epoch", "4", "--num-workers", "0", "--steps", "2", "--threads", "1"]
+    run = tmp_path / "ft"
+    args = parser.parse_args([*common, "--out", str(run), "--init", str(pt), "--lr", "0"])
+    assert train.run(args) == 0
+    tuned = torch.load(run / "last.pt", map_location="cpu", weights_only=False)["model"]
+    for k, v in shipped["state_dict"].items():  # lr 0: the weights are the shipped ones
+        if "running" not in k and "num_batches" not in k:
+            assert torch.equal(tuned[k], v), k
+    wrong = parser.parse_args(
+        [*common, "--out", str(tmp_path / "w"), "--init", str(pt), "--model-width", "4"]
+    )
+    with pytest.raises(ValueError, match=r"--init: .*width"):
+        train.run(wrong)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -110,3 +111,87 @@ def test_heldout_scenes_seeds_scene_j_with_j(tmp_path: Path) -> None:
         np.testing.assert_array_equal(held, want_held)
         np.testing.assert_array_equal(rest, want_rest)
     assert len(list(split.heldout_scenes(data, None, 2))) == 2  # default: the last 2 scenes
+
+
+def test_split_file_is_written_once_and_read_back(tmp_path: Path) -> None:
+    from service.core.dataset import DatasetError
+    from training.data import split_file
+
+    root = write_dataset(tmp_path / "d", count=10, seed=1)
+    stored, created = split_file.ensure_split(root, 0.3)
+    assert created and (root / "split.json").exists()
+    assert (stored["seed"], stored["fraction"]) == (split_file.DEFAULT_SEED, 0.3)
+    assert len(stored["val"]) == 3 and not set(stored["train"]) & set(stored["val"])
+    assert sorted(stored["train"] + stored["val"]) == Dataset(root).names
+    want = split.split_scenes(Dataset(root).names, 0.3, split_file.DEFAULT_SEED)[1]
+    assert stored["val"] == want  # the one scene splitter
+    again, created = split_file.ensure_split(root, 0.5)  # never re-split
+    assert not created and again == stored
+    bad = dict(stored, val=[*stored["val"], stored["train"][0]])
+    (root / "split.json").write_text(json.dumps(bad))
+    with pytest.raises(DatasetError, match=r"split\.json: val: scenes also in train"):
+        split_file.read_split(root)
+
+
+def test_extend_keeps_every_listed_scene_on_its_side(tmp_path: Path) -> None:
+    from service.core.dataset import DatasetError
+    from training.data import split_file
+
+    root = write_dataset(tmp_path / "d", count=8, seed=1)
+    first = split_file.write_split(root, seed=4, fraction=0.25)
+    (root / "images" / "s000.png").rename(tmp_path / "gone.png")  # split lists a lost scene
+    with pytest.raises(DatasetError, match="not in images/"):
+        split_file.check_against(first, Dataset(root).names, root)
+    (tmp_path / "gone.png").rename(root / "images" / "s000.png")
+    more = write_dataset(tmp_path / "more", count=8, seed=2)
+    for name in ("s005", "s006", "s007"):
+        for sub, ext in (("images", ".png"), ("contacts", ".csv")):
+            (more / sub / f"{name}{ext}").rename(root / sub / f"n{name}{ext}")
+    assert split_file.check_against(first, Dataset(root).names, root) == [
+        "ns005",
+        "ns006",
+        "ns007",
+    ]
+    extended, added = split_file.extend_split(root)
+    assert added == ["ns005", "ns006", "ns007"]
+    assert set(first["val"]) <= set(extended["val"]) and set(first["train"]) <= set(
+        extended["train"]
+    )
+    assert split_file.check_against(extended, Dataset(root).names, root) == []
+
+
+def test_content_hash_covers_images_and_contacts_not_depth(tmp_path: Path) -> None:
+    import shutil
+
+    from training.data.fingerprint import content_sha256
+
+    a = write_dataset(tmp_path / "a", count=3, seed=1)
+    b = tmp_path / "elsewhere" / "b"
+    shutil.copytree(a, b)
+    sha, files = content_sha256(a)
+    assert files == 6 and content_sha256(b) == (sha, 6)  # same content, other place
+    (b / "depth" / "s000.tif").write_bytes(b"not read by training")
+    (b / "dataset.json").write_text("{}")
+    assert content_sha256(b)[0] == sha
+    csv = b / "contacts" / "s001.csv"
+    csv.write_text(csv.read_text() + "0,0,0.5,cell\n")
+    assert content_sha256(b)[0] != sha
+    shutil.copytree(a, tmp_path / "c")
+    (tmp_path / "c" / "images" / "s002.png").rename(tmp_path / "c" / "images" / "s009.png")
+    assert content_sha256(tmp_path / "c")[0] != sha  # names count too
+
+
+def test_split_command_writes_keeps_and_redraws(tmp_path: Path) -> None:
+    from training.cli import main
+    from training.data import split_file
+
+    root = write_dataset(tmp_path / "d", count=10, seed=1)
+    assert main(["split", str(root), "--seed", "3", "--fraction", "0.2"]) == 0
+    first = split_file.read_split(root)
+    assert (first["seed"], len(first["val"])) == (3, 2)
+    assert main(["split", str(root), "--seed", "4"]) == 2  # kept: no silent re-split
+    assert split_file.read_split(root) == first
+    assert main(["split", str(root), "--extend"]) == 0 and split_file.read_split(root) == first
+    assert main(["split", str(root), "--seed", "4", "--fraction", "0.2", "--force"]) == 0
+    assert split_file.read_split(root)["seed"] == 4
+    assert main(["split", str(root), "--force", "--fraction", "1.5"]) == 2

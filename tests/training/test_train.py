@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 import pytest
 import torch
@@ -131,7 +133,11 @@ def test_config_file_then_flags(tmp_path: Path) -> None:
         build_config({}, {"crop": 100})
 
 
-CONFIGS = sorted((Path(__file__).resolve().parents[2] / "training" / "configs").glob("*.yaml"))
+CONFIGS = [  # recipe.yaml is the recipe's file (tests/training/test_recipe.py)
+    p
+    for p in sorted((Path(__file__).resolve().parents[2] / "training" / "configs").glob("*.yaml"))
+    if p.name != "recipe.yaml"
+]
 
 
 @pytest.mark.parametrize("path", CONFIGS, ids=[p.name for p in CONFIGS])
@@ -169,3 +175,172 @@ def test_contact_model_choice() -> None:
     cfg.contact_model = "disc"
     with pytest.raises(ValueError, match="contact_model"):
         train.contact_offsets(cfg)
+
+
+def _tiny_run(data: Path, out: Path, *extra: str) -> argparse.Namespace:
+    return _args(
+        *("--data", str(data), "--out", str(out), "--arch", "unet", "--model-width", "4"),
+        *("--batch-size", "2", "--crop", "64", "--samples-per-epoch", "4", "--num-workers", "0"),
+        *("--threads", "1", "--warmup-steps", "1"),
+        *extra,
+    )
+
+
+def _metrics(run: Path) -> list[dict[str, Any]]:
+    return [json.loads(s) for s in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def _weights(path: Path) -> dict[str, torch.Tensor]:
+    state: dict[str, torch.Tensor] = torch.load(path, map_location="cpu", weights_only=False)[
+        "model"
+    ]
+    return state
+
+
+def test_step_schedule_is_reproducible_and_resumes_mid_epoch(
+    tiny: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Same config, same steps and weights; an interrupted run resumed mid-epoch matches."""
+    common = ("--steps", "5", "--eval-every", "3", "--seed", "2")
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    assert train.run(_tiny_run(tiny, a, *common)) == 0
+    assert train.run(_tiny_run(tiny, b, *common)) == 0
+    assert [r["step"] for r in _metrics(a)] == [3, 5]  # every 3 steps and the last
+    assert [r["epoch"] for r in _metrics(a)] == [1, 2]  # 2 steps per epoch: mid-epoch points
+    for x, y in zip(_metrics(a), _metrics(b), strict=True):
+        assert (x["train"], x["val"]) == (y["train"], y["val"])
+    wa, wb = _weights(a / "last.pt"), _weights(b / "last.pt")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    summary = json.loads((a / "summary.json").read_text())
+    assert summary == summary | {"steps_done": 5, "stopped_by": "steps", "reproducible": True}
+
+    real_step = train.train_step
+
+    def crash_after_four(r: train.Runner, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        if r.step == 4:
+            raise KeyboardInterrupt
+        return real_step(r, batch)
+
+    monkeypatch.setattr(train, "train_step", crash_after_four)
+    with pytest.raises(KeyboardInterrupt):
+        train.run(_tiny_run(tiny, c, *common))
+    monkeypatch.setattr(train, "train_step", real_step)
+    assert train.run(_tiny_run(tiny, c, *common, "--resume")) == 0  # from last.pt at step 3
+    wc = _weights(c / "last.pt")
+    assert all(torch.equal(wa[k], wc[k]) for k in wa)
+    assert _metrics(c)[-1]["val"] == _metrics(a)[-1]["val"]
+
+
+def test_lr_follows_steps_not_time() -> None:
+    from training.loop.schedule import lr_factor, make_plan
+
+    cfg = TrainConfig(steps=100, warmup_steps=10, batch_size=8, samples_per_epoch=64)
+    plan = make_plan(cfg, n_train=50)
+    assert (plan.total, plan.per_epoch, plan.epochs, plan.warmup) == (100, 8, 13, 10)
+    lrs = [lr_factor(cfg, s, plan) for s in range(100)]
+    assert lrs[0] == pytest.approx(0.1) and lrs[9] == pytest.approx(1.0)
+    assert all(x >= y for x, y in itertools.pairwise(lrs[9:]))
+    assert lrs[-1] == pytest.approx(0.01)
+    assert make_plan(TrainConfig(epochs=3, batch_size=4), n_train=10).total == 6  # no steps
+    assert make_plan(TrainConfig(steps=10, warmup_steps=100), 10).warmup == 2  # a fifth at most
+    with pytest.raises(ValueError, match="steps"):
+        build_config({}, {"steps": 0})
+
+
+def test_time_budget_is_a_recorded_safety_cap(tiny: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    assert train.run(_tiny_run(tiny, run, "--steps", "50", "--time-budget-min", "1e-9")) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert (summary["steps_done"], summary["steps_planned"]) == (1, 50)
+    assert (summary["stopped_by"], summary["reproducible"]) == ("time_budget", False)
+    assert _metrics(run)[-1]["stopped_by"] == "time_budget"
+
+
+def test_validation_scenes_come_from_the_stored_split(tiny: Path, tmp_path: Path) -> None:
+    """Stages with other seeds validate on the same scenes, never trained on."""
+    from training.data import split_file
+    from training.data.fingerprint import content_sha256
+
+    data = tmp_path / "data"
+    shutil.copytree(tiny, data)
+    split_file.write_split(data, seed=11, fraction=0.34)
+    stored = split_file.read_split(data)
+    seen: list[str] = []
+    real_init = ContactSamples.__init__
+
+    def spy(
+        self: ContactSamples, dataset: object, names: list[str], *a: object, **k: object
+    ) -> None:
+        seen.extend(names)
+        real_init(self, dataset, names, *a, **k)  # type: ignore[arg-type]
+
+    records = []
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(ContactSamples, "__init__", spy)
+        for seed, val_fraction in (("1", "0.5"), ("7", "0.2")):
+            run = tmp_path / f"stage{seed}"
+            args = ("--steps", "2", "--seed", seed, "--val-fraction", val_fraction)
+            assert train.run(_tiny_run(data, run, *args)) == 0
+            records.append(json.loads((run / "config.json").read_text()))
+    for record in records:
+        assert record["val_names"] == stored["val"]
+        (info,) = record["training_data"]
+        assert info["content_sha256"] == content_sha256(data)[0]
+        assert info["split_sha256"] == split_file.split_sha256(data)
+        assert (info["split_seed"], info["n_val"]) == (11, len(stored["val"]))
+    assert seen and not set(seen) & set(stored["val"])
+
+
+class _Mix(torch.nn.Module):
+    """A tiny non-symmetric network with the model's call signature ("depth" output)."""
+
+    def __init__(self, kernel: int) -> None:
+        super().__init__()
+        self.conv = torch.nn.Conv2d(4, 1, kernel, padding=kernel // 2)
+
+    def forward(self, *maps: torch.Tensor) -> dict[str, torch.Tensor]:
+        return {"depth": self.conv(torch.cat(maps, 1))}
+
+
+def test_distillation_target_is_the_engines_symmetry_ensemble() -> None:
+    import numpy as np
+
+    from service.core import symmetry
+    from training.loop import distill
+
+    torch.manual_seed(0)
+    batch = {k: torch.rand(2, 1, 16, 16) for k in distill.MAP_KEYS}
+    net = _Mix(3)
+    got = distill.ensemble(net, batch, "d4")
+    with torch.no_grad():
+        single = net(*batch.values())["depth"]
+    want = np.zeros((2, 1, 16, 16), np.float32)
+    for s in symmetry.MODES["d4"]:  # the numpy definitions the engine runs
+        maps = [torch.from_numpy(s.forward(batch[k].numpy())) for k in distill.MAP_KEYS]
+        with torch.no_grad():
+            want += s.inverse(net(*maps)["depth"].numpy()) / 8
+    assert float((got - torch.from_numpy(want)).abs().max()) < 1e-5
+    assert float((got - single).abs().max()) > 1e-3  # the passes differ
+    pointwise = _Mix(1)  # equivariant: its ensemble is its one pass
+    with torch.no_grad():
+        one = pointwise(*batch.values())["depth"]
+    assert torch.allclose(distill.ensemble(pointwise, batch, "d4"), one, atol=1e-6)
+    with pytest.raises(ValueError, match="distill_teacher"):
+        build_config({}, {"distill_tta": "d4"})
+
+
+def test_distill_tta_trains_with_a_frozen_teacher(tiny: Path, tmp_path: Path) -> None:
+    teacher = tmp_path / "teacher"
+    assert train.run(_tiny_run(tiny, teacher, "--steps", "2")) == 0
+    student = tmp_path / "student"
+    args = ("--steps", "2", "--distill-tta", "d4", "--distill-teacher", str(teacher / "last.pt"))
+    assert train.run(_tiny_run(tiny, student, *args)) == 0
+    (record,) = _metrics(student)
+    assert record["train"]["distill_l1"] > 0
+    assert record["train"]["loss"] > record["train"]["heldout_l1"]
+    cfg = json.loads((student / "config.json").read_text())["train_config"]
+    assert (cfg["distill_tta"], cfg["distill_teacher"]) == ("d4", str(teacher / "last.pt"))
+    from training.loop.distill import load_teacher
+
+    frozen = load_teacher(str(teacher / "last.pt"), torch.device("cpu"))
+    assert not frozen.training and not any(p.requires_grad for p in frozen.parameters())

@@ -16,6 +16,9 @@
 #  a 56-min stage 1 followed by stage 2 made a worse model, see the model card)
 # then: export --residual-correction '{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 32,
 #  "clip_um": 0.3}' --version 2.1.0, and celldepth-train retag … --version 2.2.0 --tta d4
+# Those stages were cut by wall time, so their step counts are not reproducible; with this file
+# a run makes `steps` steps (the schedule counts steps; --time-budget-min is only a safety cap).
+# The reproducible model is training/configs/recipe.yaml (`celldepth-train recipe`).
 arch: celldepth
 model_width: 24
 nspn_iterations: 6
@@ -23,10 +26,11 @@ batch_size: 8          # per process
 crop: 256
 lr: 0.002
 weight_decay: 0.0001
-schedule: cosine       # decays by max(step, wall-time) progress
-epochs: 60
+schedule: cosine       # over steps
+steps: 1500            # about 20 min on 2 CPU cores (docs/training.md)
+warmup_steps: 50
+eval_every: 128        # one epoch of 1024 samples
 samples_per_epoch: 1024
-time_budget_min: 20
 val_fraction: 0.1
 val_counts: [50, 300]
 val_max_scenes: 24

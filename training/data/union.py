@@ -54,6 +54,11 @@ class DatasetUnion:
     def __len__(self) -> int:
         return len(self.names)
 
+    @property
+    def parts(self) -> dict[str, Dataset]:
+        """LABEL -> the folder's Dataset, in the order of the folders given."""
+        return dict(self._parts)
+
     def _locate(self, name: str) -> tuple[Dataset, str]:
         label, sep, inner = name.partition(SEPARATOR)
         if not sep or label not in self._parts:

@@ -37,11 +37,14 @@ def _training_data(value: Any) -> list[dict[str, Any]]:
 
 
 def headline(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """{count: {method: {mae, rmse, imae, irmse, mae_vs_delaunay, heldout_mae}}}."""
+    """{count: {method: {mae, rmse, imae, irmse, mae_vs_delaunay, heldout_mae,
+    heldout_vs_delaunay, ci}}} (ci: the 95 % bootstrap intervals, training.eval.report)."""
     out: dict[str, Any] = {}
+    keys = ("mae", "rmse", "imae", "irmse", "mae_vs_delaunay", "heldout_mae")
     for r in rows:
-        keys = ("mae", "rmse", "imae", "irmse", "mae_vs_delaunay", "heldout_mae")
-        out.setdefault(str(r["count"]), {})[r["method"]] = {k: r.get(k) for k in keys}
+        entry = {k: r.get(k) for k in keys}
+        entry.update({k: r[k] for k in ("heldout_vs_delaunay", "ci") if k in r})
+        out.setdefault(str(r["count"]), {})[r["method"]] = entry
     return out
 
 
@@ -65,13 +68,16 @@ def build_card(
         "training_config": train_cfg,
         "validation_metrics": meta.get("metrics"),
         "training_data": _training_data(report.get("train_data")),
+        # what the network trained on, from the export: content + split sha256 per folder
+        "training_data_hashes": meta.get("training_data"),
+        "weights_sha256": meta.get("weights_sha256"),  # of NAME.pt beside NAME.onnx
         "postprocess": meta.get("postprocess"),
         "tta": meta.get("tta", "none"),
         "retagged_from": meta.get("retagged_from"),
         "supervision": "weak: contacts only (70/30 input/held-out split per iteration); "
         "dense depth never read in training",
         "test_data": {
-            n: _dataset_info(d["path"]) | {"n_scenes": d["n_scenes"]}
+            n: _dataset_info(d["path"]) | {"n_scenes": d["n_scenes"], "testset": d.get("testset")}
             for n, d in report["datasets"].items()
         },
         "test_metrics": {n: headline(d["rows"]) for n, d in report["datasets"].items()},

@@ -1,4 +1,4 @@
-"""`celldepth-train evaluate`: Table I / II and the classical baselines on any dataset.
+"""`celldepth-train evaluate`: Table I / II and the classical baselines on frozen test sets.
 
 For every scene and every count in ``--counts`` a seeded random subset of the scene's contacts
 is the input (training.data.split.choose_inputs, capped by availability) and the rest are held
@@ -7,29 +7,47 @@ duplicates merged). Each method — the ONNX network (run by the engine's own pi
 service.runtime.predictor.Predictor: rescale, network inputs, test-time ensemble, correction,
 resample back), any ``--ablation`` models and the classical fills — is scored (a) against
 dense ``depth/`` where present (metrics.depth_metrics, averaged over images) and (b) at the
-held-out contacts (metrics.heldout_metrics, averaged over images that have any). Writes
-evaluation.md, evaluation.json and evaluation.png into ``--out``.
+held-out contacts (metrics.heldout_metrics, averaged over images that have any), with 95 %
+paired bootstrap intervals over scenes (training.eval.report). A model whose predictions
+carry an uncertainty σ also gets the coverage of its nominal intervals
+(training.eval.uncertainty) and a reliability diagram.
+
+Every folder must be a frozen test set whose content matches its manifest
+(training.eval.manifest; ``--allow-unfrozen`` scores other folders, marked unfrozen and kept
+out of the ledger and the model card). Each model is scored on each frozen set once
+(training.eval.ledger: ``--rescore-reason`` to score again). Writes evaluation.md,
+evaluation.json, evaluation.png (and reliability.png) into ``--out``.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from service.core import baselines, contacts, metrics
 from service.runtime.predictor import Predictor
 from training.config import name_value_pairs
 from training.data.split import choose_inputs
+from training.eval import bootstrap, ledger, manifest, progress, uncertainty
+from training.eval.manifest import TestSetError, TestSetId
+from training.eval.report import report_head, report_md, summarize
 
 BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")
-DEPTH_KEYS = ("mae", "rmse", "imae", "irmse")
+
+
+def _distribution() -> str:
+    """The error distribution the service's σ stands for (service.core.uncertainty)."""
+    try:
+        from service.core import uncertainty as served
+    except ImportError:  # a service without uncertainty: the name the interval function takes
+        return "laplace"
+    return str(getattr(served, "DISTRIBUTION", "laplace"))
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -55,6 +73,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--max-scenes", type=int, help="use only the first N scenes of each set")
     p.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads")
+    p.add_argument("--bootstrap", type=int, default=bootstrap.RESAMPLES, help="resamples")
+    p.add_argument("--ledger", type=Path, default=ledger.DEFAULT_LEDGER, help="the test ledger")
+    p.add_argument("--rescore-reason", help="why a model is scored again on a set (recorded)")
+    p.add_argument(
+        "--allow-unfrozen",
+        action="store_true",
+        help="also score folders that are not frozen test sets (not in the ledger or a card)",
+    )
+    p.add_argument("--no-uncertainty", action="store_true", help="skip σ and its coverage")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--card",
         action="store_true",
@@ -74,9 +102,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def score_scene(
-    preds: dict[str, np.ndarray], gt: np.ndarray | None, held: np.ndarray
+    preds: dict[str, np.ndarray],
+    gt: np.ndarray | None,
+    held: np.ndarray,
+    sigmas: dict[str, np.ndarray] | None = None,
+    distribution: str = "laplace",
 ) -> dict[str, dict[str, float]]:
-    """Per method: depth metrics vs ``gt`` (if any) and held-out metrics (if any held out)."""
+    """Per method: depth metrics vs ``gt`` (if any), held-out metrics (if any held out) and,
+    for methods in ``sigmas`` (σ (H, W) µm), the coverage at every reliability level."""
     out: dict[str, dict[str, float]] = {}
     for method, pred in preds.items():
         row: dict[str, float] = {}
@@ -85,42 +118,72 @@ def score_scene(
         if len(held):
             hm = metrics.heldout_metrics(pred, held)
             row.update({"heldout_mae": float(hm["mae"]), "heldout_rmse": float(hm["rmse"])})
+        sigma = (sigmas or {}).get(method)
+        if sigma is not None:
+            row["sigma_mean"] = float(np.mean(sigma, dtype=np.float64))
+            cov = uncertainty.scene_coverage(pred, sigma, gt, held, distribution)
+            for kind, levels in cov.items():
+                row.update({f"coverage_{kind}_{p}": v for p, v in levels.items()})
         out[method] = row
     return out
 
 
+def predict(
+    model: Any, image: np.ndarray, cset: contacts.ContactSet, px: float, want_sigma: bool
+) -> tuple[np.ndarray, np.ndarray | None, float]:
+    """(depth (H, W) µm, σ (H, W) µm or None, seconds of the depth pipeline) of one model.
+
+    With ``want_sigma`` and a model that has ``predict_full`` (service.runtime.predictor) its
+    σ is kept and the time of its ``uncertainty`` stage left out of the seconds."""
+    timings: dict[str, float] = {}
+    t0 = time.perf_counter()
+    if want_sigma and hasattr(model, "predict_full"):
+        out = model.predict_full(image, cset, px, timings=timings)
+        depth, sigma = out.depth, getattr(out, "uncertainty", None)
+    else:
+        depth, sigma = model.predict(image, cset, px, timings=timings), None
+    seconds = time.perf_counter() - t0 - timings.get("uncertainty", 0.0) / 1000.0
+    return np.asarray(depth, np.float32), sigma, seconds
+
+
 def evaluate_dataset(
-    models: dict[str, Predictor],
+    models: dict[str, Any],
     data: str,
     counts: list[int],
     methods: list[str],
     seed: int,
     max_scenes: int | None,
     keep_examples: int = 2,
+    quiet: bool = False,
+    want_sigma: bool = True,
 ) -> dict[str, Any]:
-    """Scores of every method at every count on one dataset, plus example maps for the figure."""
+    """Per-scene scores of every method at every count on one dataset ({count: {method:
+    [row per scene, in scene order]}}), example maps for the figure, network times."""
     from service.core.dataset import Dataset
 
     ds = Dataset(data)
     names = ds.names[:max_scenes] if max_scenes else ds.names
     px = float(ds.meta.pixel_size_um)
+    dist = _distribution()
     scores: dict[int, dict[str, list[dict[str, float]]]] = {c: {} for c in counts}
     examples: list[dict[str, Any]] = []
     times: dict[str, list[float]] = {}
-    for i, name in enumerate(tqdm(names, desc=Path(data).name, leave=False)):
+    for i, name in enumerate(progress.bar(names, Path(data).name, quiet)):
         image, points = ds.image(name), np.asarray(ds.contacts(name).points, np.float64)
         gt = ds.depth(name)
         for count in counts:
             given, held = choose_inputs(points, count, np.random.default_rng([seed, i, count]))
             cset = contacts.validate(given, points_shape(image))
             preds: dict[str, np.ndarray] = {}
+            sigmas: dict[str, np.ndarray] = {}
             for label, model in models.items():
-                t0 = time.perf_counter()
-                preds[label] = model.predict(image, cset, px)
-                times.setdefault(label, []).append(time.perf_counter() - t0)
+                preds[label], sigma, secs = predict(model, image, cset, px, want_sigma)
+                times.setdefault(label, []).append(secs)
+                if sigma is not None:
+                    sigmas[label] = sigma
             for method in methods:
                 preds[method] = baselines.fill(method, cset.points, points_shape(image), image)
-            for method, row in score_scene(preds, gt, held).items():
+            for method, row in score_scene(preds, gt, held, sigmas, dist).items():
                 scores[count].setdefault(method, []).append(row)
             if len(examples) < keep_examples and count == max(counts) and gt is not None:
                 examples.append(
@@ -139,111 +202,90 @@ def points_shape(image: np.ndarray) -> tuple[int, int]:
     return int(image.shape[0]), int(image.shape[1])
 
 
-def summarize(scores: dict[int, dict[str, list[dict[str, float]]]]) -> list[dict[str, Any]]:
-    """Mean over images of each metric per (count, method); ratio of MAE to delaunay's."""
-    rows: list[dict[str, Any]] = []
-    for count, by_method in scores.items():
-        base = _mean([r.get("mae") for r in by_method.get("delaunay", [])])
-        base_h = _mean([r.get("heldout_mae") for r in by_method.get("delaunay", [])])
-        for method, per_image in by_method.items():
-            row: dict[str, Any] = {"count": count, "method": method, "images": len(per_image)}
-            for key in (*DEPTH_KEYS, "heldout_mae", "heldout_rmse"):
-                row[key] = _mean([r.get(key) for r in per_image])
-            row["mae_vs_delaunay"] = _ratio(row["mae"], base)
-            row["heldout_vs_delaunay"] = _ratio(row["heldout_mae"], base_h)
-            rows.append(row)
-    return rows
-
-
-def _mean(values: list[float | None]) -> float | None:
-    vals = [v for v in values if v is not None and math.isfinite(v)]
-    return float(np.mean(vals)) if vals else None
-
-
-def _ratio(a: float | None, b: float | None) -> float | None:
-    return None if a is None or b is None or b == 0 else a / b
-
-
-def _fmt(v: float | None, digits: int = 3) -> str:
-    return "–" if v is None else f"{v:.{digits}f}"
-
-
-def table_md(rows: list[dict[str, Any]], order: list[str]) -> str:
-    """Table I layout: per count, one line per method (µm; iMAE/iRMSE in 1/µm)."""
-    head = (
-        "| contacts | method | MAE µm | RMSE µm | iMAE 1/µm | iRMSE 1/µm | × delaunay MAE "
-        "| held-out MAE µm | held-out RMSE µm |\n|---|---|---|---|---|---|---|---|---|\n"
-    )
-    rank = {m: i for i, m in enumerate(order)}
-    lines = []
-    for r in sorted(rows, key=lambda r: (-r["count"], rank.get(r["method"], 99))):
-        lines.append(
-            f"| {r['count']} | {r['method']} | {_fmt(r['mae'])} | {_fmt(r['rmse'])} | "
-            f"{_fmt(r['imae'])} | {_fmt(r['irmse'])} | {_fmt(r['mae_vs_delaunay'], 2)} | "
-            f"{_fmt(r['heldout_mae'])} | {_fmt(r['heldout_rmse'])} |"
-        )
-    return head + "\n".join(lines) + "\n"
-
-
-def report_md(report: dict[str, Any], order: list[str]) -> str:
-    """The whole markdown report: one Table I per dataset, Table II if ablations were given."""
-    parts = [
-        f"# Evaluation of `{report['model']['path']}`\n",
-        f"sha256 `{report['model']['sha256']}`; seed {report['seed']}; counts "
-        f"{report['counts']}. Command: `{report['command']}`\n",
-        "MAE/RMSE in µm against dense ground truth, averaged over images; iMAE/iRMSE in "
-        "1/µm where the true height ≥ metrics.INVERSE_FLOOR_UM; held-out = the scene's "
-        "contacts not given as input (absent when all were given).\n",
-    ]
-    for name, ds in report["datasets"].items():
-        parts.append(
-            f"## {name} ({ds['n_scenes']} scenes, {ds['pixel_size_um']} µm/px, `{ds['path']}`)\n"
-        )
-        parts.append(table_md(ds["rows"], order))
-        secs = ", ".join(f"{k} {v * 1e3:.0f} ms" for k, v in ds["seconds_per_image"].items())
-        parts.append(
-            f"\nMedian network time per image (the engine's pipeline, rescale to restore): {secs}\n"
-        )
-    if report.get("ablation_rows"):
-        parts.append("## Table II: ablation\n")
-        parts.append(table_md(report["ablation_rows"], order))
-    return "\n".join(parts)
-
-
 def run(args: argparse.Namespace) -> int:
+    try:
+        return _run(args)
+    except TestSetError as exc:
+        print(f"evaluate: {exc}", file=sys.stderr)
+        return 2
+
+
+def _run(args: argparse.Namespace) -> int:
     from training.eval import plots
 
     models = {"network": Predictor.open(args.model, args.threads)}
-    meta = models["network"].metadata()
     ablations = name_value_pairs(args.ablation, "--ablation")
+    models.update({n: Predictor.open(p, args.threads) for n, p in ablations})
     datasets = [("main", args.data), *name_value_pairs(args.data_ood, "--data-ood")]
+    sets, pairs, book = _release_gate(args, models, ablations, datasets)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    report: dict[str, Any] = {
-        "model": {
-            "path": str(args.model),
-            "sha256": models["network"].card.sha256,
-            "meta": {
-                k: v
-                for k, v in meta.items()
-                if k in ("name", "version", "pixel_size_um", "tip_diameter_um")
-            },
-        },
-        "counts": args.counts,
-        "seed": args.seed,
-        "datasets": {},
-        "command": "celldepth-train evaluate " + " ".join(_argv_of(args)),
-    }
+    report = report_head(args, models["network"], ablations, _distribution())
+    examples = _score_sets(args, models, ablations, datasets, sets, report)
+    if plots.plot_reliability(report["datasets"], out / "reliability.png"):
+        report["reliability_png"] = "reliability.png"
     order = ["network", *(n for n, _ in ablations), *args.methods]
-    figure_examples: list[dict[str, Any]] = []
+    (out / "evaluation.json").write_text(json.dumps(report, indent=1))
+    (out / "evaluation.md").write_text(report_md(report, order))
+    plots.plot_comparison(examples, ["network", *args.methods], out / "evaluation.png")
+    book.append(ledger.score_entries(pairs, report["command"], args.rescore_reason, str(out)))
+    if args.card:
+        from training.eval.card import write_from_report
+
+        commands = dict(name_value_pairs(args.card_command, "--card-command"))
+        meta = models["network"].metadata()
+        write_from_report(args.model, out, report, meta, args.train_data, commands, args.card_notes)
+    print((out / "evaluation.md").read_text())
+    return 0
+
+
+Pair = tuple[str, str, TestSetId]
+
+
+def _release_gate(
+    args: argparse.Namespace,
+    models: dict[str, Predictor],
+    ablations: list[tuple[str, str]],
+    datasets: list[tuple[str, str]],
+) -> tuple[dict[str, TestSetId], list[Pair], ledger.Ledger]:
+    """Before any scoring: every set frozen and intact (or allowed unfrozen), and no model
+    scored on a set twice without a reason. Returns the sets' ids, the (model file, model
+    sha256, set) pairs to record and the ledger; TestSetError otherwise."""
+    sets = {name: manifest.identify(path, args.allow_unfrozen) for name, path in datasets}
+    if args.card and not all(ts.frozen for ts in sets.values()):
+        raise TestSetError("--card: every set must be a frozen test set (no --allow-unfrozen)")
+    files = {n: Path(p).name for n, p in [("network", args.model), *ablations]}
+    pairs = [
+        (files[label], models[label].card.sha256, sets[name])
+        for name, _ in datasets
+        for label in (models if name == "main" else ["network"])
+    ]
+    book = ledger.Ledger(args.ledger)
+    ledger.check_release(book, pairs, args.rescore_reason)
+    return sets, pairs, book
+
+
+def _score_sets(
+    args: argparse.Namespace,
+    models: dict[str, Predictor],
+    ablations: list[tuple[str, str]],
+    datasets: list[tuple[str, str]],
+    sets: dict[str, TestSetId],
+    report: dict[str, Any],
+) -> list[dict[str, Any]]:
+    """Score every set into ``report["datasets"]`` (ablations on the main set only); returns
+    the main set's example maps for the figure."""
+    examples: list[dict[str, Any]] = []
+    opts = {"quiet": args.quiet, "want_sigma": not args.no_uncertainty}
     for name, path in datasets:
-        use = dict(models)
-        if name == "main":
-            use.update({n: Predictor.open(p, args.threads) for n, p in ablations})
-        res = evaluate_dataset(use, path, args.counts, args.methods, args.seed, args.max_scenes)
-        rows = summarize(res["scores"])
+        use = models if name == "main" else {"network": models["network"]}
+        res = evaluate_dataset(
+            use, path, args.counts, args.methods, args.seed, args.max_scenes, **opts
+        )
+        rows = summarize(res["scores"], args.bootstrap, args.seed)
         report["datasets"][name] = {
             "path": str(path),
+            "testset": sets[name].to_json(),
             "n_scenes": res["n_scenes"],
             "pixel_size_um": res["pixel_size_um"],
             "rows": rows,
@@ -252,26 +294,5 @@ def run(args: argparse.Namespace) -> int:
         if name == "main":
             keep = {"network", "delaunay", *(n for n, _ in ablations)}
             report["ablation_rows"] = [r for r in rows if r["method"] in keep] if ablations else []
-            figure_examples = res["examples"]
-    (out / "evaluation.json").write_text(json.dumps(report, indent=1))
-    (out / "evaluation.md").write_text(report_md(report, order))
-    plots.plot_comparison(figure_examples, ["network", *args.methods], out / "evaluation.png")
-    if args.card:
-        from training.eval.card import write_from_report
-
-        commands = dict(name_value_pairs(args.card_command, "--card-command"))
-        write_from_report(args.model, out, report, meta, args.train_data, commands, args.card_notes)
-    print((out / "evaluation.md").read_text())
-    return 0
-
-
-def _argv_of(args: argparse.Namespace) -> list[str]:
-    argv = ["--model", str(args.model), "--data", str(args.data)]
-    if args.data_ood:
-        argv += ["--data-ood", *args.data_ood]
-    if args.ablation:
-        argv += ["--ablation", *args.ablation]
-    argv += ["--counts", *map(str, args.counts), "--seed", str(args.seed), "--out", str(args.out)]
-    if args.max_scenes:
-        argv += ["--max-scenes", str(args.max_scenes)]
-    return argv
+            examples = res["examples"]
+    return examples

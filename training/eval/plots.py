@@ -13,21 +13,21 @@ import numpy as np
 
 
 def plot_curves(history: list[dict[str, Any]], path: str | Path) -> None:
-    """Training loss parts and validation held-out MAE (µm) per epoch -> PNG at ``path``."""
+    """Training loss parts and validation held-out MAE (µm) per evaluation step -> PNG."""
     if not history:
         return
-    epochs = [h["epoch"] for h in history]
+    epochs = [h.get("step", h["epoch"]) for h in history]  # x: optimizer steps
     fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(10, 3.6))
     for key in ("loss", "heldout_l1", "input_l1"):
         ax0.plot(epochs, [h["train"][key] for h in history], label=key)
-    ax0.set_xlabel("epoch")
+    ax0.set_xlabel("step")
     ax0.set_ylabel("train (µm)")
     ax0.legend()
     counts = sorted(history[-1].get("val", {}), key=int)
     for c in counts:
         ax1.plot(epochs, [h["val"][c] for h in history], label=f"net @ {c}")
         ax1.plot(epochs, [h["val_delaunay"][c] for h in history], "--", label=f"delaunay @ {c}")
-    ax1.set_xlabel("epoch")
+    ax1.set_xlabel("step")
     ax1.set_ylabel("validation held-out MAE (µm)")
     ax1.legend(fontsize=8)
     fig.tight_layout()
@@ -103,3 +103,47 @@ def plot_comparison(examples: list[dict[str, Any]], methods: list[str], path: st
     fig.tight_layout()
     fig.savefig(path, dpi=60)
     plt.close(fig)
+
+
+def reliability_curves(datasets: dict[str, Any]) -> list[tuple[str, list[float], list[float]]]:
+    """(label, nominal levels, observed coverage) per dataset, method with σ and kind (pixels,
+    held-out), at each dataset's largest count; from evaluation report rows."""
+    curves = []
+    for name, ds in datasets.items():
+        rows = [r for r in ds["rows"] if r.get("sigma_mean") is not None]
+        if not rows:
+            continue
+        top = max(r["count"] for r in rows)
+        for r in (r for r in rows if r["count"] == top):
+            for kind in ("pixels", "heldout"):
+                pts = sorted(
+                    (float(k.rsplit("_", 1)[1]), v)
+                    for k, v in r.items()
+                    if k.startswith(f"coverage_{kind}_") and v is not None
+                )
+                if pts:
+                    label = f"{name} {r['method']} {kind} @ {top}"
+                    curves.append((label, [p for p, _ in pts], [v for _, v in pts]))
+    return curves
+
+
+def plot_reliability(datasets: dict[str, Any], path: str | Path) -> bool:
+    """Reliability diagram (observed vs nominal interval coverage) -> PNG at ``path``;
+    False (nothing written) when no method carried an uncertainty."""
+    curves = reliability_curves(datasets)
+    if not curves:
+        return False
+    fig, ax = plt.subplots(figsize=(4.6, 4.2))
+    ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="calibrated")
+    for label, nominal, observed in curves:
+        style = "-o" if "pixels" in label else "--s"
+        ax.plot(nominal, observed, style, ms=3, lw=1.2, label=label)
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.set_xlabel("nominal coverage p of the central interval")
+    ax.set_ylabel("observed coverage")
+    ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return True

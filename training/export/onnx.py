@@ -1,13 +1,16 @@
 """`celldepth-train export RUN/best.pt --out model.onnx`: checkpoint -> ONNX, verified.
 
-The graph has inputs ``image, sparse, weight, fill`` and output ``depth``, all float32
-(1, 1, H, W) with H and W dynamic (multiples of 32: the engine pads, see
+The graph has inputs ``image, sparse, weight, fill`` and output ``depth`` (plus ``uncertainty``,
+the σ head's per-pixel Laplace scale in µm, for a model trained with ``uncertainty: true``), all
+float32 (1, 1, H, W) with H and W dynamic (multiples of 32: the engine pads, see
 ``service.core.preprocess.pad_inputs``). Deformable convs become the native ONNX ``DeformConv``
 op (opset 19, run by onnxruntime ≥ 1.25 on CPU) and the NSPN loop is unrolled to its fixed
 iteration count. Metadata (JSON strings in ``metadata_props``): name, version, model_config,
 training_config, pixel_size_um, tip_diameter_um, pad_multiple, normalization,
-nspn_iterations, metrics, created, torch/onnxruntime versions, opset, tta and (optional)
-postprocess.
+nspn_iterations, metrics, created, torch/onnxruntime versions, opset, tta, (optional)
+postprocess, training_data (content and split hashes of the training folders) and
+weights_sha256: the sha256 of ``NAME.pt``, the weights-only checkpoint written beside
+``NAME.onnx`` once the export passed (training.export.weights; ``train --init NAME.pt``).
 
 After export the model must pass ``onnx.checker`` and match the PyTorch model (torch deform
 impl) on fresh realistic inputs at two sizes to ≤ 1e-3 µm (max abs); otherwise the output
@@ -37,46 +40,59 @@ from service.core.residual import ResidualCorrection
 from service.runtime.session import open_session
 from training.config import residual_correction_arg
 from training.export.perf import gflops, inputs_for, median_p95, run_times_ms
+from training.export.weights import sha256_hex, weights_bytes, write_weights
 from training.modeling.build import build_from_checkpoint
 
 INPUT_NAMES = list(preprocess.INPUT_NAMES)
 OUTPUT_NAME = "depth"
+UNCERTAINTY_NAME = "uncertainty"  # second output of a model with a σ head
 DEFAULT_OPSET = 19
 PARITY_TOL_UM = 1e-3
 PARITY_SIZES = ((480, 640), (256, 320))
 TRACE_SIZE = (96, 128)
 
 
-class DepthOnly(nn.Module):
-    """Export wrapper: the network's ``depth`` output only."""
+def output_names(net: nn.Module) -> list[str]:
+    """The graph's outputs: ``depth``, and ``uncertainty`` when ``net`` has a σ head."""
+    has_head = getattr(net, "sigma_head", None) is not None
+    return [OUTPUT_NAME, UNCERTAINTY_NAME] if has_head else [OUTPUT_NAME]
 
-    def __init__(self, net: nn.Module) -> None:
+
+class DepthOnly(nn.Module):
+    """Export wrapper: the network's ``depth`` output (and its σ, ``sigma``, if ``with_sigma``)."""
+
+    def __init__(self, net: nn.Module, with_sigma: bool = False) -> None:
         super().__init__()
         self.net = net
+        self.with_sigma = with_sigma
 
     def forward(
         self, image: torch.Tensor, sparse: torch.Tensor, weight: torch.Tensor, fill: torch.Tensor
-    ) -> torch.Tensor:
-        out: torch.Tensor = self.net(image, sparse, weight, fill)["depth"]
-        return out
+    ) -> torch.Tensor | tuple[torch.Tensor, torch.Tensor]:
+        out = self.net(image, sparse, weight, fill)
+        if self.with_sigma:
+            return out["depth"], out["sigma"]
+        depth: torch.Tensor = out["depth"]
+        return depth
 
 
 def to_onnx_bytes(net: nn.Module, opset: int = DEFAULT_OPSET) -> bytes:
     """Trace ``net`` (deform_impl "onnx") with dynamic H, W into a serialized ONNX model."""
     gen = torch.Generator().manual_seed(0)
     args = tuple(torch.rand(1, 1, *TRACE_SIZE, generator=gen) for _ in INPUT_NAMES)
-    dyn = {n: {2: "H", 3: "W"} for n in [*INPUT_NAMES, OUTPUT_NAME]}
+    outputs = output_names(net)
+    dyn = {n: {2: "H", 3: "W"} for n in [*INPUT_NAMES, *outputs]}
     buf = io.BytesIO()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # tracer warnings about shape-dependent Python ints
         torch.onnx.export(
-            DepthOnly(net),
+            DepthOnly(net, len(outputs) > 1),
             args,
             buf,  # type: ignore[arg-type]  # file-like objects are accepted
             dynamo=False,
             opset_version=opset,
             input_names=INPUT_NAMES,
-            output_names=[OUTPUT_NAME],
+            output_names=outputs,
             dynamic_axes=dyn,
             do_constant_folding=True,
             autograd_inlining=False,
@@ -117,6 +133,9 @@ def metadata(
         "use_global": bool(train_cfg.get("use_global", True)),
         "metrics": ckpt.get("metrics", {}),
         "epoch": ckpt.get("epoch"),
+        "step": ckpt.get("step"),
+        # per training folder: content and split hashes (training.data.run_data)
+        "training_data": ckpt.get("training_data", []),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "torch_version": torch.__version__,
         "onnxruntime_version": ort.__version__,
@@ -124,6 +143,8 @@ def metadata(
         "inputs": INPUT_NAMES,
         "output": OUTPUT_NAME,
     }
+    if model_cfg.get("uncertainty"):
+        props["outputs"] = [OUTPUT_NAME, UNCERTAINTY_NAME]
     if post is not None:
         props["postprocess"] = {"residual_correction": post.to_json()}
     props["tta"] = symmetry.check_mode(tta)
@@ -150,15 +171,21 @@ def parity(
     tip_diameter_um: float,
     seed: int,
 ) -> list[tuple[tuple[int, int], float]]:
-    """Max |ORT − torch| (µm) on fresh realistic inputs at each of PARITY_SIZES."""
+    """Max |ORT − torch| (µm) on fresh realistic inputs at each of PARITY_SIZES, over every
+    output (``uncertainty`` compared with the torch model's ``sigma``)."""
     rng = np.random.default_rng(seed)
+    keys = {OUTPUT_NAME: "depth", UNCERTAINTY_NAME: "sigma"}
+    names = [o.name for o in session.get_outputs()]
     results = []
     for size in PARITY_SIZES:
         feeds = inputs_for(size, rng, pixel_size_um, tip_diameter_um)
-        got = session.run(None, feeds)[0]
+        got = session.run(names, feeds)
         with torch.no_grad():
-            ref = reference(*(torch.from_numpy(feeds[n]) for n in INPUT_NAMES))["depth"]
-        results.append((size, float(np.abs(got - ref.numpy()).max())))
+            ref = reference(*(torch.from_numpy(feeds[n]) for n in INPUT_NAMES))
+        diff = max(
+            float(np.abs(g - ref[keys[n]].numpy()).max()) for n, g in zip(names, got, strict=True)
+        )
+        results.append((size, diff))
     return results
 
 
@@ -203,6 +230,8 @@ def run(args: argparse.Namespace) -> int:
     post = getattr(args, "residual_correction", None)
     tta = getattr(args, "tta", "none")
     props = metadata(ckpt, model_cfg, args.name, args.version, args.opset, post, tta)
+    pt_bytes = weights_bytes(ckpt["model"], model_cfg)  # NAME.pt beside NAME.onnx
+    props["weights_sha256"] = json.dumps(sha256_hex(pt_bytes))
     t0 = time.perf_counter()
     model = attach_metadata(to_onnx_bytes(net, args.opset), props)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -224,6 +253,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
+    write_weights(args.out.with_suffix(".pt"), pt_bytes)
     if not args.no_bench:
         report(args, reference)
     return 0

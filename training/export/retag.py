@@ -5,6 +5,8 @@ symmetry ensemble) and ``postprocess`` (the contact-consistency correction) — 
 where the file came from (``retagged_from``: the source's sha256, version and the keys
 changed). The graph (every node and weight) must come out byte-identical to the source's;
 otherwise nothing is written and the command exits 1. The output passes ``onnx.checker``.
+The weights-only checkpoint ``MODEL.pt`` beside the source, if any, is copied beside the
+output when it matches the model's ``weights_sha256``.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -97,4 +100,20 @@ def run(args: argparse.Namespace) -> int:
     args.out.parent.mkdir(parents=True, exist_ok=True)
     onnx.save(model, str(args.out))
     print(f"wrote {args.out}: {', '.join(f'{k}={v}' for k, v in changes.items())}")
+    copy_weights(args.model, args.out, model)
     return 0
+
+
+def copy_weights(source: Path, out: Path, model: onnx.ModelProto) -> None:
+    """Copy ``SOURCE.pt`` (the weights-only checkpoint) to ``OUT.pt`` when it exists and its
+    sha256 is the model's ``weights_sha256``: the network is the same, so are its weights."""
+    src, dst = source.with_suffix(".pt"), out.with_suffix(".pt")
+    if not src.exists() or src.resolve() == dst.resolve():
+        return
+    props = {p.key: p.value for p in model.metadata_props}
+    want = json.loads(props.get("weights_sha256", "null"))
+    if hashlib.sha256(src.read_bytes()).hexdigest() != want:
+        print(f"retag: {src} is not this model's weights_sha256; not copied", file=sys.stderr)
+        return
+    shutil.copyfile(src, dst)
+    print(f"copied {src} -> {dst}")

@@ -10,6 +10,12 @@ Total loss (weights from TrainConfig)::
   + w_init    * L1(init  @ held-out) + w_aux * mean_k L1(aux_k @ held-out)   # deep supervision
   + w_input   * (L1(init @ input) + L1(depth @ input))     # the paper's 70 % term
   + w_smooth  * edge-aware smoothness of depth
+  + w_uncertainty * Laplace NLL(depth, sigma @ held-out)    # only for a model with a σ head
+
+The NLL, mean of log(2σ) + |depth − height|/σ at the held-out contacts, trains the σ head
+(training/modeling/model.py, ``uncertainty``); with ``detach_nll_depth`` (the default) the depth
+enters it detached, so the height head keeps exactly its L1 terms and cannot trade accuracy for
+a smaller NLL.
 
 Contact model (``LossWeights.tip_offsets``): a contact reads the *maximum* height under the
 pipette tip's disc (the rim touches first on a slope; rig-facts), not the height at its
@@ -37,6 +43,8 @@ class LossWeights:
     smooth: float = 0.02
     edge_alpha: float = 10.0
     tip_offsets: tuple[tuple[int, int], ...] | None = None  # (dy, dx) of the tip disc
+    uncertainty: float = 0.1  # weight of the Laplace NLL (used when the model outputs "sigma")
+    detach_nll_depth: bool = True  # the NLL does not move the depth (module docstring)
 
 
 def tip_disc_offsets(tip_diameter_um: float, pixel_size_um: float) -> tuple[tuple[int, int], ...]:
@@ -89,6 +97,22 @@ def contact_l1(maps: torch.Tensor, points: torch.Tensor, mask: torch.Tensor) -> 
     return (err * m).sum() / m.sum().clamp(min=1.0)
 
 
+def contact_laplace_nll(
+    depth: torch.Tensor, sigma: torch.Tensor, points: torch.Tensor, mask: torch.Tensor
+) -> torch.Tensor:
+    """Mean Laplace NLL log(2σ) + |depth − height|/σ over real contacts; 0 with none.
+
+    ``depth``, ``sigma`` (B, 1, H, W) µm (σ > 0); ``points``/``mask`` as :func:`contact_l1`.
+    """
+    if points.shape[1] == 0:
+        return sigma.sum() * 0.0
+    err = (sample_at(depth, points) - points[..., 2]).abs()
+    s = sample_at(sigma, points)
+    nll = torch.log(2.0 * s) + err / s
+    m = mask.to(nll.dtype)
+    return (nll * m).sum() / m.sum().clamp(min=1.0)
+
+
 def edge_aware_smoothness(depth: torch.Tensor, image: torch.Tensor, alpha: float) -> torch.Tensor:
     """Mean of |∂x d|·exp(−α|∂x I|) + |∂y d|·exp(−α|∂y I|) (µm per pixel).
 
@@ -133,6 +157,12 @@ def weak_supervision_loss(
         + weights.input * given
         + weights.smooth * smooth
     )
+    sigma = outputs.get("sigma")
+    nll = None
+    if isinstance(sigma, torch.Tensor):
+        target = depth.detach() if weights.detach_nll_depth else depth
+        nll = contact_laplace_nll(target, sigma, hp, hm)
+        total = total + weights.uncertainty * nll
     parts = {
         "loss": float(total.detach()),
         "heldout_l1": float(held.detach()),
@@ -141,4 +171,6 @@ def weak_supervision_loss(
         "input_l1": float(given.detach()),
         "smooth": float(smooth.detach()),
     }
+    if nll is not None:
+        parts["heldout_nll"] = float(nll.detach())
     return total, parts

@@ -1,10 +1,16 @@
-"""`celldepth-train train`: weakly-supervised training from contacts only.
+"""`celldepth-train train`: weakly-supervised training from contacts only, step by step.
 
-Reads DATA (the on-disk dataset format; ``depth/`` is never read), writes into RUN:
-``last.pt`` (every epoch), ``best.pt`` (lowest validation held-out-contact MAE on a seeded
-validation split of the *training* folder), ``metrics.jsonl`` (one line per epoch),
-``config.json``, ``curves.png`` and ``examples.png``. Under ``torchrun`` (env RANK /
-WORLD_SIZE) it runs DDP: nccl on CUDA, gloo on CPU, a DistributedSampler, rank-0 logging.
+Reads DATA (the on-disk dataset format; ``depth/`` is never read) with each folder's stored
+``split.json`` (training.data.split_file: validation scenes are the folder's, never drawn by
+the run's seed), and makes ``steps`` optimizer steps on a schedule that counts steps
+(training.loop.schedule). Every ``eval_every`` steps and at the last one it validates and
+writes into RUN: ``last.pt``, ``best.pt`` (lowest validation held-out-contact MAE),
+``metrics.jsonl`` (one line per evaluation point), ``curves.png``, ``examples.png``; at the
+start ``config.json`` (config, model config, data folders with their content and split
+hashes, validation names), at the end ``summary.json`` (steps made, ``stopped_by``). Under
+``torchrun`` (env RANK / WORLD_SIZE) it runs DDP: nccl on CUDA, gloo on CPU, rank-0 logging.
+``--distill-tta MODE --distill-teacher CKPT`` adds the one-pass distillation term
+(training.loop.distill).
 """
 
 from __future__ import annotations
@@ -12,29 +18,23 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import time
-from pathlib import Path
 from typing import Any
 
 import torch
 import torch.distributed as dist
 from torch import nn
-from torch.utils.data import DataLoader, DistributedSampler
 from tqdm import tqdm
 
-from training.config import (
-    CONTACT_MODELS,
-    TrainConfig,
-    build_config,
-    load_config_file,
-    validate_config,
-)
-from training.data.samples import ContactSamples, SampleSpec, collate, validation_items
-from training.data.split import split_scenes
-from training.loop.epoch_end import finish_epoch
-from training.loop.losses import LossWeights, tip_disc_offsets, weak_supervision_loss
-from training.modeling.build import build_for_training
+from training.config import CONTACT_MODELS, TrainConfig, build_config, load_config_file
+from training.data.run_data import spread
+from training.data.samples import validation_items
+from training.loop.checkpoints import evaluation_point
+from training.loop.distill import distill_term
+from training.loop.losses import weak_supervision_loss
+from training.loop.runner import Runner, contact_offsets
+from training.loop.schedule import lr_factor
+
+__all__ = ["add_arguments", "config_from_args", "contact_offsets", "run"]
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -42,23 +42,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--data",
         required=True,
         nargs="+",
-        help="dataset folder(s) (images/, contacts/); several are read as one (LABEL:NAME)",
+        help="dataset folder(s) (images/, contacts/, split.json); several are read as one",
     )
     p.add_argument("--out", required=True, help="run folder for checkpoints, logs, plots")
     p.add_argument("--config", help="YAML or JSON file of TrainConfig fields")
-    p.add_argument("--epochs", type=int)
+    p.add_argument("--steps", type=int, help="optimizer steps of the run (the schedule's length)")
+    p.add_argument("--epochs", type=int, help="used only without steps: epochs × steps/epoch")
+    p.add_argument("--warmup-steps", type=int)
+    p.add_argument("--eval-every", type=int, help="validate and keep the best every K steps")
     p.add_argument("--batch-size", type=int)
     p.add_argument("--lr", type=float)
     p.add_argument("--seed", type=int)
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
-    p.add_argument("--init", help="start from this checkpoint's weights (fine-tuning)")
+    p.add_argument("--init", help="start from these weights: NAME.pt (export) or RUN/best.pt")
     p.add_argument("--arch", choices=["celldepth", "unet"])
     p.add_argument("--no-local-aug", action="store_true", help="ablation: no local spread input")
     p.add_argument("--no-global-aug", action="store_true", help="ablation: no global fill input")
     p.add_argument("--no-refine", action="store_true", help="ablation: no NSPN refinement")
     p.add_argument("--model-width", type=int)
-    p.add_argument("--time-budget-min", type=float, help="stop (and decay LR) by this wall time")
-    p.add_argument("--val-fraction", type=float)
+    p.add_argument(
+        "--time-budget-min",
+        type=float,
+        help="safety cap: stop after this wall time (recorded; such a run is not reproducible)",
+    )
+    p.add_argument("--val-fraction", type=float, help="split of a folder without split.json")
     p.add_argument("--crop", type=int)
     p.add_argument("--samples-per-epoch", type=int)
     p.add_argument("--num-workers", type=int)
@@ -68,6 +75,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         choices=CONTACT_MODELS,
         help="how the loss reads the map at a contact (see training.loop.losses)",
     )
+    p.add_argument(
+        "--distill-tta",
+        choices=["none", "hflip", "flip4", "d4"],
+        help="pull the one-pass output towards this ensemble of --distill-teacher",
+    )
+    p.add_argument("--distill-teacher", help="frozen teacher: checkpoint or exported NAME.pt")
+    p.add_argument("--w-distill", type=float, help="weight of the distillation term")
 
 
 def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = None) -> TrainConfig:
@@ -85,162 +99,6 @@ def config_from_args(args: argparse.Namespace, base: dict[str, Any] | None = Non
     return build_config(values, flags)
 
 
-def lr_factor(cfg: TrainConfig, progress: float) -> float:
-    """LR multiplier at ``progress`` in [0, 1] (max of step and wall-time fractions)."""
-    p = min(max(progress, 0.0), 1.0)
-    if cfg.schedule == "constant":
-        return 1.0
-    if p < cfg.warmup_fraction:
-        return max(p / cfg.warmup_fraction, 0.02)
-    q = (p - cfg.warmup_fraction) / max(1.0 - cfg.warmup_fraction, 1e-9)
-    if cfg.schedule == "onecycle":
-        return max(1.0 - q, 0.01)
-    return 0.01 + 0.99 * 0.5 * (1.0 + math.cos(math.pi * q))
-
-
-class Runner:
-    """State of one training run (rank-local); rank 0 writes everything."""
-
-    def __init__(self, args: argparse.Namespace) -> None:
-        from training.data.union import open_datasets
-
-        self.rank, self.world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-        self.out = Path(args.out)
-        ckpt = self._load_last() if args.resume else None
-        self.cfg = config_from_args(args, ckpt["train_config"] if ckpt else None)
-        cfg = self.cfg
-        if cfg.threads:
-            torch.set_num_threads(cfg.threads)
-        self.device = self._init_distributed()
-        torch.manual_seed(cfg.seed + self.rank)
-        self.dataset = open_datasets(args.data)
-        meta = self.dataset.meta
-        cfg.pixel_size_um = cfg.pixel_size_um or float(meta.pixel_size_um)
-        cfg.tip_diameter_um = cfg.tip_diameter_um or float(meta.tip_diameter_um)
-        self.spec = SampleSpec(
-            crop=cfg.crop,
-            count_min=cfg.count_min,
-            count_max=cfg.count_max,
-            heldout_fraction=cfg.heldout_fraction,
-            use_local=cfg.use_local,
-            use_global=cfg.use_global,
-            jitter_gain=cfg.jitter_gain,
-            jitter_gamma=cfg.jitter_gamma,
-            jitter_noise=cfg.jitter_noise,
-            jitter_invert=cfg.jitter_invert,
-            jitter_blur=cfg.jitter_blur,
-            scale_range=(float(cfg.scale_range[0]), float(cfg.scale_range[1])),
-            pixel_size_um=cfg.pixel_size_um,
-            tip_diameter_um=cfg.tip_diameter_um,
-        )
-        self.train_names, self.val_names = split_scenes(
-            list(self.dataset.names), cfg.val_fraction, cfg.seed
-        )
-        self.model, self.model_config = build_for_training(cfg)
-        self.model.to(self.device)
-        self.opt = torch.optim.AdamW(
-            self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
-        )
-        self.weights = LossWeights(
-            cfg.w_heldout,
-            cfg.w_init,
-            cfg.w_aux,
-            cfg.w_input,
-            cfg.w_smooth,
-            cfg.edge_alpha,
-            contact_offsets(cfg),
-        )
-        self.epoch, self.step, self.elapsed = 0, 0, 0.0
-        self._last = time.perf_counter()
-        self.best = math.inf
-        self.history: list[dict[str, Any]] = []
-        if ckpt:
-            self._restore(ckpt)
-        elif getattr(args, "init", None):
-            init = torch.load(args.init, map_location="cpu", weights_only=False)
-            self.model.load_state_dict(init["model"])
-        self.net: nn.Module = self.model
-        if self.world > 1:
-            ids = [self.device.index] if self.device.type == "cuda" else None
-            self.net = nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
-
-    def _load_last(self) -> dict[str, Any] | None:
-        path = self.out / "last.pt"
-        return torch.load(path, map_location="cpu", weights_only=False) if path.exists() else None
-
-    def _init_distributed(self) -> torch.device:
-        cuda = torch.cuda.is_available()
-        if self.world > 1 and not dist.is_initialized():
-            dist.init_process_group("nccl" if cuda else "gloo")
-        if cuda:
-            local = int(os.environ.get("LOCAL_RANK", 0))
-            torch.cuda.set_device(local)
-            return torch.device("cuda", local)
-        return torch.device("cpu")
-
-    def _restore(self, ckpt: dict[str, Any]) -> None:
-        self.model.load_state_dict(ckpt["model"])
-        self.opt.load_state_dict(ckpt["optimizer"])
-        self.epoch, self.step = int(ckpt["epoch"]) + 1, int(ckpt["step"])
-        self.elapsed, self.best = float(ckpt["elapsed_s"]), float(ckpt["best"])
-        self.history = list(ckpt.get("history", []))
-        torch.set_rng_state(ckpt["rng"]["torch"])
-
-    def loader(self) -> tuple[DataLoader[dict[str, torch.Tensor]], ContactSamples]:
-        cfg = self.cfg
-        ds = ContactSamples(
-            self.dataset, self.train_names, self.spec, seed=cfg.seed, length=cfg.samples_per_epoch
-        )
-        ds.set_epoch(self.epoch)
-        sampler: DistributedSampler[dict[str, torch.Tensor]] | None = None
-        if self.world > 1:
-            sampler = DistributedSampler(ds, self.world, self.rank, shuffle=True, seed=cfg.seed)
-            sampler.set_epoch(self.epoch)
-        loader = DataLoader(
-            ds,
-            batch_size=cfg.batch_size,
-            shuffle=sampler is None,
-            sampler=sampler,
-            num_workers=cfg.num_workers,
-            collate_fn=collate,
-            drop_last=len(ds) >= cfg.batch_size * self.world,
-            generator=torch.Generator().manual_seed(cfg.seed + self.epoch),
-        )
-        return loader, ds
-
-    def tick(self) -> None:
-        """Add the wall time since the last tick (steps, data waits, validation) to elapsed."""
-        now = time.perf_counter()
-        self.elapsed += now - self._last
-        self._last = now
-
-    def progress(self, total_steps: int) -> float:
-        p = self.step / max(total_steps, 1)
-        if self.cfg.time_budget_min:
-            p = max(p, self.elapsed / (60.0 * self.cfg.time_budget_min))
-        return p
-
-    def out_of_time(self) -> bool:
-        over = bool(self.cfg.time_budget_min) and self.elapsed >= 60.0 * float(
-            self.cfg.time_budget_min or 0
-        )
-        if self.world > 1:
-            flag = torch.tensor([1.0 if over else 0.0], device=self.device)
-            dist.all_reduce(flag, op=dist.ReduceOp.MAX)
-            over = bool(flag.item() > 0)
-        return over
-
-
-def contact_offsets(cfg: TrainConfig) -> tuple[tuple[int, int], ...] | None:
-    """The loss's tip disc for ``contact_model: tip_max`` (None for "point")."""
-    if cfg.contact_model not in CONTACT_MODELS:
-        validate_config(cfg)  # raises, naming the field
-    if cfg.contact_model == "point":
-        return None
-    assert cfg.pixel_size_um and cfg.tip_diameter_um
-    return tip_disc_offsets(cfg.tip_diameter_um, cfg.pixel_size_um)
-
-
 def _data_record(data: str | list[str]) -> str | list[str]:
     """config.json's "data": the folder, or the list of folders read as one."""
     if isinstance(data, str):
@@ -248,67 +106,111 @@ def _data_record(data: str | list[str]) -> str | list[str]:
     return str(data[0]) if len(data) == 1 else [str(d) for d in data]
 
 
-def train_epoch(
-    r: Runner, loader: DataLoader[dict[str, torch.Tensor]], total_steps: int
-) -> dict[str, float]:
-    """One pass over ``loader``; returns the mean of each loss part."""
-    r.net.train()
-    sums: dict[str, float] = {}
-    n = 0
-    bar = tqdm(loader, desc=f"epoch {r.epoch}", disable=r.rank != 0, leave=False)
-    for batch in bar:
-        for g in r.opt.param_groups:
-            g["lr"] = r.cfg.lr * lr_factor(r.cfg, r.progress(total_steps))
-        batch = {k: v.to(r.device) for k, v in batch.items()}
-        out = r.net(batch["image"], batch["sparse"], batch["weight"], batch["fill"])
-        loss, parts = weak_supervision_loss(out, batch, r.weights)
-        r.opt.zero_grad(set_to_none=True)
-        loss.backward()
-        if r.cfg.grad_clip:
-            nn.utils.clip_grad_norm_(r.model.parameters(), r.cfg.grad_clip)
-        r.opt.step()
-        r.step += 1
-        r.tick()
-        n += 1
+def train_step(r: Runner, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    """One optimizer step at the schedule's learning rate; returns the loss parts."""
+    r.net.train()  # validation leaves the model in eval mode
+    for g in r.opt.param_groups:
+        g["lr"] = r.cfg.lr * lr_factor(r.cfg, r.step, r.plan)
+    batch = {k: v.to(r.device) for k, v in batch.items()}
+    out = r.net(batch["image"], batch["sparse"], batch["weight"], batch["fill"])
+    loss, parts = weak_supervision_loss(out, batch, r.weights)
+    if r.teacher is not None:  # one pass pulled towards the teacher's ensemble
+        term = distill_term(out["depth"], r.teacher, batch, r.cfg.distill_tta)
+        loss = loss + r.cfg.w_distill * term
+        parts = {**parts, "distill_l1": term.item(), "loss": loss.item()}
+    r.opt.zero_grad(set_to_none=True)
+    loss.backward()
+    if r.cfg.grad_clip:
+        nn.utils.clip_grad_norm_(r.model.parameters(), r.cfg.grad_clip)
+    r.opt.step()
+    r.step += 1
+    r.batch_in_epoch += 1
+    r.tick()
+    return parts
+
+
+class Interval:
+    """Mean of the loss parts since the last evaluation point."""
+
+    def __init__(self) -> None:
+        self.sums: dict[str, float] = {}
+        self.n = 0
+
+    def add(self, parts: dict[str, float]) -> None:
+        self.n += 1
         for k, v in parts.items():
-            sums[k] = sums.get(k, 0.0) + v
-        bar.set_postfix(loss=f"{parts['loss']:.3f}", held=f"{parts['heldout_l1']:.3f}")
-        if r.out_of_time():
+            self.sums[k] = self.sums.get(k, 0.0) + v
+
+    def mean(self) -> dict[str, float]:
+        out = {k: v / max(self.n, 1) for k, v in self.sums.items()}
+        self.sums, self.n = {}, 0
+        return out
+
+
+def write_config(r: Runner, args: argparse.Namespace) -> None:
+    """RUN/config.json: what defines the run (rank 0)."""
+    r.out.mkdir(parents=True, exist_ok=True)
+    record = {
+        "train_config": r.cfg.to_dict(),
+        "model_config": r.model_config,
+        "plan": r.plan.__dict__,
+        "data": _data_record(args.data),
+        "training_data": r.data.records,
+        "init": r.init,
+        "val_names": r.val_names,
+    }
+    (r.out / "config.json").write_text(json.dumps(record, indent=1))
+
+
+def train_loop(r: Runner, val_items: list[dict[str, Any]]) -> str:
+    """Steps until the plan's total or the wall-time cap; returns what stopped the run."""
+    interval = Interval()
+    stopped_by = "steps"
+    while r.step < r.plan.total:
+        bar = tqdm(r.loader(), desc=f"epoch {r.epoch}", disable=r.rank != 0, leave=False)
+        for batch in bar:
+            parts = train_step(r, batch)
+            interval.add(parts)
+            bar.set_postfix(loss=f"{parts['loss']:.3f}", held=f"{parts['heldout_l1']:.3f}")
+            over = r.out_of_time()
+            stopped_by = "time_budget" if over and r.step < r.plan.total else stopped_by
+            if r.step % r.plan.eval_every == 0 or r.step == r.plan.total or over:
+                extra = {"stopped_by": stopped_by} if r.step == r.plan.total or over else {}
+                if r.rank == 0:
+                    evaluation_point(r, interval.mean(), val_items, extra)
+                if r.world > 1:
+                    dist.barrier()
+            if r.step >= r.plan.total or over:
+                break
+        if stopped_by == "time_budget":
             break
-    return {k: v / max(n, 1) for k, v in sums.items()}
+        if r.batch_in_epoch >= r.plan.per_epoch:
+            r.epoch, r.batch_in_epoch = r.epoch + 1, 0
+    return stopped_by
 
 
 def run(args: argparse.Namespace) -> int:
-    r = Runner(args)
+    r = Runner(args, config_from_args)
     cfg = r.cfg
+    val_items: list[dict[str, Any]] = []
     if r.rank == 0:
-        r.out.mkdir(parents=True, exist_ok=True)
-        (r.out / "config.json").write_text(
-            json.dumps(
-                {
-                    "train_config": cfg.to_dict(),
-                    "model_config": r.model_config,
-                    "data": _data_record(args.data),
-                    "val_names": r.val_names,
-                },
-                indent=1,
-            )
-        )
-    val_items = []
-    if r.rank == 0 and r.val_names:
-        val_names = r.val_names[: cfg.val_max_scenes]
-        val_items = validation_items(r.dataset, val_names, cfg.val_counts, r.spec, cfg.seed)
-    per_epoch = math.ceil((cfg.samples_per_epoch or len(r.train_names)) / cfg.batch_size / r.world)
-    total_steps = per_epoch * cfg.epochs
-    while r.epoch < cfg.epochs and not r.out_of_time():
-        loader, _ = r.loader()
-        parts = train_epoch(r, loader, total_steps)
-        if r.rank == 0:
-            finish_epoch(r, parts, val_items)
-        if r.world > 1:
-            dist.barrier()
-        r.tick()
-        r.epoch += 1
+        write_config(r, args)
+        if not args.resume:  # a fresh run in a used folder starts a fresh log
+            (r.out / "metrics.jsonl").unlink(missing_ok=True)
+        names = spread(r.val_names, cfg.val_max_scenes)
+        val_items = validation_items(r.data.dataset, names, cfg.val_counts, r.spec, cfg.val_seed)
+    stopped_by = train_loop(r, val_items)
+    if r.rank == 0:
+        summary = {
+            "steps_planned": r.plan.total,
+            "steps_done": r.step,
+            "stopped_by": stopped_by,
+            "reproducible": stopped_by == "steps",
+            "best_val_mae": r.best if math.isfinite(r.best) else None,
+            "best_step": r.best_step,
+            "elapsed_s": round(r.elapsed, 1),
+        }
+        (r.out / "summary.json").write_text(json.dumps(summary, indent=1) + "\n")
     if r.world > 1:
         dist.destroy_process_group()
     return 0

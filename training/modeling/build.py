@@ -33,6 +33,7 @@ def model_config_for(cfg: TrainConfig) -> dict[str, Any]:
         nspn_iterations=cfg.nspn_iterations,
         refine=cfg.refine,
         use_global=cfg.use_global,
+        uncertainty=cfg.uncertainty,
     )
     return asdict(mcfg)
 

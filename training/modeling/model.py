@@ -19,7 +19,11 @@ with H, W multiples of 32 (the engine pads and crops; the model does not pad).
   guided by the decoder features of that scale; the change it makes is upsampled and added to the
   full-resolution map, and contacts are re-injected at full resolution;
 - outputs are clamped ≥ 0 (ReLU forward; straight-through gradient in training so that
-  negative predictions still receive gradient).
+  negative predictions still receive gradient);
+- optional (``uncertainty``): a second 3×3 head on the 1/2-scale decoder features predicts a
+  per-pixel Laplace scale σ (µm) of the height's error, upsampled, softplus + SIGMA_FLOOR_UM;
+  trained by the Laplace NLL at held-out contacts (training/loop/losses.py), exported as the
+  ONNX output ``uncertainty`` (service.core.uncertainty).
 
 Deformable convs run only at 1/16 and the decoder stops at 1/2: on two CPU cores the
 full-resolution and 1/8 deformable work dominated ONNX Runtime latency.
@@ -27,6 +31,7 @@ full-resolution and 1/8 deformable work dominated ONNX Runtime latency.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 from typing import Any
 
@@ -51,6 +56,7 @@ class ModelConfig:
     use_global: bool = True  # False: fill zeroed and the output is the residual alone
     deform_impl: str = "torch"  # "torch" (bilinear sampling) | "onnx" (export path)
     nspn_scale: int = 4  # NSPN runs at 1/nspn_scale resolution (1, 2 or 4)
+    uncertainty: bool = False  # second head: per-pixel Laplace scale σ (µm) of the error
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
@@ -60,6 +66,8 @@ class ModelConfig:
 
 
 _GUIDE_LEVEL = {2: 2, 4: 1}  # decoder level (1/8, 1/4, 1/2) whose features guide NSPN
+SIGMA_FLOOR_UM = 0.02  # the σ head's floor (µm): contact readings carry ≈ 0.05 µm noise
+SIGMA_INIT_UM = 0.5  # the σ head's output before training (µm)
 
 
 def channels(width: int) -> tuple[int, int, int, int]:
@@ -133,6 +141,15 @@ def _head(ch: int, kernel: int = 3) -> nn.Conv2d:
     return conv
 
 
+def _sigma_head(ch: int) -> nn.Conv2d:
+    """Uncertainty head (B, ch, h, w) -> (B, 1, h, w) pre-softplus; starts at SIGMA_INIT_UM."""
+    conv = nn.Conv2d(ch, 1, 3, 1, 1)
+    nn.init.zeros_(conv.weight)
+    start = SIGMA_INIT_UM - SIGMA_FLOOR_UM
+    nn.init.constant_(conv.bias, math.log(math.expm1(start)))  # type: ignore[arg-type]
+    return conv
+
+
 def _fuse(in_ch: int, out_ch: int) -> nn.Sequential:
     """Merge upsampled features with a concatenated skip: 1×1 projection, then a 3×3 conv."""
     return nn.Sequential(conv_bn_relu(in_ch, out_ch, kernel=1), conv_bn_relu(out_ch, out_ch))
@@ -169,7 +186,8 @@ class Decoder(nn.Module):
 class CellDepthNet(nn.Module):
     """forward(image, sparse, weight, fill), each (B, 1, H, W) float32, H, W % 32 == 0 ->
     {"depth": (B,1,H,W) µm ≥ 0, "init": (B,1,H,W) µm ≥ 0 before NSPN,
-     "aux": [(B,1,H,W)] deep-supervision maps from 1/8 and 1/4 (µm ≥ 0)}."""
+     "aux": [(B,1,H,W)] deep-supervision maps from 1/8 and 1/4 (µm ≥ 0)}, plus
+     "sigma": (B,1,H,W) µm ≥ SIGMA_FLOOR_UM with ``cfg.uncertainty``."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -184,6 +202,7 @@ class CellDepthNet(nn.Module):
         self.decoder = Decoder(ch)
         guide_ch = ch[2 - _GUIDE_LEVEL[cfg.nspn_scale]]
         self.nspn = NSPN(guide_ch, cfg.nspn_iterations) if cfg.refine else None
+        self.sigma_head = _sigma_head(ch[0]) if cfg.uncertainty else None
 
     def forward(
         self, image: Tensor, sparse: Tensor, weight: Tensor, fill: Tensor
@@ -206,7 +225,13 @@ class CellDepthNet(nn.Module):
         if self.nspn is not None:
             guide = guides[_GUIDE_LEVEL[self.cfg.nspn_scale]]
             depth = self._refine(init, guide, sparse, weight)
-        return {"depth": depth, "init": init, "aux": maps[:-1]}
+        out: dict[str, Any] = {"depth": depth, "init": init, "aux": maps[:-1]}
+        if self.sigma_head is not None:
+            raw = F.interpolate(
+                self.sigma_head(guides[-1]), size=size, mode="bilinear", align_corners=False
+            )
+            out["sigma"] = F.softplus(raw) + SIGMA_FLOOR_UM
+        return out
 
     def _refine(self, init: Tensor, guide: Tensor, sparse: Tensor, weight: Tensor) -> Tensor:
         """NSPN at 1/nspn_scale; its change is upsampled onto init; contacts re-injected.

@@ -5,7 +5,8 @@ identical whatever ``--workers`` is (:mod:`training.sim.sample`). Contacts are p
 strategy of :mod:`training.sim.contact_plans` (the service planner's or the simulator's)
 and measured by :mod:`training.sim.contacts_sim`. Per-scene parameters go to
 ``scenes.jsonl``; ``dataset.json`` records the generator version and settings, the ranges
-drawn from, the planner's fingerprint and a summary.
+drawn from, the planner's fingerprint and a summary; ``split.json`` the train / validation
+split (training.data.split_file, seeded by ``--seed``).
 
 Flags that take several values choose one per scene; ``mixed`` means all. ``--modality``
 is the older spelling of ``--contrast`` (its ``mixed`` = bright field or phase contrast);
@@ -22,9 +23,11 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from service.core import dataset
+from training.data import split_file
 from training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim, render
 from training.sim.families import FAMILIES
 from training.sim.optics import CONTRASTS
@@ -48,6 +51,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", required=True, type=int, help="scene i uses rng([seed, i])")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--overwrite", action="store_true", help="write into an existing dataset")
+    p.add_argument(
+        "--val-fraction",
+        type=float,
+        default=0.1,
+        help="validation share of split.json (drawn with --seed; training.data.split_file)",
+    )
     _add_scene_arguments(p)
     _add_contact_arguments(p)
 
@@ -224,7 +233,12 @@ class _Progress:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Before any OpenCV call: a worker forked while OpenCV's thread pool runs in this process
+    # deadlocks in its own cv2.setNumThreads (the workers run one thread each anyway).
+    cv2.setNumThreads(1)
     settings = _settings(args)
+    if not 0.0 <= args.val_fraction < 1.0:
+        raise SystemExit(f"--val-fraction: must be in [0, 1), got {args.val_fraction}")
     root = Path(args.out)
     if (root / "dataset.json").exists() and not args.overwrite:
         print(f"{root}: already a dataset (use --overwrite)", file=sys.stderr)
@@ -248,5 +262,6 @@ def run(args: argparse.Namespace) -> int:
     dataset.atomic_write(root / "scenes.jsonl", lines.encode())
     summary = _summary(rows)
     dataset.write_meta(root, _meta(settings, summary))
+    split_file.write_split(root, args.seed, args.val_fraction)
     print(json.dumps(summary))
     return 0

@@ -9,7 +9,8 @@ gets ``--counts`` of the rest, and the MAE is taken at the held-out contacts (bi
 of the map). The checkpoint runs through the engine's pipeline (service.runtime.predictor:
 contacts validated, resampled to the model's pixel size and back, one pass, no correction),
 with the pixel size, tip and preprocessing flags of its train_config. Dense depth is
-never read, so this is safe on real rig data and never touches a test set. Prints one line per
+never read and frozen test sets are refused (training.tuning.scenes), so this is safe on real
+rig data and never touches a test set. Prints one line per
 (count, iterations). Also how the bundled model was chosen (see its card).
 """
 
@@ -28,9 +29,10 @@ from service.core.dataset import DatasetMeta
 from service.core.metrics import heldout_metrics
 from service.runtime.card import ModelCard
 from service.runtime.predictor import Predictor
-from training.data.split import heldout_scenes, input_subset
+from training.data.split import input_subset
 from training.data.union import open_datasets
 from training.modeling.build import build_from_checkpoint
+from training.tuning.scenes import dev_scenes, open_dev
 
 
 class TorchSession:
@@ -81,15 +83,16 @@ def sweep(
     counts: list[int],
     scenes: int = 12,
     val_names: list[str] | None = None,
+    quiet: bool = False,
 ) -> dict[tuple[int, int], float]:
     """{(count, iterations): mean held-out-contact MAE (µm)} over the validation scenes
-    (``val_names`` if given, else the checkpoint's)."""
-    ds = open_datasets(data)
+    (``val_names`` if given, else the checkpoint's); a progress bar per scene unless quiet."""
+    ds = open_dev(data, "nspn_sweep")
     px = float(ds.meta.pixel_size_um)
     models = {it: checkpoint_predictor(ckpt, it, ds.meta) for it in iterations}
     scores: dict[tuple[int, int], list[float]] = {(n, it): [] for n in counts for it in iterations}
     pool = val_names if val_names is not None else ckpt.get("val_names") or None
-    for image, held, rest in heldout_scenes(ds, pool, scenes):
+    for image, held, rest in dev_scenes(ds, pool, scenes, "nspn sweep", quiet):
         for n in counts:
             given = contacts.validate(input_subset(rest, n), image.shape[:2])
             for it, model in models.items():
@@ -111,10 +114,11 @@ def main(argv: list[str] | None = None) -> int:
         "--val-names-from",
         help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
     )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     names = names_from(args.val_names_from, args.data)
-    results = sweep(ckpt, args.data, args.iterations, args.counts, args.scenes, names)
+    results = sweep(ckpt, args.data, args.iterations, args.counts, args.scenes, names, args.quiet)
     for (n, it), mae in sorted(results.items()):
         print(f"{n:4d} input contacts, NSPN iterations {it:3d}: held-out-contact MAE {mae:.4f} µm")
     return 0

@@ -7,7 +7,8 @@ of training.data.split.heldout_scenes (per scene 30 % of the contacts held out, 
 given ``--counts`` of the rest, validated as the engine validates them) and prints, for no
 correction and for each parameter set of a small grid (ring radii, Gaussian sigma, residual
 clip), the mean held-out-contact MAE per count and over all counts. Dense depth is never
-read, so this is safe on real rig data and never touches a test set. The chosen set is
+read and frozen test sets are refused (training.tuning.scenes), so this is safe on real rig
+data and never touches a test set. The chosen set is
 written into the model at export (``celldepth-train export … --residual-correction JSON``).
 ``--tta MODE`` scores with a test-time symmetry ensemble; ``--shipped-only`` scores just none
 and the model's own setting.
@@ -26,9 +27,8 @@ from service.core import contacts, symmetry
 from service.core.metrics import heldout_metrics
 from service.core.residual import ResidualCorrection
 from service.runtime.predictor import Predictor
-from training.data.split import heldout_scenes
-from training.data.union import open_datasets
 from training.tuning.nspn_sweep import names_from
+from training.tuning.scenes import dev_scenes, open_dev
 
 RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0), (5.0, 9.0))
 SIGMAS = (0.0, 8.0, 16.0, 32.0)
@@ -50,12 +50,13 @@ def sweep(
     counts: list[int],
     scenes: int,
     variants: list[ResidualCorrection | None],
+    quiet: bool = False,
 ) -> dict[tuple[int, int], float]:
     """{(variant index, count): mean held-out-contact MAE (µm)} over the scenes."""
-    ds = open_datasets(data)
+    ds = open_dev(data, "residual_sweep")
     px = float(ds.meta.pixel_size_um)
     scores: dict[tuple[int, int], list[float]] = {}
-    for image, held, rest in heldout_scenes(ds, names, scenes):
+    for image, held, rest in dev_scenes(ds, names, scenes, "residual sweep", quiet):
         for n in counts:
             given = contacts.validate(rest[:n], image.shape[:2])
             raw = model.predict_raw(image, given, px)
@@ -85,13 +86,14 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="score only no correction and the model's own (e.g. to compare --tta modes)",
     )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     names = names_from(args.val_names_from, args.data)
     model = Predictor.open(args.model)
     if args.tta is not None:
         model.tta = args.tta
     variants = [None, model.residual] if args.shipped_only else grid()
-    results = sweep(model, args.data, names, args.counts, args.scenes, variants)
+    results = sweep(model, args.data, names, args.counts, args.scenes, variants, args.quiet)
     head = " ".join(f"{n:>7d}" for n in args.counts)
     print(f"{'correction':58s} {head}    mean")
     for k, post in enumerate(variants):

@@ -109,6 +109,19 @@ def cap_profile(q: np.ndarray, power: float = 0.5) -> np.ndarray:
     return np.clip(1.0 - q * q, 0.0, 1.0) ** power
 
 
+def cap_patch(
+    win: tuple[slice, slice],
+    ellipse: tuple[float, float, float, float, float],
+    px: float,
+    peak: float,
+    power: float = 0.5,
+) -> np.ndarray:
+    """Height (µm, float32 over ``win``) of a cap ``peak``·(1 − q²)^power on ``ellipse``
+    (cx, cy px, semi-axes a, b µm, θ rad; see :func:`ellipse_q`, :func:`cap_profile`)."""
+    q = ellipse_q(win, *ellipse, px)
+    return (peak * cap_profile(q, power)).astype(np.float32)
+
+
 def count_rounded(kinds: list[str]) -> int:
     """Number of rounded (mitotic, dead or piled) cells among ``kinds``."""
     return sum(k == "rounded" for k in kinds)

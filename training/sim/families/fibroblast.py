@@ -24,6 +24,7 @@ from training.sim.cell_layout import place_seeds, smooth_noise
 from training.sim.families.base import (
     Canvas,
     Geometry,
+    cap_patch,
     cap_profile,
     count_rounded,
     ellipse_q,
@@ -167,20 +168,13 @@ def _rounded_cell(
     canvas: Canvas, centre: np.ndarray, rng: np.random.Generator
 ) -> tuple[np.ndarray, tuple[slice, slice]] | None:
     """A rounded (mitotic) cell: a cap of radius 7–10 µm, 7–11 µm tall; no nucleus drawn."""
+    cx, cy = float(centre[0]), float(centre[1])
     r = rng.uniform(7.0, 10.0)
-    win = window(canvas.shape, float(centre[0]), float(centre[1]), r / canvas.px + 2)
+    win = window(canvas.shape, cx, cy, r / canvas.px + 2)
     if win is None:
         return None
-    q = ellipse_q(
-        win,
-        float(centre[0]),
-        float(centre[1]),
-        r,
-        r * rng.uniform(0.9, 1.0),
-        rng.uniform(0, np.pi),
-        canvas.px,
-    )
-    return (rng.uniform(7.0, 11.0) * cap_profile(q, 0.5)).astype(np.float32), win
+    cell = (cx, cy, r, r * rng.uniform(0.9, 1.0), rng.uniform(0, np.pi))
+    return cap_patch(win, cell, canvas.px, rng.uniform(7.0, 11.0)), win
 
 
 def _layout(canvas: Canvas, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

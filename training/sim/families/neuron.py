@@ -18,14 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from training.sim.cell_layout import place_seeds
-from training.sim.families.base import (
-    Canvas,
-    Geometry,
-    cap_profile,
-    count_rounded,
-    ellipse_q,
-    window,
-)
+from training.sim.families.base import Canvas, Geometry, cap_patch, count_rounded, ellipse_q, window
 from training.sim.families.layers import Layers
 from training.sim.families.shapes import centreline, tube_profile
 
@@ -74,7 +67,7 @@ def _arbor(
 
 
 def _soma(
-    shape: tuple[int, int], c: np.ndarray, px: float, rng: np.random.Generator
+    canvas: Canvas, c: np.ndarray, rng: np.random.Generator
 ) -> (
     tuple[
         np.ndarray, tuple[slice, slice], np.ndarray, tuple[float, float, float, float, float], float
@@ -82,13 +75,14 @@ def _soma(
     | None
 ):
     """Soma cap: (height µm, window, nucleus q, nucleus (cx, cy, a, b, θ), radius µm)."""
+    px = canvas.px
     r = rng.uniform(4.0, 7.5)
     e, th = rng.uniform(1.0, 1.4), rng.uniform(0, np.pi)
-    win = window(shape, float(c[0]), float(c[1]), r * e / px + 2)
+    win = window(canvas.shape, float(c[0]), float(c[1]), r * e / px + 2)
     if win is None:
         return None
-    q = ellipse_q(win, float(c[0]), float(c[1]), r * np.sqrt(e), r / np.sqrt(e), th, px)
-    h = (rng.uniform(4.0, 9.0) * cap_profile(q, rng.uniform(0.5, 0.9))).astype(np.float32)
+    body = (float(c[0]), float(c[1]), r * np.sqrt(e), r / np.sqrt(e), th)
+    h = cap_patch(win, body, px, rng.uniform(4.0, 9.0), rng.uniform(0.5, 0.9))
     rn = r * rng.uniform(0.6, 0.75)
     nuc = (float(c[0]), float(c[1]), rn * np.sqrt(e), rn / np.sqrt(e), th)
     return h, win, ellipse_q(win, *nuc, px), nuc, r
@@ -112,62 +106,43 @@ def _glia(canvas: Canvas, layers: Layers, first: int, rng: np.random.Generator) 
 
 
 def _dead(
-    layers: Layers,
-    label: int,
-    c: np.ndarray,
-    mode: str,
-    shape: tuple[int, int],
-    px: float,
-    rng: np.random.Generator,
+    layers: Layers, label: int, c: np.ndarray, mode: str, canvas: Canvas, rng: np.random.Generator
 ) -> None:
     """A rounded dead cell: a cap of radius 3–5 µm, 4–8 µm tall."""
-    win = window(shape, float(c[0]), float(c[1]), 5.0 / px + 2)
+    cx, cy = float(c[0]), float(c[1])
+    win = window(canvas.shape, cx, cy, 5.0 / canvas.px + 2)
     if win is not None:
         r = rng.uniform(3.0, 5.0)
-        q = ellipse_q(win, float(c[0]), float(c[1]), r, r, 0.0, px)
-        layers.add(
-            label, (rng.uniform(4.0, 8.0) * cap_profile(q, 0.5)).astype(np.float32), win, mode
-        )
+        cap = cap_patch(win, (cx, cy, r, r, 0.0), canvas.px, rng.uniform(4.0, 8.0))
+        layers.add(label, cap, win, mode)
 
 
 def _growth_cone(
-    layers: Layers,
-    label: int,
-    tip: np.ndarray,
-    shape: tuple[int, int],
-    px: float,
-    rng: np.random.Generator,
+    layers: Layers, label: int, tip: np.ndarray, canvas: Canvas, rng: np.random.Generator
 ) -> None:
     """A flat growth cone (0.1–0.3 µm, radius 2–5 µm) at a neurite's tip."""
+    cx, cy = float(tip[0]), float(tip[1])
     r = rng.uniform(2.0, 5.0)
-    win = window(shape, float(tip[0]), float(tip[1]), r / px + 1)
+    win = window(canvas.shape, cx, cy, r / canvas.px + 1)
     if win is not None:
-        q = ellipse_q(win, float(tip[0]), float(tip[1]), r, r * 0.7, rng.uniform(0, np.pi), px)
-        layers.add(
-            label, (rng.uniform(0.1, 0.3) * cap_profile(q, 0.3)).astype(np.float32), win, "max"
-        )
+        cone = (cx, cy, r, r * 0.7, rng.uniform(0, np.pi))
+        layers.add(label, cap_patch(win, cone, canvas.px, rng.uniform(0.1, 0.3), 0.3), win, "max")
 
 
 def _neuron(
-    layers: Layers,
-    label: int,
-    c: np.ndarray,
-    mode: str,
-    shape: tuple[int, int],
-    px: float,
-    rng: np.random.Generator,
+    layers: Layers, label: int, c: np.ndarray, mode: str, canvas: Canvas, rng: np.random.Generator
 ) -> None:
     """Soma (when on the canvas), neurites and growth cones of neuron ``label``."""
-    soma = _soma(shape, c, px, rng)
+    soma = _soma(canvas, c, rng)
     r = 6.0
     if soma is not None:
         h, win, q, nuc, r = soma
         layers.add(label, h, win, mode, q, nuc)
-    for line, radius, height in _arbor(c, r, px, rng):
-        tube = tube_profile(shape, line, radius, value=height)
+    for line, radius, height in _arbor(c, r, canvas.px, rng):
+        tube = tube_profile(canvas.shape, line, radius, value=height)
         if tube is not None:
             layers.add(label, tube[0], tube[1], mode)
-        _growth_cone(layers, label, line[-1], shape, px, rng)
+        _growth_cone(layers, label, line[-1], canvas, rng)
 
 
 def build(canvas: Canvas, rng: np.random.Generator) -> Geometry:
@@ -185,7 +160,7 @@ def build(canvas: Canvas, rng: np.random.Generator) -> Geometry:
     n_glia = _glia(canvas, layers, n + 1, rng) if glia else 0
     dead = rng.random(n) < 2 * canvas.mitotic_fraction
     for i, c in enumerate(seeds):
-        (_dead if dead[i] else _neuron)(layers, i + 1, c, mode, shape, px, rng)
+        (_dead if dead[i] else _neuron)(layers, i + 1, c, mode, canvas, rng)
     kinds = ["rounded" if d else "soma" for d in dead] + ["glia"] * 4
     centres = np.concatenate([seeds, np.full((4, 2), -1e6)])
     params = {"n_seeds": n, "n_mitotic": count_rounded(kinds), "layering": mode, "n_glia": n_glia}

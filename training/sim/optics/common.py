@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 
@@ -17,6 +19,21 @@ def freq_xy(shape: tuple[int, int], px: float) -> tuple[np.ndarray, np.ndarray]:
     fy = np.fft.fftfreq(shape[0], d=px)[:, None]
     fx = np.fft.rfftfreq(shape[1], d=px)[None, :]
     return fx, fy
+
+
+def directional_filter(
+    field: np.ndarray,
+    px: float,
+    angle: float,
+    transfer: np.ndarray,
+    response: Callable[[np.ndarray], np.ndarray],
+) -> np.ndarray:
+    """``field`` (H, W) filtered by ``transfer`` (rfft2 layout) and by ``response(f_u)``, a
+    function of the frequency f_u (cycles/µm) along the direction ``angle`` (rad); float64."""
+    fx, fy = freq_xy(field.shape, px)
+    fu = fx * np.cos(angle) + fy * np.sin(angle)
+    spec = np.fft.rfft2(field) * transfer * response(fu)
+    return np.fft.irfft2(spec, s=field.shape)
 
 
 def coherent_pupil(f: np.ndarray, na: float, wavelength: float, soft: float = 0.3) -> np.ndarray:
@@ -42,3 +59,21 @@ def defocus_mtf(f: np.ndarray, dz: float, na: float, n_medium: float) -> np.ndar
 def phase(opl: np.ndarray, wavelength: float) -> np.ndarray:
     """Phase φ = 2π·OPL/λ (rad), same shape and dtype kind as ``opl`` (µm)."""
     return 2 * np.pi * opl / wavelength
+
+
+def blurred_otf(
+    f: np.ndarray, na: float, wavelength: float, n_medium: float, dz: float, blur_um: float
+) -> np.ndarray:
+    """Incoherent OTF (shape of ``f``) of the objective at focus error ``dz`` µm, times a
+    Gaussian partial-coherence blur exp(−2(π·blur·f)²) of ``blur_um`` µm (condenser, slit)."""
+    otf = objective_otf(f, na, wavelength)
+    otf = otf * defocus_mtf(f, dz, na, n_medium)
+    return otf * np.exp(-2.0 * (np.pi * blur_um * f) ** 2)
+
+
+def absorbed(rel: np.ndarray, absorb: np.ndarray, otf: np.ndarray) -> np.ndarray:
+    """Relative intensity ``rel`` (H, W) times the transmission 1 − 2μ of the absorbance
+    (H, W) imaged through ``otf`` (rfft2 layout), both floored at 0.02; float32 (H, W)."""
+    mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=absorb.shape)
+    out = rel * np.clip(1.0 - 2.0 * mu, 0.02, None)
+    return np.clip(out, 0.02, None).astype(np.float32)

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.optics.common import defocus_mtf, freq_grid, freq_xy, objective_otf
+from training.sim.optics.common import absorbed, blurred_otf, directional_filter, freq_grid
 
 
 def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
@@ -32,10 +32,7 @@ def sheared_difference(
     opl: np.ndarray, px: float, shear: float, angle: float, transfer: np.ndarray
 ) -> np.ndarray:
     """Δ = OPL(x + s/2·u) − OPL(x − s/2·u) (µm, float64 (H, W)), u = (cos, sin)(angle)."""
-    fx, fy = freq_xy(opl.shape, px)
-    fu = fx * np.cos(angle) + fy * np.sin(angle)
-    spec = np.fft.rfft2(opl) * transfer * (2j * np.sin(np.pi * shear * fu))
-    return np.fft.irfft2(spec, s=opl.shape)
+    return directional_filter(opl, px, angle, transfer, lambda fu: 2j * np.sin(np.pi * shear * fu))
 
 
 def form(
@@ -43,12 +40,8 @@ def form(
 ) -> np.ndarray:
     """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
     f = freq_grid(opl.shape, px)
-    otf = objective_otf(f, p["na"], cfg.wavelength_um)
-    otf = otf * defocus_mtf(f, dz, p["na"], cfg.n_medium)
-    otf = otf * np.exp(-2.0 * (np.pi * p["condenser_blur_um"] * f) ** 2)
+    otf = blurred_otf(f, p["na"], cfg.wavelength_um, cfg.n_medium, dz, p["condenser_blur_um"])
     delta = sheared_difference(opl, px, p["shear_um"], p["shear_angle_rad"], otf)
     beta = p["bias_rad"]
     rel = np.sin(np.pi * delta / cfg.wavelength_um + beta) ** 2 / np.sin(beta) ** 2
-    mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=opl.shape)
-    out = rel * np.clip(1.0 - 2.0 * mu, 0.02, None)
-    return np.clip(out, 0.02, None).astype(np.float32)
+    return absorbed(rel, absorb, otf)

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.optics.common import defocus_mtf, freq_grid, freq_xy, objective_otf, phase
+from training.sim.optics.common import absorbed, blurred_otf, directional_filter, freq_grid, phase
 
 
 def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
@@ -48,10 +48,8 @@ def gradient_along(
     opl: np.ndarray, px: float, angle: float, transfer: np.ndarray, wavelength: float
 ) -> np.ndarray:
     """∂φ/∂x' (rad/µm, float64 (H, W)) along ``angle`` of φ = 2π·OPL/λ, through ``transfer``."""
-    fx, fy = freq_xy(opl.shape, px)
-    deriv = 2j * np.pi * (fx * np.cos(angle) + fy * np.sin(angle))
-    spec = np.fft.rfft2(phase(opl, wavelength)) * transfer * deriv
-    return np.fft.irfft2(spec, s=opl.shape)
+    phi = phase(opl, wavelength)
+    return directional_filter(phi, px, angle, transfer, lambda fu: 2j * np.pi * fu)
 
 
 def form(
@@ -59,13 +57,9 @@ def form(
 ) -> np.ndarray:
     """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
     f = freq_grid(opl.shape, px)
-    otf = objective_otf(f, p["na"], cfg.wavelength_um)
-    otf = otf * defocus_mtf(f, dz, p["na"], cfg.n_medium)
-    otf = otf * np.exp(-2.0 * (np.pi * p["slit_blur_um"] * f) ** 2)
+    otf = blurred_otf(f, p["na"], cfg.wavelength_um, cfg.n_medium, dz, p["slit_blur_um"])
     grad = gradient_along(opl, px, p["slit_angle_rad"], otf, cfg.wavelength_um)
     s = p["hoffman_gain_um_per_rad"] * grad
     mod = modulator(s, p["zone_dark"], p["zone_grey"])
     b = p["unmodulated"]
-    mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=opl.shape)
-    out = ((1.0 - b) * mod + b) * np.clip(1.0 - 2.0 * mu, 0.02, None)
-    return np.clip(out, 0.02, None).astype(np.float32)
+    return absorbed((1.0 - b) * mod + b, absorb, otf)

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.optics.common import defocus_mtf, freq_grid, objective_otf, phase
+from training.sim.optics.common import absorbed, defocus_mtf, freq_grid, objective_otf, phase
 
 
 def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
@@ -42,7 +42,5 @@ def form(
         chi = np.pi * cfg.wavelength_um * dz * f * f / cfg.n_medium
         spec = spec - otf * 2.0 * np.sin(chi) * phi / p["phase_gain_per_rad"]
     g = np.fft.irfft2(spec, s=opl.shape)
-    mu = np.fft.irfft2(otf * np.fft.rfft2(absorb), s=opl.shape)
     dark = 1.0 - sat * np.tanh(p["phase_gain_per_rad"] * g / sat)
-    out = dark * np.clip(1.0 - 2.0 * mu, 0.02, None)
-    return np.clip(out, 0.02, None).astype(np.float32)
+    return absorbed(dark, absorb, otf)

@@ -1,8 +1,10 @@
-"""End of a training epoch (rank 0): validation, metrics.jsonl, checkpoints, plots.
+"""Evaluation points of a run (rank 0, every ``eval_every`` steps and at the last step):
+validation, a metrics.jsonl line, ``last.pt`` / ``best.pt``, the plots.
 
-Validation = held-out-contact MAE (µm) on full frames of the validation split of the
-*training* folder (contacts only), per input count, for the network and for the Delaunay
-fill it starts from; ``val_mae`` (the mean over counts) selects ``best.pt``.
+Validation = held-out-contact MAE (µm) on full frames of the validation scenes of each
+dataset's stored split (contacts only), per input count, for the network and for the Delaunay
+fill it starts from; ``val_mae`` (the mean over counts) selects ``best.pt``. The items are
+fixed by ``val_seed``, so every run and stage on the same data scores the same items.
 """
 
 from __future__ import annotations
@@ -22,9 +24,11 @@ from training.eval import plots
 
 
 class RunState(Protocol):
-    """What the end of an epoch reads of a run (training.loop.train.Runner); it sets ``best``."""
+    """What an evaluation point reads of a run (training.loop.runner.Runner); it sets
+    ``best`` and ``best_step``."""
 
     best: float
+    best_step: int
 
     @property
     def model(self) -> nn.Module: ...
@@ -41,6 +45,8 @@ class RunState(Protocol):
     @property
     def epoch(self) -> int: ...
     @property
+    def batch_in_epoch(self) -> int: ...
+    @property
     def step(self) -> int: ...
     @property
     def elapsed(self) -> float: ...
@@ -48,6 +54,8 @@ class RunState(Protocol):
     def history(self) -> list[dict[str, Any]]: ...
     @property
     def val_names(self) -> list[str]: ...
+    @property
+    def data_records(self) -> list[dict[str, Any]]: ...
 
 
 @torch.no_grad()
@@ -86,7 +94,8 @@ def validate(model: nn.Module, items: list[dict[str, Any]], device: torch.device
 
 
 def save_checkpoint(r: RunState, path: Path, record: dict[str, Any]) -> None:
-    """Checkpoint in the interface format (model, model_config, train_config, epoch, metrics…)."""
+    """Checkpoint in the interface format (model, model_config, train_config, step, metrics,
+    training_data…); ``epoch`` / ``batch_in_epoch`` say where a resumed run continues."""
     tmp = path.with_suffix(".tmp")
     torch.save(
         {
@@ -95,52 +104,61 @@ def save_checkpoint(r: RunState, path: Path, record: dict[str, Any]) -> None:
             "train_config": r.cfg.to_dict(),
             "arch": r.cfg.arch,
             "epoch": r.epoch,
+            "batch_in_epoch": r.batch_in_epoch,
             "step": r.step,
             "elapsed_s": r.elapsed,
             "best": r.best,
+            "best_step": r.best_step,
             "metrics": record,
             "history": r.history,
             "optimizer": r.opt.state_dict(),
             "rng": {"torch": torch.get_rng_state()},
             "val_names": r.val_names,
+            "training_data": r.data_records,
         },
         tmp,
     )
     tmp.replace(path)
 
 
-def finish_epoch(
-    r: RunState, train_parts: dict[str, float], val_items: list[dict[str, Any]]
-) -> None:
-    """Rank 0: validate, log a metrics.jsonl line, save last/best, draw the plots."""
+def evaluation_point(
+    r: RunState,
+    train_parts: dict[str, float],
+    val_items: list[dict[str, Any]],
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Rank 0: validate, log a metrics.jsonl line, save last/best, draw the plots; returns
+    the record. ``extra`` (e.g. ``stopped_by``) is added to the record."""
     res: dict[str, Any] = {"val": {}, "val_delaunay": {}, "examples": []}
     res["val_mae"] = train_parts.get("heldout_l1", math.inf)
     if val_items:
         res = validate(r.model, val_items, r.device)
     record = {
-        "epoch": r.epoch,
         "step": r.step,
+        "epoch": r.epoch,
         "elapsed_s": round(r.elapsed, 1),
         "lr": r.opt.param_groups[0]["lr"],
         "train": train_parts,
         "val": res["val"],
         "val_delaunay": res["val_delaunay"],
         "val_mae": res["val_mae"],
+        **(extra or {}),
     }
     r.history.append(record)
     with open(r.out / "metrics.jsonl", "a") as fh:
         fh.write(json.dumps(record) + "\n")
     improved = res["val_mae"] < r.best
     if improved:
-        r.best = res["val_mae"]
+        r.best, r.best_step = res["val_mae"], r.step
     save_checkpoint(r, r.out / "last.pt", record)
     if improved:
         save_checkpoint(r, r.out / "best.pt", record)
-    if r.cfg.plot_every and r.epoch % r.cfg.plot_every == 0:
+    if r.cfg.plot_every and len(r.history) % r.cfg.plot_every == 0:
         plots.plot_curves(r.history, r.out / "curves.png")
         plots.plot_examples(res["examples"], r.out / "examples.png")
     tqdm.write(
-        f"epoch {r.epoch} step {r.step} {r.elapsed / 60:.1f} min "
+        f"step {r.step} epoch {r.epoch} {r.elapsed / 60:.1f} min "
         f"train {train_parts.get('heldout_l1', math.nan):.4f} val {res['val']} "
         f"delaunay {res['val_delaunay']}{' *' if improved else ''}"
     )
+    return record

@@ -1,0 +1,292 @@
+"""`celldepth-train calibrate MODEL.onnx --data DIR (--out NEW.onnx | --sidecar FILE)`.
+
+Calibrates the per-pixel uncertainty σ (service.core.uncertainty: Laplace errors, E|e| = σ)
+from contacts alone. On each development scene 30 % of the contacts are held out
+(training.data.split.heldout_scenes) and the model is given ``--counts`` of the rest, as the
+engine would be (service.runtime.predictor, with the model's correction); the errors of the
+served map at the held-out contacts are the calibration data. Dense depth is never read, and a
+frozen test set is refused (training.tuning.scenes.open_dev).
+
+One ``d4`` ensemble (8 passes) per scene and count gives every ensemble mode at once (modes are
+prefixes of ``d4``: none = 1 pass, hflip = 2, flip4 = 4). Then:
+
+- a model with an ``uncertainty`` head: one scale s for the head's σ;
+- otherwise the ensemble-spread fallback σ = a·spread + b·d_um^p: per mode (a, b) by the
+  Laplace maximum likelihood (b alone for one pass), p from ``--distance-powers`` by the total
+  likelihood;
+- in both cases a final one-scale fit (``--match median``: median |e|/σ = ln 2, the Laplace
+  median, so intervals are calibrated; ``mean``: mean |e|/σ = 1, the maximum-likelihood scale).
+
+``--out`` writes the model with metadata ``uncertainty`` via retag (graph byte-identical, so
+only metadata and the file's sha256 change); ``--sidecar`` writes the same object, plus the
+model's sha256 and the command, to a JSON file (``NAME.uncertainty.json`` beside the model is
+what the service reads).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+from scipy.stats import spearmanr
+
+from service.core import contacts, rescale, symmetry, uncertainty
+from service.core.metrics import sample_bilinear
+from service.runtime.card import sha256_file
+from service.runtime.predictor import ModelScaleMap, Predictor
+from training.data.split import heldout_scenes
+from training.tuning.scenes import open_dev
+
+MODES = tuple(symmetry.MODES)  # none, hflip, flip4, d4: prefixes of d4's passes
+FEATURES = ("abs_err", "spread", "distance_um", "head")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("model", type=Path, help="exported .onnx model")
+    p.add_argument("--data", nargs="+", required=True, help="development dataset folder(s)")
+    out = p.add_mutually_exclusive_group(required=True)
+    out.add_argument("--out", type=Path, help="write the retagged model here")
+    out.add_argument("--sidecar", type=Path, help="write the calibration JSON here instead")
+    p.add_argument("--counts", type=int, nargs="+", default=[30, 60, 120, 200])
+    p.add_argument("--scenes", type=int, default=24, help="dev scenes to use (the last N)")
+    p.add_argument("--match", choices=("median", "mean"), default="median")
+    p.add_argument("--distance-powers", type=float, nargs="+", default=[0.5, 0.75, 1.0])
+    p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0: default)")
+
+
+def mode_maps(
+    model: Predictor, image: np.ndarray, cset: Any, px: float
+) -> dict[str, ModelScaleMap]:
+    """Each ensemble mode's model-grid map (with spread and head σ) from one d4 run."""
+    passes: list[tuple[np.ndarray, np.ndarray | None]] = []
+    run_pair = model.run_pair
+
+    def record(inputs: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray | None]:
+        passes.append(run_pair(inputs))
+        return passes[-1]
+
+    model.run_pair = record  # type: ignore[method-assign]
+    try:
+        raw = model.predict_raw(image, cset, px, tta="d4", uncertainty=True)
+    finally:
+        del model.run_pair
+    shape = raw.depth.shape
+    out = {}
+    for mode in MODES:
+        stub = {"x": np.zeros((1, 1, *shape), np.float32)}
+        mean, spread, head = uncertainty.ensemble_stats(_replay(iter(passes)), stub, mode)
+        maps = [None if a is None else a.reshape(shape) for a in (spread, head)]
+        out[mode] = dataclasses.replace(
+            raw, depth=mean.reshape(shape), spread=maps[0], head=maps[1], tta=mode
+        )
+    return out
+
+
+def _replay(
+    passes: Iterator[tuple[np.ndarray, np.ndarray | None]],
+) -> Callable[[dict[str, np.ndarray]], tuple[np.ndarray, np.ndarray | None]]:
+    """A ``run`` for ensemble_stats that answers with recorded passes, in order."""
+    return lambda _inputs: next(passes)
+
+
+def scene_features(
+    model: Predictor, image: np.ndarray, given: np.ndarray, held: np.ndarray, px: float
+) -> dict[str, dict[str, np.ndarray]]:
+    """Per mode, at the held-out contacts: |served map − reading| µm, spread µm (0 for one
+    pass), distance to the nearest given contact µm and the head's σ µm (0 without a head)."""
+    cset = contacts.validate(given, image.shape[:2])
+    xy = held[:, :2]
+    out = {}
+    for mode, raw in mode_maps(model, image, cset, px).items():
+        depth = model.finish(raw, model.residual)
+        dist = uncertainty.contact_distance_um(
+            raw.points, raw.depth.shape, model.card.pixel_size_um
+        )
+        feats = {"abs_err": np.abs(sample_bilinear(depth, xy) - held[:, 2])}
+        for key, grid in (("spread", raw.spread), ("distance_um", dist), ("head", raw.head)):
+            full = rescale.from_model_scale(grid, raw.shape) if grid is not None else None
+            feats[key] = np.zeros(len(xy)) if full is None else sample_bilinear(full, xy)
+        out[mode] = feats
+    return out
+
+
+def collect(
+    model: Predictor, data: list[str], counts: list[int], scenes: int
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, Any]]:
+    """Features of every mode pooled over scenes and counts, and what they were fitted on."""
+    ds = open_dev([Path(d) for d in data], "calibrate")  # refuses a frozen test set
+    px = float(ds.meta.pixel_size_um)
+    pooled: dict[str, dict[str, list[np.ndarray]]] = {m: {f: [] for f in FEATURES} for m in MODES}
+    n_scenes = 0
+    for image, held, rest in heldout_scenes(ds, None, scenes):
+        n_scenes += 1
+        for n in counts:
+            for mode, feats in scene_features(model, image, rest[:n], held, px).items():
+                for key, values in feats.items():
+                    pooled[mode][key].append(np.asarray(values, np.float64))
+    joined = {m: {k: np.concatenate(v) for k, v in f.items()} for m, f in pooled.items()}
+    fitted_on = {
+        "data": [str(d) for d in data],
+        "scenes": n_scenes,
+        "counts": list(counts),
+        "held_out_fraction": 0.3,
+        "held_out_errors_per_mode": int(joined[MODES[0]]["abs_err"].size),
+        "truth": "held-out contact readings (no dense depth)",
+    }
+    return joined, fitted_on
+
+
+def laplace_nll(abs_err: np.ndarray, sigma: np.ndarray) -> float:
+    """Mean Laplace negative log-likelihood of errors |e| under scales σ (µm)."""
+    s = np.maximum(sigma, uncertainty.SIGMA_FLOOR_UM)
+    return float(np.mean(np.log(2.0 * s) + abs_err / s))
+
+
+def fit_scale(abs_err: np.ndarray, sigma: np.ndarray, match: str = "median") -> float:
+    """The factor s making s·σ calibrated: median(|e|/(sσ)) = ln 2, or mean(|e|/(sσ)) = 1."""
+    ratio = np.asarray(abs_err, np.float64) / np.maximum(sigma, uncertainty.SIGMA_FLOOR_UM)
+    if match == "median":
+        return float(np.median(ratio) / uncertainty.LN2)
+    if match == "mean":
+        return float(np.mean(ratio))
+    raise ValueError(f"match: must be median or mean, got {match!r}")
+
+
+def fit_terms(abs_err: np.ndarray, spread: np.ndarray, dist_p: np.ndarray) -> tuple[float, float]:
+    """(a, b) ≥ 0 of σ = a·spread + b·dist_p by the Laplace maximum likelihood; a = 0 when the
+    spread is all zero (one pass), where the optimum b = mean(|e| / dist_p) is closed-form."""
+    keep = dist_p > 0
+    if not np.any(spread > 0):
+        return 0.0, float(np.mean(abs_err[keep] / dist_p[keep]))
+    b0 = float(np.mean(abs_err[keep] / dist_p[keep]))
+
+    def nll(theta: np.ndarray) -> float:
+        a, b = np.exp(theta)
+        return laplace_nll(abs_err, a * spread + b * dist_p)
+
+    res = minimize(nll, np.log([1.0, b0 / 2.0]), method="Nelder-Mead")
+    a, b = np.exp(res.x)
+    return float(a), float(b)
+
+
+def diagnostics(abs_err: np.ndarray, sigma: np.ndarray) -> dict[str, float]:
+    """Coverage of the 50 % and 90 % Laplace intervals, mean |e| / mean σ, the mean Laplace
+    NLL and the Spearman rank correlation of σ with |e| (how well σ says where errors are)."""
+    return {
+        "coverage_50": float(np.mean(abs_err <= uncertainty.interval_half_width(sigma, 0.5))),
+        "coverage_90": float(np.mean(abs_err <= uncertainty.interval_half_width(sigma, 0.9))),
+        "mae_over_mean_sigma": float(np.mean(abs_err) / np.mean(sigma)),
+        "nll": laplace_nll(abs_err, sigma),
+        "spearman": float(spearmanr(sigma, abs_err).statistic) if np.ptp(sigma) > 0 else 0.0,
+    }
+
+
+def fit_fallback(
+    feats: dict[str, dict[str, np.ndarray]], powers: list[float], match: str
+) -> tuple[uncertainty.Calibration, dict[str, Any]]:
+    """The ensemble-spread calibration: p by total likelihood, (a, b) per mode, one scale."""
+    best: tuple[float, float, dict[str, uncertainty.FallbackTerms]] | None = None
+    for p in powers:
+        terms, total = {}, 0.0
+        for mode, f in feats.items():
+            dp = f["distance_um"] ** p
+            a, b = fit_terms(f["abs_err"], f["spread"], dp)
+            s = fit_scale(f["abs_err"], a * f["spread"] + b * dp, match)
+            terms[mode] = uncertainty.FallbackTerms(a * s, b * s)
+            total += laplace_nll(f["abs_err"], (a * f["spread"] + b * dp) * s)
+        if best is None or total < best[0]:
+            best = (total, p, terms)
+    assert best is not None
+    _, p, terms = best
+    report = {}
+    for mode, f in feats.items():
+        t = terms[mode]
+        report[mode] = diagnostics(
+            f["abs_err"], t.spread * f["spread"] + t.distance * f["distance_um"] ** p
+        )
+    return uncertainty.Calibration(1.0, terms, p, calibrated=True), report
+
+
+def fit_head(
+    feats: dict[str, dict[str, np.ndarray]], match: str
+) -> tuple[uncertainty.Calibration, dict[str, Any]]:
+    """One scale for the head's σ, fitted on the d4 ensemble's errors."""
+    f = feats["d4"]
+    s = fit_scale(f["abs_err"], f["head"], match)
+    report = {
+        m: diagnostics(g["abs_err"], s * np.maximum(g["head"], 1e-3)) for m, g in feats.items()
+    }
+    return uncertainty.Calibration(s, calibrated=True), report
+
+
+def run(args: argparse.Namespace) -> int:
+    model = Predictor.open(args.model, args.threads)
+    try:
+        feats, fitted_on = collect(model, list(args.data), args.counts, args.scenes)
+    except ValueError as exc:  # a test set (TestSetError) or a dataset problem
+        print(f"calibrate: {exc}", file=sys.stderr)
+        return 2
+    source = "head" if model.has_head else "ensemble-spread"
+    if model.has_head:
+        cal, report = fit_head(feats, args.match)
+    else:
+        cal, report = fit_fallback(feats, list(args.distance_powers), args.match)
+    cal = dataclasses.replace(cal, fitted_on={**fitted_on, "match": args.match})
+    body = {**cal.to_json(source), "diagnostics": report}
+    for mode, row in report.items():
+        cells = ", ".join(f"{k} {v:.3f}" for k, v in row.items())
+        print(f"{source} {mode}: {cells}")
+    if args.sidecar is not None:
+        return write_sidecar(args, body, model.card.version)
+    return write_retagged(args, body)
+
+
+def command_of(args: argparse.Namespace) -> str:
+    """The command line that reproduces this calibration."""
+    out = "--sidecar" if args.sidecar is not None else "--out"
+    parts = [
+        f"celldepth-train calibrate {args.model} --data {' '.join(map(str, args.data))}",
+        f"{out} {args.sidecar if args.sidecar is not None else args.out}",
+        f"--counts {' '.join(map(str, args.counts))} --scenes {args.scenes} --match {args.match}",
+        f"--distance-powers {' '.join(f'{p:g}' for p in args.distance_powers)}",
+    ]
+    return " ".join(parts)
+
+
+def write_sidecar(args: argparse.Namespace, body: dict[str, Any], version: str) -> int:
+    """Write the calibration JSON with the model's identity and the command that fitted it."""
+    side = {
+        "model_sha256": sha256_file(args.model),
+        "model_version": version,
+        **body,
+        "command": command_of(args),
+    }
+    args.sidecar.parent.mkdir(parents=True, exist_ok=True)
+    args.sidecar.write_text(json.dumps(side, indent=1) + "\n")
+    print(f"wrote {args.sidecar}")
+    return 0
+
+
+def write_retagged(args: argparse.Namespace, body: dict[str, Any]) -> int:
+    """Write the model with metadata ``uncertainty`` (training.export.retag: graph unchanged)."""
+    import onnx
+
+    from training.export.retag import copy_weights, retag
+
+    try:
+        model = retag(args.model.read_bytes(), {"uncertainty": body})
+    except (ValueError, onnx.checker.ValidationError) as exc:
+        print(f"calibrate FAILED: {exc}; nothing written", file=sys.stderr)
+        return 1
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(args.out))
+    print(f"wrote {args.out} (metadata 'uncertainty', graph unchanged)")
+    copy_weights(args.model, args.out, model)  # the weights-only checkpoint, if any
+    return 0

@@ -1,0 +1,37 @@
+"""Development scenes for the tuning sweeps: held-out contacts only, never a test set.
+
+Every sweep reads its scenes through :func:`dev_scenes`: the folders are refused if any is
+a frozen test set (training.eval.manifest.refuse_test_sets), and each scene yields only its
+image and its contacts split into input and held-out (training.data.split.heldout_scenes),
+so dense ``depth/`` is never read: a choice made here is safe on real rig data and leaks
+nothing from a test set.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from training.data.split import heldout_scenes
+from training.data.union import open_datasets
+from training.eval.manifest import refuse_test_sets
+from training.eval.progress import bar
+
+
+def open_dev(data: Path | list[Path], who: str) -> Any:
+    """The folder(s) as one dataset (training.data.union); TestSetError for a test set."""
+    refuse_test_sets(data, who)
+    return open_datasets(data)
+
+
+def dev_scenes(
+    ds: Any, names: list[str] | None, scenes: int, desc: str, quiet: bool = False
+) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """heldout_scenes(ds, names, scenes): (image, held (M, 3), rest (N, 3)) per scene, with a
+    progress bar (training.eval.progress) over them."""
+    pool = names if names is not None else ds.names[-scenes:]
+    total = min(scenes, sum(1 for n in pool if n in ds.names))
+    yield from bar(heldout_scenes(ds, names, scenes), desc, quiet, total)
