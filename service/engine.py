@@ -12,12 +12,14 @@ import math
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import AbstractContextManager
+from pathlib import Path
 from typing import Any, TypeVar
 
 import numpy as np
 
 from service.admission import Admission
-from service.core import baselines, contacts, imageio, planner, symmetry
+from service.core import baselines, contacts, imageio, planner, planner_next, symmetry, uncertainty
 from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
 from service.core.warnings import request_warnings
 from service.engine_types import (
@@ -29,14 +31,10 @@ from service.engine_types import (
     PlanResult,
 )
 from service.metrics import Metrics
-from service.runtime.card import (
-    DEFAULT_PIXEL_SIZE_UM,
-    DEFAULT_TIP_DIAMETER_UM,
-    ModelCard,
-    ModelError,
-)
-from service.runtime.predictor import Predictor
+from service.runtime.card import ModelCard, ModelError
+from service.runtime.predictor import Prediction, Predictor
 from service.runtime.predictor import stage as _stage
+from service.served import ModelSlot, ServedModel
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
@@ -52,19 +50,20 @@ __all__ = [
 ]
 CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
 METHODS = ("network", *CLASSICAL)
+STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
 PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
 
 
 class Engine:
-    """One ONNX Runtime session (if a model exists) shared by all requests of both transports."""
+    """One served model (service.served.ServedModel, if a model exists) shared by all requests
+    of both transports; ``swap_model`` replaces it live."""
 
     def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
         self.settings = settings
         self.metrics = metrics or Metrics()
         self.admission = Admission(settings.queue_size, settings.retry_after_s)
         self.metrics.track_inflight(lambda: float(self.admission.inflight))
-        self.card: ModelCard | None = None
-        self.predictor: Predictor | None = None
+        self.serving = ModelSlot(settings, self.metrics)  # the served model, swapped whole
         self._pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine")
         self._warm = threading.Event()
         self._draining = False
@@ -77,47 +76,68 @@ class Engine:
     # -- lifecycle ---------------------------------------------------------------------------
     def load(self) -> None:
         """Open the model (if the file exists) and check its interface; ModelError if broken."""
-        path = self.settings.model
-        if not path.is_file():
-            log.warning("no network model at %s: method=network answers 503", path)
-            return
-        self.predictor = Predictor.open(path, self.settings.threads)
-        self.card = self.predictor.card
-        log.info(
-            "model %s %s loaded (%s), test-time ensemble %s",
-            self.card.name,
-            self.card.version,
-            self.card.sha256[:12],
-            self.tta,
-        )
-
-    @property
-    def tta(self) -> str:
-        """The test-time symmetry ensemble requests run with (setting, else the model's)."""
-        if self.settings.tta != "model":
-            return self.settings.tta
-        return self.card.tta if self.card else "none"
+        self.serving.load()
 
     def warm_up(self) -> None:
         """Run every code path once on a tiny input, then mark the engine ready.
 
         Raises ModelError if the model cannot run or answers with the wrong shape.
         """
+        self.serving.warm(self._check)
+        self._warm.set()
+        self.metrics.ready.set(1)
+
+    def swap_model(self, path: Path) -> tuple[ServedModel, ServedModel, float]:
+        """Load and warm up ``path`` beside the served model, then serve it to requests admitted
+        from now on; those admitted before finish on the old one. Readiness never drops.
+
+        Returns (old, new, load + warm-up ms); raises SwapInProgress during another swap,
+        ModelError (the old model keeps serving) if ``path`` cannot be loaded or warmed up.
+        """
+        return self.serving.swap(path, self._check)
+
+    # -- the served model (one immutable snapshot; see service.served) ------------------------
+    @property
+    def model(self) -> ServedModel:
+        """The snapshot this thread is pinned to (its request's), else the current one."""
+        return self.serving.model
+
+    def pinned(self, model: ServedModel | None = None) -> AbstractContextManager[ServedModel]:
+        """``with engine.pinned() as m``: card, predictor, tta, model_ref... read ``m``."""
+        return self.serving.pinned(model)
+
+    @property
+    def card(self) -> ModelCard | None:
+        return self.model.card
+
+    @property
+    def predictor(self) -> Predictor | None:
+        return self.model.predictor
+
+    @property
+    def tta(self) -> str:
+        """The test-time symmetry ensemble requests run with (setting, else the model's)."""
+        return self.model.tta
+
+    def _check(self, model: ServedModel) -> None:
+        """Run the classical fill and ``model``'s network once on a tiny input; ModelError if the
+        network fails or answers with the wrong shape."""
+        where = model.card.path if model.card else self.settings.model
         shape = (64, 80)
         rng = np.random.default_rng(0)
         image = (rng.random(shape) * 255).astype(np.uint8)
         pts = np.array([[5, 5, 0.0], [70, 8, 1.0], [40, 60, 2.0], [10, 50, 0.5]], np.float64)
         baselines.fill("delaunay", pts, shape, image)
-        if self.predictor is not None:
+        if model.predictor is None:
+            return
+        with self.pinned(model):
             try:
                 cset = contacts.validate(pts, shape)
                 depth = self._network(image, cset, self.pixel_size_default, {}, self.tta)
             except Exception as exc:
-                raise ModelError(f"{self.settings.model}: warm-up inference failed: {exc}") from exc
-            if depth.shape != shape:
-                raise ModelError(f"{self.settings.model}: output {depth.shape} for input {shape}")
-        self._warm.set()
-        self.metrics.ready.set(1)
+                raise ModelError(f"{where}: warm-up inference failed: {exc}") from exc
+        if depth.shape != shape:
+            raise ModelError(f"{where}: warm-up output {depth.shape} for input {shape}")
 
     @property
     def ready(self) -> bool:
@@ -131,19 +151,17 @@ class Engine:
 
     @property
     def network_available(self) -> bool:
-        return self.predictor is not None
+        return self.model.network_available
 
     @property
     def pixel_size_default(self) -> float:
-        return self.card.pixel_size_um if self.card else DEFAULT_PIXEL_SIZE_UM
+        return self.model.pixel_size_um
 
     def methods(self) -> list[str]:
         return list(METHODS) if self.network_available else list(CLASSICAL)
 
     def model_ref(self) -> dict[str, str]:
-        if self.card is None:
-            return {"name": "none", "version": "none", "sha256": ""}
-        return {"name": self.card.name, "version": self.card.version, "sha256": self.card.sha256}
+        return self.model.ref()
 
     def shutdown(self, grace_s: float) -> bool:
         """Stop admitting, wait up to grace_s for admitted requests; True if all finished."""
@@ -156,8 +174,11 @@ class Engine:
         return done
 
     # -- admission ---------------------------------------------------------------------------
-    def submit(self, fn: Callable[..., T], *args: Any) -> Future[T]:
-        """Admit (or raise Overloaded / NotReady at once) and run fn(*args) on the engine pool."""
+    def submit(
+        self, fn: Callable[..., T], *args: Any, model: ServedModel | None = None
+    ) -> Future[T]:
+        """Admit (or raise Overloaded / NotReady at once) and run fn(*args) on the engine pool,
+        pinned to ``model`` (default: the snapshot current now, at admission)."""
         if not self._warm.is_set():
             raise NotReady("engine is warming up; retry in a moment")
         try:
@@ -166,7 +187,7 @@ class Engine:
             self.metrics.rejected.labels(type(exc).__name__.lower()).inc()
             raise
         try:
-            fut = self._pool.submit(fn, *args)
+            fut = self._pool.submit(self._run_pinned, model or self.model, fn, *args)
         except RuntimeError:
             slot.release()
             raise NotReady("server is shutting down") from None
@@ -174,6 +195,10 @@ class Engine:
         return fut
 
     # -- work (run on the pool) --------------------------------------------------------------
+    def _run_pinned(self, model: ServedModel, fn: Callable[..., T], *args: Any) -> T:
+        with self.pinned(model):
+            return fn(*args)
+
     def complete(self, req: CompleteRequest) -> CompleteResult:
         """Dense depth for one image + contacts; raises core errors naming the bad field."""
         t: dict[str, float] = {}
@@ -183,8 +208,10 @@ class Engine:
         with _stage(t, "validate"):
             cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
         tta = self._tta(req.tta) if method == "network" else "none"
+        pred = Prediction(np.empty((0, 0), np.float32), None)
         if method == "network":
-            depth = self._network(image, cset, px, t, tta)
+            pred = self._network_full(image, cset, px, t, tta)
+            depth = pred.depth
         else:
             with _stage(t, "fill"):
                 depth = baselines.fill(method, cset.points, image.shape[:2], image)
@@ -193,6 +220,8 @@ class Engine:
         if self.capture is not None:
             self.capture.submit(image, cset.points, cset.kinds, px, req.request_id)
         notes = request_warnings(cset.points, image.shape[:2], px, req.pixel_size_um is not None)
+        if method == "network" and pred.uncertainty is None:
+            notes.append(uncertainty.omitted_warning(depth.shape, self.answer_limit_bytes))
         if notes:
             codes = [n.code for n in notes]
             fields = {"request_id": req.request_id, "warnings": codes}
@@ -208,28 +237,79 @@ class Engine:
             t,
             tta,
             notes,
+            pred.uncertainty,
+            pred.source,
+            pred.expected_mae_um,
         )
 
     def plan(self, req: PlanRequest) -> PlanResult:
         """Contact targets for one image (x = column, y = row, integer pixels)."""
         t: dict[str, float] = {}
-        if req.strategy not in planner.STRATEGIES:
+        if req.strategy not in STRATEGIES:
             raise InvalidInput(
                 f"unknown strategy {req.strategy!r}",
-                [FieldError("strategy", f"must be one of {', '.join(planner.STRATEGIES)}")],
+                [FieldError("strategy", f"must be one of {', '.join(STRATEGIES)}")],
             )
         if not 1 <= req.count <= self.settings.max_contacts:
             reason = f"must be between 1 and {self.settings.max_contacts}"
             raise InvalidInput(f"count {req.count} {reason}", [FieldError("count", reason)])
         px = self._pixel_size(req.pixel_size_um)
-        tip = req.tip_diameter_um or (
-            self.card.tip_diameter_um if self.card else DEFAULT_TIP_DIAMETER_UM
-        )
+        tip = req.tip_diameter_um or self.model.tip_diameter_um
         image = self._decode(req.image, t)
+        if req.strategy == planner_next.STRATEGY:
+            return self._plan_next(req, image, px, tip, t)
         with _stage(t, "plan"):
             targets = planner.plan(image, req.count, req.strategy, req.seed, tip, px)
         self.metrics.observe_stages("plan", t)
         return PlanResult(list(targets), req.strategy, req.request_id, t)
+
+    def _plan_next(
+        self, req: PlanRequest, image: np.ndarray, px: float, tip: float, t: dict[str, float]
+    ) -> PlanResult:
+        """Strategy next: the network's uncertainty from the contacts taken so far, then
+        service.core.planner_next (greedy, spacing rule, batch diversity)."""
+        if req.contacts is None:
+            reason = "strategy next needs the contacts taken so far"
+            raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])
+        with _stage(t, "validate"):
+            cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
+        if self.predictor is None:
+            raise NoNetworkModel(
+                "strategy next needs the network model, which this server lacks",
+                [FieldError("strategy", "next needs the network model")],
+            )
+        pred = self.predictor.predict_full(
+            image, cset, px, tta=self.tta, timings=t, max_pixels=self.settings.max_pixels
+        )
+        assert pred.uncertainty is not None
+        with _stage(t, "plan"):
+            spacing = planner.min_spacing_px(tip, px)
+            pts = planner_next.plan_next(pred.uncertainty, cset.points, req.count, spacing)
+            targets = planner.targets_of(pts, image.shape[:2])
+        self.metrics.observe_stages("plan", t)
+        return PlanResult(targets, req.strategy, req.request_id, t, pred.expected_mae_um)
+
+    @property
+    def answer_limit_bytes(self) -> int:
+        """The most a depth answer may carry (the gRPC message limit, for both transports)."""
+        return int(self.settings.grpc_max_message_bytes)
+
+    def _network_full(
+        self,
+        image: np.ndarray,
+        cset: contacts.ContactSet,
+        px: float,
+        t: dict[str, float],
+        tta: str,
+    ) -> Prediction:
+        """The model's map and its uncertainty σ (service.runtime.predictor.predict_full), or
+        the map alone when depth + σ (8 bytes per pixel) exceed :attr:`answer_limit_bytes`."""
+        h, w = image.shape[:2]
+        if self.predictor is None or 8 * h * w > self.answer_limit_bytes:
+            return Prediction(self._network(image, cset, px, t, tta), None)
+        return self.predictor.predict_full(
+            image, cset, px, tta=tta, timings=t, max_pixels=self.settings.max_pixels
+        )
 
     def _network(
         self,

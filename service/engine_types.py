@@ -37,7 +37,10 @@ class CompleteRequest:
 class CompleteResult:
     """depth: float32 (H, W) µm, same size as the input image; pixel_size_um: the pixel size
     used (µm per pixel, the request's or the default); warnings: likely mistakes in the request
-    (service.core.warnings), also logged."""
+    (service.core.warnings), also logged; uncertainty: float32 (H, W) µm, the per-pixel Laplace
+    scale σ of the error (E|error| = σ; service.core.uncertainty) or None, uncertainty_source
+    where it came from ("head", "ensemble-spread" or "none"), expected_mae_um the mean of σ
+    over the frame (None without σ)."""
 
     depth: np.ndarray
     method: str
@@ -49,10 +52,15 @@ class CompleteResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
     tta: str = "none"  # the test-time ensemble that ran ("none" for classical methods)
     warnings: list[RequestWarning] = field(default_factory=list)
+    uncertainty: np.ndarray | None = None
+    uncertainty_source: str = "none"
+    expected_mae_um: float | None = None
 
 
 @dataclass
 class PlanRequest:
+    """strategy ``next`` needs ``contacts`` (those taken so far, as for CompleteRequest)."""
+
     image: bytes
     count: int
     strategy: str = "regions"
@@ -60,11 +68,16 @@ class PlanRequest:
     pixel_size_um: float | None = None
     tip_diameter_um: float | None = None
     request_id: str = ""
+    contacts: ContactsIn | None = None
 
 
 @dataclass
 class PlanResult:
+    """expected_mae_um: strategy ``next`` only, the expected MAE (µm) of the map from the
+    contacts taken so far, before the planned ones."""
+
     targets: list[planner.Target]
     strategy: str
     request_id: str
     timings_ms: dict[str, float] = field(default_factory=dict)
+    expected_mae_um: float | None = None

@@ -2,14 +2,18 @@
 
 The output format follows the suffix (:data:`FORMATS`): .tif/.tiff float32 µm, calibrated in µm
 as Fiji reads it; .npy float32 µm; .png uint16 nanometres; .json the REST answer's JSON
-(``depth_b64``: little-endian float32 µm, row-major, with the metadata). An existing output is
-kept unless ``--force`` is given (exit code 2, like every usage error).
+(``depth_b64``: little-endian float32 µm, row-major, with the metadata and the uncertainty).
+``--uncertainty FILE`` also writes the per-pixel uncertainty σ (µm, the Laplace scale of the
+error: E|error| = σ) in the format of its suffix (.tif/.tiff/.npy/.png); a method without one
+(the classical fills) writes the depth and exits 1 saying so. An existing output is kept unless
+``--force`` is given (exit code 2, like every usage error).
 """
 
 from __future__ import annotations
 
 import argparse
 import base64
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -44,6 +48,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="depth.tif (default), .npy, .png (uint16 nm) or .json",
     )
     parser.add_argument("-f", "--force", action="store_true", help="overwrite an existing output")
+    parser.add_argument(
+        "--uncertainty",
+        type=Path,
+        help="also write the per-pixel uncertainty σ (µm) here: .tif (default), .npy or .png",
+    )
     parser.add_argument("--method", help="network (default), delaunay, nearest, bilinear, ellipse")
     parser.add_argument("--pixel-size-um", type=float, help="µm per pixel (default: the model's)")
     parser.add_argument(
@@ -69,6 +78,11 @@ def _json_answer(result: DepthResult) -> bytes:
         "contacts_used": result.contacts_used,
         "request_id": result.request_id,
         "warnings": [{"code": w.code, "message": w.message} for w in result.warnings],
+        "uncertainty_b64": None
+        if result.uncertainty is None
+        else base64.b64encode(result.uncertainty.astype("<f4").tobytes()).decode("ascii"),
+        "uncertainty_source": result.uncertainty_source,
+        "expected_mae_um": result.expected_mae_um,
     }
     return json.dumps(body).encode()
 
@@ -94,10 +108,29 @@ def write_depth(path: Path, result: DepthResult, force: bool = False) -> None:
         out.write(data)
 
 
+def write_uncertainty(path: Path, result: DepthResult, force: bool = False) -> None:
+    """Save the float32 (H, W) µm uncertainty σ like :func:`write_depth` (not as .json).
+
+    Raises ValueError when the answer has no uncertainty or the suffix is .json.
+    """
+    if result.uncertainty is None:
+        raise ValueError(f"method {result.method} answers without an uncertainty map")
+    if path.suffix.lower() == ".json":
+        raise ValueError("--uncertainty: use .tif, .tiff, .npy or .png (.json is the answer)")
+    write_depth(path, dataclasses.replace(result, depth=result.uncertainty), force)
+
+
 def _usage_error(args: argparse.Namespace) -> str | None:
     if args.output.suffix.lower() not in FORMATS:
         return f"unknown output format {args.output.suffix!r}: use {', '.join(FORMATS)}"
-    return refuse_overwrite(args.output, args.force)
+    unc = args.uncertainty
+    if unc is not None and (unc.suffix.lower() not in FORMATS or unc.suffix.lower() == ".json"):
+        return f"unknown --uncertainty format {unc.suffix!r}: use .tif, .tiff, .npy or .png"
+    if unc is not None and unc.resolve() == args.output.resolve():
+        return "--uncertainty must name another file than --output"
+    return refuse_overwrite(args.output, args.force) or (
+        refuse_overwrite(unc, args.force) if unc is not None else None
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -111,8 +144,11 @@ def run(args: argparse.Namespace) -> int:
                 args.image, args.contacts, args.pixel_size_um, args.method, args.tta
             )
         write_depth(args.output, result, args.force)
-    except FileExistsError:
-        print(f"celldepth complete: {refuse_overwrite(args.output, False)}", file=sys.stderr)
+        if args.uncertainty is not None:
+            write_uncertainty(args.uncertainty, result, args.force)
+    except FileExistsError as exc:
+        existing = Path(exc.filename) if exc.filename else args.output
+        print(f"celldepth complete: {refuse_overwrite(existing, False)}", file=sys.stderr)
         return 2
     except CellDepthClientError as exc:
         print(f"celldepth complete: {exc}", file=sys.stderr)
@@ -132,4 +168,11 @@ def run(args: argparse.Namespace) -> int:
         f"{result.contacts_used} contacts, request {result.request_id}",
         file=sys.stderr,
     )
+    if result.expected_mae_um is not None:
+        where = f", σ map in {args.uncertainty}" if args.uncertainty is not None else ""
+        print(
+            f"expected MAE {result.expected_mae_um:.3f} µm (uncertainty from "
+            f"{result.uncertainty_source}){where}",
+            file=sys.stderr,
+        )
     return 0

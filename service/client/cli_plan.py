@@ -1,5 +1,8 @@
 """`celldepth plan IMAGE --count 300 --url URL`: where to place contacts.
 
+``--next CONTACTS`` (a JSON/CSV file of the contacts taken so far) asks for strategy ``next``:
+the ``--count`` targets that most reduce the map's expected error (needs the network model).
+
 Writes CSV ``x,y,region`` (integer pixels, x = column, y = row; region id) to stdout or to
 ``-o FILE``; an existing FILE is kept unless ``--force`` is given (exit code 2).
 """
@@ -18,7 +21,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("image", type=Path, help="PNG/TIFF/JPEG/BMP image")
     parser.add_argument("--count", type=int, default=300)
     parser.add_argument(
-        "--strategy", default="regions", help="regions (default), uniform, ellipse5"
+        "--strategy",
+        default="regions",
+        help="regions (default), uniform, ellipse5 (next: use --next CONTACTS)",
+    )
+    parser.add_argument(
+        "--next",
+        type=Path,
+        metavar="CONTACTS",
+        help="contacts taken so far (JSON/CSV): plan the next --count where the map is least "
+        "certain (strategy next)",
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pixel-size-um", type=float)
@@ -34,9 +46,12 @@ def run(args: argparse.Namespace) -> int:
         return 2
     try:
         with client_from(args) as client:
-            targets = client.plan(
-                args.image, args.count, args.strategy, args.seed, args.pixel_size_um
-            )
+            if args.next is not None:
+                targets = client.plan_next(args.image, args.next, args.count, args.pixel_size_um)
+            else:
+                targets = client.plan(
+                    args.image, args.count, args.strategy, args.seed, args.pixel_size_um
+                )
     except (CellDepthClientError, OSError, ValueError) as exc:
         print(f"celldepth plan: {exc}", file=sys.stderr)
         for err in getattr(exc, "errors", []):

@@ -111,12 +111,44 @@ class DepthClient:
             lambda: self._transport.plan(img, count, strategy, seed, pixel_size_um)
         )
 
+    def plan_next(
+        self,
+        image: ImageIn,
+        contacts: ContactsIn,
+        count: int = 10,
+        pixel_size_um: float | None = None,
+    ) -> list[Target]:
+        """Where the next ``count`` contacts most reduce the map's expected error, given the
+        ``contacts`` taken so far (strategy ``next``: the network's uncertainty map, greedy with
+        the tip-spacing rule and spread over the frame; needs a server with the network)."""
+        img = image_bytes(image)
+        body, _ = contacts_payload(contacts)
+        return self._retrying(
+            lambda: self._transport.plan(img, count, "next", 0, pixel_size_um, body)
+        )
+
     def model(self, full: bool = False) -> dict[str, Any]:
         """The server's model: name, version, sha256, pixel_size_um, tip_diameter_um, methods,
         default_method, network_available, default_tta and (REST) headline_metrics; with
         ``full`` also the whole card (inputs, outputs, metrics, metadata, ...). gRPC's GetModel
         always sends the whole card."""
         return self._retrying(lambda: self._transport.model(full))
+
+    def swap_model(self, path: str) -> dict[str, Any]:
+        """Make the server serve the ONNX file at ``path`` (on the server's disk) from now on,
+        without a restart; requests already running finish on the old model. REST only; needs
+        the server's token (Unauthorized: 401 wrong or missing, 403 the server sets none).
+
+        Returns {"model": {name, version, sha256}, "previous": {...}, "default_tta", "load_ms"}.
+        Raises InvalidInput (422, ``errors[0].field == "path"``: the file is missing, not ONNX,
+        not a celldepth model or failed its warm-up; the old model keeps serving; 409: another
+        swap is running). Not retried.
+        """
+        swap = getattr(self._transport, "swap_model", None)
+        if swap is None:
+            raise ValueError("swap_model needs the REST transport (the admin route is REST only)")
+        result: dict[str, Any] = swap(str(path))
+        return result
 
     def wait_until_ready(self, timeout: float = 60.0, interval: float = 0.25) -> None:
         """Poll readiness until the server answers ready; NotReady after ``timeout`` seconds."""

@@ -37,7 +37,8 @@ class InvalidInput(CellDepthClientError):
 
 
 class Unauthorized(CellDepthClientError):
-    """Missing or wrong token (401; gRPC UNAUTHENTICATED)."""
+    """Missing or wrong token (401; gRPC UNAUTHENTICATED), or an admin call to a server that
+    sets no token (403)."""
 
 
 class Overloaded(CellDepthClientError):
@@ -61,7 +62,7 @@ RETRYABLE = (Overloaded, NotReady, TransportError)
 
 def for_status(status: int) -> type[CellDepthClientError]:
     """The exception class of an HTTP status."""
-    if status == 401:
+    if status in (401, 403):
         return Unauthorized
     if status == 429:
         return Overloaded

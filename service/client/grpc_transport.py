@@ -110,6 +110,11 @@ class GrpcTransport:
         req.tta = tta or ""
         r = self._call("Complete", req)
         depth = np.frombuffer(r.depth, dtype="<f4").reshape(r.height, r.width).astype(np.float32)
+        sigma = None
+        if r.uncertainty:
+            sigma = (
+                np.frombuffer(r.uncertainty, "<f4").reshape(r.height, r.width).astype(np.float32)
+            )
         return DepthResult(
             depth=depth,
             model={"name": r.model.name, "version": r.model.version, "sha256": r.model.sha256},
@@ -121,14 +126,25 @@ class GrpcTransport:
             timings_ms=dict(r.timings_ms),
             tta=r.tta or "none",
             warnings=[RequestWarning(w.code, w.message) for w in r.warnings],
+            uncertainty=sigma,
+            uncertainty_source=r.uncertainty_source or "none",
+            expected_mae_um=r.expected_mae_um if r.HasField("expected_mae_um") else None,
         )
 
     def plan(
-        self, image: bytes, count: int, strategy: str, seed: int, pixel_size_um: float | None
+        self,
+        image: bytes,
+        count: int,
+        strategy: str,
+        seed: int,
+        pixel_size_um: float | None,
+        contacts: bytes | None = None,
     ) -> list[Target]:
         req = self.pb2.PlanRequest(image=image, count=count, strategy=strategy, seed=seed)
         if pixel_size_um is not None:
             req.pixel_size_um = float(pixel_size_um)
+        if contacts is not None:
+            req.contacts_text = contacts.decode("utf-8", "replace")
         r = self._call("Plan", req)
         return [Target(t.x, t.y, t.region) for t in r.targets]
 

@@ -81,8 +81,11 @@ class RestTransport:
         }
         headers = {"Accept": "application/json"}
         body = self._send("POST", "/v1/complete", files=files, data=data, headers=headers).json()
-        raw = base64.b64decode(body["depth_b64"])
-        depth = np.frombuffer(raw, dtype="<f4").reshape(body["height"], body["width"])
+        shape = (body["height"], body["width"])
+        depth = np.frombuffer(base64.b64decode(body["depth_b64"]), dtype="<f4").reshape(shape)
+        unc = body.get("uncertainty_b64")
+        sigma = None if not unc else np.frombuffer(base64.b64decode(unc), "<f4").reshape(shape)
+        mae = body.get("expected_mae_um")
         return DepthResult(
             depth=depth.astype(np.float32),
             model=dict(body["model"]),
@@ -98,21 +101,36 @@ class RestTransport:
                 for w in body.get("warnings") or []
                 if isinstance(w, dict)
             ],
+            uncertainty=None if sigma is None else sigma.astype(np.float32),
+            uncertainty_source=str(body.get("uncertainty_source", "none")),
+            expected_mae_um=None if mae is None else float(mae),
         )
 
     def plan(
-        self, image: bytes, count: int, strategy: str, seed: int, pixel_size_um: float | None
+        self,
+        image: bytes,
+        count: int,
+        strategy: str,
+        seed: int,
+        pixel_size_um: float | None,
+        contacts: bytes | None = None,
     ) -> list[Target]:
         data = {"count": str(count), "strategy": strategy, "seed": str(seed)}
         if pixel_size_um is not None:
             data["pixel_size_um"] = repr(float(pixel_size_um))
         files = {"image": ("image", image, "application/octet-stream")}
+        if contacts is not None:
+            files["contacts"] = ("contacts", contacts, "text/plain")
         body = self._send("POST", "/v1/plan", files=files, data=data).json()
         return [Target(int(t["x"]), int(t["y"]), int(t["region"])) for t in body["targets"]]
 
     def model(self, full: bool = False) -> dict[str, Any]:
         params = {"full": "true"} if full else {}
         result: dict[str, Any] = self._send("GET", "/v1/model", params=params).json()
+        return result
+
+    def swap_model(self, path: str) -> dict[str, Any]:
+        result: dict[str, Any] = self._send("POST", "/v1/admin/model", json={"path": path}).json()
         return result
 
     def ready(self) -> bool:

@@ -23,7 +23,10 @@ class DepthResult:
 
     pixel_size_um: the pixel size the server used (µm per pixel: yours, or the model's default
     when you sent none); warnings: likely mistakes in the request (``code``, ``message``; codes in
-    service.core.warnings), empty when it looks right.
+    service.core.warnings), empty when it looks right; uncertainty: float32 (H, W) µm, the
+    per-pixel Laplace scale σ of the error (E|error| = σ; ±0.69σ holds half the errors, ±2.3σ
+    nine in ten) or None (classical methods); uncertainty_source: "head", "ensemble-spread" or
+    "none"; expected_mae_um: the mean of σ over the frame, the map's expected MAE (None without σ).
     """
 
     depth: np.ndarray
@@ -36,6 +39,9 @@ class DepthResult:
     timings_ms: dict[str, float] = field(default_factory=dict)
     tta: str = "none"  # the test-time ensemble the server ran
     warnings: list[RequestWarning] = field(default_factory=list)
+    uncertainty: np.ndarray | None = None
+    uncertainty_source: str = "none"
+    expected_mae_um: float | None = None
 
 
 @dataclass(frozen=True)

@@ -42,10 +42,14 @@ RANGES: dict[str, tuple[float, float, bool, bool]] = {
 }
 
 
+def cut(text: str, limit: int) -> str:
+    """``text`` cut to ``limit`` characters (ending in ``...`` when cut)."""
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
 def show(value: Any, limit: int = SHOWN_CHARS) -> str:
     """``repr(value)`` cut to ``limit`` characters (ending in ``...`` when cut)."""
-    text = repr(value)
-    return text if len(text) <= limit else text[: limit - 3] + "..."
+    return cut(repr(value), limit)
 
 
 def request_id_ok(value: str) -> bool:

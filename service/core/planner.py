@@ -8,6 +8,10 @@ origin top-left). Strategies:
   budget); see :mod:`service.core.planner_regions`.
 - ``ellipse5``: five targets per detected cell for the ellipse baseline.
 
+``next`` (where the next contacts most reduce the expected error) needs the network's
+uncertainty map, so it is not one of :data:`STRATEGIES`: the engine plans it
+(service.core.planner_next) when a network model is loaded.
+
 Spacing rule (all strategies): no two targets closer than ``min_spacing_px`` =
 2 × the tip footprint width, where the footprint width is ``2·ceil(r) + 1`` pixels and
 ``r = tip_diameter_um / pixel_size_um / 2`` (3 px, so 6 px spacing at 0.5 µm / 0.293 µm).
@@ -133,6 +137,12 @@ def _dense_fill(
 
 def _to_targets(pts: np.ndarray, regions: np.ndarray) -> list[Target]:
     return [Target(int(x), int(y), int(r)) for (x, y), r in zip(pts, regions, strict=True)]
+
+
+def targets_of(pts: np.ndarray, shape: tuple[int, int]) -> list[Target]:
+    """Targets of integer points (K, 2) x, y in an image ``shape``, region = 4×4 sub-region."""
+    pts = np.asarray(pts, np.int64).reshape(-1, 2)
+    return _to_targets(pts, region_index(pts[:, 0], pts[:, 1], shape))
 
 
 def plan(

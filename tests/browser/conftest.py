@@ -12,11 +12,7 @@ from __future__ import annotations
 import base64
 import os
 import secrets
-import shutil
-import signal
-import socket
 import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -28,6 +24,8 @@ import httpx
 import numpy as np
 import pytest
 import tifffile
+
+from tests.support.server import Launch, stop
 
 READY_TIMEOUT_S = 120.0
 START_ATTEMPTS = 3
@@ -54,88 +52,34 @@ def _missing(what: str) -> None:
     pytest.skip(reason)
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _serve_command() -> list[str]:
-    script = Path(sys.executable).with_name("celldepth")
-    if script.exists():
-        return [str(script), "serve"]
-    found = shutil.which("celldepth")
-    return [found, "serve"] if found else [sys.executable, "-m", "service.cli", "serve"]
-
-
-def _ready(base_url: str, proc: subprocess.Popen[bytes]) -> bool:
-    """Poll /readyz until 200 (True) or the process exits (False); fail after the timeout."""
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            return False
-        try:
-            if httpx.get(f"{base_url}/readyz", timeout=2.0).status_code == 200:
-                return True
-        except httpx.TransportError:
-            pass
-        time.sleep(0.25)
-    pytest.fail(f"server at {base_url} not ready in {READY_TIMEOUT_S:.0f} s")
+def _launch(token: str) -> Launch:
+    """How the viewer's server starts: one worker and thread, ``token`` required."""
+    settings = {"CELLDEPTH_WORKERS": "1", "CELLDEPTH_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    return Launch(settings, token=token, ready_timeout_s=READY_TIMEOUT_S, attempts=START_ATTEMPTS)
 
 
 def stop_server(proc: subprocess.Popen[bytes]) -> None:
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+    stop(proc, 20.0)
 
 
 def start_server(tmp: Path, token: str) -> tuple[subprocess.Popen[bytes], str]:
-    """A ready server on fresh free ports; retried when a port was taken meanwhile."""
-    log = tmp / "server.log"
-    for _ in range(START_ATTEMPTS):
-        http_port, grpc_port = _free_port(), _free_port()
-        env = {
-            **os.environ,
-            "CELLDEPTH_HTTP_HOST": "127.0.0.1",
-            "CELLDEPTH_HTTP_PORT": str(http_port),
-            "CELLDEPTH_GRPC_HOST": "127.0.0.1",
-            "CELLDEPTH_GRPC_PORT": str(grpc_port),
-            "CELLDEPTH_API_TOKEN": token,
-            "CELLDEPTH_WORKERS": "1",
-            "CELLDEPTH_THREADS": "1",
-            "OMP_NUM_THREADS": "1",
-        }
-        env.pop("CELLDEPTH_CAPTURE_DIR", None)
-        with log.open("wb") as out:
-            proc = subprocess.Popen(
-                _serve_command(), env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp
-            )
-        base_url = f"http://127.0.0.1:{http_port}"
-        try:
-            if _ready(base_url, proc):
-                return proc, base_url
-        except BaseException:
-            stop_server(proc)
-            raise
-    pytest.fail(f"server did not start\n{log.read_text(errors='replace')[-4000:]}")
+    """A ready server on fresh free ports (log and working directory ``tmp``); retried when a
+    port was taken meanwhile."""
+    served = _launch(token).start(tmp / "server.log", cwd=tmp)
+    return served.proc, served.base_url
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def live() -> Iterator[Live]:
     """``celldepth serve`` on free loopback ports with a random token (stopped at the end)."""
     token = secrets.token_urlsafe(16)
-    with tempfile.TemporaryDirectory(prefix="celldepth-browser-") as tmp:
-        proc, base_url = start_server(Path(tmp), token)
-        try:
-            yield Live(base_url, token)
-        finally:
-            stop_server(proc)
+    with _launch(token).serving("celldepth-browser-") as served:
+        yield Live(served.base_url, token)
 
 
-@pytest.fixture(scope="session")
+# Package scope: the sync Playwright API runs an event loop in the main thread until it is
+# closed, which later tests that call asyncio.run must not find still running.
+@pytest.fixture(scope="package")
 def browser() -> Iterator[Any]:
     """Headless system Chromium under Playwright."""
     try:
@@ -152,7 +96,7 @@ def browser() -> Iterator[Any]:
             chromium.close()
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def shots() -> Iterator[Path]:
     """Folder for the tests' screenshots (removed at the end)."""
     with tempfile.TemporaryDirectory(prefix="celldepth-shots-") as tmp:
@@ -187,13 +131,13 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         terminalreporter.write_line(f"viewer: {name}: {seconds:.2f} s")
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def api(live: Live) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=live.base_url, headers=live.auth, timeout=120.0) as client:
         yield client
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="package")
 def answer(api: httpx.Client) -> dict[str, Any]:
     """The API's JSON answer for the bright-field example (what the page sends), plus arrays."""
     files = example_files()

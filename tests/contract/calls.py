@@ -45,6 +45,17 @@ def post_complete(
     return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
 
 
+def complete_ok(
+    client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], **options: Any
+) -> httpx.Response:
+    """:func:`post_complete` of ``scene`` (PNG bytes, contacts sent as a JSON file part) with
+    ``options`` (``accept``, ``form``, form fields); asserts a 200 answer and returns it."""
+    image, contacts = scene
+    resp = post_complete(client, image, P.contacts_json(contacts), **options)
+    assert resp.status_code == 200, resp.text
+    return resp
+
+
 def post(
     client: httpx.Client,
     image: bytes,

@@ -14,14 +14,8 @@ from __future__ import annotations
 
 import os
 import secrets
-import shutil
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
-import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,9 +26,9 @@ import numpy as np
 import pytest
 
 from tests.contract import payloads as P
+from tests.support.server import Launch, fail_unready, wait_ready
 
 MIB = 1024 * 1024
-READY_TIMEOUT_S = 90.0
 # What a subprocess server gets: small limits so that 413 and 429 are cheap to provoke.
 SUBPROCESS_SETTINGS = {
     "CELLDEPTH_MAX_BODY_BYTES": str(4 * MIB),
@@ -78,103 +72,53 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.contract)
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
 def _env_int(name: str, default: int | None) -> int | None:
     value = os.environ.get(name)
     return int(value) if value else default
-
-
-def _wait_ready(base_url: str, proc: subprocess.Popen[bytes] | None, log: Path | None) -> None:
-    """Poll /readyz until 200; fail with the server's log if it exits or never gets ready."""
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while time.monotonic() < deadline:
-        if proc is not None and proc.poll() is not None:
-            break
-        try:
-            if httpx.get(f"{base_url}/readyz", timeout=2.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.25)
-    tail = log.read_text(errors="replace")[-4000:] if log is not None and log.exists() else ""
-    pytest.fail(f"server at {base_url} not ready within {READY_TIMEOUT_S:.0f} s\n{tail}")
-
-
-def _serve_command() -> list[str]:
-    script = Path(sys.executable).with_name("celldepth")
-    if script.exists():
-        return [str(script), "serve"]
-    found = shutil.which("celldepth")
-    return [found, "serve"] if found else [sys.executable, "-m", "service.cli", "serve"]
 
 
 @pytest.fixture(scope="session")
 def server() -> Iterator[Server]:
     """The server under test (external, or a ``celldepth serve`` subprocess we own)."""
     base_url = os.environ.get("CELLDEPTH_BASE_URL", "").rstrip("/")
-    if base_url:
-        host = urlsplit(base_url).hostname or "127.0.0.1"
-        target = os.environ.get("CELLDEPTH_GRPC_TARGET") or f"{host}:50051"
-        _wait_ready(base_url, None, None)
-        yield Server(
-            base_url,
-            target,
-            os.environ.get("CELLDEPTH_API_TOKEN") or None,
-            _env_int("CELLDEPTH_MAX_BODY_BYTES", 64 * MIB) or 64 * MIB,
-            _env_int("CELLDEPTH_QUEUE_SIZE", None),
-            float(os.environ.get("CELLDEPTH_BODY_TIMEOUT_S") or 30.0),
-        )
+    if not base_url:
+        with subprocess_server() as started:
+            yield started
         return
-    yield from _subprocess_server()
+    host = urlsplit(base_url).hostname or "127.0.0.1"
+    target = os.environ.get("CELLDEPTH_GRPC_TARGET") or f"{host}:50051"
+    if not wait_ready(base_url):
+        fail_unready(base_url)
+    yield Server(
+        base_url,
+        target,
+        os.environ.get("CELLDEPTH_API_TOKEN") or None,
+        _env_int("CELLDEPTH_MAX_BODY_BYTES", 64 * MIB) or 64 * MIB,
+        _env_int("CELLDEPTH_QUEUE_SIZE", None),
+        float(os.environ.get("CELLDEPTH_BODY_TIMEOUT_S") or 30.0),
+    )
 
 
-def _subprocess_server(overrides: dict[str, str] | None = None) -> Iterator[Server]:
+@contextmanager
+def subprocess_server(overrides: dict[str, str] | None = None) -> Iterator[Server]:
     """A ``celldepth serve`` subprocess with SUBPROCESS_SETTINGS (and ``overrides``): the
     bundled model unless ``overrides`` names another ``CELLDEPTH_MODEL``."""
-    http_port, grpc_port = _free_port(), _free_port()
     token = secrets.token_urlsafe(16)
-    env = {
-        **os.environ,
-        **SUBPROCESS_SETTINGS,
-        "CELLDEPTH_HTTP_HOST": "127.0.0.1",
-        "CELLDEPTH_HTTP_PORT": str(http_port),
-        "CELLDEPTH_GRPC_HOST": "127.0.0.1",
-        "CELLDEPTH_GRPC_PORT": str(grpc_port),
-        "CELLDEPTH_API_TOKEN": token,
-        "OMP_NUM_THREADS": "1",
-    }
-    env.pop("CELLDEPTH_CAPTURE_DIR", None)
-    env.pop("CELLDEPTH_MODEL", None)  # the contract is the product's: the bundled model
-    env.update(overrides or {})
-    base_url = f"http://127.0.0.1:{http_port}"
-    with tempfile.TemporaryDirectory(prefix="celldepth-contract-") as tmp:
-        log = Path(tmp) / "server.log"
-        with log.open("wb") as out:
-            proc = subprocess.Popen(
-                _serve_command(), env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp
-            )
-        try:
-            _wait_ready(base_url, proc, log)
-            yield Server(
-                base_url,
-                f"127.0.0.1:{grpc_port}",
-                token,
-                int(SUBPROCESS_SETTINGS["CELLDEPTH_MAX_BODY_BYTES"]),
-                int(SUBPROCESS_SETTINGS["CELLDEPTH_QUEUE_SIZE"]),
-                float(SUBPROCESS_SETTINGS["CELLDEPTH_BODY_TIMEOUT_S"]),
-            )
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    launch = Launch(
+        {**SUBPROCESS_SETTINGS, "OMP_NUM_THREADS": "1", **(overrides or {})},
+        token=token,
+        # the contract is the product's: the bundled model
+        drop=("CELLDEPTH_CAPTURE_DIR", "CELLDEPTH_MODEL"),
+    )
+    with launch.serving("celldepth-contract-") as served:
+        yield Server(
+            served.base_url,
+            served.grpc_target,
+            token,
+            int(SUBPROCESS_SETTINGS["CELLDEPTH_MAX_BODY_BYTES"]),
+            int(SUBPROCESS_SETTINGS["CELLDEPTH_QUEUE_SIZE"]),
+            float(SUBPROCESS_SETTINGS["CELLDEPTH_BODY_TIMEOUT_S"]),
+        )
 
 
 @pytest.fixture(scope="session")

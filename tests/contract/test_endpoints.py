@@ -16,7 +16,7 @@ import pytest
 import tifffile
 
 from tests.contract import payloads as P
-from tests.contract.calls import bundled_model, depth_of, plane_map, post_complete
+from tests.contract.calls import bundled_model, complete_ok, depth_of, plane_map, post_complete
 
 ACCEPTS = ("application/json", "application/x-npy", "image/tiff", "image/png")
 
@@ -31,15 +31,12 @@ def rng() -> np.random.Generator:
 def test_complete_linear_methods_reproduce_a_plane(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], method: str
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(client, image, P.contacts_json(contacts), method=method)
-    assert resp.status_code == 200, resp.text
-    depth = depth_of(resp)
+    depth = depth_of(complete_ok(client, scene, method=method))
     assert depth.shape == P.SHAPE and depth.dtype == np.float32
     # delaunay is exact for a plane; "bilinear" of sparse depth is at least exact at the contacts
     if method == "delaunay":
         np.testing.assert_allclose(depth, plane_map(), atol=1e-3)
-    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in contacts])
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in scene[1]])
     at = depth[pts[:, 1].astype(int), pts[:, 0].astype(int)]
     np.testing.assert_allclose(at, pts[:, 2], atol=2e-2)
 
@@ -47,10 +44,8 @@ def test_complete_linear_methods_reproduce_a_plane(
 def test_complete_nearest_is_exact_at_contacts(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(client, image, P.contacts_json(contacts), method="nearest")
-    assert resp.status_code == 200, resp.text
-    depth = depth_of(resp)
+    contacts = scene[1]
+    depth = depth_of(complete_ok(client, scene, method="nearest"))
     for c in contacts:
         assert depth[int(c["y"]), int(c["x"])] == pytest.approx(c["height_um"], abs=1e-4)
     # a nearest fill only takes contact values
@@ -61,10 +56,7 @@ def test_complete_nearest_is_exact_at_contacts(
 def test_complete_ellipse_is_finite_and_in_range(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(client, image, P.contacts_json(contacts), method="ellipse")
-    assert resp.status_code == 200, resp.text
-    depth = depth_of(resp)
+    depth = depth_of(complete_ok(client, scene, method="ellipse"))
     assert depth.shape == P.SHAPE and np.isfinite(depth).all()
     assert depth.min() >= -1.0 and depth.max() <= 50.0
 
@@ -72,15 +64,13 @@ def test_complete_ellipse_is_finite_and_in_range(
 def test_complete_json_answer_fields(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(client, image, P.contacts_json(contacts), method="delaunay")
-    assert resp.status_code == 200
+    resp = complete_ok(client, scene, method="delaunay")
     assert resp.headers["content-type"].startswith("application/json")
     body = resp.json()
     assert (body["width"], body["height"]) == (P.SHAPE[1], P.SHAPE[0])
     assert body["units"] == "um" and body["dtype"] == "float32"
     assert body["method"] == "delaunay"
-    assert body["contacts_used"] == len(contacts)
+    assert body["contacts_used"] == len(scene[1])
     assert body["contacts_merged"] == 0
     assert set(body["model"]) >= {"name", "version", "sha256"}
     assert body["request_id"] == resp.headers["x-request-id"]
@@ -96,9 +86,7 @@ def test_complete_json_answer_fields(
 def test_complete_every_representation_gives_the_same_map(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], accept: str
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(client, image, P.contacts_json(contacts), method="delaunay", accept=accept)
-    assert resp.status_code == 200, resp.text
+    resp = complete_ok(client, scene, method="delaunay", accept=accept)
     assert resp.headers["content-type"].split(";")[0] == accept
     # PNG is uint16 nanometres: 0.5 nm rounding
     tol = 6e-4 if accept == "image/png" else 1e-3
@@ -108,11 +96,8 @@ def test_complete_every_representation_gives_the_same_map(
 def test_complete_tiff_and_npy_are_float32(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
-    image, contacts = scene
     for accept in ("image/tiff", "application/x-npy"):
-        resp = post_complete(
-            client, image, P.contacts_json(contacts), method="delaunay", accept=accept
-        )
+        resp = complete_ok(client, scene, method="delaunay", accept=accept)
         assert depth_of(resp).dtype == np.float32, accept
 
 
@@ -170,11 +155,7 @@ def test_complete_accepts_image_formats(
 def test_complete_pixel_size_is_echoed(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(
-        client, image, P.contacts_json(contacts), method="delaunay", pixel_size_um="0.1465"
-    )
-    assert resp.status_code == 200, resp.text
+    resp = complete_ok(client, scene, method="delaunay", pixel_size_um="0.1465")
     assert resp.json()["pixel_size_um"] == pytest.approx(0.1465)
 
 
@@ -197,10 +178,8 @@ def test_complete_network_answers_with_the_bundled_model(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], fields: dict[str, str]
 ) -> None:
     """method=network (also the default) answers 200 with the bundled model's map."""
-    image, contacts = scene
     bundled = bundled_model()
-    resp = post_complete(client, image, P.contacts_json(contacts), form=fields)
-    assert resp.status_code == 200, resp.text
+    resp = complete_ok(client, scene, form=fields)
     body = resp.json()
     assert body["method"] == "network" == resp.headers["x-method"]
     assert body["model"] == {k: bundled[k] for k in ("name", "version", "sha256")}
@@ -211,7 +190,7 @@ def test_complete_network_answers_with_the_bundled_model(
     assert depth.shape == P.SHAPE and depth.dtype == np.float32 and np.isfinite(depth).all()
     assert depth.min() >= 0
     # the network keeps the contacts and stays near their plane (a broken model would not)
-    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in contacts])
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in scene[1]])
     at = depth[pts[:, 1].astype(int), pts[:, 0].astype(int)]
     np.testing.assert_allclose(at, pts[:, 2], atol=0.05)
     assert float(np.abs(depth - plane_map()).mean()) < 1.0
@@ -221,16 +200,9 @@ def test_complete_tiff_is_calibrated_in_um(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
     """Accept: image/tiff gives an ImageJ TIFF whose pixel size Fiji reads in µm."""
-    image, contacts = scene
-    resp = post_complete(
-        client,
-        image,
-        P.contacts_json(contacts),
-        method="delaunay",
-        accept="image/tiff",
-        pixel_size_um="0.1465",
+    resp = complete_ok(
+        client, scene, method="delaunay", accept="image/tiff", pixel_size_um="0.1465"
     )
-    assert resp.status_code == 200, resp.text
     assert resp.headers["x-pixel-size-um"] == "0.1465"
     with tifffile.TiffFile(io.BytesIO(resp.content)) as tif:
         assert tif.is_imagej and tif.imagej_metadata is not None

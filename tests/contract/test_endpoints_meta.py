@@ -126,6 +126,14 @@ def test_model_full_card(client: httpx.Client) -> None:
     assert client.get("/v1/model", params={"full": "false"}).json() == short
 
 
+def test_model_refuses_an_unknown_query_parameter(client: httpx.Client) -> None:
+    """A misspelt ?ful=true is an error naming it, not silently the short answer."""
+    r = client.get("/v1/model", params={"ful": "true"})
+    assert r.status_code == 422
+    assert r.headers["content-type"].startswith("application/problem+json")
+    assert [e["field"] for e in r.json()["errors"]] == ["ful"]
+
+
 # ----------------------------------------------------------------------------- probes, metrics
 def test_healthz_and_readyz_need_no_token(anon_client: httpx.Client) -> None:
     for path in ("/healthz", "/readyz"):

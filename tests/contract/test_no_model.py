@@ -16,19 +16,19 @@ import numpy as np
 import pytest
 
 from tests.contract import payloads as P
-from tests.contract.calls import assert_problem, depth_of, plane_map, post_complete
-from tests.contract.conftest import _subprocess_server
+from tests.contract.calls import assert_problem, complete_ok, depth_of, plane_map, post_complete
+from tests.contract.conftest import subprocess_server
 
 
 @pytest.fixture(scope="module")
 def bare(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
     """An authenticated client of a subprocess server whose model file does not exist."""
     missing = tmp_path_factory.mktemp("no-model") / "missing.onnx"
-    for started in _subprocess_server({"CELLDEPTH_MODEL": str(missing)}):
-        with httpx.Client(
-            base_url=started.base_url, headers=started.auth_headers, timeout=60.0
-        ) as client:
-            yield client
+    with (
+        subprocess_server({"CELLDEPTH_MODEL": str(missing)}) as started,
+        httpx.Client(base_url=started.base_url, headers=started.auth_headers, timeout=60.0) as c,
+    ):
+        yield c
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +52,7 @@ def test_network_is_a_documented_permanent_503(
 def test_classical_methods_answer(
     bare: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], method: str
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(bare, image, P.contacts_json(contacts), method=method)
-    assert resp.status_code == 200, resp.text
+    resp = complete_ok(bare, scene, method=method)
     depth = depth_of(resp)
     assert depth.shape == P.SHAPE and np.isfinite(depth).all()
     if method == "delaunay":

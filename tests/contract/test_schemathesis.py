@@ -27,7 +27,9 @@ import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 from schemathesis import GenerationMode
+from schemathesis.specs.openapi.checks import positive_data_acceptance
 
+from service.settings import BUNDLED_MODEL
 from tests.contract import payloads as P
 from tests.contract.conftest import Server
 
@@ -38,6 +40,7 @@ OPERATIONS = [
     ("POST", "/v1/plan"),
     ("GET", "/v1/model"),
     ("GET", "/v1/model/card"),
+    ("POST", "/v1/admin/model"),
     ("GET", "/healthz"),
     ("GET", "/readyz"),
     ("GET", "/metrics"),
@@ -92,6 +95,8 @@ def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
             body["contacts"] = upload["contact_list"]
     if body.get("pixel_size_um") is not None:
         body["pixel_size_um"] = upload["pixel_size_um"]
+    if "path" in body:  # POST /v1/admin/model: swap to the model the server already serves
+        body["path"] = str(BUNDLED_MODEL)
 
 
 def test_schema_has_the_contract_operations(api_schema: Any) -> None:
@@ -123,7 +128,11 @@ def test_operation(api_schema: Any, server: Server, verb: str, path: str, mode: 
         if mode is GenerationMode.POSITIVE:
             _use_real_upload(case, upload)
         response = case.call(**sent)
-        case.validate_response(response, headers=server.auth_headers, transport_kwargs=sent)
+        # a swap's path is a file on the server's disk: an external server may lack this one (422)
+        skip = [positive_data_acceptance] if path == "/v1/admin/model" else []
+        case.validate_response(
+            response, headers=server.auth_headers, transport_kwargs=sent, excluded_checks=skip
+        )
 
     check()
 

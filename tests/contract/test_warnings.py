@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tests.contract import payloads as P
-from tests.contract.calls import depth_of, post_complete, warning_codes
+from tests.contract.calls import complete_ok, depth_of, post_complete, warning_codes
 
 ACCEPTS = ("application/json", "application/x-npy", "image/tiff", "image/png")
 PX = 0.293  # µm per pixel of a 20× objective
@@ -31,16 +31,7 @@ def in_um(contacts: list[dict[str, Any]], px: float) -> list[dict[str, Any]]:
 def test_a_good_request_has_no_warnings(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], accept: str
 ) -> None:
-    image, contacts = scene
-    resp = post_complete(
-        client,
-        image,
-        P.contacts_json(contacts),
-        method="delaunay",
-        pixel_size_um=str(PX),
-        accept=accept,
-    )
-    assert resp.status_code == 200, resp.text
+    resp = complete_ok(client, scene, method="delaunay", pixel_size_um=str(PX), accept=accept)
     assert warning_codes(resp) == [] and "x-warnings" not in resp.headers
     assert float(resp.headers["x-pixel-size-um"]) == pytest.approx(PX)
 
@@ -92,10 +83,8 @@ def test_clustered_contacts_are_warned_about(
 def test_missing_pixel_size_is_warned_and_the_default_is_said(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], accept: str
 ) -> None:
-    image, contacts = scene
     default = client.get("/v1/model").json()["pixel_size_um"]
-    resp = post_complete(client, image, P.contacts_json(contacts), method="delaunay", accept=accept)
-    assert resp.status_code == 200, resp.text
+    resp = complete_ok(client, scene, method="delaunay", accept=accept)
     assert warning_codes(resp) == ["pixel_size_default"]
     assert float(resp.headers["x-pixel-size-um"]) == pytest.approx(default)
 

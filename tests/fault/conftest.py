@@ -4,19 +4,18 @@ file (classical methods only), stderr captured to a file so its size can be chec
 
 from __future__ import annotations
 
-import os
 import resource
-import signal
 import socket
 import subprocess
 import sys
-import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import httpx
 import pytest
+
+from tests.support.server import Launch
+from tests.support.server import stop as stop_process
 
 READY_TIMEOUT_S = 60.0
 # A typical desktop soft limit on open files; the server process starts with it (see serve()).
@@ -36,21 +35,8 @@ class Running:
         return self.log.read_text(errors="replace")
 
     def stop(self, timeout_s: float = 30.0) -> int:
-        """SIGTERM, wait (kill after timeout_s); the exit status."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            return self.proc.wait(timeout_s)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-            raise
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
+        """SIGTERM, wait (kill after timeout_s, then raise TimeoutExpired); the exit status."""
+        return stop_process(self.proc, timeout_s, strict=True)
 
 
 def raise_nofile(wanted: int) -> int:
@@ -74,18 +60,6 @@ def _open_files_limit(nofile: int | None) -> Callable[[], None]:
     return apply
 
 
-def _wait_ready(url: str, proc: subprocess.Popen[bytes], log: Path) -> None:
-    deadline = time.monotonic() + READY_TIMEOUT_S
-    while time.monotonic() < deadline and proc.poll() is None:
-        try:
-            if httpx.get(url + "/readyz", timeout=2.0).status_code == 200:
-                return
-        except httpx.TransportError:
-            pass
-        time.sleep(0.1)
-    pytest.fail(f"server not ready (exit {proc.poll()}):\n{log.read_text()[-3000:]}")
-
-
 @pytest.fixture
 def serve(tmp_path: Path) -> Iterator[Callable[..., Running]]:
     """serve(nofile=None, **env) -> a ready server; ``env`` are CELLDEPTH_* settings (name
@@ -94,30 +68,25 @@ def serve(tmp_path: Path) -> Iterator[Callable[..., Running]]:
     started: list[Running] = []
 
     def start(nofile: int | None = None, **settings: object) -> Running:
-        port = free_port()
         env = {
-            **{k: v for k, v in os.environ.items() if not k.startswith("CELLDEPTH_")},
-            "CELLDEPTH_HTTP_HOST": "127.0.0.1",
-            "CELLDEPTH_HTTP_PORT": str(port),
-            "CELLDEPTH_GRPC_PORT": "-1",
             "CELLDEPTH_MODEL": str(tmp_path / "no-model.onnx"),
             "CELLDEPTH_THREADS": "1",
             "CELLDEPTH_WORKERS": "1",
             "OMP_NUM_THREADS": "1",
             **{f"CELLDEPTH_{k.upper()}": str(v) for k, v in settings.items()},
         }
-        log = tmp_path / f"server-{len(started)}.log"
-        with log.open("wb") as out:
-            proc = subprocess.Popen(
-                [sys.executable, "-m", "service.cli", "serve"],
-                env=env,
-                stdout=out,
-                stderr=subprocess.STDOUT,
-                preexec_fn=_open_files_limit(nofile),
-            )
-        running = Running(proc, f"http://127.0.0.1:{port}", port, log)
+        launch = Launch(
+            env,
+            grpc=False,
+            inherit=False,
+            command=(sys.executable, "-m", "service.cli", "serve"),
+            preexec_fn=_open_files_limit(nofile),
+            ready_timeout_s=READY_TIMEOUT_S,
+            poll_s=0.1,
+        )
+        served = launch.start(tmp_path / f"server-{len(started)}.log")
+        running = Running(served.proc, served.base_url, served.http_port, served.log)
         started.append(running)
-        _wait_ready(running.url, proc, log)
         return running
 
     yield start

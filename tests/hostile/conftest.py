@@ -4,11 +4,7 @@ process's peak memory (VmHWM) at the end."""
 
 from __future__ import annotations
 
-import os
 import secrets
-import signal
-import subprocess
-import tempfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,7 +14,7 @@ import httpx
 import pytest
 
 from service.api.grpc.build import load
-from tests.contract.conftest import _free_port, _serve_command, _wait_ready
+from tests.support.server import Launch
 
 MIB = 1024 * 1024
 SETTINGS = {
@@ -58,36 +54,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 @pytest.fixture(scope="session")
 def hostile() -> Iterator[Hostile]:
-    http_port, grpc_port = _free_port(), _free_port()
     token = secrets.token_urlsafe(16)
-    env = {
-        **os.environ,
-        **SETTINGS,
-        "CELLDEPTH_HTTP_HOST": "127.0.0.1",
-        "CELLDEPTH_HTTP_PORT": str(http_port),
-        "CELLDEPTH_GRPC_HOST": "127.0.0.1",
-        "CELLDEPTH_GRPC_PORT": str(grpc_port),
-        "CELLDEPTH_API_TOKEN": token,
-    }
-    for name in ("CELLDEPTH_CAPTURE_DIR", "CELLDEPTH_MODEL", "CELLDEPTH_TTA"):
-        env.pop(name, None)  # the bundled model, with its own test-time ensemble
-    base_url = f"http://127.0.0.1:{http_port}"
-    with tempfile.TemporaryDirectory(prefix="celldepth-hostile-") as tmp:
-        log = Path(tmp) / "server.log"
-        with log.open("wb") as out:
-            proc = subprocess.Popen(
-                _serve_command(), env=env, stdout=out, stderr=subprocess.STDOUT, cwd=tmp
-            )
-        try:
-            _wait_ready(base_url, proc, log)
-            yield Hostile(base_url, f"127.0.0.1:{grpc_port}", token, proc.pid, 8 * MIB)
-        finally:
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+    # the bundled model, with its own test-time ensemble
+    drop = ("CELLDEPTH_CAPTURE_DIR", "CELLDEPTH_MODEL", "CELLDEPTH_TTA")
+    launch = Launch(SETTINGS, token=token, drop=drop)
+    with launch.serving("celldepth-hostile-", stop_timeout_s=30.0) as served:
+        yield Hostile(served.base_url, served.grpc_target, token, served.proc.pid, 8 * MIB)
 
 
 @pytest.fixture(scope="session")

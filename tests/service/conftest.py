@@ -1,5 +1,6 @@
-"""Fixtures of the service tests: tiny images, contacts, a tiny ONNX model, engines, apps and a
-live in-process server (uvicorn + gRPC on free loopback ports). ORT threads = 1 everywhere."""
+"""Fixtures of the service tests: tiny images, contacts, a tiny ONNX model, engines, apps, an
+in-process gRPC server and a live in-process server (uvicorn + gRPC on free loopback ports).
+ORT threads = 1 everywhere."""
 
 from __future__ import annotations
 
@@ -7,20 +8,27 @@ import json
 import threading
 import time
 from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import cv2
+import grpc
 import numpy as np
 import pytest
 import uvicorn
 from fastapi.testclient import TestClient
+from grpc_health.v1 import health_pb2_grpc
 
+from service.api.grpc.build import load
+from service.api.grpc.server import GrpcServer, create_server
 from service.api.rest.app import create_app
 from service.engine import Engine
 from service.settings import Settings
 
+pb2, pb2_grpc = load()
+T = TypeVar("T")
 H, W = 48, 64
 CONTACTS: list[dict[str, Any]] = [
     {"x": 3.0, "y": 4.0, "height_um": 0.0, "kind": "substrate"},
@@ -117,17 +125,28 @@ def make_engine(**overrides: Any) -> Engine:
     return engine
 
 
-@pytest.fixture
-def engine_factory() -> Iterator[Callable[..., Engine]]:
-    made: list[Engine] = []
+@contextmanager
+def closing_factory(
+    make: Callable[..., T], close: Callable[[T], object]
+) -> Iterator[Callable[..., T]]:
+    """A factory ``(**overrides) -> make(**overrides)``; everything it made is closed at exit."""
+    made: list[T] = []
 
-    def factory(**overrides: Any) -> Engine:
-        made.append(make_engine(**overrides))
+    def factory(**overrides: Any) -> T:
+        made.append(make(**overrides))
         return made[-1]
 
-    yield factory
-    for engine in made:
-        engine.shutdown(5.0)
+    try:
+        yield factory
+    finally:
+        for item in made:
+            close(item)
+
+
+@pytest.fixture
+def engine_factory() -> Iterator[Callable[..., Engine]]:
+    with closing_factory(make_engine, lambda engine: engine.shutdown(5.0)) as factory:
+        yield factory
 
 
 @pytest.fixture
@@ -141,6 +160,46 @@ def rest(engine_factory: Callable[..., Engine]) -> Callable[..., TestClient]:
     return factory
 
 
+class Running:
+    """An engine (``make_settings(**overrides)``) behind an in-process gRPC server on a free
+    loopback port, with a channel, the DepthCompletion stub and the health stub.
+    ``warm=False``: not warmed up, so health says NOT_SERVING until :meth:`warm`."""
+
+    def __init__(self, warm: bool = True, **overrides: Any) -> None:
+        self.engine = Engine(make_settings(**overrides))
+        self.engine.load()
+        self.server: GrpcServer
+        self.server, port = create_server(self.engine, self.engine.settings)
+        self.server.start()
+        if warm:
+            self.warm()
+        self.channel = grpc.insecure_channel(f"127.0.0.1:{port}")
+        self.stub = pb2_grpc.DepthCompletionStub(self.channel)
+        self.health = health_pb2_grpc.HealthStub(self.channel)
+
+    def warm(self) -> None:
+        self.engine.warm_up()
+        self.server.set_serving()
+
+    def close(self) -> None:
+        self.channel.close()
+        self.server.stop(0)
+        self.engine.shutdown(5)
+
+
+@pytest.fixture
+def running() -> Iterator[Callable[..., Running]]:
+    """running(warm=True, **settings) -> a :class:`Running` gRPC server, closed at the end."""
+    with closing_factory(Running, Running.close) as factory:
+        yield factory
+
+
+def complete_request(**kw: Any) -> Any:
+    """A gRPC CompleteRequest of ``make_image()`` and CONTACTS, with fields ``kw``."""
+    contacts = [pb2.Contact(x=c["x"], y=c["y"], height_um=c["height_um"]) for c in CONTACTS]
+    return pb2.CompleteRequest(image=png(make_image()), contacts=contacts, **kw)
+
+
 @dataclass
 class Live:
     engine: Engine
@@ -152,7 +211,6 @@ class LiveServer:
     """uvicorn (thread) + gRPC over one engine on free loopback ports; the real transports."""
 
     def __init__(self, **overrides: Any) -> None:
-        from service.api.grpc.server import create_server
         from service.serve import _Server
 
         self.engine = make_engine(**overrides)
@@ -186,12 +244,6 @@ class LiveServer:
 
 @pytest.fixture
 def live_factory() -> Iterator[Callable[..., Live]]:
-    servers: list[LiveServer] = []
-
-    def factory(**overrides: Any) -> Live:
-        servers.append(LiveServer(**overrides))
-        return servers[-1].live
-
-    yield factory
-    for server in servers:
-        server.close()
+    """live_factory(**settings) -> the :class:`Live` of a fresh LiveServer, closed at the end."""
+    with closing_factory(LiveServer, LiveServer.close) as factory:
+        yield lambda **overrides: factory(**overrides).live

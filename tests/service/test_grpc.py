@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, TypeVar
@@ -14,57 +14,13 @@ from typing import Any, TypeVar
 import grpc
 import numpy as np
 import pytest
-from grpc_health.v1 import health_pb2, health_pb2_grpc
+from grpc_health.v1 import health_pb2
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 
-from service.api.grpc.build import load
-from service.api.grpc.server import GrpcServer, create_server
 from service.engine import CompleteRequest, Engine
-from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
+from tests.service.conftest import complete_request, contacts_json, make_image, pb2, png
 
-pb2, pb2_grpc = load()
 T = TypeVar("T")
-
-
-class Running:
-    def __init__(self, warm: bool = True, **overrides: Any) -> None:
-        self.engine = Engine(make_settings(**overrides))
-        self.engine.load()
-        self.server: GrpcServer
-        self.server, port = create_server(self.engine, self.engine.settings)
-        self.server.start()
-        if warm:
-            self.warm()
-        self.channel = grpc.insecure_channel(f"127.0.0.1:{port}")
-        self.stub = pb2_grpc.DepthCompletionStub(self.channel)
-        self.health = health_pb2_grpc.HealthStub(self.channel)
-
-    def warm(self) -> None:
-        self.engine.warm_up()
-        self.server.set_serving()
-
-    def close(self) -> None:
-        self.channel.close()
-        self.server.stop(0)
-        self.engine.shutdown(5)
-
-
-@pytest.fixture
-def running() -> Iterator[Any]:
-    made: list[Running] = []
-
-    def factory(**overrides: Any) -> Running:
-        made.append(Running(**overrides))
-        return made[-1]
-
-    yield factory
-    for r in made:
-        r.close()
-
-
-def complete_request(**kw: Any) -> Any:
-    contacts = [pb2.Contact(x=c["x"], y=c["y"], height_um=c["height_um"]) for c in CONTACTS]
-    return pb2.CompleteRequest(image=png(make_image()), contacts=contacts, **kw)
 
 
 def test_complete_matches_the_engine(running: Any) -> None:

@@ -6,7 +6,7 @@ from __future__ import annotations
 import logging
 import math
 import re
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 import grpc
@@ -15,23 +15,9 @@ from fastapi.testclient import TestClient
 from google.rpc import error_details_pb2
 from grpc_status import rpc_status
 
-from tests.service.conftest import CONTACTS, contacts_json, make_image, png
-from tests.service.test_grpc import Running, complete_request, pb2
+from tests.service.conftest import CONTACTS, complete_request, contacts_json, make_image, pb2, png
 
 COMPLETE = "/celldepth.v1.DepthCompletion/Complete"
-
-
-@pytest.fixture
-def running() -> Iterator[Callable[..., Running]]:
-    made: list[Running] = []
-
-    def factory(**overrides: Any) -> Running:
-        made.append(Running(**overrides))
-        return made[-1]
-
-    yield factory
-    for r in made:
-        r.close()
 
 
 def violations(err: grpc.RpcError) -> dict[str, str]:

@@ -16,7 +16,7 @@ import pytest
 from grpc_health.v1 import health_pb2
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 
-from tests.service.test_grpc import Running, complete_request
+from tests.service.conftest import Running, complete_request
 from tests.service.test_grpc_hardening import grpc_log
 
 HEALTH_CHECK = health_pb2.HealthCheckRequest(service="celldepth.v1.DepthCompletion")

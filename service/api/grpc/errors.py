@@ -30,6 +30,7 @@ from service.core.errors import (
     Unauthorized,
     UnsupportedMediaType,
 )
+from service.core.fields import cut
 from service.engine import NoNetworkModel
 
 DETAILS_KEY = "grpc-status-details-bin"
@@ -81,17 +82,13 @@ def violation_field(err: FieldError) -> str:
     return f"{head}[{err.index}]{dot}{rest}"
 
 
-def _cut(text: str, limit: int) -> str:
-    return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
 def violations(errors: list[FieldError]) -> list[Any]:
     """BadRequest.FieldViolation per error, as many as fit in VIOLATIONS_MAX_CHARS."""
     out: list[Any] = []
     budget = VIOLATIONS_MAX_CHARS
     for e in errors:
-        field = _cut(violation_field(e), DESCRIPTION_MAX_CHARS)
-        description = _cut(e.reason, DESCRIPTION_MAX_CHARS)
+        field = cut(violation_field(e), DESCRIPTION_MAX_CHARS)
+        description = cut(e.reason, DESCRIPTION_MAX_CHARS)
         budget -= len(field) + len(description.encode())
         if budget < 0:
             break
@@ -103,7 +100,7 @@ def violations(errors: list[FieldError]) -> list[Any]:
 
 def to_status(exc: CellDepthError) -> RpcStatus:
     code = code_of(exc)
-    message = _cut(f"{exc.title}: {exc.detail}", MESSAGE_MAX_CHARS)
+    message = cut(f"{exc.title}: {exc.detail}", MESSAGE_MAX_CHARS)
     rich = status_pb2.Status(code=getattr(code_pb2, code.name), message=message)
     if exc.errors:
         packed = any_pb2.Any()

@@ -56,8 +56,9 @@ def complete_request(msg: Any, request_id: str) -> CompleteRequest:
 
 def plan_request(msg: Any, request_id: str) -> PlanRequest:
     """A ``celldepth.v1.PlanRequest`` as the engine's PlanRequest (count 0: 300; strategy "":
-    regions); InvalidInput naming ``count``, ``seed``, ``strategy``, ``pixel_size_um`` or
-    ``tip_diameter_um`` if bad."""
+    regions; contacts: None when both contacts and contacts_text are empty); InvalidInput
+    naming ``count``, ``seed``, ``strategy``, ``pixel_size_um``, ``tip_diameter_um`` or
+    ``contacts`` if bad."""
     strategy = fields.name(msg.strategy, "strategy") or DEFAULT_STRATEGY
     count = int(msg.count) or DEFAULT_COUNT
     seed = int(msg.seed)
@@ -68,4 +69,7 @@ def plan_request(msg: Any, request_id: str) -> PlanRequest:
     for name, value in (("pixel_size_um", pixel_size_um), ("tip_diameter_um", tip)):
         if value is not None:
             fields.check_range(name, value)
-    return PlanRequest(bytes(msg.image), count, strategy, seed, pixel_size_um, tip, request_id)
+    taken = _contacts(msg) if msg.contacts or msg.contacts_text else None
+    return PlanRequest(
+        bytes(msg.image), count, strategy, seed, pixel_size_um, tip, request_id, taken
+    )

@@ -39,13 +39,11 @@ class DepthCompletionServicer:
 
     def _run(self, fn: Callable[[Any], T], req: Any, context: grpc.ServicerContext) -> T:
         """Admit, compute on the engine pool, honour the deadline (if the client set one)."""
+        model = self.engine.model  # the request is pinned to it: metadata and answer agree
         context.send_initial_metadata(
-            (
-                ("x-request-id", req.request_id),
-                ("x-model-version", self.engine.model_ref()["version"]),
-            )
+            (("x-request-id", req.request_id), ("x-model-version", model.version))
         )
-        future = self.engine.submit(fn, req)
+        future = self.engine.submit(fn, req, model=model)
         context.add_callback(future.cancel)  # the call ended first: drop the work if not started
         try:
             return future.result(timeout=wait_limit(context))
@@ -61,7 +59,11 @@ class DepthCompletionServicer:
         req = complete_request(request, REQUEST_ID.get())
         r = self._run(self.engine.complete, req, context)
         h, w = r.depth.shape
+        unc = b"" if r.uncertainty is None else np.ascontiguousarray(r.uncertainty, "<f4").tobytes()
         return self.pb2.CompleteResponse(
+            uncertainty=unc,
+            uncertainty_source=r.uncertainty_source,
+            expected_mae_um=r.expected_mae_um,
             width=w,
             height=h,
             units="um",
@@ -83,10 +85,18 @@ class DepthCompletionServicer:
         r = self._run(self.engine.plan, req, context)
         targets = [self.pb2.Target(x=int(t.x), y=int(t.y), region=int(t.region)) for t in r.targets]
         return self.pb2.PlanResponse(
-            targets=targets, strategy=r.strategy, request_id=r.request_id, timings_ms=r.timings_ms
+            targets=targets,
+            strategy=r.strategy,
+            request_id=r.request_id,
+            timings_ms=r.timings_ms,
+            expected_mae_um=r.expected_mae_um,
         )
 
     def GetModel(self, request: Any, context: grpc.ServicerContext) -> Any:
+        with self.engine.pinned():  # one snapshot for the whole card (live swaps)
+            return self._model_card()
+
+    def _model_card(self) -> Any:
         card = self.engine.card
         return self.pb2.ModelCard(
             **self.engine.model_ref(),

@@ -13,6 +13,7 @@ from service.api.rest import errors
 from service.api.rest.deps import require_token
 from service.api.rest.middleware import Drain, RequestContextMiddleware
 from service.api.rest.origin import CrossSiteMiddleware, allowed_origins
+from service.api.rest.routes_admin import router as admin_router
 from service.api.rest.routes_depth import router as depth_router
 from service.api.rest.routes_meta import router as meta_router
 from service.api.rest.routes_viewer import router as viewer_router
@@ -73,6 +74,7 @@ def create_app(
     errors.install(app)
     app.include_router(depth_router, dependencies=[Depends(require_token)])
     app.include_router(meta_router)
+    app.include_router(admin_router)  # POST /v1/admin/model: its own token rule
     app.include_router(viewer_router)  # GET / : the browser viewer (no token: it asks)
     app.add_middleware(
         CrossSiteMiddleware, hosts=allowed_hosts, origins=allowed_origins(settings)

@@ -32,6 +32,7 @@ from service.core.errors import (
     UnsupportedMediaType,
 )
 from service.engine import NoNetworkModel
+from service.served import SwapInProgress
 
 log = logging.getLogger("celldepth.rest")
 PROBLEM_JSON = "application/problem+json"
@@ -47,6 +48,12 @@ class NotAcceptable(CellDepthError):
     title = "Not acceptable"
 
 
+class Forbidden(CellDepthError):
+    """The route is switched off on this server (admin without a token) -> REST 403."""
+
+    title = "Forbidden"
+
+
 class RequestTimeout(CellDepthError):
     """The client stopped sending the body -> REST 408."""
 
@@ -57,8 +64,10 @@ class RequestTimeout(CellDepthError):
 STATUS: dict[type[CellDepthError], tuple[int, str]] = {
     MalformedInput: (400, "malformed-input"),
     Unauthorized: (401, "unauthorized"),
+    Forbidden: (403, "forbidden"),
     NotAcceptable: (406, "not-acceptable"),
     RequestTimeout: (408, "request-timeout"),
+    SwapInProgress: (409, "swap-in-progress"),
     PayloadTooLarge: (413, "payload-too-large"),
     UnsupportedMediaType: (415, "unsupported-media-type"),
     InvalidInput: (422, "invalid-input"),

@@ -35,6 +35,7 @@ ENDPOINTS = {
     "/v1/plan",
     "/v1/model",
     "/v1/model/card",
+    "/v1/admin/model",
     "/healthz",
     "/readyz",
     "/metrics",
@@ -117,15 +118,15 @@ class RequestContextMiddleware:
         declared = self._content_length(scope)
         chunked = _header(scope, b"transfer-encoding") is not None
         ex = _Exchange(body_done=not chunked and not declared)
-        extra = [
-            (b"x-request-id", rid.encode()),
-            (b"x-model-version", self.model_version().encode()),
-        ]
+        extra = [(b"x-request-id", rid.encode())]
 
         async def send_wrapped(message: Message) -> None:
             if message["type"] == "http.response.start":
                 ex.code, ex.started = message["status"], True
                 headers = [*message.get("headers", []), *extra]
+                if not any(k.lower() == b"x-model-version" for k, _ in headers):
+                    # the app names the model that computed the answer; else the current one
+                    headers.append((b"x-model-version", self.model_version().encode()))
                 if not ex.body_done and not any(k.lower() == b"connection" for k, _ in headers):
                     headers.append((b"connection", b"close"))  # the rest of the body is unread
                 message["headers"] = headers

@@ -166,6 +166,9 @@ async def plan_request(request: Request, max_bytes: int, rid: str) -> PlanReques
         form = await _form(request, max_bytes)
         image = await _file_bytes(form, "image")
         count, seed = _number(form, "count"), _number(form, "seed")
+        points: ContactsIn | None = None
+        if "contacts" in form:
+            points = await _file_bytes(form, "contacts")
         return PlanRequest(
             image,
             300 if count is None else count,
@@ -174,12 +177,14 @@ async def plan_request(request: Request, max_bytes: int, rid: str) -> PlanReques
             _number(form, "pixel_size_um"),
             _number(form, "tip_diameter_um"),
             rid,
+            points,
         )
     if media == "application/json":
         b = await _json(request, PlanJSONRequest)
         strategy = fields.name(b.strategy, "strategy") or "regions"
         image = _b64(b.image_b64, "image_b64")
+        taken = None if b.contacts is None else _json_contacts(b.contacts)
         return PlanRequest(
-            image, b.count, strategy, b.seed, b.pixel_size_um, b.tip_diameter_um, rid
+            image, b.count, strategy, b.seed, b.pixel_size_um, b.tip_diameter_um, rid, taken
         )
     raise _unsupported(request)

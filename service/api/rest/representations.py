@@ -1,8 +1,14 @@
-"""Content negotiation of /v1/complete: which representation of the depth map to send."""
+"""Content negotiation of /v1/complete: which representation of the depth map to send.
+
+``application/x-npz`` (NumPy .npz, uncompressed) is the binary answer that carries both maps:
+``depth`` and, when the answer has one, ``uncertainty`` (float32 (H, W) µm each). The other
+binary types carry the depth alone; JSON carries both (``depth_b64``, ``uncertainty_b64``).
+"""
 
 from __future__ import annotations
 
 import base64
+import io
 from collections.abc import Callable
 
 import numpy as np
@@ -15,8 +21,9 @@ JSON = "application/json"
 NPY = "application/x-npy"
 TIFF = "image/tiff"
 PNG = "image/png"
+NPZ = "application/x-npz"
 # preference order when the client accepts several equally
-OFFERED = (JSON, NPY, TIFF, PNG)
+OFFERED = (JSON, NPY, TIFF, PNG, NPZ)
 # (depth float32 (H, W) µm, pixel size µm/px) -> body; the TIFF carries the µm calibration
 ENCODERS: dict[str, Callable[[np.ndarray, float], bytes]] = {
     NPY: lambda depth, _px: imageio.encode_npy(depth),
@@ -64,6 +71,17 @@ def choose(accept: str | None) -> str:
                 return offered
     reason = f"{accept[:100]!r} matches none of {', '.join(OFFERED)}"
     raise NotAcceptable(f"Accept {reason}", [FieldError("Accept", reason)])
+
+
+def encode_npz(depth: np.ndarray, uncertainty: np.ndarray | None) -> bytes:
+    """An uncompressed .npz with float32 (H, W) µm arrays ``depth`` and (if given)
+    ``uncertainty``."""
+    arrays = {"depth": np.ascontiguousarray(depth, dtype="<f4")}
+    if uncertainty is not None:
+        arrays["uncertainty"] = np.ascontiguousarray(uncertainty, dtype="<f4")
+    out = io.BytesIO()
+    np.savez(out, **arrays)  # type: ignore[arg-type]
+    return out.getvalue()
 
 
 def depth_b64(depth: np.ndarray) -> str:

@@ -12,7 +12,17 @@ from fastapi.responses import JSONResponse
 from service.api.rest import parsing
 from service.api.rest.deps import EngineDep
 from service.api.rest.errors import problem_responses
-from service.api.rest.representations import ENCODERS, JSON, NPY, PNG, TIFF, choose, depth_b64
+from service.api.rest.representations import (
+    ENCODERS,
+    JSON,
+    NPY,
+    NPZ,
+    PNG,
+    TIFF,
+    choose,
+    depth_b64,
+    encode_npz,
+)
 from service.api.rest.schemas import (
     CompleteResponse,
     ModelRef,
@@ -21,8 +31,7 @@ from service.api.rest.schemas import (
     WarningOut,
 )
 from service.core import symmetry
-from service.core.planner import STRATEGIES
-from service.engine import METHODS, CompleteResult
+from service.engine import METHODS, STRATEGIES, CompleteResult
 
 router = APIRouter(prefix="/v1", tags=["depth"])
 PIXEL_SIZE = {"type": "number", "minimum": 0.01, "maximum": 10.0, "description": "µm per pixel"}
@@ -63,6 +72,12 @@ PLAN_BODY: dict[str, Any] = {
                 "required": ["image"],
                 "properties": {
                     "image": {"type": "string", "format": "binary"},
+                    "contacts": {
+                        "type": "string",
+                        "format": "binary",
+                        "description": "strategy next (required there): the contacts taken so "
+                        f"far; {CONTACTS_DOC}",
+                    },
                     "count": {"type": "integer", "minimum": 1, "maximum": 20000, "default": 300},
                     "strategy": {"type": "string", "enum": list(STRATEGIES), "default": "regions"},
                     "seed": {"type": "integer", "minimum": 0, "default": 0},
@@ -96,6 +111,7 @@ def _headers(result: CompleteResult) -> dict[str, str]:
     headers = {
         "Server-Timing": timing,
         "X-Method": result.method,
+        "X-Model-Version": result.model["version"],  # the model this request was pinned to
         "X-Contacts-Used": str(result.contacts_used),
         "X-Depth-Shape": f"{h},{w}",
         "X-TTA": result.tta,
@@ -103,6 +119,9 @@ def _headers(result: CompleteResult) -> dict[str, str]:
     }
     if result.warnings:
         headers["X-Warnings"] = ", ".join(w.code for w in result.warnings)
+    headers["X-Uncertainty-Source"] = result.uncertainty_source
+    if result.expected_mae_um is not None:
+        headers["X-Expected-MAE-Um"] = f"{result.expected_mae_um:.6g}"
     return headers
 
 
@@ -116,7 +135,12 @@ def _headers(result: CompleteResult) -> dict[str, str]:
             "description": "float32 height map in µm, in the representation chosen by Accept "
             "(image/tiff: an ImageJ TIFF calibrated in µm, as Fiji reads it)",
             "model": CompleteResponse,
-            "content": {NPY: BINARY, TIFF: BINARY, PNG: {**BINARY, "description": "uint16 nm"}},
+            "content": {
+                NPY: BINARY,
+                TIFF: BINARY,
+                PNG: {**BINARY, "description": "uint16 nm"},
+                NPZ: {**BINARY, "description": "NumPy .npz: depth and uncertainty, float32 µm"},
+            },
             "headers": ANSWER_HEADERS,
         },
         **problem_responses(*ERRORS),
@@ -129,6 +153,7 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
     req = await parsing.complete_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.complete, req))
     headers = _headers(result)
+    unc = result.uncertainty
     if media == JSON:
         h, w = result.depth.shape
         body = CompleteResponse(
@@ -144,9 +169,15 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
             timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
             tta=result.tta,
             warnings=[WarningOut(code=w.code, message=w.message) for w in result.warnings],
+            uncertainty_b64=None if unc is None else depth_b64(unc),
+            uncertainty_source=result.uncertainty_source,
+            expected_mae_um=result.expected_mae_um,
         )
         return JSONResponse(body.model_dump(), headers=headers)
-    data = await run_in_threadpool(ENCODERS[media], result.depth, result.pixel_size_um)
+    if media == NPZ:
+        data = await run_in_threadpool(encode_npz, result.depth, unc)
+    else:
+        data = await run_in_threadpool(ENCODERS[media], result.depth, result.pixel_size_um)
     return Response(data, media_type=media, headers=headers)
 
 
@@ -169,4 +200,5 @@ async def plan_contacts(request: Request, engine: EngineDep) -> PlanResponse:
         strategy=result.strategy,
         request_id=rid,
         timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
+        expected_mae_um=result.expected_mae_um,
     )

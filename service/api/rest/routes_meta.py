@@ -5,12 +5,12 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import APIRouter, Depends, Query, Response
+from fastapi import APIRouter, Depends, Query, Request, Response
 
 from service.api.rest.deps import EngineDep, require_token
 from service.api.rest.errors import problem_responses
 from service.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
-from service.core.errors import NotReady
+from service.core.errors import FieldError, InvalidInput, NotReady
 from service.engine import Engine
 from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM, ModelCard
 
@@ -80,9 +80,19 @@ def _full(engine: Engine) -> ModelCardOut:
 )
 def read_model(
     engine: EngineDep,
+    request: Request,
+    response: Response,
     full: Annotated[bool, Query(description="the whole model card (as /v1/model/card)")] = False,
 ) -> ModelSummaryOut | ModelCardOut:
-    return _full(engine) if full else ModelSummaryOut(**_summary(engine))
+    unknown = sorted(set(request.query_params) - {"full"})
+    if unknown:  # a misspelt ?ful=true would otherwise silently give the short answer
+        reason = "unknown query parameter; the only one is 'full'"
+        raise InvalidInput(
+            "unknown query parameter", [FieldError(name[:64], reason) for name in unknown[:8]]
+        )
+    with engine.pinned() as model:  # one snapshot for the body and its header (live swaps)
+        response.headers["X-Model-Version"] = model.version
+        return _full(engine) if full else ModelSummaryOut(**_summary(engine))
 
 
 @router.get(
@@ -93,8 +103,10 @@ def read_model(
     responses=problem_responses(401),
     summary="The whole model card: training, evaluation, preprocessing, provenance",
 )
-def read_model_card(engine: EngineDep) -> ModelCardOut:
-    return _full(engine)
+def read_model_card(engine: EngineDep, response: Response) -> ModelCardOut:
+    with engine.pinned() as model:
+        response.headers["X-Model-Version"] = model.version
+        return _full(engine)
 
 
 @router.get(

@@ -9,7 +9,7 @@ from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, SkipValidati
 from service.core.fields import RANGES, integral
 
 Method = Literal["network", "delaunay", "nearest", "bilinear", "ellipse"]
-Strategy = Literal["regions", "uniform", "ellipse5"]
+Strategy = Literal["regions", "uniform", "ellipse5", "next"]  # next: needs contacts + network
 TTA = Literal["none", "hflip", "flip4", "d4"]  # service.core.symmetry.MODES
 
 
@@ -119,6 +119,19 @@ class CompleteResponse(BaseModel):
     warnings: list[WarningOut] = Field(
         default_factory=list, description="likely mistakes in the request; also in X-Warnings"
     )
+    uncertainty_b64: str | None = Field(
+        None,
+        description="per-pixel uncertainty σ (µm), the Laplace scale of the error (E|error| = "
+        "σ), laid out as depth_b64; null for classical methods",
+    )
+    uncertainty_source: str = Field(
+        "none",
+        json_schema_extra={"enum": ["head", "ensemble-spread", "none"]},
+        description="where σ came from: the network's head, the ensemble-spread fallback, or none",
+    )
+    expected_mae_um: float | None = Field(
+        None, description="mean of σ over the frame: the expected MAE of this map, µm"
+    )
 
 
 class PlanJSONRequest(BaseModel):
@@ -132,6 +145,9 @@ class PlanJSONRequest(BaseModel):
     seed: Integer = _ranged("seed", 0)
     pixel_size_um: float | None = _ranged("pixel_size_um", None)
     tip_diameter_um: float | None = _ranged("tip_diameter_um", None)
+    contacts: SkipValidation[list[ContactIn] | str | None] = Field(
+        None, description="strategy next: the contacts taken so far (as for /v1/complete)"
+    )
 
 
 class TargetOut(BaseModel):
@@ -148,6 +164,9 @@ class PlanResponse(BaseModel):
     strategy: str
     request_id: str
     timings_ms: dict[str, float]
+    expected_mae_um: float | None = Field(
+        None, description="strategy next: expected MAE (µm) of the map from the contacts so far"
+    )
 
 
 class HeadlineMetric(BaseModel):
