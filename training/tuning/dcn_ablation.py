@@ -35,7 +35,7 @@ from service.core.metrics import heldout_metrics
 from training.data.split import input_subset
 from training.modeling.deform import DeformConv2d
 from training.tuning.nspn_sweep import checkpoint_predictor, names_from
-from training.tuning.scenes import dev_scenes, open_dev
+from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 VARIANTS = ("deformable", "zero-offsets", "plain-conv")
 
@@ -105,14 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("checkpoint", type=Path)
     p.add_argument("--data", type=Path, nargs="+", required=True, help="dev dataset folder(s)")
-    p.add_argument("--counts", type=int, nargs="+", default=[50, 150, 300])
-    p.add_argument("--scenes", type=int, default=12)
+    add_dev_arguments(p, [50, 150, 300])
     p.add_argument("--iterations", type=int, help="NSPN iterations (default: the checkpoint's)")
-    p.add_argument(
-        "--val-names-from",
-        help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     names = names_from(args.val_names_from, args.data)

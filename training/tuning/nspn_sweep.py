@@ -32,7 +32,7 @@ from service.runtime.predictor import Predictor
 from training.data.split import input_subset
 from training.data.union import open_datasets
 from training.modeling.build import build_from_checkpoint
-from training.tuning.scenes import dev_scenes, open_dev
+from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 
 class TorchSession:
@@ -108,13 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         "--data", type=Path, nargs="+", required=True, help="the training dataset folder(s)"
     )
     p.add_argument("--iterations", type=int, nargs="+", default=[0, 6, 12, 18])
-    p.add_argument("--counts", type=int, nargs="+", default=[50, 150])
-    p.add_argument("--scenes", type=int, default=12)
-    p.add_argument(
-        "--val-names-from",
-        help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_dev_arguments(p, [50, 150])
     args = p.parse_args(argv)
     ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
     names = names_from(args.val_names_from, args.data)

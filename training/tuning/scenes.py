@@ -9,6 +9,7 @@ nothing from a test set.
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -35,3 +36,15 @@ def dev_scenes(
     pool = names if names is not None else ds.names[-scenes:]
     total = min(scenes, sum(1 for n in pool if n in ds.names))
     yield from bar(heldout_scenes(ds, names, scenes), desc, quiet, total)
+
+
+def add_dev_arguments(p: argparse.ArgumentParser, counts: list[int]) -> None:
+    """The options every dev sweep shares: --counts (given contacts per scene), --scenes,
+    --val-names-from and --quiet."""
+    p.add_argument("--counts", type=int, nargs="+", default=counts)
+    p.add_argument("--scenes", type=int, default=12)
+    p.add_argument(
+        "--val-names-from",
+        help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")

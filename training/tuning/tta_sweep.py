@@ -24,7 +24,7 @@ from service.core.metrics import heldout_metrics
 from service.runtime.predictor import Predictor
 from training.data.split import input_subset
 from training.tuning.nspn_sweep import names_from
-from training.tuning.scenes import dev_scenes, open_dev
+from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 ENSEMBLE = "ensemble"
 
@@ -61,13 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("models", type=Path, nargs="+", help="exported .onnx model(s)")
     p.add_argument("--data", type=Path, nargs="+", required=True, help="dev dataset folder(s)")
     p.add_argument("--modes", nargs="+", default=list(symmetry.MODES))
-    p.add_argument("--counts", type=int, nargs="+", default=[50, 150, 300])
-    p.add_argument("--scenes", type=int, default=12)
-    p.add_argument(
-        "--val-names-from",
-        help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
-    )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_dev_arguments(p, [50, 150, 300])
     args = p.parse_args(argv)
     try:
         modes = [symmetry.check_mode(m, "--modes") for m in args.modes]
