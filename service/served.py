@@ -5,7 +5,7 @@ test-time ensemble requests run with by default. The engine keeps exactly one cu
 a request binds to the snapshot current at its admission and uses it to its end (card,
 predictor, ensemble, the model reference of its answer), whatever swaps meanwhile. A swap
 loads and warms the new model beside the old one and then replaces the reference
-(service.engine.Engine.swap_model); the old session is freed when its last request is done.
+(service.engine.Engine.swap_model); the old ORT session is freed when its last request is done.
 """
 
 from __future__ import annotations
