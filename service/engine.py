@@ -1,5 +1,7 @@
 """Transport-free inference: decode, validate, augment, ONNX Runtime, crop; plus the classical
-fills and the contact planner. REST and gRPC receive one Engine and only translate.
+fills and the contact planner. REST and gRPC receive one Engine and only translate. Beside it:
+service.engine_inputs (the request field checks), service.engine_plan (planning),
+service.engine_types (requests and results).
 
 All CPU work runs on the engine's own thread pool behind bounded admission (``submit``), so the
 event loop stays free and a full server refuses at once instead of queueing forever.
@@ -8,9 +10,8 @@ event loop stays free and a full server refuses at once instead of queueing fore
 from __future__ import annotations
 
 import logging
-import math
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import AbstractContextManager
 from pathlib import Path
@@ -18,14 +19,16 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from service import engine_inputs as inputs
+from service import engine_plan
 from service.admission import Admission
-from service.core import baselines, contacts, imageio, planner, planner_next, symmetry, uncertainty
-from service.core.errors import FieldError, InvalidInput, NotReady, PayloadTooLarge
+from service.core import baselines, contacts, uncertainty
+from service.core.errors import CellDepthError, FieldError, NotReady
 from service.core.warnings import request_warnings
+from service.engine_inputs import CLASSICAL, METHODS, PIXEL_SIZE_RANGE_UM, STRATEGIES
 from service.engine_types import (
     CompleteRequest,
     CompleteResult,
-    ContactsIn,
     NoNetworkModel,
     PlanRequest,
     PlanResult,
@@ -40,7 +43,10 @@ from service.settings import Settings
 log = logging.getLogger("celldepth.engine")
 T = TypeVar("T")
 __all__ = [
+    "CLASSICAL",
     "METHODS",
+    "PIXEL_SIZE_RANGE_UM",
+    "STRATEGIES",
     "CompleteRequest",
     "CompleteResult",
     "Engine",
@@ -48,10 +54,6 @@ __all__ = [
     "PlanRequest",
     "PlanResult",
 ]
-CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
-METHODS = ("network", *CLASSICAL)
-STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
-PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
 
 
 class Engine:
@@ -133,7 +135,7 @@ class Engine:
         with self.pinned(model):
             try:
                 cset = contacts.validate(pts, shape)
-                depth = self._network(image, cset, self.pixel_size_default, {}, self.tta)
+                depth = self._network(image, cset, self.pixel_size_default, {}, self.tta).depth
             except Exception as exc:
                 raise ModelError(f"{where}: warm-up inference failed: {exc}") from exc
         if depth.shape != shape:
@@ -181,11 +183,7 @@ class Engine:
         pinned to ``model`` (default: the snapshot current now, at admission)."""
         if not self._warm.is_set():
             raise NotReady("engine is warming up; retry in a moment")
-        try:
-            slot = self.admission.try_acquire()
-        except Exception as exc:
-            self.metrics.rejected.labels(type(exc).__name__.lower()).inc()
-            raise
+        slot = self._counted(self.admission.try_acquire)
         try:
             fut = self._pool.submit(self._run_pinned, model or self.model, fn, *args)
         except RuntimeError:
@@ -193,6 +191,19 @@ class Engine:
             raise NotReady("server is shutting down") from None
         fut.add_done_callback(lambda _f: slot.release())
         return fut
+
+    def precheck(self) -> None:
+        """Raise what :meth:`submit` would at admission (Overloaded when full, NotReady when
+        draining) without admitting, so a transport can refuse before reading a large body;
+        counted in ``celldepth_rejected`` as refusals by submit are."""
+        self._counted(self.admission.check)
+
+    def _counted(self, admit: Callable[[], T]) -> T:
+        try:
+            return admit()
+        except CellDepthError as exc:
+            self.metrics.rejected.labels(type(exc).__name__.lower()).inc()
+            raise
 
     # -- work (run on the pool) --------------------------------------------------------------
     def _run_pinned(self, model: ServedModel, fn: Callable[..., T], *args: Any) -> T:
@@ -202,20 +213,17 @@ class Engine:
     def complete(self, req: CompleteRequest) -> CompleteResult:
         """Dense depth for one image + contacts; raises core errors naming the bad field."""
         t: dict[str, float] = {}
-        method = self._method(req.method)
-        px = self._pixel_size(req.pixel_size_um)
-        image = self._decode(req.image, t)
-        with _stage(t, "validate"):
-            cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
-        tta = self._tta(req.tta) if method == "network" else "none"
-        pred = Prediction(np.empty((0, 0), np.float32), None)
+        method = inputs.method(req.method)
+        px = inputs.pixel_size(req.pixel_size_um, self.pixel_size_default)
+        image = inputs.image(req.image, self.settings, t)
+        cset = inputs.contact_set(req.contacts, image.shape[:2], self.settings, t)
+        tta = inputs.tta(req.tta, self.tta) if method == "network" else "none"
         if method == "network":
-            pred = self._network_full(image, cset, px, t, tta)
-            depth = pred.depth
+            pred = self._network(image, cset, px, t, tta, full=True)
         else:
             with _stage(t, "fill"):
-                depth = baselines.fill(method, cset.points, image.shape[:2], image)
-        depth = np.ascontiguousarray(depth, dtype=np.float32)
+                pred = Prediction(baselines.fill(method, cset.points, image.shape[:2], image), None)
+        depth = np.ascontiguousarray(pred.depth, dtype=np.float32)
         self.metrics.observe_stages(method, t)
         if self.capture is not None:
             self.capture.submit(image, cset.points, cset.kinds, px, req.request_id)
@@ -243,73 +251,14 @@ class Engine:
         )
 
     def plan(self, req: PlanRequest) -> PlanResult:
-        """Contact targets for one image (x = column, y = row, integer pixels)."""
-        t: dict[str, float] = {}
-        if req.strategy not in STRATEGIES:
-            raise InvalidInput(
-                f"unknown strategy {req.strategy!r}",
-                [FieldError("strategy", f"must be one of {', '.join(STRATEGIES)}")],
-            )
-        if not 1 <= req.count <= self.settings.max_contacts:
-            reason = f"must be between 1 and {self.settings.max_contacts}"
-            raise InvalidInput(f"count {req.count} {reason}", [FieldError("count", reason)])
-        px = self._pixel_size(req.pixel_size_um)
-        tip = req.tip_diameter_um or self.model.tip_diameter_um
-        image = self._decode(req.image, t)
-        if req.strategy == planner_next.STRATEGY:
-            return self._plan_next(req, image, px, tip, t)
-        with _stage(t, "plan"):
-            targets = planner.plan(image, req.count, req.strategy, req.seed, tip, px)
-        self.metrics.observe_stages("plan", t)
-        return PlanResult(list(targets), req.strategy, req.request_id, t)
-
-    def _plan_next(
-        self, req: PlanRequest, image: np.ndarray, px: float, tip: float, t: dict[str, float]
-    ) -> PlanResult:
-        """Strategy next: the network's uncertainty from the contacts taken so far, then
-        service.core.planner_next (greedy, spacing rule, batch diversity)."""
-        if req.contacts is None:
-            reason = "strategy next needs the contacts taken so far"
-            raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])
-        with _stage(t, "validate"):
-            cset = contacts.validate(self._contacts(req.contacts), image.shape[:2])
-        if self.predictor is None:
-            raise NoNetworkModel(
-                "strategy next needs the network model, which this server lacks",
-                [FieldError("strategy", "next needs the network model")],
-            )
-        pred = self.predictor.predict_full(
-            image, cset, px, tta=self.tta, timings=t, max_pixels=self.settings.max_pixels
-        )
-        assert pred.uncertainty is not None
-        with _stage(t, "plan"):
-            spacing = planner.min_spacing_px(tip, px)
-            pts = planner_next.plan_next(pred.uncertainty, cset.points, req.count, spacing)
-            targets = planner.targets_of(pts, image.shape[:2])
-        self.metrics.observe_stages("plan", t)
-        return PlanResult(targets, req.strategy, req.request_id, t, pred.expected_mae_um)
+        """Contact targets for one image (x = column, y = row, integer pixels); see
+        service.engine_plan."""
+        return engine_plan.plan(req, self.model, self.settings, self.metrics)
 
     @property
     def answer_limit_bytes(self) -> int:
         """The most a depth answer may carry (the gRPC message limit, for both transports)."""
         return int(self.settings.grpc_max_message_bytes)
-
-    def _network_full(
-        self,
-        image: np.ndarray,
-        cset: contacts.ContactSet,
-        px: float,
-        t: dict[str, float],
-        tta: str,
-    ) -> Prediction:
-        """The model's map and its uncertainty σ (service.runtime.predictor.predict_full), or
-        the map alone when depth + σ (8 bytes per pixel) exceed :attr:`answer_limit_bytes`."""
-        h, w = image.shape[:2]
-        if self.predictor is None or 8 * h * w > self.answer_limit_bytes:
-            return Prediction(self._network(image, cset, px, t, tta), None)
-        return self.predictor.predict_full(
-            image, cset, px, tta=tta, timings=t, max_pixels=self.settings.max_pixels
-        )
 
     def _network(
         self,
@@ -318,57 +267,21 @@ class Engine:
         px: float,
         t: dict[str, float],
         tta: str,
-    ) -> np.ndarray:
-        """The model's map float32 (H, W) µm (service.runtime.predictor), stages timed into t."""
+        full: bool = False,
+    ) -> Prediction:
+        """The model's map float32 (H, W) µm (service.runtime.predictor), stages timed into t;
+        with ``full`` also its uncertainty σ (predict_full), unless depth + σ (8 bytes per
+        pixel) exceed :attr:`answer_limit_bytes`."""
         if self.predictor is None:
             raise NoNetworkModel(
                 "no network model bundled; use method=delaunay (or nearest, bilinear, ellipse)",
                 [FieldError("method", "network model not available on this server")],
             )
-        return self.predictor.predict(
-            image, cset, px, tta=tta, timings=t, max_pixels=self.settings.max_pixels
-        )
-
-    # -- validation helpers ------------------------------------------------------------------
-    def _decode(self, data: bytes, t: dict[str, float]) -> np.ndarray:
-        """The request's image (service.core.imageio.decode_image within the settings' limits)."""
-        with _stage(t, "decode"):
-            return imageio.decode_image(
-                data, max_bytes=self.settings.max_body_bytes, max_pixels=self.settings.max_pixels
+        h, w = image.shape[:2]
+        limit = self.settings.max_pixels
+        if full and 8 * h * w <= self.answer_limit_bytes:
+            return self.predictor.predict_full(
+                image, cset, px, tta=tta, timings=t, max_pixels=limit
             )
-
-    def _method(self, method: str | None) -> str:
-        name = (method or "network").strip().lower()
-        if name not in METHODS:
-            reason = f"must be one of {', '.join(METHODS)}"
-            raise InvalidInput(f"unknown method {method!r}", [FieldError("method", reason)])
-        return name
-
-    def _tta(self, value: str | None) -> str:
-        """A request's tta (empty: the server's); InvalidInput naming the field if unknown."""
-        if not value or not value.strip():
-            return self.tta
-        try:
-            return symmetry.check_mode(value, "tta")
-        except ValueError:
-            reason = f"must be one of {', '.join(symmetry.MODES)}"
-            raise InvalidInput(f"unknown tta {value!r}", [FieldError("tta", reason)]) from None
-
-    def _pixel_size(self, value: float | None) -> float:
-        if value is None:
-            return self.pixel_size_default
-        lo, hi = PIXEL_SIZE_RANGE_UM
-        if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
-            reason = f"must be a number between {lo} and {hi} µm"
-            raise InvalidInput(
-                f"pixel_size_um {value!r} {reason}", [FieldError("pixel_size_um", reason)]
-            )
-        return float(value)
-
-    def _contacts(self, raw: ContactsIn) -> Sequence[contacts.Contact] | np.ndarray:
-        parsed = contacts.parse_contacts(raw) if isinstance(raw, bytes | str) else raw
-        limit = self.settings.max_contacts
-        if len(parsed) > limit:
-            reason = f"too many contacts: {len(parsed)} > {limit}"
-            raise PayloadTooLarge(f"contacts: {reason}", [FieldError("contacts", reason)])
-        return parsed
+        depth = self.predictor.predict(image, cset, px, tta=tta, timings=t, max_pixels=limit)
+        return Prediction(depth, None)

@@ -150,8 +150,8 @@ class Service:
         log.info("SIGHUP: reloading the model", extra={"fields": {"path": self.settings.model}})
         try:
             self.engine.swap_model(self.settings.model)
-        except ModelError:
-            pass  # logged at error level by the engine; the old model keeps serving
+        except ModelError as exc:  # the old model keeps serving
+            log.error("SIGHUP: model not reloaded: %s", exc)
         except SwapInProgress as exc:
             log.error("SIGHUP: model not reloaded: %s", exc)
 

@@ -152,7 +152,8 @@ class ModelSlot:
         """Open ``path``, ``check`` it (the warm-up), then make it current.
 
         Returns (old, new, load + check ms). Raises SwapInProgress while another swap or the
-        warm-up runs, ModelError (logged; ``current`` unchanged) if ``path`` fails either step.
+        warm-up runs, ModelError (logged as a warning; ``current`` unchanged) if ``path`` fails
+        either step.
         """
         if not self._lock.acquire(blocking=False):
             raise SwapInProgress("another model swap is in progress; retry when it has finished")
@@ -163,7 +164,8 @@ class ModelSlot:
                 check(new)
             except ModelError as exc:
                 self.metrics.model_swaps.labels("failed").inc()
-                log.error("model swap failed, still serving %s: %s", old.describe(), exc)
+                # warning: the caller answers for it (the admin route's 422, SIGHUP's error line)
+                log.warning("model swap failed, still serving %s: %s", old.describe(), exc)
                 raise
             self.current = new
             self.metrics.set_model(new.ref())

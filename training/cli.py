@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "show": ("training.eval.show", "draw image | true height | contacts for one sample"),
     "split": ("training.data.split_cli", "write a dataset's train / validation split file"),
     "train": ("training.loop.train", "train the network from contacts only (weak supervision)"),
+    "adapt": ("training.adapt.cli", "fine-tune a shipped model on a rig's captures, guarded"),
     "recipe": ("training.recipe", "regenerate data, train, export: the reproducible model"),
     "export": ("training.export.onnx", "export a checkpoint to ONNX with the NSPN unrolled"),
     "evaluate": ("training.eval.evaluate", "Table I/II and baseline comparison on a dataset"),

@@ -136,6 +136,23 @@ def test_unknown_method_names_the_field(engine_factory: Callable[..., Engine], m
     assert info.value.errors[0].field == "method"
 
 
+@pytest.mark.parametrize("field", ["method", "tta", "strategy", "pixel_size_um"])
+def test_errors_quote_at_most_40_characters_of_a_value(
+    engine_factory: Callable[..., Engine], field: str
+) -> None:
+    engine = engine_factory()
+    long = "x" * 5000
+    with pytest.raises(InvalidInput) as info:
+        if field == "strategy":
+            engine.plan(PlanRequest(png(make_image()), 5, long))
+        elif field == "pixel_size_um":
+            engine.complete(CompleteRequest(png(make_image()), contacts_json(), long))  # type: ignore[arg-type]
+        else:
+            engine.complete(CompleteRequest(png(make_image()), contacts_json(), **{field: long}))
+    assert info.value.errors[0].field == field
+    assert len(str(info.value)) < 200 and long[:40] not in str(info.value)
+
+
 @pytest.mark.parametrize("px", [0.0, -1.0, float("nan"), 1e6])
 def test_bad_pixel_size(engine_factory: Callable[..., Engine], px: float) -> None:
     engine = engine_factory()

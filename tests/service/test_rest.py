@@ -140,6 +140,10 @@ def test_full_queue_answers_429_with_retry_after(rest: Rest) -> None:
         gate.set()
         held.result(5)
     assert post(client).status_code == 200
+    rejected = engine.metrics.registry.get_sample_value(
+        "celldepth_rejected_total", {"reason": "overloaded"}
+    )
+    assert rejected == 1  # the refusal before reading the body counts, as gRPC's does
 
 
 def test_model_card_and_readiness(rest: Rest, tiny_model: Path) -> None:
@@ -190,6 +194,12 @@ def test_openapi_documents_every_error(rest: Rest) -> None:
     ok = complete["responses"]["200"]["content"]
     assert {"application/json", "application/x-npy", "image/tiff", "image/png"} <= set(ok)
     assert "CompleteJSONRequest" in spec["components"]["schemas"]
+    posts = [("/v1/complete", "post"), ("/v1/plan", "post"), ("/v1/admin/model", "post")]
+    for path, verb in [*posts, ("/v1/model", "get"), ("/v1/model/card", "get")]:
+        codes = set(spec["paths"][path][verb]["responses"])
+        assert "421" in codes and ("403" in codes) == (verb == "post"), (path, codes)
+    for path in ("/healthz", "/readyz"):  # the probes accept any Host
+        assert "421" not in spec["paths"][path]["get"]["responses"]
 
 
 def test_metrics_count_outcomes_and_stages(rest: Rest) -> None:

@@ -253,8 +253,10 @@ def test_warm_up_log_admin_swap_and_sighup_reload(tmp_path: Path) -> None:
 
         served.write_bytes(b"not a model")
         proc.send_signal(signal.SIGHUP)
-        _, failed = _log_line(log, "model swap failed", mark)
+        _, failed = _log_line(log, "SIGHUP: model not reloaded", mark)
         assert failed["level"] == "error" and "cannot load ONNX model" in str(failed["msg"])
+        # the admin route's refusals are the client's errors (422): a warning, not an error
+        assert _log_line(log, "model swap failed", mark)[1]["level"] == "warning"
         assert _version(url) == "9.1.0-test" and httpx.get(url + "/readyz").status_code == 200
         metrics = httpx.get(url + "/metrics").text
         assert 'celldepth_model_swaps_total{result="ok"} 4.0' in metrics

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from training.config import TrainConfig
 from training.data.samples import crop_points, dihedral, dihedral_points, split_contacts
 from training.loop.losses import (
     LossWeights,
@@ -14,6 +15,7 @@ from training.loop.losses import (
     sample_at,
     weak_supervision_loss,
 )
+from training.loop.runner import loss_weights
 
 
 def test_sample_at_integer_pixels_and_midpoints() -> None:
@@ -44,7 +46,7 @@ def test_smoothness_zero_for_flat_and_weighted_down_at_edges() -> None:
 
 
 def test_total_loss_zero_held_part_for_a_perfect_map() -> None:
-    height = torch.rand(1, 1, 16, 16) * 5
+    height = torch.rand(1, 1, 16, 16, generator=torch.Generator().manual_seed(0)) * 5
     held = torch.tensor([[[3.0, 4.0, float(height[0, 0, 4, 3])]]])
     given = torch.tensor([[[7.0, 9.0, float(height[0, 0, 9, 7])]]])
     batch = {
@@ -131,3 +133,8 @@ def test_tip_max_contact_model_reads_the_rim_on_a_slope() -> None:
     tipped = LossWeights(smooth=0.0, tip_offsets=tip_disc_offsets(0.5, 0.293))
     assert point == pytest.approx(1.0)
     assert weak_supervision_loss(outputs, batch, tipped)[1]["heldout_l1"] == pytest.approx(0.0)
+
+
+def test_loss_weight_defaults_are_the_train_configs() -> None:
+    assert loss_weights(TrainConfig()) == LossWeights()
+    assert loss_weights(TrainConfig(w_smooth=0.5)).smooth == 0.5

@@ -1,7 +1,7 @@
 """Content hash of a dataset folder: what a run trained on, independent of where it lies.
 
 ``content_sha256(ROOT)`` = sha256 over, for every file the reader uses for training
-(``images/*`` with an image extension and ``contacts/*.csv``, not ``depth/``, not
+(``images/*`` with an image extension and their ``contacts/*.csv``, not ``depth/``, not
 ``dataset.json``, whose ``command`` records paths), in sorted relative-path order::
 
     relative path (UTF-8, "/" separators) + b"\\0" + size (8 bytes, little-endian) + bytes
@@ -30,8 +30,11 @@ def training_files(root: str | Path) -> list[Path]:
     ]
     contacts = root / "contacts"
     if contacts.is_dir():
+        stems = {p.stem for p in files}  # a CSV whose image is not yet in place is no sample
         files += [
-            p for p in contacts.iterdir() if not p.name.startswith(".") and p.suffix == ".csv"
+            p
+            for p in contacts.iterdir()
+            if not p.name.startswith(".") and p.suffix == ".csv" and p.stem in stems
         ]
     return sorted(files, key=lambda p: p.relative_to(root).as_posix())
 

@@ -31,19 +31,23 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
+from training.config import TrainConfig
+
 
 @dataclass(frozen=True)
 class LossWeights:
-    """Weights of the loss terms (see module docstring)."""
+    """Weights of the loss terms (see module docstring); the defaults are TrainConfig's
+    ``w_*`` and ``edge_alpha`` (training/config.py owns them)."""
 
-    heldout: float = 1.0
-    init: float = 0.5
-    aux: float = 0.25
-    input: float = 0.1
-    smooth: float = 0.02
-    edge_alpha: float = 10.0
+    heldout: float = TrainConfig.w_heldout
+    init: float = TrainConfig.w_init
+    aux: float = TrainConfig.w_aux
+    input: float = TrainConfig.w_input
+    smooth: float = TrainConfig.w_smooth
+    edge_alpha: float = TrainConfig.edge_alpha
     tip_offsets: tuple[tuple[int, int], ...] | None = None  # (dy, dx) of the tip disc
-    uncertainty: float = 0.1  # weight of the Laplace NLL (used when the model outputs "sigma")
+    # weight of the Laplace NLL (used when the model outputs "sigma")
+    uncertainty: float = TrainConfig.w_uncertainty
     detach_nll_depth: bool = True  # the NLL does not move the depth (module docstring)
 
 

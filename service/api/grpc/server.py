@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
@@ -13,7 +12,6 @@ from grpc_reflection.v1alpha import reflection
 from service.api.grpc.build import load
 from service.api.grpc.gateway import GatewayInterceptor
 from service.api.grpc.servicer import DepthCompletionServicer
-from service.core.errors import CellDepthError
 from service.engine import Engine
 from service.settings import Settings
 
@@ -53,20 +51,6 @@ class GrpcServer:
         return bool(self.server.wait_for_termination(timeout))
 
 
-def admission_precheck(engine: Engine) -> Callable[[], None]:
-    """Raises what admitting would (Overloaded, NotReady) without admitting; counted as the
-    engine counts its refusals (``celldepth_rejected``)."""
-
-    def precheck() -> None:
-        try:
-            engine.admission.check()
-        except CellDepthError as exc:
-            engine.metrics.rejected.labels(type(exc).__name__.lower()).inc()
-            raise
-
-    return precheck
-
-
 def create_server(engine: Engine, settings: Settings) -> tuple[GrpcServer, int]:
     """Build (not start) the gRPC server on settings.grpc_host:grpc_port; port 0 = any free.
 
@@ -77,7 +61,7 @@ def create_server(engine: Engine, settings: Settings) -> tuple[GrpcServer, int]:
     pb2, pb2_grpc = load()
     limit = settings.grpc_max_message_bytes
     threads = settings.queue_size + HEADROOM_THREADS
-    interceptor = GatewayInterceptor(settings.token(), engine.metrics, admission_precheck(engine))
+    interceptor = GatewayInterceptor(settings.token(), engine.metrics, engine.precheck)
     server = grpc.server(
         ThreadPoolExecutor(max_workers=threads, thread_name_prefix="grpc"),
         interceptors=[interceptor],

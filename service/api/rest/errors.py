@@ -191,14 +191,25 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(Exception, _on_unexpected)
 
 
+CROSS_SITE_READ = (421,)
+"""What service.api.rest.origin refuses on every route but /healthz, /readyz and /metrics:
+421 for a ``Host`` it does not accept."""
+CROSS_SITE_WRITE = (403, 421)
+"""... and on a state-changing route also 403 for a foreign ``Origin``."""
+DESCRIPTIONS = {
+    403: "Forbidden: a cross-site request (foreign Origin) or a route switched off",
+    421: "Misdirected Request: the Host header names a host this server does not accept",
+}
+
+
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses=`` entries for the given error statuses (problem+json schema)."""
     from service.api.rest.schemas import Problem
 
     out: dict[int | str, dict[str, Any]] = {}
-    for status in statuses:
+    for status in sorted(set(statuses)):
         out[status] = {
-            "description": HTTPStatus(status).phrase,
+            "description": DESCRIPTIONS.get(status, HTTPStatus(status).phrase),
             "model": Problem,
             "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/Problem"}}},
         }

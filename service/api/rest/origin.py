@@ -24,6 +24,7 @@ from urllib.parse import urlsplit
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.api.rest.errors import PROBLEM_JSON, problem_body
+from service.core import fields
 from service.core.errors import FieldError
 from service.settings import Settings
 
@@ -127,7 +128,7 @@ class CrossSiteMiddleware:
         if self.hosts is not None and scope["path"] not in EXEMPT_PATHS:
             parsed = split_host(host)
             if parsed is None or parsed[0] not in self.hosts:
-                reason = f"{host!r} is not an allowed host; see CELLDEPTH_ALLOWED_HOSTS"
+                reason = f"{fields.show(host)} is not an allowed host; see CELLDEPTH_ALLOWED_HOSTS"
                 await refuse(send, rid, 421, "misdirected-request", "Host", reason)
                 return
         raw = headers.get(b"origin")
@@ -143,7 +144,7 @@ class CrossSiteMiddleware:
         if preflight or (
             not listed and scope["method"] not in SAFE_METHODS and not same_origin(origin, host)
         ):
-            reason = f"{origin!r} may not call this API; see CELLDEPTH_ALLOWED_ORIGINS"
+            reason = f"{fields.show(origin)} may not call this API; see CELLDEPTH_ALLOWED_ORIGINS"
             await refuse(send, rid, 403, "forbidden", "Origin", reason)
             return
         await self.app(scope, receive, with_cors(send, raw) if listed else send)

@@ -19,7 +19,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
 from service.api.rest.deps import EngineDep, bearer, get_engine, require_token
-from service.api.rest.errors import Forbidden, problem_responses
+from service.api.rest.errors import CROSS_SITE_WRITE, Forbidden, problem_responses
 from service.api.rest.schemas import ModelRef
 from service.core import fields
 from service.core.errors import FieldError, InvalidInput, MalformedInput
@@ -94,7 +94,7 @@ def _reason(exc: ModelError, path: Path) -> str:
     tags=["admin"],
     response_model=SwapResponse,
     dependencies=[Depends(require_admin)],
-    responses=problem_responses(400, 401, 403, 409, 413, 422, 503),
+    responses=problem_responses(400, 401, 409, 413, 422, 503, *CROSS_SITE_WRITE),
     summary="Serve another model file from now on (loaded and warmed up first; no restart)",
     openapi_extra={
         "requestBody": {

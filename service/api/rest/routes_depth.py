@@ -11,7 +11,7 @@ from fastapi.responses import JSONResponse
 
 from service.api.rest import parsing
 from service.api.rest.deps import EngineDep
-from service.api.rest.errors import problem_responses
+from service.api.rest.errors import CROSS_SITE_WRITE, problem_responses
 from service.api.rest.representations import (
     ENCODERS,
     JSON,
@@ -89,7 +89,7 @@ PLAN_BODY: dict[str, Any] = {
         "application/json": {"schema": {"$ref": "#/components/schemas/PlanJSONRequest"}},
     },
 }
-ERRORS = (400, 401, 406, 408, 413, 415, 422, 429, 503)
+ERRORS = (400, 401, 406, 408, 413, 415, 422, 429, 503, *CROSS_SITE_WRITE)
 
 
 ANSWER_HEADERS = {
@@ -148,7 +148,7 @@ def _headers(result: CompleteResult) -> dict[str, str]:
 )
 async def complete_depth(request: Request, engine: EngineDep) -> Response:
     media = choose(request.headers.get("accept"))
-    engine.admission.check()  # full: 429 before reading the body
+    engine.precheck()  # full: 429 before reading the body (counted as rejected)
     rid = request.state.request_id
     req = await parsing.complete_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.complete, req))
@@ -186,10 +186,10 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
     summary="Where to place the next contacts",
     openapi_extra={"requestBody": PLAN_BODY},
     response_model=PlanResponse,
-    responses=problem_responses(400, 401, 408, 413, 415, 422, 429, 503),
+    responses=problem_responses(400, 401, 408, 413, 415, 422, 429, 503, *CROSS_SITE_WRITE),
 )
 async def plan_contacts(request: Request, engine: EngineDep) -> PlanResponse:
-    engine.admission.check()
+    engine.precheck()
     rid = request.state.request_id
     req = await parsing.plan_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.plan, req))

@@ -8,7 +8,7 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Depends, Query, Request, Response
 
 from service.api.rest.deps import EngineDep, require_token
-from service.api.rest.errors import problem_responses
+from service.api.rest.errors import CROSS_SITE_READ, problem_responses
 from service.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
 from service.core.errors import FieldError, InvalidInput, NotReady
 from service.engine import Engine
@@ -75,7 +75,7 @@ def _full(engine: Engine) -> ModelCardOut:
     tags=["model"],
     response_model=ModelSummaryOut | ModelCardOut,
     dependencies=[Depends(require_token)],
-    responses=problem_responses(401, 422),
+    responses=problem_responses(401, 422, *CROSS_SITE_READ),
     summary="The loaded model in short (the whole card with ?full=true)",
 )
 def read_model(
@@ -100,7 +100,7 @@ def read_model(
     tags=["model"],
     response_model=ModelCardOut,
     dependencies=[Depends(require_token)],
-    responses=problem_responses(401),
+    responses=problem_responses(401, *CROSS_SITE_READ),
     summary="The whole model card: training, evaluation, preprocessing, provenance",
 )
 def read_model_card(engine: EngineDep, response: Response) -> ModelCardOut:

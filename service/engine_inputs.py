@@ -1,0 +1,103 @@
+"""The engine's checks of one request's fields: method, tta, strategy, count, pixel size, the
+contacts and the image. Each raises a core error naming the field; user values quoted in a
+message go through :func:`service.core.fields.show` (at most 40 characters).
+
+The transports' own checks (types, lengths, number ranges) are in service.core.fields; these
+are the ones that need the engine's vocabulary or limits, so they hold for every caller.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+
+import numpy as np
+
+from service.core import contacts, fields, imageio, planner, planner_next, symmetry
+from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
+from service.engine_types import ContactsIn
+from service.runtime.predictor import stage
+from service.settings import Settings
+
+CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
+METHODS = ("network", *CLASSICAL)
+STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
+PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
+
+
+def _unknown(field: str, value: object, known: Iterable[str]) -> InvalidInput:
+    reason = f"must be one of {', '.join(known)}"
+    return InvalidInput(f"unknown {field} {fields.show(value)}", [FieldError(field, reason)])
+
+
+def method(value: str | None) -> str:
+    """A request's method, stripped and lower-cased (absent: ``network``); InvalidInput if it
+    is not one of :data:`METHODS`."""
+    name = (value or "network").strip().lower()
+    if name not in METHODS:
+        raise _unknown("method", value, METHODS)
+    return name
+
+
+def tta(value: str | None, default: str) -> str:
+    """A request's test-time ensemble (absent or blank: ``default``, the server's);
+    InvalidInput naming ``tta`` if it is not one of service.core.symmetry.MODES."""
+    if not value or not value.strip():
+        return default
+    try:
+        return symmetry.check_mode(value, "tta")
+    except ValueError:
+        raise _unknown("tta", value, symmetry.MODES) from None
+
+
+def strategy(value: str) -> str:
+    """A plan request's strategy; InvalidInput if it is not one of :data:`STRATEGIES`."""
+    if value not in STRATEGIES:
+        raise _unknown("strategy", value, STRATEGIES)
+    return value
+
+
+def count(value: int, limit: int) -> int:
+    """A plan request's target count, 1 to ``limit``; InvalidInput naming ``count`` if not."""
+    if not 1 <= value <= limit:
+        reason = f"must be between 1 and {limit}"
+        raise InvalidInput(f"count {fields.show(value)} {reason}", [FieldError("count", reason)])
+    return value
+
+
+def pixel_size(value: float | None, default: float) -> float:
+    """A request's pixel size in µm per pixel (absent: ``default``, the model's); InvalidInput
+    naming ``pixel_size_um`` unless a finite number within :data:`PIXEL_SIZE_RANGE_UM`."""
+    if value is None:
+        return default
+    lo, hi = PIXEL_SIZE_RANGE_UM
+    if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
+        reason = f"must be a number between {lo} and {hi} µm"
+        raise InvalidInput(
+            f"pixel_size_um {fields.show(value)} {reason}", [FieldError("pixel_size_um", reason)]
+        )
+    return float(value)
+
+
+def contact_set(
+    raw: ContactsIn, shape: tuple[int, int], settings: Settings, t: dict[str, float]
+) -> contacts.ContactSet:
+    """A request's contacts parsed if text (service.core.contacts.parse_contacts), counted
+    (PayloadTooLarge naming ``contacts`` beyond ``settings.max_contacts``) and validated
+    against an image of ``shape`` (H, W); timed into t as stage ``validate``."""
+    with stage(t, "validate"):
+        parsed = contacts.parse_contacts(raw) if isinstance(raw, bytes | str) else raw
+        limit = settings.max_contacts
+        if len(parsed) > limit:
+            reason = f"too many contacts: {len(parsed)} > {limit}"
+            raise PayloadTooLarge(f"contacts: {reason}", [FieldError("contacts", reason)])
+        return contacts.validate(parsed, shape)
+
+
+def image(data: bytes, settings: Settings, t: dict[str, float]) -> np.ndarray:
+    """The request's image (service.core.imageio.decode_image within the settings' size
+    limits), timed into t as stage ``decode``."""
+    with stage(t, "decode"):
+        return imageio.decode_image(
+            data, max_bytes=settings.max_body_bytes, max_pixels=settings.max_pixels
+        )

@@ -1,0 +1,67 @@
+"""The engine's contact planning (``Engine.plan``): the image-only strategies of
+service.core.planner, and strategy ``next`` from the network's uncertainty
+(service.core.planner_next). Runs on the engine pool, pinned to one served model."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from service import engine_inputs as inputs
+from service.core import planner, planner_next
+from service.core.errors import FieldError, InvalidInput
+from service.engine_types import NoNetworkModel, PlanRequest, PlanResult
+from service.metrics import Metrics
+from service.runtime.predictor import stage
+from service.served import ServedModel
+from service.settings import Settings
+
+
+def plan(req: PlanRequest, model: ServedModel, settings: Settings, metrics: Metrics) -> PlanResult:
+    """Contact targets for one image (x = column, y = row, integer pixels) with ``model`` (the
+    request's snapshot: its pixel size, tip and network); raises core errors naming the bad
+    field."""
+    t: dict[str, float] = {}
+    inputs.strategy(req.strategy)
+    inputs.count(req.count, settings.max_contacts)
+    px = inputs.pixel_size(req.pixel_size_um, model.pixel_size_um)
+    tip = req.tip_diameter_um or model.tip_diameter_um
+    image = inputs.image(req.image, settings, t)
+    if req.strategy == planner_next.STRATEGY:
+        return _plan_next(req, model, image, px, tip, settings, metrics, t)
+    with stage(t, "plan"):
+        targets = planner.plan(image, req.count, req.strategy, req.seed, tip, px)
+    metrics.observe_stages("plan", t)
+    return PlanResult(list(targets), req.strategy, req.request_id, t)
+
+
+def _plan_next(
+    req: PlanRequest,
+    model: ServedModel,
+    image: np.ndarray,
+    px: float,
+    tip: float,
+    settings: Settings,
+    metrics: Metrics,
+    t: dict[str, float],
+) -> PlanResult:
+    """Strategy next: the network's uncertainty from the contacts taken so far, then
+    service.core.planner_next (greedy, spacing rule, batch diversity)."""
+    if req.contacts is None:
+        reason = "strategy next needs the contacts taken so far"
+        raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])
+    cset = inputs.contact_set(req.contacts, image.shape[:2], settings, t)
+    predictor = model.predictor
+    if predictor is None:
+        raise NoNetworkModel(
+            "strategy next needs the network model, which this server lacks",
+            [FieldError("strategy", "next needs the network model")],
+        )
+    limit = settings.max_pixels
+    pred = predictor.predict_full(image, cset, px, tta=model.tta, timings=t, max_pixels=limit)
+    assert pred.uncertainty is not None
+    with stage(t, "plan"):
+        spacing = planner.min_spacing_px(tip, px)
+        pts = planner_next.plan_next(pred.uncertainty, cset.points, req.count, spacing)
+        targets = planner.targets_of(pts, image.shape[:2])
+    metrics.observe_stages("plan", t)
+    return PlanResult(targets, req.strategy, req.request_id, t, pred.expected_mae_um)
