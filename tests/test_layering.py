@@ -120,18 +120,13 @@ def test_the_checker_catches_violations(tmp_path: Path) -> None:
 @pytest.mark.timeout(120)
 def test_importing_core_does_not_load_torch_or_transports() -> None:
     modules = [_module_name(p) for p in _source_files(CORE)]
-    code = (
-        "import importlib, json, sys\n"
-        f"for m in {modules!r}:\n"
-        "    importlib.import_module(m)\n"
-        "heavy = ['torch', 'training', 'onnxruntime', 'fastapi', 'grpc']\n"
-        "print(json.dumps(sorted(h for h in heavy if h in sys.modules)))\n"
+    imports = f"import importlib\nfor m in {modules!r}:\n    importlib.import_module(m)\n"
+    assert (
+        _loaded_in_fresh_interpreter(
+            imports, ["torch", "training", "onnxruntime", "fastapi", "grpc"]
+        )
+        == []
     )
-    result = subprocess.run(
-        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
-    )
-    assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout.strip().splitlines()[-1]) == []
 
 
 def import_targets(path: Path, modules: set[str], root: Path = ROOT) -> set[str]:
@@ -253,14 +248,19 @@ def test_client_imports_nothing_of_the_server_or_the_model_runtime() -> None:
 
 @pytest.mark.timeout(120)
 def test_importing_the_client_loads_no_server_or_model_runtime() -> None:
+    imports = "import service.client, service.client.cli_complete, service.client.cli_plan\n"
+    heavy = ["onnxruntime", "numba", "fastapi", "starlette", "uvicorn", "torch"]
+    assert _loaded_in_fresh_interpreter(imports, heavy) == []
+
+
+def _loaded_in_fresh_interpreter(imports: str, heavy: list[str]) -> list[str]:
+    """Which of ``heavy`` a fresh interpreter has in sys.modules after running ``imports``."""
     code = (
-        "import json, sys\n"
-        "import service.client, service.client.cli_complete, service.client.cli_plan\n"
-        "heavy = ['onnxruntime', 'numba', 'fastapi', 'starlette', 'uvicorn', 'torch']\n"
-        "print(json.dumps(sorted(h for h in heavy if h in sys.modules)))\n"
+        imports
+        + f"import json, sys\nprint(json.dumps(sorted(h for h in {heavy!r} if h in sys.modules)))\n"
     )
     result = subprocess.run(
         [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120
     )
     assert result.returncode == 0, result.stderr
-    assert json.loads(result.stdout.strip().splitlines()[-1]) == []
+    return list(json.loads(result.stdout.strip().splitlines()[-1]))
