@@ -1,17 +1,23 @@
 """Tracked files speak of the project alone: no development history, no paths of a build machine.
 
-History words are phrases that only make sense to whoever worked on the code ("in session 4",
-"issue 3 §2", "previously", "regenerated this session"); "session" is allowed only in ONNX
-Runtime's vocabulary (InferenceSession, SessionOptions, an ORT session, ``session.run``) and
-pytest's (``scope="session"``). Machine paths are absolute paths of a work tree or a home
-folder; the container's own paths (/opt/venv, /tmp inside the image) are allowed in docker/.
-Benchmark results name no CPU model.
+History is text that only makes sense to whoever worked on the code: references to work periods
+or tracker numbers, and words that compare the code or its figures with an earlier state of
+themselves. The word for a work period is also ONNX Runtime's word for an inference context
+(InferenceSession, SessionOptions, ``session.run``) and pytest's fixture scope; those uses are
+allowed. Machine paths are the absolute paths of this checkout, its parent folder, the home
+folder and any home-folder form; the container's own /opt and /tmp paths are allowed in docker/.
+Benchmark results and documentation name no CPU model.
+
+The patterns are built from the two vocabulary words below, so that this file, which is exempt
+from its own scan because it must name what it looks for, holds no such phrase itself; the
+self-tests assemble their samples the same way.
 """
 
 from __future__ import annotations
 
 import re
 import subprocess
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,23 +25,25 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 BINARY_SUFFIXES = {".png", ".onnx", ".tif", ".tiff", ".npy", ".pt", ".jpg", ".bmp"}
-# Generated code and this file (which spells the patterns out).
+# Generated code, and this file (it spells the patterns out).
 EXEMPT = ("service/api/grpc/_gen/", "tests/test_repo_hygiene.py")
 
+PERIOD = "session"  # a period of work (and ONNX Runtime's inference context)
+TRACKER = "issue"  # an item of the issue tracker
 HISTORY = [
     re.compile(p, re.IGNORECASE)
     for p in (
-        r"\bsessions?[- ]?\d",  # "session 4", "session-1"
-        r"\b(this|that|each|every|previous|earlier|last|next|later|current|a) sessions?\b",
-        r"\bsessions? (\d|ago|before|later)",
-        r"\bissues?\s*#?\s*\d",  # "issue 4", "issue #12"
-        r"\bissue(s)? (§|section)",
-        r"\bstage \w+ of (the )?issue",
+        rf"\b{PERIOD}s?[- ]?\d",
+        rf"\b(this|that|each|every|previous|earlier|last|next|later|current|a) {PERIOD}s?\b",
+        rf"\b{PERIOD}s? (\d|ago|before|later)",
+        rf"\b{TRACKER}s?\s*#?\s*\d",
+        rf"\b{TRACKER}(s)? (§|section)",
+        rf"\bstage \w+ of (the )?{TRACKER}",
         r"\bwork period",
         r"\bregenerated this\b",
         r"\bpreviously\b",
         r"\bprevious (run|bench|model|version|release|revision|commit|copy|bundled|figures?)\b",
-        r"\bearlier (runs?|bench|models?|versions?|revisions?|copy|copies|figures?|sessions?)\b",
+        rf"\bearlier (runs?|bench|models?|versions?|revisions?|copy|copies|figures?|{PERIOD}s?)\b",
         r"\b(older|old) (simulator|revision|code|copy|version)\b",
         r"\b(is|are) now\b",
         r"\bnow (says|uses|returns|trains|runs|the default)\b",
@@ -45,15 +53,27 @@ HISTORY = [
         r"\bwe (changed|renamed|moved|removed|fixed|switched)\b",
     )
 ]
-# "session" outside these is history; each pattern is removed from a line before checking.
-SESSION_ALLOWED = re.compile(
-    r"InferenceSession|SessionOptions|(ORT|ONNX Runtime|onnxruntime|Runtime|inference) sessions?"
-    r"|scope\s*=\s*[\"']session[\"']|\bsession\s*[.=:,)\]]|[\"']session\.|_session|session_"
-    r"|\(session\b|\.session\b|=\s*session\b|`session`|runtime/session|runtime\.session",
+# The word outside these uses is history; each use is removed from a line before checking.
+PERIOD_ALLOWED = re.compile(
+    rf"Inference{PERIOD}|{PERIOD}Options"
+    rf"|(ORT|ONNX Runtime|onnxruntime|Runtime|inference) {PERIOD}s?"
+    rf"|scope\s*=\s*[\"']{PERIOD}[\"']|\b{PERIOD}\s*[.=:,)\]]|[\"']{PERIOD}\.|_{PERIOD}|{PERIOD}_"
+    rf"|\({PERIOD}\b|\.{PERIOD}\b|=\s*{PERIOD}\b|`{PERIOD}`|runtime/{PERIOD}|runtime\.{PERIOD}",
     re.IGNORECASE,
 )
-SESSION = re.compile(r"\bsessions?\b", re.IGNORECASE)
-MACHINE_PATH = re.compile(r"(?<![\w.~-])/(work|home|root|Users|mnt/data)/\w")
+PERIOD_WORD = re.compile(rf"\b{PERIOD}s?\b", re.IGNORECASE)
+
+
+def _machine_roots() -> list[str]:
+    """This machine's own absolute folders: the checkout, its parent, the home folder."""
+    roots = {ROOT, ROOT.parent, Path.home()}
+    return sorted({str(r) for r in roots if len(r.parts) > 1}, key=len, reverse=True)
+
+
+MACHINE_PATH = re.compile(
+    "|".join(rf"(?<![\w.~-]){re.escape(r)}/[\w.]" for r in _machine_roots())
+    + r"|(?<![\w.~-])/(home|Users)/\w+/"
+)
 TMP_OR_OPT = re.compile(r"(?<![\w.~:-])/(tmp|opt)/")
 CPU_NAMES = re.compile(r"\b(EPYC|Xeon|Ryzen|Threadripper|Core\(TM\)|Intel\(R\)|AMD [A-Z]\w+)")
 
@@ -79,8 +99,8 @@ def tracked_text_files() -> list[Path]:
 def history_hits(line: str) -> list[str]:
     """The history phrases in one line of text (empty when it is clean)."""
     hits = [m.group(0) for p in HISTORY for m in p.finditer(line)]
-    rest = SESSION_ALLOWED.sub(" ", line)
-    hits += [f"{m.group(0)!r} (not ORT/pytest vocabulary)" for m in SESSION.finditer(rest)]
+    rest = PERIOD_ALLOWED.sub(" ", line)
+    hits += [f"{m.group(0)!r} (not ORT/pytest vocabulary)" for m in PERIOD_WORD.finditer(rest)]
     return hits
 
 
@@ -127,14 +147,14 @@ def test_results_name_no_machine() -> None:
 @pytest.mark.parametrize(
     "line",
     [
-        "measured in session 4 on the old copy",
-        "the targets of issue 4 §2",
-        "sets were regenerated from their seeds this session",
+        f"measured in {PERIOD} 4 on the old copy",
+        f"the targets of {TRACKER} 4 §2",
+        f"sets were regenerated from their seeds this {PERIOD}",
         "its metadata now says tta: d4",
-        "A session-1 measurement",
+        f"A {PERIOD}-1 measurement",
         "on today's simulator",
         "previously bundled",
-        "the session's figures",
+        f"the {PERIOD}'s figures",
     ],
 )
 def test_history_phrases_are_caught(line: str) -> None:
@@ -158,7 +178,10 @@ def test_project_vocabulary_is_allowed(line: str) -> None:
 
 
 def test_machine_paths_are_caught() -> None:
-    assert path_hits("--data /work/data/test", "reports/x.md")
-    assert path_hits("default=/tmp/x.onnx", "benchmarks/x.py")
+    assert path_hits(f"--data {ROOT.parent}/data/test", "reports/x.md")
+    assert path_hits(f"--out {ROOT}/runs/x", "docs/x.md")
+    assert path_hits(f"cache in {Path.home()}/.cache/x", "docs/x.md")
+    assert path_hits("see /home/someone/celldepth/x", "docs/x.md")
+    assert path_hits(f"default={tempfile.gettempdir()}/x.onnx", "benchmarks/x.py")
     assert not path_hits("RUN python3 -m venv /opt/venv", "docker/Dockerfile")
     assert not path_hits("--data data/test --out runs/ft3", "reports/x.md")
