@@ -22,7 +22,7 @@ from service.settings import Settings
 CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
 METHODS = ("network", *CLASSICAL)
 STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
-PIXEL_SIZE_RANGE_UM = (0.01, 10.0)
+PIXEL_SIZE_RANGE_UM = fields.RANGES["pixel_size_um"][:2]  # µm per pixel, as the transports
 
 
 def _unknown(field: str, value: object, known: Iterable[str]) -> InvalidInput:

@@ -150,9 +150,7 @@ class Service:
         log.info("SIGHUP: reloading the model", extra={"fields": {"path": self.settings.model}})
         try:
             self.engine.swap_model(self.settings.model)
-        except ModelError as exc:  # the old model keeps serving
-            log.error("SIGHUP: model not reloaded: %s", exc)
-        except SwapInProgress as exc:
+        except (ModelError, SwapInProgress) as exc:  # the old model keeps serving
             log.error("SIGHUP: model not reloaded: %s", exc)
 
     def _stop_grpc(self) -> None:

@@ -19,6 +19,8 @@ from pydantic_settings import BaseSettings, SettingsConfigDict
 
 BUNDLED_MODEL = Path(__file__).resolve().parent / "models" / "celldepth-default.onnx"
 MIB = 1024 * 1024
+# defaults shown in the settings table where repr(default) would not say what the user gets
+SHOWN_DEFAULTS = {"threads": "cores available", "model": "service/models/celldepth-default.onnx"}
 
 
 def available_cores() -> int:
@@ -47,7 +49,7 @@ class Settings(BaseSettings):
     threads: int = Field(default_factory=available_cores, ge=1, description="ONNX Runtime intra-op")
     workers: int = Field(default=2, ge=1, description="requests computed at the same time")
     queue_size: int = Field(
-        default=2, ge=1, description="requests admitted (running + waiting); default = workers"
+        default=2, ge=1, description="requests admitted (running + waiting); keep it near workers"
     )
     retry_after_s: float = Field(default=1.0, gt=0, description="Retry-After sent with 429")
     max_body_bytes: int = Field(default=64 * MIB, ge=1024)
@@ -115,8 +117,6 @@ def settings_table() -> list[tuple[str, str, str]]:
     """(env var, default, description) for every setting, for README and ``--help``."""
     rows = []
     for name, info in Settings.model_fields.items():
-        default = "cores available" if name == "threads" else repr(info.default)
-        if name == "model":
-            default = "service/models/celldepth-default.onnx"
+        default = SHOWN_DEFAULTS.get(name, repr(info.default))
         rows.append((f"CELLDEPTH_{name.upper()}", default, info.description or ""))
     return rows

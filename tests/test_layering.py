@@ -12,6 +12,7 @@ import ast
 import json
 import subprocess
 import sys
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -57,22 +58,31 @@ def _module_name(path: Path, root: Path = ROOT) -> str:
     return ".".join(parts)
 
 
-def imported_modules(path: Path, root: Path = ROOT) -> set[str]:
-    """Absolute names of every module a file imports (relative imports resolved)."""
+def _import_nodes(path: Path, root: Path) -> Iterator[tuple[ast.Import | ast.ImportFrom, str]]:
+    """Every import statement of a file, with the absolute module a ``from`` import names
+    (relative levels resolved against the file's package; "" for a plain ``import``)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
     package = _module_name(path, root).split(".")
     if path.name != "__init__.py":
         package = package[:-1]
-    found: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
+            yield node, ""
         elif isinstance(node, ast.ImportFrom):
             if node.level:
                 base = package[: len(package) - node.level + 1]
-                name = ".".join([*base, node.module] if node.module else base)
+                yield node, ".".join([*base, node.module] if node.module else base)
             else:
-                name = node.module or ""
+                yield node, node.module or ""
+
+
+def imported_modules(path: Path, root: Path = ROOT) -> set[str]:
+    """Absolute names of every module a file imports (relative imports resolved)."""
+    found: set[str] = set()
+    for node, name in _import_nodes(path, root):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        else:
             found.add(name)
             found.update(f"{name}.{alias.name}" for alias in node.names)
     return found
@@ -133,23 +143,14 @@ def import_targets(path: Path, modules: set[str], root: Path = ROOT) -> set[str]
     """The project modules a file imports, each import naming its deepest module:
     ``from a.b import c`` is a.b.c when that is a module (a.b runs only as its parent
     package), else a.b; ``import a.b.c`` is the longest prefix that is a module."""
-    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
-    package = _module_name(path, root).split(".")
-    if path.name != "__init__.py":
-        package = package[:-1]
     found: set[str] = set()
-    for node in ast.walk(tree):
+    for node, name in _import_nodes(path, root):
         if isinstance(node, ast.Import):
             for alias in node.names:
                 parts = alias.name.split(".")
                 prefixes = [".".join(parts[:k]) for k in range(len(parts), 0, -1)]
                 found.update([m for m in prefixes if m in modules][:1])
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                base = package[: len(package) - node.level + 1]
-                name = ".".join([*base, node.module] if node.module else base)
-            else:
-                name = node.module or ""
+        else:
             for alias in node.names:
                 sub = f"{name}.{alias.name}"
                 found.add(sub if sub in modules else name)

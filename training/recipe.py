@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import hashlib
 import json
 import platform
 import sys
@@ -31,6 +30,8 @@ from unittest import mock
 
 import numpy as np
 import yaml
+
+from service.runtime.card import sha256_file
 
 RECIPE = Path(__file__).resolve().parent / "configs" / "recipe.yaml"
 SEED_SALT = 20250  # keeps recipe data seeds apart from other uses of S
@@ -147,10 +148,6 @@ def train_and_export(
     return model
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def versions() -> dict[str, str]:
     """Python and the packages that make the model (installed distribution versions)."""
     out = {"python": platform.python_version()}
@@ -175,7 +172,7 @@ def provenance(
     config = json.loads((run_dir / "config.json").read_text())
     done = summary["steps_done"]
     return {
-        "recipe": {"file": recipe_path.name, "sha256": _sha256(recipe_path)},
+        "recipe": {"file": recipe_path.name, "sha256": sha256_file(recipe_path)},
         "scale": args.scale,
         "seed": args.seed,
         "data_seeds": {
@@ -188,9 +185,9 @@ def provenance(
         "training": {**summary, "s_per_step": round(summary["elapsed_s"] / max(done, 1), 3)},
         "model": {
             "onnx": model.name,
-            "onnx_sha256": _sha256(model),
+            "onnx_sha256": sha256_file(model),
             "weights": model.with_suffix(".pt").name,
-            "weights_sha256": _sha256(model.with_suffix(".pt")),
+            "weights_sha256": sha256_file(model.with_suffix(".pt")),
         },
         "versions": versions(),
     }

@@ -37,7 +37,7 @@ def synthetic_frame(
     n_contacts: int, seed: int = 0, shape: tuple[int, int] = (HEIGHT, WIDTH)
 ) -> Frame:
     """Smooth 0–6 µm bumps; the image shows their Laplacian plus camera-like noise, so the
-    PNG compresses like a real 8-bit microscope frame (~0.3 MB at 640×480)."""
+    PNG compresses like a real 8-bit microscope frame (~0.2 MB at 640×480)."""
     rng = np.random.default_rng(seed)
     noise = rng.standard_normal(shape).astype(np.float32)
     field = cv2.GaussianBlur(noise, (0, 0), 12.0)

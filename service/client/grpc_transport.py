@@ -7,7 +7,6 @@ import re
 from typing import Any
 
 import grpc
-import numpy as np
 
 from service.client.exceptions import (
     CellDepthClientError,
@@ -19,7 +18,7 @@ from service.client.exceptions import (
     TransportError,
     Unauthorized,
 )
-from service.client.types import DepthResult, RequestWarning, Target
+from service.client.types import DepthResult, RequestWarning, Target, f32_map
 
 HEALTH_TIMEOUT_S = 5.0
 VIOLATION = re.compile(r"^(?P<head>[^\[.]+)\[(?P<index>\d+)\](?P<rest>.*)$")
@@ -109,14 +108,8 @@ class GrpcTransport:
         req.method = method or ""
         req.tta = tta or ""
         r = self._call("Complete", req)
-        depth = np.frombuffer(r.depth, dtype="<f4").reshape(r.height, r.width).astype(np.float32)
-        sigma = None
-        if r.uncertainty:
-            sigma = (
-                np.frombuffer(r.uncertainty, "<f4").reshape(r.height, r.width).astype(np.float32)
-            )
         return DepthResult(
-            depth=depth,
+            depth=f32_map(r.depth, r.height, r.width),
             model={"name": r.model.name, "version": r.model.version, "sha256": r.model.sha256},
             request_id=r.request_id,
             method=r.method,
@@ -126,7 +119,7 @@ class GrpcTransport:
             timings_ms=dict(r.timings_ms),
             tta=r.tta or "none",
             warnings=[RequestWarning(w.code, w.message) for w in r.warnings],
-            uncertainty=sigma,
+            uncertainty=f32_map(r.uncertainty, r.height, r.width) if r.uncertainty else None,
             uncertainty_source=r.uncertainty_source or "none",
             expected_mae_um=r.expected_mae_um if r.HasField("expected_mae_um") else None,
         )

@@ -6,7 +6,6 @@ import base64
 from typing import Any
 
 import httpx
-import numpy as np
 
 from service.client.exceptions import (
     CellDepthClientError,
@@ -14,7 +13,7 @@ from service.client.exceptions import (
     TransportError,
     for_status,
 )
-from service.client.types import DepthResult, RequestWarning, Target
+from service.client.types import DepthResult, RequestWarning, Target, f32_map
 
 
 def _retry_after(response: httpx.Response) -> float | None:
@@ -82,12 +81,10 @@ class RestTransport:
         headers = {"Accept": "application/json"}
         body = self._send("POST", "/v1/complete", files=files, data=data, headers=headers).json()
         shape = (body["height"], body["width"])
-        depth = np.frombuffer(base64.b64decode(body["depth_b64"]), dtype="<f4").reshape(shape)
         unc = body.get("uncertainty_b64")
-        sigma = None if not unc else np.frombuffer(base64.b64decode(unc), "<f4").reshape(shape)
         mae = body.get("expected_mae_um")
         return DepthResult(
-            depth=depth.astype(np.float32),
+            depth=f32_map(base64.b64decode(body["depth_b64"]), *shape),
             model=dict(body["model"]),
             request_id=body["request_id"],
             method=body["method"],
@@ -101,7 +98,7 @@ class RestTransport:
                 for w in body.get("warnings") or []
                 if isinstance(w, dict)
             ],
-            uncertainty=None if sigma is None else sigma.astype(np.float32),
+            uncertainty=f32_map(base64.b64decode(unc), *shape) if unc else None,
             uncertainty_source=str(body.get("uncertainty_source", "none")),
             expected_mae_um=None if mae is None else float(mae),
         )

@@ -53,6 +53,12 @@ class Target:
     region: int
 
 
+def f32_map(raw: bytes, height: int, width: int) -> np.ndarray:
+    """Little-endian float32 row-major bytes (both transports' wire layout) as a writable
+    float32 (height, width) array."""
+    return np.frombuffer(raw, dtype="<f4").reshape(height, width).astype(np.float32)
+
+
 def image_bytes(image: ImageIn) -> bytes:
     """Encoded image file bytes: a path is read, bytes pass through, an array becomes a TIFF.
 

@@ -37,7 +37,7 @@ import cv2
 import numpy as np
 import tifffile
 
-from service.core import imageio
+from service.core import depthio, imageio
 from service.core.errors import CellDepthError
 
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
@@ -199,13 +199,6 @@ def encode_png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def encode_depth_tiff(depth: np.ndarray) -> bytes:
-    """TIFF bytes of a float32 (H, W) µm map."""
-    out = io.BytesIO()
-    tifffile.imwrite(out, np.asarray(depth, dtype=np.float32))
-    return out.getvalue()
-
-
 def write_meta(root: str | Path, meta: DatasetMeta) -> None:
     """Write ``ROOT/dataset.json`` (atomic)."""
     text = json.dumps(meta.to_json(), indent=2, sort_keys=False) + "\n"
@@ -235,7 +228,7 @@ def write_sample(
         d = np.asarray(depth, dtype=np.float32)
         if d.shape != img.shape[:2]:
             raise ValueError(f"depth: shape {d.shape} differs from image shape {img.shape[:2]}")
-        atomic_write(root / "depth" / f"{name}.tif", encode_depth_tiff(d))
+        atomic_write(root / "depth" / f"{name}.tif", depthio.encode_tiff_f32(d))
     atomic_write(root / "contacts" / f"{name}.csv", format_contacts_csv(points, kinds).encode())
     ext, data = encode_image(img)
     atomic_write(root / "images" / f"{name}{ext}", data)

@@ -212,8 +212,7 @@ def test_token_is_required(grpcurl: str, server: Server) -> None:
 def test_example_request_file(grpcurl: str, server: Server) -> None:
     """grpcurl -plaintext -d @ HOST:PORT .../Complete < examples/brightfield-grpc.json"""
     path = EXAMPLES / "brightfield-grpc.json"
-    if not path.is_file():
-        pytest.skip(f"{path.name} not in examples/")
+    assert path.is_file(), f"{path.name} not in examples/"
     body = json.loads(path.read_text())
     card = answer(run(grpcurl, server, f"{SERVICE}/GetModel", flags=("-emit-defaults",)))
     done = run(grpcurl, server, f"{SERVICE}/Complete", flags=("-emit-defaults",), data=body)

@@ -54,6 +54,22 @@ def plan(codes: Any, fld: str | None, image: bytes = PNG, **kw: Any) -> GrpcCase
     return GrpcCase("Plan", pb2.PlanRequest(image=image, **kw), codes, fld)
 
 
+def _network_at(
+    codes: Any, fld: str | None, shape: tuple[int, int], pixel_size_um: float
+) -> GrpcCase:
+    """A network Complete (no TTA) on a smooth image of ``shape`` (rows, cols) at a pixel size."""
+    image = media.encode(media.smooth(shape))
+    return complete(
+        codes,
+        fld,
+        image,
+        docs.good(shape),
+        method="network",
+        pixel_size_um=pixel_size_um,
+        tta="none",
+    )
+
+
 def _media_and_contacts() -> dict[str, GrpcCase]:
     out: dict[str, GrpcCase] = {}
     for name, (data, shape, status) in media.IMAGES.items():
@@ -100,15 +116,7 @@ def _fields() -> dict[str, GrpcCase]:
         "complete pixel 0.01 edge": complete(
             (OK, BAD), "pixel_size_um", method="network", pixel_size_um=0.01, tta="none"
         ),
-        "complete 64x64 at 10 um/px": complete(
-            BAD,
-            "pixel_size_um",
-            media.encode(media.smooth((64, 64))),
-            docs.good((64, 64)),
-            method="network",
-            pixel_size_um=10.0,
-            tta="none",
-        ),
+        "complete 64x64 at 10 um/px": _network_at(BAD, "pixel_size_um", (64, 64), 10.0),
         "plan seed 2^63-1": plan(OK, None, seed=2**63 - 1),
         "plan count 1": plan(OK, None, count=1),
         "plan tip 50": plan(OK, None, tip_diameter_um=50.0),
@@ -117,24 +125,8 @@ def _fields() -> dict[str, GrpcCase]:
         "complete empty request": GrpcCase("Complete", pb2.CompleteRequest(), (BAD,), None),
         "plan empty request": GrpcCase("Plan", pb2.PlanRequest(), (BAD,), "image"),
         "get model": GrpcCase("GetModel", pb2.GetModelRequest(), (OK,), None),
-        "2048x2048 at 0.01 um/px": complete(
-            OK,
-            None,
-            media.encode(media.smooth((2048, 2048))),
-            docs.good((2048, 2048)),
-            method="network",
-            pixel_size_um=0.01,
-            tta="none",
-        ),
-        "256x256 at 10 um/px": complete(
-            BAD,
-            "pixel_size_um",
-            media.encode(media.smooth((256, 256))),
-            docs.good((256, 256)),
-            method="network",
-            pixel_size_um=10.0,
-            tta="none",
-        ),
+        "2048x2048 at 0.01 um/px": _network_at(OK, None, (2048, 2048), 0.01),
+        "256x256 at 10 um/px": _network_at(BAD, "pixel_size_um", (256, 256), 10.0),
     }
     return {**out, **ok}
 

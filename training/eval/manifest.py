@@ -28,6 +28,8 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from service.runtime.card import sha256_file
+
 MANIFEST = "testset.json"
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
 
@@ -65,21 +67,13 @@ def content_files(root: Path) -> list[Path]:
     return sorted(out, key=lambda p: p.as_posix().encode())
 
 
-def file_sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with path.open("rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def content_sha256(root: str | Path) -> tuple[str, int]:
     """(hex SHA-256 of the folder's content as the module docstring defines it, file count)."""
     root = Path(root)
     files = content_files(root)
     h = hashlib.sha256()
     for rel in files:
-        h.update(f"{file_sha256(root / rel)}  {rel.as_posix()}\n".encode())
+        h.update(f"{sha256_file(root / rel)}  {rel.as_posix()}\n".encode())
     return h.hexdigest(), len(files)
 
 

@@ -12,6 +12,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 
+def _save(fig: Any, path: str | Path, dpi: int) -> None:
+    """Lay out, write ``fig`` as PNG at ``path`` (``dpi`` dots per inch) and free it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+
+
 def plot_curves(history: list[dict[str, Any]], path: str | Path) -> None:
     """Training loss parts and validation held-out MAE (µm) per evaluation step -> PNG."""
     if not history:
@@ -30,9 +37,7 @@ def plot_curves(history: list[dict[str, Any]], path: str | Path) -> None:
     ax1.set_xlabel("step")
     ax1.set_ylabel("validation held-out MAE (µm)")
     ax1.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    _save(fig, path, dpi=80)
 
 
 def plot_examples(
@@ -59,9 +64,7 @@ def plot_examples(
         row[2].set_title(f"{len(points)} input contacts", fontsize=9)
         for ax in row:
             ax.set_axis_off()
-    fig.tight_layout()
-    fig.savefig(path, dpi=70)
-    plt.close(fig)
+    _save(fig, path, dpi=70)
 
 
 def plot_comparison(examples: list[dict[str, Any]], methods: list[str], path: str | Path) -> None:
@@ -100,9 +103,7 @@ def plot_comparison(examples: list[dict[str, Any]], methods: list[str], path: st
             bottom[j].set_title(f"MAE {err.mean():.3f} µm", fontsize=7)
     for ax in axes.ravel():
         ax.set_axis_off()
-    fig.tight_layout()
-    fig.savefig(path, dpi=60)
-    plt.close(fig)
+    _save(fig, path, dpi=60)
 
 
 def reliability_curves(datasets: dict[str, Any]) -> list[tuple[str, list[float], list[float]]]:
@@ -143,7 +144,5 @@ def plot_reliability(datasets: dict[str, Any], path: str | Path) -> bool:
     ax.set_xlabel("nominal coverage p of the central interval")
     ax.set_ylabel("observed coverage")
     ax.legend(fontsize=6)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
+    _save(fig, path, dpi=80)
     return True

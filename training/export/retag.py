@@ -92,15 +92,27 @@ def run(args: argparse.Namespace) -> int:
             "retag: nothing to change (give --version, --tta or a correction flag)", file=sys.stderr
         )
         return 2
+    summary = ", ".join(f"{k}={v}" for k, v in changes.items())
+    return write_retagged(args.model, args.out, changes, "retag", summary)
+
+
+def write_retagged(
+    source: Path, out: Path, changes: dict[str, object | None], tool: str, summary: str
+) -> int:
+    """Write ``source`` retagged with ``changes`` to ``out`` and copy its weights checkpoint.
+
+    Returns the exit status: 0 written, 1 when retagging failed (nothing written). ``tool``
+    prefixes the failure message; ``summary`` follows the path in the success line.
+    """
     try:
-        model = retag(args.model.read_bytes(), changes)
+        model = retag(source.read_bytes(), changes)
     except (ValueError, onnx.checker.ValidationError) as exc:
-        print(f"retag FAILED: {exc}; nothing written", file=sys.stderr)
+        print(f"{tool} FAILED: {exc}; nothing written", file=sys.stderr)
         return 1
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    onnx.save(model, str(args.out))
-    print(f"wrote {args.out}: {', '.join(f'{k}={v}' for k, v in changes.items())}")
-    copy_weights(args.model, args.out, model)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(out))
+    print(f"wrote {out}: {summary}")
+    copy_weights(source, out, model)
     return 0
 
 

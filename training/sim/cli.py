@@ -33,7 +33,7 @@ from training.sim.families import FAMILIES
 from training.sim.optics import CONTRASTS
 from training.sim.sample import make_sample
 
-__all__ = ["GENERATOR_VERSION", "add_arguments", "make_sample", "run"]
+__all__ = ["add_arguments", "run"]
 
 CHOICES: dict[str, tuple[str, ...]] = {
     "family": tuple(FAMILIES),

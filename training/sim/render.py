@@ -20,26 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.camera import ADC_MAX, BIT_DEPTHS, FULL_WELL_E, READ_NOISE_E, camera
+from training.sim.camera import camera
 from training.sim.families.optical import blobs
 from training.sim.illumination import illumination
 from training.sim.optics import CONTRASTS
-from training.sim.optics.common import coherent_pupil, freq_grid, objective_otf
-
-__all__ = [
-    "ADC_MAX",
-    "BIT_DEPTHS",
-    "FULL_WELL_E",
-    "READ_NOISE_E",
-    "RenderConfig",
-    "Rendered",
-    "camera",
-    "coherent_pupil",
-    "freq_grid",
-    "illumination",
-    "objective_otf",
-    "render_scene",
-]
 
 REFERENCE_FIELD_UM2 = 640 * 480 * 0.293**2  # the rig's 20× field
 

@@ -11,25 +11,22 @@ outcome (``params["coverage"]``).
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from training.sim import render
-from training.sim.cell_layout import CONFLUENT_AREA_UM2, smooth_noise
+from training.sim import camera, render
 from training.sim.families import FAMILIES, Canvas, Geometry
 from training.sim.optics import CONTRASTS
 
 __all__ = [
-    "CONFLUENT_AREA_UM2",
     "CONTRASTS",
     "FAMILIES",
     "MODALITIES",
     "Scene",
     "SceneConfig",
     "simulate_scene",
-    "smooth_noise",
 ]
 
 MODALITIES = tuple(CONTRASTS)
@@ -61,8 +58,8 @@ class SceneConfig:
             raise ValueError(f"modality: must be one of {MODALITIES}, got {self.modality!r}")
         if self.family not in FAMILIES:
             raise ValueError(f"family: must be one of {tuple(FAMILIES)}, got {self.family!r}")
-        if self.bit_depth not in render.BIT_DEPTHS:
-            raise ValueError(f"bit_depth: must be one of {render.BIT_DEPTHS}, got {self.bit_depth}")
+        if self.bit_depth not in camera.BIT_DEPTHS:
+            raise ValueError(f"bit_depth: must be one of {camera.BIT_DEPTHS}, got {self.bit_depth}")
         if not 0.05 <= self.confluence <= 1.2:
             raise ValueError(f"confluence: must be in [0.05, 1.2], got {self.confluence}")
         if self.height < 16 or self.width < 16 or self.pixel_size_um <= 0:
@@ -158,8 +155,3 @@ def simulate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
         opl=out.opl,
         kinds=[geo.kinds[i - 1] for i in old],
     )
-
-
-def config_dict(cfg: SceneConfig) -> dict[str, Any]:
-    """JSON-ready dict of a SceneConfig (for dataset.json)."""
-    return asdict(cfg)

@@ -276,17 +276,8 @@ def write_sidecar(args: argparse.Namespace, body: dict[str, Any], version: str) 
 
 def write_retagged(args: argparse.Namespace, body: dict[str, Any]) -> int:
     """Write the model with metadata ``uncertainty`` (training.export.retag: graph unchanged)."""
-    import onnx
+    from training.export import retag
 
-    from training.export.retag import copy_weights, retag
-
-    try:
-        model = retag(args.model.read_bytes(), {"uncertainty": body})
-    except (ValueError, onnx.checker.ValidationError) as exc:
-        print(f"calibrate FAILED: {exc}; nothing written", file=sys.stderr)
-        return 1
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    onnx.save(model, str(args.out))
-    print(f"wrote {args.out} (metadata 'uncertainty', graph unchanged)")
-    copy_weights(args.model, args.out, model)  # the weights-only checkpoint, if any
-    return 0
+    changes: dict[str, object | None] = {"uncertainty": body}
+    summary = "metadata 'uncertainty', graph unchanged"
+    return retag.write_retagged(args.model, args.out, changes, "calibrate", summary)

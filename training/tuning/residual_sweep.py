@@ -28,7 +28,7 @@ from service.core.metrics import heldout_metrics
 from service.core.residual import ResidualCorrection
 from service.runtime.predictor import Predictor
 from training.tuning.nspn_sweep import names_from
-from training.tuning.scenes import dev_scenes, open_dev
+from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0), (5.0, 9.0))
 SIGMAS = (0.0, 8.0, 16.0, 32.0)
@@ -70,12 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("model", type=Path, help="exported .onnx model")
     p.add_argument("--data", type=Path, nargs="+", required=True, help="dataset folder(s)")
-    p.add_argument("--counts", type=int, nargs="+", default=[50, 150, 205])
-    p.add_argument("--scenes", type=int, default=12)
-    p.add_argument(
-        "--val-names-from",
-        help="a run's config.json whose val_names to score, or 'dataset' (its first --scenes)",
-    )
+    add_dev_arguments(p, [50, 150, 205])
     p.add_argument(
         "--tta",
         choices=list(symmetry.MODES),
@@ -86,7 +81,6 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="score only no correction and the model's own (e.g. to compare --tta modes)",
     )
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     names = names_from(args.val_names_from, args.data)
     model = Predictor.open(args.model)
