@@ -16,11 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from service.core import residual, symmetry
+from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
 
 REQUIRED_INPUTS = ("image", "sparse", "weight", "fill")
 REQUIRED_OUTPUT = "depth"
-DEFAULT_PIXEL_SIZE_UM = 0.293
-DEFAULT_TIP_DIAMETER_UM = 0.5
 DEFAULT_PAD_MULTIPLE = 32
 
 

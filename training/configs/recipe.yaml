@@ -50,8 +50,8 @@ train:
   lr: 0.002
   weight_decay: 0.0001
   schedule: cosine
-  # 2 h on 2 CPU cores in all: measured s/step and the arithmetic in docs/training.md
-  steps: 5400
+  # three seeds side by side on 2 CPU cores: measured s/step and the arithmetic in docs/training.md
+  steps: 2400
   warmup_steps: 100
   eval_every: 300
   samples_per_epoch: 1024
@@ -63,6 +63,9 @@ train:
   jitter_blur: 1.0
   num_workers: 1
   threads: 1
+  # the σ head (per-pixel Laplace scale, docs/uncertainty.md), trained with the depth
+  uncertainty: true
+  w_uncertainty: 0.1
 
 export:
   name: celldepth-recipe

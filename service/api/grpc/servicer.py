@@ -14,8 +14,9 @@ import numpy as np
 
 from service.api.grpc.gateway import REQUEST_ID
 from service.api.grpc.requests import complete_request, plan_request
+from service.core.dataset import DEFAULT_TIP_DIAMETER_UM
 from service.engine import Engine
-from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM
+from service.runtime.card import DEFAULT_PAD_MULTIPLE
 
 T = TypeVar("T")
 NO_DEADLINE_S = 1e7

@@ -10,9 +10,10 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from service.api.rest.deps import EngineDep, require_token
 from service.api.rest.errors import CROSS_SITE_READ, problem_responses
 from service.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
+from service.core.dataset import DEFAULT_TIP_DIAMETER_UM
 from service.core.errors import FieldError, InvalidInput, NotReady
 from service.engine import Engine
-from service.runtime.card import DEFAULT_PAD_MULTIPLE, DEFAULT_TIP_DIAMETER_UM, ModelCard
+from service.runtime.card import DEFAULT_PAD_MULTIPLE, ModelCard
 
 router = APIRouter()
 
