@@ -60,6 +60,7 @@ FLAGS: dict[str, tuple[Any, str]] = {
     "header_timeout_s": (float, "close a connection without complete headers after (default 10)"),
     "keep_alive_s": (int, "close an idle keep-alive connection after this (default 5)"),
     "max_connections": (int, "open REST connections; more close the longest-idle (default 1000)"),
+    "grpc_max_connections": (int, "open gRPC connections; more are closed (default 1000)"),
     "allowed_hosts": (str, "Host names accepted, comma-separated; '*' = any (default loopback)"),
     "allowed_origins": (str, "cross-site browser origins allowed, with CORS (default none)"),
     "capture_dir": (Path, "write each successful request as a training sample into DIR"),

@@ -77,6 +77,12 @@ class Settings(BaseSettings):
         description="open REST connections; one more closes the longest-idle one, "
         "or is answered 503 when all have a request in progress",
     )
+    grpc_max_connections: int = Field(
+        default=1000,
+        ge=1,
+        description="open gRPC connections; one more is closed at once (the client sees "
+        "UNAVAILABLE and retries)",
+    )
     shutdown_grace_s: float = Field(
         default=20.0,
         ge=0,

@@ -173,7 +173,8 @@ class Running:
         self.server.start()
         if warm:
             self.warm()
-        self.channel = grpc.insecure_channel(f"127.0.0.1:{port}")
+        self.target = f"127.0.0.1:{port}"
+        self.channel = grpc.insecure_channel(self.target)
         self.stub = pb2_grpc.DepthCompletionStub(self.channel)
         self.health = health_pb2_grpc.HealthStub(self.channel)
 

@@ -118,3 +118,45 @@ def test_burst_over_admission_refuses_with_retry_after_and_health_answers(
     assert rejected == burst - 3
     logged = [f["status"] for f in grpc_log(caplog)]
     assert logged.count("RESOURCE_EXHAUSTED") == burst - 3 and logged.count("OK") == 3
+
+
+def test_connections_over_the_limit_are_closed_and_the_open_ones_keep_working(
+    running: Any,
+) -> None:
+    """grpc_max_connections=2: the Running fixture's channel and one more are served; a third
+    channel's connection is closed on accept (UNAVAILABLE), and once one closes a new one
+    gets in."""
+    from grpc_health.v1 import health_pb2_grpc
+
+    r = running(grpc_max_connections=2)
+    target = r.target
+
+    def check(channel: grpc.Channel) -> Any:
+        return health_pb2_grpc.HealthStub(channel).Check(HEALTH_CHECK, timeout=5)
+
+    assert check(r.channel).status == health_pb2.HealthCheckResponse.SERVING
+    # own subchannel pools: channels to one target would otherwise share one connection
+    own = [("grpc.use_local_subchannel_pool", 1)]
+    second = grpc.insecure_channel(target, options=own)
+    third = grpc.insecure_channel(target, options=own)
+    try:
+        assert check(second).status == health_pb2.HealthCheckResponse.SERVING
+        with pytest.raises(grpc.RpcError) as info:
+            check(third)
+        assert info.value.code() == grpc.StatusCode.UNAVAILABLE
+        assert check(r.channel).status == health_pb2.HealthCheckResponse.SERVING
+        second.close()
+        deadline = time.monotonic() + 10
+        while True:  # the server counts the closed connection out asynchronously
+            try:
+                fresh = grpc.insecure_channel(target, options=own)
+                assert check(fresh).status == health_pb2.HealthCheckResponse.SERVING
+                fresh.close()
+                break
+            except grpc.RpcError:
+                fresh.close()
+                assert time.monotonic() < deadline, "a closed connection was never counted out"
+                time.sleep(0.1)
+    finally:
+        second.close()
+        third.close()

@@ -70,6 +70,8 @@ def create_server(engine: Engine, settings: Settings) -> tuple[GrpcServer, int]:
             ("grpc.max_receive_message_length", limit),
             ("grpc.max_send_message_length", limit),
             ("grpc.so_reuseport", 0),
+            # gRPC core's connection quota: a connection over the limit is closed on accept
+            ("grpc.max_allowed_incoming_connections", settings.grpc_max_connections),
         ],
     )
     pb2_grpc.add_DepthCompletionServicer_to_server(DepthCompletionServicer(engine, pb2), server)
