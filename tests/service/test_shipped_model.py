@@ -144,9 +144,29 @@ def test_metadata_is_as_documented(meta: dict[str, Any]) -> None:
     assert meta["model_config"] == card["model_config"]
     assert meta["use_local"] is True and meta["use_global"] is True
     assert symmetry.from_metadata(meta) == meta["tta"] in symmetry.MODES
-    shipped = residual.from_metadata(meta)
-    assert shipped is not None and meta["postprocess"] == card["postprocess"]
-    assert shipped == residual.from_metadata(card)
+    # the correction (or none) is the card's, and a σ output comes with its calibration
+    assert meta.get("postprocess") == card.get("postprocess")
+    assert residual.from_metadata(meta) == residual.from_metadata(card)
+    if "uncertainty" in meta.get("outputs", []):
+        calibration = meta["uncertainty"]
+        assert calibration["source"] == "head" and calibration["scale"] > 0
+        assert calibration["fitted_on"]["truth"].startswith("held-out contact")
+
+
+def test_the_weights_ship_beside_the_graph_and_load(meta: dict[str, Any]) -> None:
+    """NAME.pt (weights only, ≤ 5 MB) is the file whose sha256 the ONNX metadata names; it
+    loads with ``weights_only=True`` into the network its model_config describes."""
+    pytest.importorskip("torch")
+    from training.export.weights import load_weights
+    from training.modeling.build import build_from_config
+
+    weights = BUNDLED_MODEL.with_suffix(".pt")
+    assert weights.stat().st_size <= 5 * 1024 * 1024
+    assert hashlib.sha256(weights.read_bytes()).hexdigest() == meta["weights_sha256"]
+    state, model_config = load_weights(weights)
+    assert model_config == meta["model_config"]
+    net, _ = build_from_config(model_config)
+    net.load_state_dict(state)  # strict: every tensor present, none extra
 
 
 def test_the_nspn_is_unrolled_one_gather_per_step(onnx_model: Any, meta: dict[str, Any]) -> None:
@@ -155,6 +175,7 @@ def test_the_nspn_is_unrolled_one_gather_per_step(onnx_model: Any, meta: dict[st
     assert ops["GatherElements"] == meta["nspn_iterations"] + 1
     assert ops["DeformConv"] == 2  # one deformable residual block per encoder
     assert [i.name for i in onnx_model.graph.input] == meta["inputs"]
+    assert [o.name for o in onnx_model.graph.output] == meta.get("outputs", [meta["output"]])
 
 
 def test_golden_output() -> None:
