@@ -315,3 +315,20 @@ def test_progress_bars_show_on_a_terminal_only_and_never_when_quiet(
         monkeypatch.setattr(sys, "stderr", stream)
         assert list(bar(range(3), "scenes", quiet)) == [0, 1, 2]
         assert ("scenes:" in stream.getvalue()) is shown, (type(stream).__name__, quiet)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [[], ["--methods", "delaunay"], ["--no-uncertainty", "--max-scenes", "3"], ["--methods"]],
+)
+def test_the_recorded_command_parses_back_to_the_same_arguments(extra: list[str]) -> None:
+    """The command in the report and the ledger reproduces the run: every option that changes
+    what is scored (baselines, σ, scene limit) is in it."""
+    from training.eval.report import argv_of
+
+    parser = argparse.ArgumentParser()
+    evaluate.add_arguments(parser)
+    args = parser.parse_args(["--model", "m.onnx", "--data", "d", "--out", "r", *extra])
+    again = parser.parse_args(argv_of(args))
+    for key in ("methods", "no_uncertainty", "max_scenes", "counts", "seed", "data_ood"):
+        assert getattr(again, key) == getattr(args, key), key

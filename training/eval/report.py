@@ -208,8 +208,14 @@ def argv_of(args: argparse.Namespace) -> list[str]:
     if args.ablation:
         argv += ["--ablation", *args.ablation]
     argv += ["--counts", *map(str, args.counts), "--seed", str(args.seed), "--out", str(args.out)]
+    from training.eval.evaluate import BASELINES  # evaluate imports this module
+
+    if list(args.methods) != list(BASELINES):
+        argv += ["--methods", *args.methods]
     if args.max_scenes:
         argv += ["--max-scenes", str(args.max_scenes)]
+    if getattr(args, "no_uncertainty", False):
+        argv += ["--no-uncertainty"]
     if args.bootstrap != bootstrap.RESAMPLES:
         argv += ["--bootstrap", str(args.bootstrap)]
     if args.allow_unfrozen:
