@@ -120,7 +120,7 @@ def test_model_full_card(client: httpx.Client) -> None:
     assert set(body) == SUMMARY | FULL_ONLY
     assert {k: body[k] for k in SUMMARY} == short
     assert body["inputs"] == ["image", "sparse", "weight", "fill"]
-    assert body["outputs"] == ["depth"]
+    assert body["outputs"] == ["depth", "uncertainty"]  # the bundled model has the σ head
     assert body["metadata"]["test_metrics"] == bundled_model()["test_metrics"]
     assert body["metrics"]  # the training run's validation metrics
     assert client.get("/v1/model", params={"full": "false"}).json() == short

@@ -45,7 +45,8 @@ SKIP = re.compile(r"<!--\s*readme-test:\s*skip\s*\((?P<reason>[^)]*)\)\s*-->")
 FENCE = re.compile(r"^```(?P<lang>\w*)\s*$")
 BLOCK_TIMEOUT_S = 300
 # A map from the examples must be this close to the scene's true height (µm): the network's
-# MAE is ~0.15-0.2 µm, Delaunay's ~0.3-0.4; a blank or shifted map is off by ~1 µm.
+# MAE is ~0.26 µm on the bright-field example, Delaunay's ~0.3-0.4; a blank or shifted map is
+# off by ~1 µm.
 MAX_MAE_UM = 0.6
 
 

@@ -93,6 +93,12 @@ def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
         body["image_b64"] = P.b64(upload["image"])
         if "contacts" in body:
             body["contacts"] = upload["contact_list"]
+    if body.get("strategy") == "next":  # next needs the contacts taken so far: a documented
+        # 422 the schema cannot express (contacts are optional for every other strategy)
+        if "image" in body:
+            body["contacts"] = upload["contacts"]
+        if "image_b64" in body:
+            body["contacts"] = upload["contact_list"]
     if body.get("pixel_size_um") is not None:
         body["pixel_size_um"] = upload["pixel_size_um"]
     if "path" in body:  # POST /v1/admin/model: swap to the model the server already serves

@@ -36,9 +36,7 @@ from training.config import name_value_pairs
 from training.data.split import choose_inputs
 from training.eval import bootstrap, ledger, manifest, progress, uncertainty
 from training.eval.manifest import TestSetError, TestSetId
-from training.eval.report import report_head, report_md, summarize
-
-BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")
+from training.eval.report import BASELINES, report_head, report_md, summarize
 
 
 def _distribution() -> str:

@@ -20,6 +20,7 @@ import numpy as np
 from training.eval import bootstrap
 from training.eval.uncertainty import NOMINAL
 
+BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")  # evaluate's default --methods
 DEPTH_KEYS = ("mae", "rmse", "imae", "irmse")
 CI_KEYS = ("mae", "heldout_mae", "mae_vs_delaunay", "heldout_vs_delaunay")
 
@@ -201,15 +202,14 @@ def report_head(
 
 
 def argv_of(args: argparse.Namespace) -> list[str]:
-    """The evaluate command line that reproduces the report (recorded in it and the ledger)."""
+    """The evaluate command line that reproduces the report (recorded in it and the ledger);
+    ``--methods`` appears when it is not the default, every baseline."""
     argv = ["--model", str(args.model), "--data", str(args.data)]
     if args.data_ood:
         argv += ["--data-ood", *args.data_ood]
     if args.ablation:
         argv += ["--ablation", *args.ablation]
     argv += ["--counts", *map(str, args.counts), "--seed", str(args.seed), "--out", str(args.out)]
-    from training.eval.evaluate import BASELINES  # evaluate imports this module
-
     if list(args.methods) != list(BASELINES):
         argv += ["--methods", *args.methods]
     if args.max_scenes:
