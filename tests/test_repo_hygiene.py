@@ -64,9 +64,17 @@ PERIOD_ALLOWED = re.compile(
 PERIOD_WORD = re.compile(rf"\b{PERIOD}s?\b", re.IGNORECASE)
 
 
+# folders every Unix machine has, which project files may name (a Dockerfile's /tmp/x): a
+# checkout that lives directly in one of them does not make the folder a machine path
+SYSTEM_FOLDERS = frozenset({"/tmp", "/var/tmp", "/opt", "/srv", "/usr", "/var", "/home"})
+
+
 def _machine_roots() -> list[str]:
-    """This machine's own absolute folders: the checkout, its parent, the home folder."""
-    roots = {ROOT, ROOT.parent, Path.home()}
+    """This machine's own absolute folders: the checkout, its parent (unless a system folder),
+    the home folder."""
+    roots = {ROOT, Path.home()}
+    if str(ROOT.parent) not in SYSTEM_FOLDERS:
+        roots.add(ROOT.parent)
     return sorted({str(r) for r in roots if len(r.parts) > 1}, key=len, reverse=True)
 
 
@@ -178,7 +186,9 @@ def test_project_vocabulary_is_allowed(line: str) -> None:
 
 
 def test_machine_paths_are_caught() -> None:
-    assert path_hits(f"--data {ROOT.parent}/data/test", "reports/x.md")
+    if str(ROOT.parent) not in SYSTEM_FOLDERS:
+        assert path_hits(f"--data {ROOT.parent}/data/test", "reports/x.md")
+    assert not path_hits("NUMBA_CACHE_DIR=/tmp/celldepth-numba", "docker/Dockerfile")
     assert path_hits(f"--out {ROOT}/runs/x", "docs/x.md")
     assert path_hits(f"cache in {Path.home()}/.cache/x", "docs/x.md")
     assert path_hits("see /home/someone/celldepth/x", "docs/x.md")
