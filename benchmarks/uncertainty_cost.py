@@ -23,19 +23,16 @@ test assertion.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import platform
 import sys
 import tempfile
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import httpx
-import numpy as np
 import onnx
 import onnx.utils
 
@@ -43,10 +40,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(ROOT))
 
-from service.bench.common import Frame, stats, synthetic_frame  # noqa: E402
-from service.bench.server import NPY, ServerProcess, rest_call  # noqa: E402
+from service.bench.common import stats, synthetic_frame  # noqa: E402
+from service.bench.server import NPY, NPZ, ServerProcess, rest_caller, take_turns  # noqa: E402
 
-NPZ = "application/x-npz"
 TARGET_RATIO = 1.10
 DEPTH, SIGMA = "depth", "uncertainty"
 
@@ -67,15 +63,6 @@ def depth_only_copy(model_path: Path, out: Path) -> Path:
     return out
 
 
-def _caller(client: httpx.Client, frame: Frame, accept: str) -> Callable[[], None]:
-    def call() -> None:
-        response = rest_call(client, frame, accept)
-        response.raise_for_status()
-        np.load(io.BytesIO(response.content))  # the answer decoded, as a client would
-
-    return call
-
-
 def measure(model: Path, runs: int, threads: int, warmup: int = 3) -> dict[str, Any]:
     """Medians per variant (ms) and their ratio to ``depth-only``."""
     frame = synthetic_frame(300, seed=0)
@@ -87,18 +74,12 @@ def measure(model: Path, runs: int, threads: int, warmup: int = 3) -> dict[str, 
             httpx.Client(base_url=full.url, timeout=60.0) as c_full,
             httpx.Client(base_url=plain.url, timeout=60.0) as c_plain,
         ):
-            variants = {
-                "depth-only": _caller(c_plain, frame, NPY),
-                "with-sigma-npy": _caller(c_full, frame, NPY),
-                "with-sigma-npz": _caller(c_full, frame, NPZ),
+            variants: dict[str, Callable[[], object]] = {
+                "depth-only": rest_caller(c_plain, frame, NPY),
+                "with-sigma-npy": rest_caller(c_full, frame, NPY),
+                "with-sigma-npz": rest_caller(c_full, frame, NPZ),
             }
-            times: dict[str, list[float]] = {name: [] for name in variants}
-            for i in range(warmup + runs):
-                for name, fn in variants.items():
-                    t0 = time.perf_counter()
-                    fn()
-                    if i >= warmup:
-                        times[name].append((time.perf_counter() - t0) * 1000.0)
+            times, _ = take_turns(variants, runs, warmup)
     res = {name: stats(t) for name, t in times.items()}
     base = res["depth-only"]["median"]
     for row in res.values():

@@ -24,6 +24,7 @@ import numpy as np
 from service.bench.common import Frame, stats
 
 NPY = "application/x-npy"
+NPZ = "application/x-npz"
 JSON = "application/json"
 
 
@@ -133,18 +134,46 @@ def rest_call(
     return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
 
 
-def _rest_fn(
-    client: httpx.Client, frame: Frame, accept: str, method: str, tta: str | None = None
+def rest_caller(
+    client: httpx.Client,
+    frame: Frame,
+    accept: str,
+    method: str = "network",
+    tta: str | None = None,
 ) -> Callable[[], None]:
+    """One timed client call: POST /v1/complete, fail on an error status, decode the answer
+    (npy / npz with numpy, else JSON) as a client would."""
+
     def call() -> None:
         response = rest_call(client, frame, accept, method, tta)
         response.raise_for_status()
-        if accept == NPY:
+        if accept in (NPY, NPZ):
             np.load(io.BytesIO(response.content))
         else:
             response.json()
 
     return call
+
+
+def take_turns(
+    variants: dict[str, Callable[[], object]],
+    runs: int,
+    warmup: int,
+    cpu_s: Callable[[], float] | None = None,
+) -> tuple[dict[str, list[float]], dict[str, float]]:
+    """Run the variants call by call in turns (so a shared machine's load drift hits all alike):
+    ``warmup`` untimed rounds, then ``runs`` timed ones. Returns the wall times (ms) per
+    variant and, with ``cpu_s`` (a CPU-seconds clock, e.g. the server's), the CPU seconds."""
+    times: dict[str, list[float]] = {name: [] for name in variants}
+    cpu: dict[str, float] = dict.fromkeys(variants, 0.0)
+    for i in range(warmup + runs):
+        for name, fn in variants.items():
+            cpu0, t0 = (cpu_s() if cpu_s else 0.0), time.perf_counter()
+            fn()
+            if i >= warmup:
+                times[name].append((time.perf_counter() - t0) * 1000.0)
+                cpu[name] += (cpu_s() if cpu_s else 0.0) - cpu0
+    return times, cpu
 
 
 def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) -> dict[str, Any]:
@@ -159,27 +188,19 @@ def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) 
     grpc = GrpcTransport(server.grpc_target, None, 60.0, 64 * 1024 * 1024)
     with httpx.Client(base_url=server.url, timeout=60.0) as client:
         variants: dict[str, Callable[[], object]] = {
-            "rest_npy": _rest_fn(client, frame, NPY, "network"),
-            "rest_json": _rest_fn(client, frame, JSON, "network"),
+            "rest_npy": rest_caller(client, frame, NPY, "network"),
+            "rest_json": rest_caller(client, frame, JSON, "network"),
             "grpc": partial(grpc.complete, frame.png, frame.contacts_json, None, "network"),
-            "rest_npy_one_pass": _rest_fn(client, frame, NPY, "network", "none"),
+            "rest_npy_one_pass": rest_caller(client, frame, NPY, "network", "none"),
             "grpc_one_pass": partial(
                 grpc.complete, frame.png, frame.contacts_json, None, "network", "none"
             ),
-            "rest_npy_delaunay": _rest_fn(client, frame, NPY, "delaunay"),
+            "rest_npy_delaunay": rest_caller(client, frame, NPY, "delaunay"),
             "grpc_delaunay": lambda: grpc.complete(
                 frame.png, frame.contacts_json, None, "delaunay"
             ),
         }
-        times: dict[str, list[float]] = {name: [] for name in variants}
-        cpu: dict[str, float] = dict.fromkeys(variants, 0.0)
-        for i in range(warmup + runs):
-            for name, fn in variants.items():
-                cpu0, t0 = server.cpu_s(), time.perf_counter()
-                fn()
-                if i >= warmup:
-                    times[name].append((time.perf_counter() - t0) * 1000.0)
-                    cpu[name] += server.cpu_s() - cpu0
+        times, cpu = take_turns(variants, runs, warmup, server.cpu_s)
     grpc.close()
     results: dict[str, Any] = {}
     for name in variants:
