@@ -2,30 +2,25 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP_RUN := $(VENV)/.stamp-run
-STAMP_DEV := $(VENV)/.stamp-dev
+# .venv holds exactly one lock of requirements/ (requirements/venv.sh makes it anew when the
+# lock changes): dev for the targets below, serve for `make serve` alone.
+VENV_DEV := PY=$(PY) bash requirements/venv.sh dev
+VENV_SERVE := PY=$(PY) bash requirements/venv.sh serve
 
-.PHONY: serve test test-slow test-container lint bench bench-fill proto clean
+.PHONY: serve test test-slow test-container lint lock bench bench-fill proto clean venv
 
-$(BIN)/python:
-	$(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip setuptools wheel
+venv:
+	$(VENV_DEV)
 
-$(STAMP_RUN): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q -e ".[serve]" "grpcio-tools>=1.66"
-	$(BIN)/python -m service.api.grpc.build
-	touch $@
+# Re-resolve every lock from pyproject.toml (pip-tools); commit the locks with the change.
+lock:
+	bash requirements/lock.sh
 
-$(STAMP_DEV): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install -q "torch==2.13.0"
-	$(BIN)/pip install -q -e ".[serve,train,dev]"
-	$(BIN)/python -m service.api.grpc.build
-	touch $@ $(STAMP_RUN)
-
-serve: $(STAMP_RUN)
+serve:
+	$(VENV_SERVE)
 	$(BIN)/celldepth serve
 
-lint: $(STAMP_DEV)
+lint: venv
 	$(BIN)/ruff check service training tests benchmarks setup.py
 	$(BIN)/ruff format --check service training tests benchmarks setup.py
 	$(BIN)/mypy service training benchmarks
@@ -33,17 +28,17 @@ lint: $(STAMP_DEV)
 test: lint browser
 	$(BIN)/python -m pytest -m "not slow" -q
 
-test-slow: $(STAMP_DEV)
+test-slow: venv
 	$(BIN)/python -m pytest -m slow -q
 
-test-container: $(STAMP_DEV)
+test-container: venv
 	bash docker/test-container.sh
 
-bench-fill: $(STAMP_DEV)
+bench-fill: venv
 	$(BIN)/python benchmarks/bench_global_fill.py
 
 BENCH_MODEL ?= service/models/celldepth-default.onnx
-bench: $(STAMP_DEV)
+bench: venv
 	$(BIN)/python benchmarks/bench_global_fill.py --json benchmarks/results/global_fill.json
 	if $(BIN)/python -c "import torch" 2>/dev/null; then \
 	  $(BIN)/python benchmarks/bench_torch_vs_ort.py --model $(BENCH_MODEL) \
@@ -51,12 +46,12 @@ bench: $(STAMP_DEV)
 	$(BIN)/celldepth bench --model $(BENCH_MODEL) --out benchmarks/results
 
 clean:
-	rm -rf $(VENV) build *.egg-info service/api/grpc/_gen .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build/lib build/bdist* *.egg-info service/api/grpc/_gen .pytest_cache .mypy_cache .ruff_cache
 
 # Debian's Chromium for the viewer's browser tests (tests/browser): apt-get, only when missing.
 .PHONY: browser test-browser
 browser:
 	bash tests/browser/install-chromium.sh
 
-test-browser: $(STAMP_DEV) browser
+test-browser: venv browser
 	$(BIN)/python -m pytest -q tests/browser

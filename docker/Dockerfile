@@ -24,15 +24,16 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN python3 -m venv /opt/venv
 WORKDIR /src
 
-# Runtime dependencies first (the base list and the `serve` extra), read from
-# pyproject.toml alone: this layer stays cached until the dependencies change.
-# grpcio-tools is a build tool: it generates the gRPC code below and is removed.
-COPY pyproject.toml /src/
-RUN python3 -c "import tomllib; p = tomllib.load(open('pyproject.toml', 'rb'))['project']; print(*p['dependencies'], *p['optional-dependencies']['serve'], sep='\n')" > /tmp/requirements.txt \
- && /opt/venv/bin/pip install -r /tmp/requirements.txt "grpcio-tools>=1.66"
+# Runtime dependencies first, exactly as locked (requirements/serve.txt: the SDK, the
+# `serve` extra and the build requirements, every file checked against its sha256): this
+# layer stays cached until the lock changes. grpcio-tools and setuptools build the package
+# below and are removed.
+COPY requirements/serve.txt /src/requirements/serve.txt
+RUN /opt/venv/bin/pip install --no-deps --require-hashes -r /src/requirements/serve.txt
 
-# The context is a whitelist (.dockerignore): pyproject.toml, README.md, proto/,
-# service/, training/ -- no tests, no data, no host venv, no generated code.
+# The context is a whitelist (.dockerignore): pyproject.toml, setup.py, README.md,
+# requirements/, proto/, service/, training/ -- no tests, no data, no host venv, no
+# generated code.
 COPY . /src/
 
 # Generate the gRPC code from proto/ (service/api/grpc/_gen, never committed), then
@@ -40,8 +41,8 @@ COPY . /src/
 # setuptools) and the numpy/scipy test suites do not go into the runtime venv;
 # the installed package must import without /src on the path.
 RUN /opt/venv/bin/python -m service.api.grpc.build \
- && /opt/venv/bin/pip install --no-deps /src \
- && /opt/venv/bin/pip uninstall -y grpcio-tools setuptools pip \
+ && /opt/venv/bin/pip install --no-deps --no-build-isolation /src \
+ && /opt/venv/bin/pip uninstall -y grpcio-tools setuptools wheel pip \
  && find /opt/venv/lib/python3*/site-packages/numpy /opt/venv/lib/python3*/site-packages/scipy \
       -type d -name tests -prune -exec rm -rf {} + \
  && /opt/venv/bin/python -I -c "import service.api.grpc._gen, service.serve, service.api.rest.app"

@@ -159,7 +159,8 @@ def _mask_from_ratio(
     opened = cv2.morphologyEx(filled, cv2.MORPH_OPEN, k)
     # Even the fine window bleeds ~2σ past a strong edge: take part of it back.
     mask = np.asarray(cv2.erode(opened, _disk(ERODE_UM / pixel_size_um)), np.uint8)
-    n, lab, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    n, lab_raw, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    lab = np.asarray(lab_raw, np.intp)
     min_px = min_area_um2 / pixel_size_um**2
     keep = np.zeros(n, bool)
     keep[1:] = stats[1:, cv2.CC_STAT_AREA] >= min_px

@@ -92,9 +92,10 @@ def _tube_piece(
     np.maximum.at(rmap, (iy[ok], ix[ok]), np.interp(ts, t, radius_px)[ok].astype(np.float32))
     np.maximum.at(vmap, (iy[ok], ix[ok]), np.interp(ts, t, value)[ok].astype(np.float32))
     zero = rmap > 0
-    d, lab = cv2.distanceTransformWithLabels(
+    d_raw, lab_raw = cv2.distanceTransformWithLabels(
         (~zero).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
     )
+    d, lab = np.asarray(d_raw, np.float32), np.asarray(lab_raw, np.intp)
     r = rmap[zero][lab - 1]  # labels number the zero pixels in row-major order
     prof = np.sqrt(np.clip(1.0 - (d / np.maximum(r, 0.5)) ** 2, 0.0, 1.0))
     return (prof * vmap[zero][lab - 1]).astype(np.float32)
