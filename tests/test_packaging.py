@@ -40,3 +40,25 @@ def test_wheels_get_the_generated_grpc_code() -> None:
     assert "build_py" in text and "_gen" in text
     build_requires = tomllib.loads((ROOT / "pyproject.toml").read_text())["build-system"]
     assert "grpcio-tools" in _names(build_requires["requires"])
+
+
+def test_the_package_metadata_raises_no_setuptools_warning(tmp_path: Path) -> None:
+    """pyproject.toml as setuptools applies it at every install: no deprecation warning
+    (a TOML-table license prints a block on each build)."""
+    import os
+    import warnings
+
+    from setuptools.config.pyprojecttoml import apply_configuration
+    from setuptools.dist import Distribution
+
+    (tmp_path / "pyproject.toml").write_text((ROOT / "pyproject.toml").read_text())
+    (tmp_path / "README.md").write_text("readme")
+    cwd = os.getcwd()
+    os.chdir(tmp_path)
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            apply_configuration(Distribution(), "pyproject.toml")
+    finally:
+        os.chdir(cwd)
+    assert not caught, [str(w.message)[:200] for w in caught]

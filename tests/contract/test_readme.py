@@ -232,6 +232,33 @@ def test_output_folders_are_ignored_by_git() -> None:
         assert f"/{name}/" in ignored or f"{name}/" in ignored, f".gitignore lacks /{name}/"
 
 
+# A path a README command writes (-o, --out, --ledger, >): under OUTPUT_DIRS, or a user's own
+# folder that the README names in capitals (DIR, TESTDIR).
+WRITES = re.compile(r"(?:\s-o|--out|--ledger|\s>)\s+([\w./$-]+)")
+
+
+def test_every_readme_command_writes_outside_the_tracked_files() -> None:
+    """Skipped blocks too: a user's commands leave the checkout clean (no answer in its root,
+    no line in the project's own test ledger)."""
+    for block in BLOCKS:
+        for target in WRITES.findall(block.code):
+            top = target.split("/", 1)[0]
+            ok = top in OUTPUT_DIRS or top.isupper() or target.startswith("$")
+            assert ok, f"README line {block.line} writes {target} into the checkout"
+        if "testset freeze" in block.code or "celldepth-train evaluate" in block.code:
+            assert "--ledger runs/" in block.code, f"README line {block.line}: the default ledger"
+
+
+def test_the_admin_call_says_the_server_needs_a_token() -> None:
+    """/v1/admin/ answers 403 on a server without CELLDEPTH_API_TOKEN: the README says to set
+    it before `make serve` wherever it shows the call."""
+    text = README.read_text(encoding="utf-8")
+    for block in BLOCKS:
+        if "/v1/admin/" in block.code:
+            before = "\n".join(text.splitlines()[max(0, block.line - 8) : block.line])
+            assert "CELLDEPTH_API_TOKEN=" in before and "make serve" in before, before
+
+
 def test_system_path_drops_virtual_environments(tmp_path: Path) -> None:
     venv = tmp_path / "venv"
     (venv / "bin").mkdir(parents=True)
