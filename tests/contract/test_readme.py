@@ -5,10 +5,11 @@ shell in its own temporary folder that links the repository's ``examples/`` and 
 interpreter's virtual environment as ``.venv``. The shell has the documented environment only:
 the system's ``PATH`` without any virtual environment on it (a block that wants ``.venv/bin``
 says so), ``HOME``, ``LANG``, and the variables below. A block preceded by
-``<!-- readme-test: skip (reason) -->`` is not run (the reason is required). The README's addresses ``127.0.0.1:8080`` and
-``127.0.0.1:50051`` are replaced by the test server's (``CELLDEPTH_URL``, the CLI's default
-server, is set to it); when the server wants a token, ``curl``
-and ``grpcurl`` send it (shell functions) and ``CELLDEPTH_API_TOKEN`` holds it for the CLI and
+``<!-- readme-test: skip (reason) -->`` is not run (the reason is required). The README's
+addresses ``127.0.0.1:8080`` and ``127.0.0.1:50051`` are replaced by the test server's
+(``CELLDEPTH_URL``, the CLI's default server, is set to it); when the server wants a token,
+``curl`` (a shell function) and ``.venv/bin/grpcurl`` (a wrapper script) send it, and
+``CELLDEPTH_API_TOKEN`` holds it for the CLI and
 the SDK. Every file a block writes is checked by its suffix: height maps must be float32
 480×640 and close to the example's true height. Files go to ``out/`` (git ignores it), so a
 user's commands leave the checkout clean; a file a block writes elsewhere fails the test. The
