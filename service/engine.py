@@ -24,7 +24,7 @@ from service import engine_plan
 from service.admission import Admission
 from service.core import baselines, contacts, uncertainty
 from service.core.errors import CellDepthError, FieldError, NotReady
-from service.core.warnings import request_warnings
+from service.core.warnings import input_in_doubt, request_warnings
 from service.engine_inputs import CLASSICAL, METHODS, PIXEL_SIZE_RANGE_UM, STRATEGIES
 from service.engine_types import (
     CompleteRequest,
@@ -234,6 +234,8 @@ class Engine:
             codes = [n.code for n in notes]
             fields = {"request_id": req.request_id, "warnings": codes}
             log.warning("request warnings: %s", ", ".join(codes), extra={"fields": fields})
+        # σ cannot see a mistake that puts the input in doubt: no confident frame estimate then
+        mae = None if input_in_doubt(notes) else pred.expected_mae_um
         return CompleteResult(
             depth,
             method,
@@ -247,7 +249,7 @@ class Engine:
             notes,
             pred.uncertainty,
             pred.source,
-            pred.expected_mae_um,
+            mae,
         )
 
     def plan(self, req: PlanRequest) -> PlanResult:

@@ -1,6 +1,8 @@
-"""The engine's checks of one request's fields: method, tta, strategy, count, pixel size, the
-contacts and the image. Each raises a core error naming the field; user values quoted in a
-message go through :func:`service.core.fields.show` (at most 40 characters).
+"""The engine's checks of one request's fields: method, tta, strategy, count, seed, pixel size,
+tip diameter, the contacts and the image. Each raises a core error naming the field; user values
+quoted in a message go through :func:`service.core.fields.show` (at most 40 characters).
+Numbers must be real numbers (not bool; count and seed integers) of any size: NaN, ±inf and
+ints beyond float range are refused, not failed on.
 
 The transports' own checks (types, lengths, number ranges) are in service.core.fields; these
 are the ones that need the engine's vocabulary or limits, so they hold for every caller.
@@ -8,7 +10,7 @@ are the ones that need the engine's vocabulary or limits, so they hold for every
 
 from __future__ import annotations
 
-import math
+import numbers
 from collections.abc import Iterable
 
 import numpy as np
@@ -57,12 +59,29 @@ def strategy(value: str) -> str:
     return value
 
 
+def _real(value: object, integer: bool = False) -> bool:
+    """Whether ``value`` is a real number (an integer if ``integer``); bool is neither."""
+    kind = numbers.Integral if integer else numbers.Real
+    return isinstance(value, kind) and not isinstance(value, bool)
+
+
 def count(value: int, limit: int) -> int:
-    """A plan request's target count, 1 to ``limit``; InvalidInput naming ``count`` if not."""
-    if not 1 <= value <= limit:
-        reason = f"must be between 1 and {limit}"
+    """A plan request's target count, an integer 1 to ``limit``; InvalidInput naming ``count``
+    if not."""
+    if not _real(value, integer=True) or not 1 <= value <= limit:
+        reason = f"must be an integer between 1 and {limit}"
         raise InvalidInput(f"count {fields.show(value)} {reason}", [FieldError("count", reason)])
-    return value
+    return int(value)
+
+
+def seed(value: int) -> int:
+    """A plan request's seed, an integer in service.core.fields.RANGES; InvalidInput naming
+    ``seed`` if not."""
+    if not _real(value, integer=True):
+        reason = f"must be an integer, got {type(value).__name__}"
+        raise InvalidInput(f"seed {reason}", [FieldError("seed", reason)])
+    fields.check_range("seed", value)
+    return int(value)
 
 
 def pixel_size(value: float | None, default: float) -> float:
@@ -71,11 +90,23 @@ def pixel_size(value: float | None, default: float) -> float:
     if value is None:
         return default
     lo, hi = PIXEL_SIZE_RANGE_UM
-    if not isinstance(value, int | float) or not math.isfinite(value) or not lo <= value <= hi:
+    if not _real(value) or not lo <= value <= hi:  # NaN and ±inf fail the comparison
         reason = f"must be a number between {lo} and {hi} µm"
         raise InvalidInput(
             f"pixel_size_um {fields.show(value)} {reason}", [FieldError("pixel_size_um", reason)]
         )
+    return float(value)
+
+
+def tip_diameter(value: float | None, default: float) -> float:
+    """A plan request's tip diameter in µm (absent: ``default``, the model's); InvalidInput
+    naming ``tip_diameter_um`` unless a number in service.core.fields.RANGES."""
+    if value is None:
+        return default
+    if not _real(value):
+        reason = f"must be a number, got {type(value).__name__}"
+        raise InvalidInput(f"tip_diameter_um {reason}", [FieldError("tip_diameter_um", reason)])
+    fields.check_range("tip_diameter_um", value)
     return float(value)
 
 

@@ -22,14 +22,15 @@ def plan(req: PlanRequest, model: ServedModel, settings: Settings, metrics: Metr
     field."""
     t: dict[str, float] = {}
     inputs.strategy(req.strategy)
-    inputs.count(req.count, settings.max_contacts)
+    count = inputs.count(req.count, settings.max_contacts)
+    seed = inputs.seed(req.seed)
     px = inputs.pixel_size(req.pixel_size_um, model.pixel_size_um)
-    tip = req.tip_diameter_um or model.tip_diameter_um
+    tip = inputs.tip_diameter(req.tip_diameter_um, model.tip_diameter_um)
     image = inputs.image(req.image, settings, t)
     if req.strategy == planner_next.STRATEGY:
         return _plan_next(req, model, image, px, tip, settings, metrics, t)
     with stage(t, "plan"):
-        targets = planner.plan(image, req.count, req.strategy, req.seed, tip, px)
+        targets = planner.plan(image, count, req.strategy, seed, tip, px)
     metrics.observe_stages("plan", t)
     return PlanResult(list(targets), req.strategy, req.request_id, t)
 

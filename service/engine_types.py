@@ -40,7 +40,8 @@ class CompleteResult:
     (service.core.warnings), also logged; uncertainty: float32 (H, W) µm, the per-pixel Laplace
     scale σ of the error (E|error| = σ; service.core.uncertainty) or None, uncertainty_source
     where it came from ("head", "ensemble-spread" or "none"), expected_mae_um the mean of σ
-    over the frame (None without σ)."""
+    over the frame (None without σ, and when a warning doubts the input:
+    service.core.warnings.KINDS)."""
 
     depth: np.ndarray
     method: str

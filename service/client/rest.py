@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+from collections.abc import Mapping
 from typing import Any
 
 import httpx
@@ -14,6 +15,7 @@ from service.client.exceptions import (
     for_status,
 )
 from service.client.types import DepthResult, RequestWarning, Target, f32_map
+from service.core.warnings import from_header
 
 
 def _retry_after(response: httpx.Response) -> float | None:
@@ -41,6 +43,18 @@ def error_from(response: httpx.Response) -> CellDepthClientError:
     detail = str(body.get("detail") or response.reason_phrase or f"HTTP {status}")
     rid = str(body.get("request_id") or response.headers.get("x-request-id", ""))
     return for_status(status)(detail, status, errors, rid, _retry_after(response))
+
+
+def warnings_from_headers(headers: Mapping[str, str]) -> list[RequestWarning]:
+    """The warnings of a /v1/complete answer read from its headers, as any representation
+    (.npy, TIFF, PNG, .npz) carries them: ``X-Warning-Messages`` decoded into the RequestWarning
+    objects the JSON answer's ``warnings`` give; from a server that sends only ``X-Warnings``,
+    the codes with empty messages. ``headers``: case-insensitive (httpx.Headers)."""
+    messages = headers.get("x-warning-messages")
+    if messages is not None:
+        return from_header(messages)
+    codes = (c.strip() for c in headers.get("x-warnings", "").split(","))
+    return [RequestWarning(code, "") for code in codes if code]
 
 
 class RestTransport:

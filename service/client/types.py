@@ -26,7 +26,8 @@ class DepthResult:
     service.core.warnings), empty when it looks right; uncertainty: float32 (H, W) µm, the
     per-pixel Laplace scale σ of the error (E|error| = σ; ±0.69σ holds half the errors, ±2.3σ
     nine in ten) or None (classical methods); uncertainty_source: "head", "ensemble-spread" or
-    "none"; expected_mae_um: the mean of σ over the frame, the map's expected MAE (None without σ).
+    "none"; expected_mae_um: the mean of σ over the frame, the map's expected MAE (None without σ,
+    and when a warning doubts the input, ``w.doubts_input``: σ cannot see that mistake).
     """
 
     depth: np.ndarray

@@ -12,6 +12,10 @@ Two wire formats are accepted (see :func:`parse_contacts`):
   case-insensitive, surrounding whitespace, CRLF line ends and a UTF-8 BOM tolerated;
   other columns are ignored; blank lines and lines starting with ``#`` are skipped). Number
   cells are plain ASCII decimals (:data:`service.core.fields.NUMBER`; no ``nan``/``inf``).
+  Without a header (the first row's first three cells are numbers, as rig software exports
+  them) the columns are ``x,y,height_um[,kind]`` in that order, 3 or 4 of them: a 4th column
+  holding only numbers (and blanks) is no kind (a rig's index, force or time) and is ignored,
+  any other 4th column is ``kind``.
 
 ``kind`` follows one rule in every format and transport (:func:`parse_kinds`, also applied by
 :func:`service.core.contacts.validate`): case and surrounding spaces are ignored,
@@ -29,14 +33,13 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
 from service.core.errors import FieldError, InvalidInput, MalformedInput, PayloadTooLarge
-from service.core.fields import NUMBER, show
+from service.core.fields import NUMBER, loads, show
 
 KINDS = ("cell", "substrate", "unknown")
 MAX_CONTACTS = 20000
@@ -44,6 +47,9 @@ MAX_CONTACTS = 20000
 MAX_REPORTED_ERRORS = 50
 """Most per-contact errors one refusal lists."""
 NUMERIC_FIELDS = ("x", "y", "height_um")
+HEADERLESS_COLUMNS = (3, 4)
+"""Column counts of a CSV without header: x,y,height_um[,kind]."""
+COLUMNS_HINT = "x,y,height_um[,kind], with or without that header"
 
 
 @dataclass(frozen=True)
@@ -61,7 +67,7 @@ def raise_errors(cls: type[InvalidInput] | type[MalformedInput], errors: list[Fi
     :data:`MAX_REPORTED_ERRORS` in its field list)."""
     shown = "; ".join(str(e) for e in errors[:5])
     more = f" (and {len(errors) - 5} more)" if len(errors) > 5 else ""
-    raise cls(f"invalid contacts: {shown}{more}", errors[:MAX_REPORTED_ERRORS])
+    raise cls(f"{shown}{more}", errors[:MAX_REPORTED_ERRORS])
 
 
 def too_many(count: int) -> PayloadTooLarge:
@@ -72,7 +78,7 @@ def too_many(count: int) -> PayloadTooLarge:
 
 def _malformed(reason: str, index: int | None = None, field: str = "contacts") -> MalformedInput:
     err = FieldError(field, reason, index)
-    return MalformedInput(f"malformed contacts: {err}", [err])
+    return MalformedInput(str(err), [err])
 
 
 def _decode(data: bytes | str) -> str:
@@ -138,7 +144,7 @@ def parse_json(data: bytes | str) -> list[Contact]:
     """
     text = _decode(data)
     try:
-        doc = json.loads(text)
+        doc = loads(text)
     except (ValueError, RecursionError) as exc:
         raise _malformed(f"not valid JSON ({exc})") from None
     if isinstance(doc, dict) and "contacts" in doc:
@@ -178,12 +184,30 @@ def _csv_header(row: list[str]) -> dict[str, int]:
     if missing:
         raise _malformed(
             f"CSV header {show(','.join(names), 60)} lacks column(s) {', '.join(missing)}; "
-            "expected x,y,height_um[,kind]"
+            f"expected {COLUMNS_HINT}"
         )
     dupes = sorted({n for n in names if n and names.count(n) > 1})
     if dupes:
         raise _malformed(f"CSV header repeats column(s) {', '.join(dupes)}")
     return {n: names.index(n) for n in (*NUMERIC_FIELDS, "kind") if n in names}
+
+
+def _headerless(rows: list[list[str]]) -> dict[str, int] | None:
+    """The columns of a CSV without header (module doc), or None when rows[0] is a header."""
+    first = rows[0]
+    if len(first) < 3 or not all(NUMBER.fullmatch(c) for c in first[:3]):
+        return None
+    if len(first) not in HEADERLESS_COLUMNS:
+        raise _malformed(
+            f"first row has {len(first)} cells: a CSV without header has 3 or 4 columns "
+            "x,y,height_um[,kind]; name the columns in a header row to send others",
+            0,
+        )
+    cols = dict(zip(NUMERIC_FIELDS, range(3), strict=True))
+    fourth = [row[3] for row in rows if len(row) > 3 and row[3]]
+    if any(NUMBER.fullmatch(cell) is None for cell in fourth):
+        cols["kind"] = 3
+    return cols
 
 
 def _csv_number(cell: str, name: str, index: int, errors: list[FieldError]) -> float:
@@ -210,21 +234,25 @@ def _csv_rows(text: str) -> list[list[str]]:
 
 
 def parse_csv(data: bytes | str) -> list[Contact]:
-    """Parse CSV with header ``x,y,height_um[,kind]`` (one contact per data row).
+    """Parse CSV ``x,y,height_um[,kind]``, with or without header (module doc; one contact
+    per data row).
 
-    Raises MalformedInput (no/incomplete header, a row with the wrong number of cells),
+    Raises MalformedInput (an incomplete header, a row with the wrong number of cells),
     InvalidInput (a cell that is not a number, unknown kind), PayloadTooLarge.
     """
     rows = _csv_rows(_decode(data).replace("\x00", ""))
     if not rows:
-        raise _malformed("empty CSV: expected a header x,y,height_um[,kind]")
-    cols = _csv_header(rows[0])
-    width = len(rows[0])
+        raise _malformed(f"empty CSV: expected rows {COLUMNS_HINT}")
+    width, cols, first = len(rows[0]), _headerless(rows), "the first row"
+    if cols is None:
+        cols, rows, first = _csv_header(rows[0]), rows[1:], "header"
+    elif len(rows) > MAX_CONTACTS:
+        raise too_many(len(rows))
     out: list[Contact] = []
     errors: list[FieldError] = []
-    for i, row in enumerate(rows[1:]):
+    for i, row in enumerate(rows):
         if len(row) > width or len(row) <= max(cols[n] for n in NUMERIC_FIELDS):
-            raise _malformed(f"row has {len(row)} cells, header has {width}: {show(row, 60)}", i)
+            raise _malformed(f"row has {len(row)} cells, {first} has {width}: {show(row, 60)}", i)
         row = row + [""] * (width - len(row))  # a missing trailing kind means "unknown"
         x, y, h = (_csv_number(row[cols[n]], n, i, errors) for n in NUMERIC_FIELDS)
         kind = _kind(row[cols["kind"]], i, errors) if "kind" in cols else "unknown"
@@ -238,5 +266,5 @@ def parse_contacts(data: bytes | str) -> list[Contact]:
     """Parse contacts as JSON when the text starts with ``[`` or ``{``, else as CSV."""
     text = _decode(data).strip()
     if not text:
-        raise _malformed("empty: expected a JSON list or CSV with header x,y,height_um[,kind]")
+        raise _malformed(f"empty: expected a JSON list or CSV rows {COLUMNS_HINT}")
     return parse_json(text) if text[0] in "[{" else parse_csv(text)

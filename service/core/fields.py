@@ -7,7 +7,10 @@ One rule per field, whatever carries it:
   and ``tip_diameter_um`` finite numbers, each within its range. Text forms of them (multipart
   form fields) must be plain ASCII decimal numbers (:data:`NUMBER`): no ``nan``, ``inf``,
   ``0x10``, ``1_000`` or non-ASCII digits. JSON bodies must carry JSON numbers (``true`` and
-  ``"12"`` are refused).
+  ``"12"`` are refused). A number of any length is read and range-checked exactly (a 5000-digit
+  ``count`` is out of range, not a failure of Python's 4300-digit ``int()`` limit), and JSON is
+  read by :func:`loads`, whose integers of more than :data:`JSON_INT_DIGITS` digits become the
+  float they round to (``inf`` beyond ~309 digits), outside every range.
 - names (``method``, ``tta``, ``strategy``): at most :data:`MAX_NAME_CHARS` characters; longer
   values are refused without being echoed. Whether a name is known is the engine's check (a
   contact ``kind`` is :func:`service.core.contacts.parse_kinds`').
@@ -20,8 +23,9 @@ Values echoed into error messages go through :func:`show` (``repr``, at most 40 
 
 from __future__ import annotations
 
-import math
+import json
 import re
+from decimal import Decimal, InvalidOperation
 from typing import Any
 
 from service.core.errors import FieldError, InvalidInput
@@ -30,8 +34,9 @@ MAX_NAME_CHARS = 64
 """Longest accepted ``method``, ``tta`` or ``strategy`` value (characters)."""
 SHOWN_CHARS = 40
 """Most characters of a user value quoted in an error message."""
+JSON_INT_DIGITS = 100
+"""Longest JSON integer literal read as an int (every range here is far shorter)."""
 REQUEST_ID = re.compile(r"[A-Za-z0-9._:-]{1,128}")
-INTEGER = re.compile(r"[+-]?[0-9]+")
 NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
 # field -> (low, high, low is exclusive, integer)
 RANGES: dict[str, tuple[float, float, bool, bool]] = {
@@ -49,7 +54,22 @@ def cut(text: str, limit: int) -> str:
 
 def show(value: Any, limit: int = SHOWN_CHARS) -> str:
     """``repr(value)`` cut to ``limit`` characters (ending in ``...`` when cut)."""
-    return cut(repr(value), limit)
+    try:
+        text = repr(value)
+    except ValueError:  # an int beyond Python's int-to-str digit limit, or a list holding one
+        text = f"<{type(value).__name__} too long to show>"
+    return cut(text, limit)
+
+
+def _json_int(text: str) -> int | float:
+    return int(text) if len(text.lstrip("-")) <= JSON_INT_DIGITS else float(text)
+
+
+def loads(text: str | bytes) -> Any:
+    """``json.loads`` for request bodies: integers longer than :data:`JSON_INT_DIGITS` digits
+    read as floats (``inf`` when beyond float range), so every number field reports them out of
+    range instead of failing the parse. ValueError / RecursionError as ``json.loads``."""
+    return json.loads(text, parse_int=_json_int)
 
 
 def request_id_ok(value: str) -> bool:
@@ -85,12 +105,21 @@ def _range_reason(field: str) -> str:
     return f"must be {kind} {lo} and <= {hi}"
 
 
+def _within(field: str, value: float | Decimal) -> bool:
+    """Whether ``value`` lies in RANGES[field]; compared exactly, so an int of any size works
+    and NaN and ±inf (beyond both finite bounds) fail."""
+    low, high, exclusive, _ = RANGES[field]
+    return bool((low < value if exclusive else low <= value) and value <= high)
+
+
+def _out_of_range(field: str, shown: str) -> InvalidInput:
+    return _invalid(field, f"{shown} out of range: {_range_reason(field)}")
+
+
 def check_range(field: str, value: float) -> None:
     """Raise InvalidInput naming ``field`` unless ``value`` is finite and within RANGES[field]."""
-    low, high, exclusive, _ = RANGES[field]
-    ok = math.isfinite(value) and (low < value if exclusive else low <= value) and value <= high
-    if not ok:
-        raise _invalid(field, f"{show(value)} out of range: {_range_reason(field)}")
+    if not _within(field, value):
+        raise _out_of_range(field, show(value))
 
 
 def integral(value: Any) -> Any:
@@ -105,17 +134,25 @@ def parse_number(field: str, text: str) -> int | float:
     """The number a text form field carries, range-checked (see module doc).
 
     Returns int for integer fields, float otherwise; InvalidInput naming ``field`` if the text
-    is not a plain decimal number of that kind or is out of range.
+    is not a plain decimal number of that kind or is out of range. Integer fields are read as
+    exact decimals, whatever their length or exponent.
     """
     integer = RANGES[field][3]
     stripped = text.strip()
-    value: int | float | None = None
-    if INTEGER.fullmatch(stripped):
-        value = int(stripped) if integer else float(stripped)
-    elif NUMBER.fullmatch(stripped):
-        value = integral(float(stripped)) if integer else float(stripped)
-    if value is None or (integer and not isinstance(value, int)):
-        kind = "an integer" if integer else "a number"
+    kind = "an integer" if integer else "a number"
+    if NUMBER.fullmatch(stripped) is None:
         raise _invalid(field, f"{show(stripped)} is not {kind}")
-    check_range(field, value)
-    return value
+    if not integer:
+        value = float(stripped)  # never fails: too large is inf, too small 0.0
+        if not _within(field, value):
+            raise _out_of_range(field, show(stripped))
+        return value
+    try:
+        exact = Decimal(stripped)
+    except InvalidOperation:  # an exponent beyond decimal's 10^±(10^18): outside every range
+        raise _out_of_range(field, show(stripped)) from None
+    if exact != exact.to_integral_value():
+        raise _invalid(field, f"{show(stripped)} is not {kind}")
+    if not _within(field, exact):
+        raise _out_of_range(field, show(stripped))
+    return int(exact)

@@ -13,11 +13,24 @@ rules, on validated contacts (x = column, y = row in pixels) in an (H, W) frame:
   which already names the cause.
 - ``pixel_size_default``: the request named no ``pixel_size_um``; the model's (or the server's)
   default was used, both for resampling to the network's scale and for the answer's calibration.
+- ``uncertainty_omitted`` (service.core.uncertainty): the answer would be too large with σ.
+
+A kind of warning whose ``doubts_input`` is true (:data:`KINDS`: only ``contacts_look_like_um``)
+says the input is probably not what it claims to be. σ is calibrated on valid input and cannot
+see such a mistake, so an answer with one carries no ``expected_mae_um`` (the engine drops it):
+the σ of a map made from µm read as pixels claims a fraction of its true error. Clustered
+contacts (σ grows away from them), a default pixel size (the model's own scale) and an omitted
+σ do not doubt the input.
+
+On binary REST answers, where there is no JSON ``warnings``, the header ``X-Warnings`` lists the
+codes and ``X-Warning-Messages`` the warnings themselves (:func:`to_header`, :func:`from_header`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from urllib.parse import quote, unquote
 
 import numpy as np
 
@@ -26,12 +39,77 @@ UM_CORNER_MAX_SCALE = 0.5  # the µm-as-pixels rule runs for pixel sizes up to t
 UM_CORNER_SLACK = (1.02, 1.0)  # (factor, pixels) added to the corner's sides
 
 
+HEADER_SAFE = "".join(chr(c) for c in range(0x20, 0x7F) if chr(c) not in "%,")
+"""Characters a message keeps in X-Warning-Messages; all others are percent-encoded UTF-8."""
+
+
+@dataclass(frozen=True)
+class WarningKind:
+    """A kind of warning: its ``code`` and whether it puts the input's validity in doubt
+    (``doubts_input``: then the answer carries no expected MAE; module doc)."""
+
+    code: str
+    doubts_input: bool
+
+
+KINDS: dict[str, WarningKind] = {
+    kind.code: kind
+    for kind in (
+        WarningKind("contacts_look_like_um", doubts_input=True),
+        WarningKind("contacts_clustered", doubts_input=False),
+        WarningKind("pixel_size_default", doubts_input=False),
+        WarningKind("uncertainty_omitted", doubts_input=False),
+    )
+}
+"""Every warning code the service sends, with its kind."""
+
+
 @dataclass(frozen=True)
 class RequestWarning:
     """One warning about a request: ``code`` (stable, snake_case) and ``message`` (for people)."""
 
     code: str
     message: str
+
+    @property
+    def doubts_input(self) -> bool:
+        """Whether the warning's kind doubts the input (:data:`KINDS`; unknown codes do not)."""
+        kind = KINDS.get(self.code)
+        return kind is not None and kind.doubts_input
+
+
+def input_in_doubt(warnings: Iterable[RequestWarning]) -> bool:
+    """Whether any of ``warnings`` puts the request's input in doubt (module doc)."""
+    return any(w.doubts_input for w in warnings)
+
+
+def _encode(message: str) -> str:
+    text = quote(message, safe=HEADER_SAFE)
+    # HTTP drops spaces at a value's ends and around commas: keep a message's own edge spaces
+    if text.startswith(" "):
+        text = "%20" + text[1:]
+    if text.endswith(" "):
+        text = text[:-1] + "%20"
+    return text
+
+
+def to_header(warnings: Iterable[RequestWarning]) -> str:
+    """The ``X-Warning-Messages`` value: ``code=message`` per warning, joined by ", ", each
+    message percent-encoded as UTF-8 (``%``, ``,``, and every character outside printable
+    ASCII as %XX, e.g. µ as %C2%B5), so the value is plain ASCII. Decode with
+    :func:`from_header` (or split at ", ", then at the first "=", then any URL decoder:
+    ``urllib.parse.unquote``, ``decodeURIComponent``)."""
+    return ", ".join(f"{w.code}={_encode(w.message)}" for w in warnings)
+
+
+def from_header(value: str) -> list[RequestWarning]:
+    """The warnings of an ``X-Warning-Messages`` value (:func:`to_header`'s inverse)."""
+    out = []
+    for entry in value.split(","):
+        code, _, message = entry.strip().partition("=")
+        if code:
+            out.append(RequestWarning(code, unquote(message)))
+    return out
 
 
 def look_like_um(points: np.ndarray, shape: tuple[int, int], pixel_size_um: float) -> bool:

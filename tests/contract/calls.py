@@ -123,12 +123,18 @@ def bundled_model() -> dict[str, Any]:
 
 
 def warning_codes(resp: httpx.Response) -> list[str]:
-    """The warning codes of a 200 answer: X-Warnings (every representation), checked against the
+    """The warning codes of a 200 answer: X-Warnings (every representation), checked against
+    X-Warning-Messages (every representation: the same codes, each with its message) and the
     JSON body's ``warnings`` when the answer is JSON."""
+    from service.client.rest import warnings_from_headers
+
     header = resp.headers.get("x-warnings", "")
     codes = [c.strip() for c in header.split(",") if c.strip()]
+    sent = warnings_from_headers(resp.headers)
+    assert [w.code for w in sent] == codes and all(w.message for w in sent), resp.headers
+    assert ("x-warning-messages" in resp.headers) == bool(codes)
     if resp.headers["content-type"].startswith("application/json"):
         body = resp.json()["warnings"]
         assert [w["code"] for w in body] == codes, (body, header)
-        assert all(w["message"] for w in body), body
+        assert [w["message"] for w in body] == [w.message for w in sent], (body, sent)
     return codes

@@ -10,6 +10,7 @@ import httpx
 import numpy as np
 import pytest
 
+from service.client.rest import warnings_from_headers
 from tests.contract import payloads as P
 from tests.contract.calls import complete_ok, depth_of, post_complete, warning_codes
 
@@ -56,9 +57,12 @@ def test_contacts_in_um_are_warned_about(
     assert resp.status_code == 200, resp.text  # a warning, not a refusal
     assert warning_codes(resp) == ["contacts_look_like_um"]
     assert depth_of(resp).shape == P.SHAPE
+    message = warnings_from_headers(resp.headers)[0].message  # also on binary answers
+    assert "pixels" in message and f"{PX:g} µm/px" in message
+    assert "x-expected-mae-um" not in resp.headers  # the input is in doubt
     if accept == "application/json":
-        message = resp.json()["warnings"][0]["message"]
-        assert "pixels" in message and f"{PX:g}" in message
+        assert resp.json()["warnings"][0]["message"] == message
+        assert resp.json()["expected_mae_um"] is None
 
 
 def test_clustered_contacts_are_warned_about(

@@ -118,9 +118,25 @@ def test_parse_json_nan_literal_parses_and_validate_rejects_it() -> None:
     assert math.isnan(contacts[0].x) and math.isinf(contacts[0].height_um)
 
 
-def test_parse_json_huge_integer_and_long_strings() -> None:
+@pytest.mark.parametrize("digits", [400, 5000, 100_000])
+def test_parse_json_huge_integers_are_infinite_and_refused_by_validate(digits: int) -> None:
+    """Past Python's 4300-digit int() limit too: the contact is refused, the text is JSON."""
+    contacts = parse_json(
+        '[{"x": 1' + "0" * digits + ', "y": 2, "height_um": -3' + "0" * digits + "}]"
+    )
+    assert math.isinf(contacts[0].x) and contacts[0].height_um == -math.inf
     with pytest.raises(InvalidInput) as info:
-        parse_json('[{"x": 1' + "0" * 400 + ', "y": 2, "height_um": 3}]')
+        validate([*contacts, *TRIANGLE], SHAPE)
+    errors = [(e.field, e.reason, e.index) for e in info.value.errors]
+    assert errors == [
+        ("contacts.x", "is not finite (inf)", 0),
+        ("contacts.height_um", "is not finite (-inf)", 0),
+    ]
+
+
+def test_parse_json_huge_integer_objects_and_long_strings() -> None:
+    with pytest.raises(InvalidInput) as info:
+        from_objects([{"x": 10**400, "y": 2, "height_um": 3}])  # in-process: an int, no JSON
     assert _only_error(info.value) == ("contacts.x", "is not finite (too large)", 0)
     with pytest.raises(InvalidInput) as info:
         parse_json('[{"x": "' + "a" * 1000 + '", "y": 2, "height_um": 3}]')
@@ -166,14 +182,84 @@ def test_parse_csv_missing_header_column() -> None:
         parse_csv("x,y,height\n1,2,3\n")
     field, reason, index = _only_error(info.value)
     assert (field, index) == ("contacts", None)
-    assert (
-        reason == "CSV header 'x,y,height' lacks column(s) height_um; expected x,y,height_um[,kind]"
+    assert reason == (
+        "CSV header 'x,y,height' lacks column(s) height_um; "
+        "expected x,y,height_um[,kind], with or without that header"
     )
 
 
-def test_parse_csv_header_is_data() -> None:
-    with pytest.raises(MalformedInput, match="lacks column"):
-        parse_csv("1,2,3\n4,5,6\n")
+@pytest.mark.parametrize(
+    ("text", "contacts"),
+    [
+        ("12.0,30.5,1.83\n4,5,6\n", [Contact(12, 30.5, 1.83), Contact(4, 5, 6)]),
+        (
+            "\ufeff# rig 3\r\n1, 2 ,3\r\n\r\n-0.5,+2,1e-1\r\n",
+            [Contact(1, 2, 3), Contact(-0.5, 2, 0.1)],
+        ),
+        # a textual 4th column is kind (the kind rule: case, blanks, a missing trailing cell)
+        (
+            "1,2,3,cell\n4,5,6, SUBSTRATE\n7,8,9,\n1,9,2\n",
+            [
+                Contact(1, 2, 3, "cell"),
+                Contact(4, 5, 6, "substrate"),
+                Contact(7, 8, 9),
+                Contact(1, 9, 2),
+            ],
+        ),
+        # a numeric 4th column is no kind (a rig's index or force): ignored
+        ("1,2,3,17\n4,5,6,18.5\n7,8,9,\n", [Contact(1, 2, 3), Contact(4, 5, 6), Contact(7, 8, 9)]),
+    ],
+)
+def test_parse_csv_without_header_reads_x_y_height_kind(text: str, contacts: list[Contact]) -> None:
+    assert parse_csv(text) == contacts
+    assert parse_contacts(text.encode()) == contacts
+
+
+def test_parse_csv_without_header_numbers_its_rows_from_the_first() -> None:
+    with pytest.raises(InvalidInput) as info:
+        parse_csv("1,2,3,cell\n4,5,6,1\n7,8,nan,glass\n")
+    errors = [(e.field, e.index) for e in info.value.errors]
+    assert errors == [("contacts.kind", 1), ("contacts.height_um", 2), ("contacts.kind", 2)]
+    with pytest.raises(MalformedInput) as info:
+        parse_csv("1,2,3\n4,5\n")
+    assert _only_error(info.value) == (
+        "contacts",
+        "row has 2 cells, the first row has 3: ['4', '5']",
+        1,
+    )
+
+
+@pytest.mark.parametrize("text", ["1,2,3,4,5\n6,7,8,9,10\n", "1,2\n3,4\n", "a,b,c\n1,2,3\n"])
+def test_parse_csv_without_header_needs_three_or_four_numeric_columns(text: str) -> None:
+    with pytest.raises(MalformedInput) as info:
+        parse_csv(text)
+    field, reason, _ = _only_error(info.value)
+    assert field == "contacts" and ("3 or 4 columns" in reason or "lacks column" in reason)
+
+
+def test_parse_csv_without_header_too_many() -> None:
+    with pytest.raises(PayloadTooLarge, match="too many contacts: 20001 > 20000"):
+        parse_csv("1,1,1\n" * (MAX_CONTACTS + 1))
+
+
+@pytest.mark.parametrize(
+    ("text", "cls", "detail"),
+    [
+        ("{not json", MalformedInput, "contacts: not valid JSON"),
+        (
+            '[{"x": 1, "y": 1, "height_um": 1}, 5]',
+            MalformedInput,
+            "contacts[1]: expected an object",
+        ),
+        ("x,y\n1,2\n", MalformedInput, "contacts: CSV header 'x,y' lacks"),
+        ("x,y,height_um\n1,two,3\n", InvalidInput, "contacts.y[0]: expected a number"),
+    ],
+)
+def test_error_messages_have_one_prefix(text: str, cls: type[CellDepthError], detail: str) -> None:
+    with pytest.raises(cls) as info:
+        parse_contacts(text)
+    assert info.value.detail.startswith(detail), info.value.detail
+    assert "contacts: contacts" not in info.value.detail
 
 
 def test_parse_csv_repeated_column() -> None:

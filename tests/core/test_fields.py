@@ -61,6 +61,57 @@ def test_bad_numbers_name_the_field(field: str, text: str) -> None:
     assert name == field and reason
 
 
+@pytest.mark.parametrize(
+    ("field", "text"),
+    [
+        ("count", "1" * 5000),  # past Python's 4300-digit int() limit
+        ("count", "9" * 400),  # an int too large for a float
+        ("seed", "-" + "9" * 5000),
+        ("seed", "1" * 100_000),
+        ("count", "1e400"),
+        ("count", "1e99999999999999999999"),  # beyond decimal's exponents too
+        ("count", "1e-99999999999999999999"),
+        ("seed", "1e" + "9" * 5000),
+        ("pixel_size_um", "1" * 5000),
+        ("pixel_size_um", "1e400"),
+        ("tip_diameter_um", "-1e400"),
+        ("tip_diameter_um", "1e-400"),  # rounds to 0.0: not > 0
+    ],
+)
+def test_absurd_numbers_are_out_of_range_not_a_crash(field: str, text: str) -> None:
+    with pytest.raises(InvalidInput) as exc:
+        fields.parse_number(field, text)
+    name, reason = _reason(exc)
+    assert name == field and "out of range" in reason
+    assert len(reason) < 120  # the value is cut, not echoed
+
+
+def test_integer_fields_read_long_forms_exactly() -> None:
+    assert fields.parse_number("count", "0" * 5000 + "7") == 7
+    assert fields.parse_number("count", "7." + "0" * 5000) == 7
+    assert fields.parse_number("seed", "9223372036854775807.0") == 2**63 - 1
+    with pytest.raises(InvalidInput, match="is not an integer"):
+        fields.parse_number("count", "7." + "0" * 5000 + "1")
+
+
+def test_decoded_huge_values_are_checked_not_failed_on() -> None:
+    for value in (10**400, 10**5000, -(10**5000)):
+        with pytest.raises(InvalidInput) as exc:
+            fields.check_range("seed", value)
+        assert _reason(exc)[0] == "seed"
+        with pytest.raises(InvalidInput):
+            fields.check_range("pixel_size_um", value)
+    assert fields.show(10**5000) == "<int too long to show>"
+    assert fields.show([1, 10**5000]) == "<list too long to show>"
+
+
+def test_json_loads_reads_any_integer() -> None:
+    doc = fields.loads('{"a": 1' + "0" * 5000 + ', "b": -1' + "0" * 200 + ', "c": 12, "d": 1e400}')
+    assert doc == {"a": float("inf"), "b": -1e200, "c": 12, "d": float("inf")}
+    assert isinstance(doc["c"], int)
+    assert fields.loads("9" * fields.JSON_INT_DIGITS) == int("9" * fields.JSON_INT_DIGITS)
+
+
 def test_range_check_of_decoded_numbers() -> None:
     fields.check_range("pixel_size_um", 0.01)
     for value in (float("nan"), float("inf"), 0.0099, 10.01):

@@ -5,7 +5,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.core.warnings import box_fraction, look_like_um, request_warnings
+from service.core import uncertainty
+from service.core.warnings import (
+    KINDS,
+    RequestWarning,
+    box_fraction,
+    from_header,
+    input_in_doubt,
+    look_like_um,
+    request_warnings,
+    to_header,
+)
 
 SHAPE = (480, 640)  # (H, W) pixels
 
@@ -69,3 +79,37 @@ def test_missing_pixel_size_is_named_with_the_value_used() -> None:
     um = pts.copy()
     um[:, :2] *= 0.293
     assert codes(um, 0.293, given=False) == ["contacts_look_like_um", "pixel_size_default"]
+
+
+def test_every_warning_has_a_kind_and_only_um_as_pixels_doubts_the_input() -> None:
+    pts = spread_contacts(np.random.default_rng(6))
+    um = pts.copy()
+    um[:, :2] *= 0.293
+    sent = [
+        *request_warnings(um, SHAPE, 0.293, False),
+        *request_warnings(pts * [0.1, 0.1, 1] + [300, 200, 0], SHAPE, 0.293, True),  # clustered
+        uncertainty.omitted_warning(SHAPE, 1000),
+    ]
+    assert {w.code for w in sent} == set(KINDS)
+    assert [w.code for w in sent if w.doubts_input] == ["contacts_look_like_um"]
+    assert input_in_doubt(sent) and not input_in_doubt(sent[1:])
+    assert not RequestWarning("from_a_newer_server", "m").doubts_input
+
+
+@pytest.mark.parametrize(
+    "message",
+    [
+        "all 12 contacts lie in the top-left 19x14 px, as contacts in µm would at 0.293 µm/px",
+        "100 % sure, a=b, 50%2C literally",
+        "  edge spaces  ",
+        "",
+        "émoji 🧫 and\ttab\nnewline",
+    ],
+)
+def test_header_form_is_ascii_and_round_trips(message: str) -> None:
+    warnings = [RequestWarning("contacts_look_like_um", message), RequestWarning("b_c", "x, y")]
+    value = to_header(warnings)
+    assert value.isascii() and value.isprintable()
+    assert "µ" not in value and value.count(", ") == 1  # commas inside a message are encoded
+    assert from_header(value) == warnings
+    assert from_header(" " + value.replace(", ", " ,  ") + " ") == warnings  # spaces at commas

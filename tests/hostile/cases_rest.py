@@ -20,6 +20,7 @@ PNG = media.IMAGES["png ok"][0]
 B64 = base64.b64encode(PNG).decode()
 CONTACTS = json.dumps(docs.good()).encode()
 LONG = "z" * 10_000
+HUGE = "1" * 5000  # digits past Python's 4300-digit int() limit
 
 
 @dataclass(frozen=True)
@@ -122,11 +123,11 @@ def _numbers() -> dict[str, RestCase]:
         ],
         (COMPLETE, "method"): ["magic", "délaunay", LONG, "\x00", "network; drop"],
         (COMPLETE, "tta"): ["bogus", LONG],
-        (PLAN, "count"): ["0", "-1", "20001", "2.5", "x", "1e5", "99999999999999999999"],
-        (PLAN, "seed"): ["-1", str(2**63), str(2**64), "1.5", "x", "-0x1"],
+        (PLAN, "count"): ["0", "-1", "20001", "2.5", "x", "1e5", "99999999999999999999", HUGE],
+        (PLAN, "seed"): ["-1", str(2**63), str(2**64), "1.5", "x", "-0x1", "-" + HUGE, "8" * 400],
         (PLAN, "strategy"): ["random-walk", "REGIONS", LONG, "régions"],
-        (PLAN, "tip_diameter_um"): ["0", "-1", "50.01", "nan", "inf", "abc"],
-        (PLAN, "pixel_size_um"): ["0.001", "11", "-0"],
+        (PLAN, "tip_diameter_um"): ["0", "-1", "50.01", "nan", "inf", "abc", HUGE, "1e400"],
+        (PLAN, "pixel_size_um"): ["0.001", "11", "-0", HUGE],
     }
     for (path, name), values in form.items():
         for value in values:
@@ -152,6 +153,10 @@ def _numbers() -> dict[str, RestCase]:
             out[f"{path} json {name}={json.dumps(value)[:20]}"] = js(
                 path, 422, name, **{name: value, **extra}
             )
+    for path, name in ((PLAN, "count"), (PLAN, "seed"), (PLAN, "tip_diameter_um")):
+        for literal in (HUGE, "-" + HUGE, "1e400", "NaN", "-Infinity"):
+            raw = json.dumps({"image_b64": B64, name: 0}).replace(": 0}", f": {literal}}}")
+            out[f"{path} json {name}={literal[:12]} literal"] = js(path, 422, name, raw.encode())
     ok = {
         "form pixel_size_um blank": mp(COMPLETE, 200, None, pixel_size_um=""),
         "form method padded": mp(COMPLETE, 200, None, method=" delaunay "),

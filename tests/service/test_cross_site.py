@@ -110,3 +110,27 @@ def test_host_and_origin_parsing() -> None:
     assert same_origin("https://lab.example", "lab.example")
     assert same_origin("http://[::1]:8080", "[::1]:8080")
     assert not same_origin("http://evil.example:8080", "127.0.0.1:8080")
+
+
+@pytest.mark.parametrize(
+    "port",
+    ["\u00b2", "\u0661", "9" * 5000, "1" + "0" * 5, "-1", "8_080"],
+    ids=lambda p: repr(p)[:10],
+)
+def test_host_ports_are_ascii_digits_or_refused(
+    served: Callable[..., TestClient], port: str
+) -> None:
+    """int() takes Arabic-Indic digits and refuses superscripts and 5000 digits: neither may
+    decide whether a Host is served (nor crash the check)."""
+    host = f"127.0.0.1:{port}"
+    assert split_host(host) is None and split_host("x:" + "0" * 5000 + "80") == ("x", 80)
+    raw = host.encode("latin-1" if port != "\u0661" else "utf-8")  # as a server decodes it
+    r = served().get("/v1/model", headers={"Host": raw})
+    assert_problem(r, 421, "Host")
+
+
+def test_cors_exposes_the_answer_headers(served: Callable[..., TestClient]) -> None:
+    client = served(allowed_origins="https://lab.example")
+    resp = complete(client, Origin="https://lab.example")
+    exposed = {h.strip().lower() for h in resp.headers["access-control-expose-headers"].split(",")}
+    assert {"x-warnings", "x-warning-messages", "x-expected-mae-um", "x-pixel-size-um"} <= exposed

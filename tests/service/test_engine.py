@@ -161,6 +161,34 @@ def test_bad_pixel_size(engine_factory: Callable[..., Engine], px: float) -> Non
     assert info.value.errors[0].field == "pixel_size_um"
 
 
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("count", 10**5000),  # an int Python cannot even print
+        ("count", 2.5),
+        ("count", True),
+        ("seed", -1),
+        ("seed", 2**63),
+        ("seed", 1.5),
+        ("pixel_size_um", 10**400),  # beyond float range
+        ("pixel_size_um", True),
+        ("tip_diameter_um", float("nan")),
+        ("tip_diameter_um", -(10**5000)),
+        ("tip_diameter_um", 0.0),
+    ],
+    ids=lambda v: str(v)[:12] if not isinstance(v, int) or abs(v) < 10**20 else "huge",
+)
+def test_plan_numbers_are_checked_for_every_caller(
+    engine_factory: Callable[..., Engine], field: str, value: object
+) -> None:
+    """The engine's own checks: an in-process caller gets the transports' field errors."""
+    req = PlanRequest(png(make_image()), 5, "uniform")
+    setattr(req, field, value)
+    with pytest.raises(InvalidInput) as info:
+        engine_factory().plan(req)
+    assert info.value.errors[0].field == field and len(str(info.value)) < 200
+
+
 def test_plan_returns_targets_inside_the_image(engine_factory: Callable[..., Engine]) -> None:
     engine = engine_factory()
     result = engine.plan(PlanRequest(png(make_image(96, 128)), 20, "uniform"))

@@ -85,6 +85,15 @@ def test_accept_wildcards_and_406(rest: Rest) -> None:
     assert r.json()["errors"][0]["field"] == "Accept"
 
 
+@pytest.mark.parametrize("q", ["nan", "inf", "-inf", "1e400", "1" * 5000])
+def test_accept_q_that_is_no_finite_number_counts_as_zero(rest: Rest, q: str) -> None:
+    from service.api.rest.representations import choose
+
+    assert choose(f"image/tiff;q={q}, application/x-npy;q=0.5") == "application/x-npy"
+    r = post(rest(), headers={"Accept": f"image/png;q={q}"})
+    assert r.status_code == 406 and r.json()["errors"][0]["field"] == "Accept"
+
+
 def test_json_body_with_image_b64_and_csv_contacts(rest: Rest) -> None:
     csv = "x,y,height_um\n3,4,0\n60,5,2\n30,40,4\n"
     body: dict[str, Any] = {
@@ -186,7 +195,7 @@ def test_plan_multipart_and_json(rest: Rest) -> None:
 
 
 def test_openapi_documents_every_error(rest: Rest) -> None:
-    spec = rest().get("/openapi.json").json()
+    spec = rest(api_token="s3cret").get("/openapi.json").json()  # 401 exists with a token
     complete = spec["paths"]["/v1/complete"]["post"]
     assert {"400", "401", "406", "413", "415", "422", "429", "503"} <= set(complete["responses"])
     assert "application/problem+json" in complete["responses"]["422"]["content"]

@@ -39,6 +39,7 @@ CORS_HEADERS = [
 ]
 EXPOSED = (
     b"X-Request-ID, X-Model-Version, X-Method, X-Contacts-Used, X-Depth-Shape, X-TTA, "
+    b"X-Pixel-Size-Um, X-Warnings, X-Warning-Messages, X-Uncertainty-Source, X-Expected-MAE-Um, "
     b"Server-Timing, Retry-After"
 )
 
@@ -80,9 +81,14 @@ def split_host(value: str) -> tuple[str, int | None] | None:
         name, _, port = value.partition(":")
         if ":" in port:
             return None
-    if not name or (port and not port.isdigit()) or (port and int(port) > 65535):
+    if not name:
         return None
-    return name.rstrip("."), int(port) if port else None
+    if not port:
+        return name.rstrip("."), None
+    digits = port.lstrip("0") or "0"  # ASCII only: int() takes "١", refuses "²" and 5000 digits
+    if not (port.isascii() and port.isdigit()) or len(digits) > 5 or int(digits) > 65535:
+        return None
+    return name.rstrip("."), int(digits)
 
 
 def normal_origin(value: str) -> str | None:

@@ -5,7 +5,8 @@ strategy, pixel size against the image) is the engine's and the core's.
 
 Bodies: a multipart body must end with its closing ``--boundary--`` delimiter (else 400, it was
 cut off); a JSON body must be valid JSON nested less than Python's recursion limit (~1000
-levels; else 400); ``image_b64`` is RFC 4648 base64 where spaces, tabs and line breaks (RFC 2045
+levels; else 400; integers of any length are read, see :func:`service.core.fields.loads`);
+``image_b64`` is RFC 4648 base64 where spaces, tabs and line breaks (RFC 2045
 MIME line wrapping) are ignored and any other non-alphabet character is refused.
 """
 
@@ -13,7 +14,6 @@ from __future__ import annotations
 
 import base64
 import binascii
-import json
 from typing import Any
 
 from fastapi import Request
@@ -73,7 +73,7 @@ async def _form(request: Request, max_bytes: int) -> FormData:
 async def _json(request: Request, model: type[BaseModel]) -> Any:
     raw = await _body(request)
     try:
-        data = json.loads(raw)
+        data = fields.loads(raw)
     except RecursionError:
         raise _malformed("is not JSON: nested too deeply") from None
     except (ValueError, UnicodeDecodeError) as exc:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import base64
 import io
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -33,7 +34,8 @@ ENCODERS: dict[str, Callable[[np.ndarray, float], bytes]] = {
 
 
 def _parse(accept: str) -> list[tuple[str, float, int]]:
-    """[(media range, q, position)] of an Accept header; malformed q counts as 0."""
+    """[(media range, q, position)] of an Accept header; a malformed or non-finite q counts
+    as 0."""
     out = []
     for pos, part in enumerate(accept.split(",")):
         pieces = [p.strip() for p in part.split(";")]
@@ -47,6 +49,7 @@ def _parse(accept: str) -> list[tuple[str, float, int]]:
                     q = float(param[2:])
                 except ValueError:
                     q = 0.0
+                q = q if math.isfinite(q) else 0.0
         out.append((media, q, pos))
     return out
 

@@ -9,7 +9,6 @@ answer is 422 naming ``path`` with the loader's reason. One swap at a time: 409 
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Annotated
 
@@ -68,7 +67,7 @@ async def _path_of(request: Request) -> Path:
 
     Parsed here rather than by FastAPI, whose error locations drop a field named ``path``."""
     try:
-        data = json.loads(await request.body())
+        data = fields.loads(await request.body())
     except (ValueError, RecursionError):
         raise MalformedInput(
             "body is not JSON", [FieldError("body", 'must be JSON: {"path": "..."}')]

@@ -24,21 +24,28 @@ from service.api.rest.representations import (
     encode_npz,
 )
 from service.api.rest.schemas import (
+    NEXT_NEEDS_CONTACTS,
     CompleteResponse,
     ModelRef,
     PlanResponse,
     TargetOut,
     WarningOut,
 )
-from service.core import symmetry
+from service.core import fields, symmetry
+from service.core.warnings import to_header
 from service.engine import METHODS, STRATEGIES, CompleteResult
 
 router = APIRouter(prefix="/v1", tags=["depth"])
 PIXEL_SIZE = {"type": "number", "minimum": 0.01, "maximum": 10.0, "description": "µm per pixel"}
 BINARY = {"schema": {"type": "string", "format": "binary"}}
+# multipart part types (the service reads the bytes, whatever a part's Content-Type says)
+PARTS = {
+    "image": {"contentType": "image/png, image/tiff, image/jpeg, image/bmp"},
+    "contacts": {"contentType": "application/json, text/csv"},
+}
 CONTACTS_DOC = (
-    'JSON array of {"x","y","height_um"[,"kind"]} or CSV with header x,y,height_um[,kind]; '
-    "x = column, y = row in pixels, height in µm"
+    'JSON array of {"x","y","height_um"[,"kind"]} or CSV x,y,height_um[,kind] with that header '
+    "or, in that column order, without one; x = column, y = row in pixels, height in µm"
 )
 COMPLETE_BODY: dict[str, Any] = {
     "required": True,
@@ -58,7 +65,8 @@ COMPLETE_BODY: dict[str, Any] = {
                     "method": {"type": "string", "enum": list(METHODS)},
                     "tta": {"type": "string", "enum": list(symmetry.MODES)},
                 },
-            }
+            },
+            "encoding": PARTS,
         },
         "application/json": {"schema": {"$ref": "#/components/schemas/CompleteJSONRequest"}},
     },
@@ -80,11 +88,18 @@ PLAN_BODY: dict[str, Any] = {
                     },
                     "count": {"type": "integer", "minimum": 1, "maximum": 20000, "default": 300},
                     "strategy": {"type": "string", "enum": list(STRATEGIES), "default": "regions"},
-                    "seed": {"type": "integer", "minimum": 0, "default": 0},
+                    "seed": {
+                        "type": "integer",
+                        "minimum": 0,
+                        "maximum": fields.RANGES["seed"][1],
+                        "default": 0,
+                    },
                     "pixel_size_um": PIXEL_SIZE,
                     "tip_diameter_um": {"type": "number", "exclusiveMinimum": 0, "maximum": 50},
                 },
-            }
+                **NEXT_NEEDS_CONTACTS,
+            },
+            "encoding": PARTS,
         },
         "application/json": {"schema": {"$ref": "#/components/schemas/PlanJSONRequest"}},
     },
@@ -98,9 +113,26 @@ ANSWER_HEADERS = {
         "schema": {"type": "string", "examples": ["0.293"]},
     },
     "X-Warnings": {
-        "description": "comma-separated warning codes (the messages are in the JSON answer's "
-        "warnings); absent when there are none",
+        "description": "comma-separated warning codes (as the JSON answer's warnings); absent "
+        "when there are none",
         "schema": {"type": "string", "examples": ["contacts_look_like_um, pixel_size_default"]},
+    },
+    "X-Warning-Messages": {
+        "description": "the warnings themselves, for answers without JSON: code=message per "
+        "warning, joined by ', ', each message percent-encoded UTF-8 ('%', ',' and all but "
+        "printable ASCII as %XX; decode with urllib.parse.unquote or decodeURIComponent); "
+        "absent when there are none",
+        "schema": {
+            "type": "string",
+            "examples": [
+                "pixel_size_default=pixel_size_um not given: the default 0.293 %C2%B5m/px"
+            ],
+        },
+    },
+    "X-Expected-MAE-Um": {
+        "description": "expected_mae_um, µm; absent without σ and when a warning doubts the "
+        "input (contacts_look_like_um)",
+        "schema": {"type": "string", "examples": ["0.213"]},
     },
 }
 
@@ -119,6 +151,7 @@ def _headers(result: CompleteResult) -> dict[str, str]:
     }
     if result.warnings:
         headers["X-Warnings"] = ", ".join(w.code for w in result.warnings)
+        headers["X-Warning-Messages"] = to_header(result.warnings)
     headers["X-Uncertainty-Source"] = result.uncertainty_source
     if result.expected_mae_um is not None:
         headers["X-Expected-MAE-Um"] = f"{result.expected_mae_um:.6g}"

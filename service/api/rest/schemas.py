@@ -117,7 +117,9 @@ class CompleteResponse(BaseModel):
     timings_ms: dict[str, float] = Field(description="engine time per stage, milliseconds")
     tta: str = Field("none", description="the test-time ensemble that ran")
     warnings: list[WarningOut] = Field(
-        default_factory=list, description="likely mistakes in the request; also in X-Warnings"
+        default_factory=list,
+        description="likely mistakes in the request; also in X-Warnings (codes) and "
+        "X-Warning-Messages",
     )
     uncertainty_b64: str | None = Field(
         None,
@@ -130,14 +132,23 @@ class CompleteResponse(BaseModel):
         description="where σ came from: the network's head, the ensemble-spread fallback, or none",
     )
     expected_mae_um: float | None = Field(
-        None, description="mean of σ over the frame: the expected MAE of this map, µm"
+        None,
+        description="mean of σ over the frame: the expected MAE of this map, µm; null without σ "
+        "and when a warning doubts the input (contacts_look_like_um: σ cannot see that mistake)",
     )
+
+
+NEXT_NEEDS_CONTACTS: dict[str, Any] = {
+    "if": {"properties": {"strategy": {"const": "next"}}, "required": ["strategy"]},
+    "then": {"required": ["contacts"]},
+}
+"""JSON Schema of a plan request (JSON or multipart): strategy next requires contacts."""
 
 
 class PlanJSONRequest(BaseModel):
     """application/json form of POST /v1/plan."""
 
-    model_config = ConfigDict(strict=True)
+    model_config = ConfigDict(strict=True, json_schema_extra=NEXT_NEEDS_CONTACTS)
 
     image_b64: str
     count: Integer = _ranged("count", 300)
