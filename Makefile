@@ -55,3 +55,20 @@ browser:
 
 test-browser: venv browser
 	$(BIN)/python -m pytest -q tests/browser
+
+# The README's picture of the viewer: remade when the bundled model's card or the viewer changes
+# (tests/browser/test_screenshot.py fails while it shows another model than the card).
+SCREENSHOT_DEPS := service/models/celldepth-default.json service/models/celldepth-default.onnx \
+  $(wildcard service/api/rest/viewer/*) tests/browser/make_screenshot.py examples/brightfield.png
+.PHONY: screenshot card
+screenshot: docs/viewer.png
+docs/viewer.png: $(SCREENSHOT_DEPS) | venv browser
+	$(BIN)/python -m tests.browser.make_screenshot $@
+
+# Rewrite the bundled model's card from an evaluation report (celldepth-train card), then the
+# screenshot: make card REPORT=reports CARD_ARGS="--train-data ... --card-command ..."
+MODEL ?= service/models/celldepth-default.onnx
+REPORT ?= reports
+card: venv
+	$(BIN)/celldepth-train card $(MODEL) --report $(REPORT) $(CARD_ARGS)
+	$(MAKE) docs/viewer.png

@@ -77,6 +77,14 @@ def live() -> Iterator[Live]:
         yield Live(served.base_url, token)
 
 
+def launch_chromium(playwright: Any) -> Any:
+    """Headless system Chromium with the scroll bars a desktop browser draws (Playwright hides
+    them by default, which gives scrolled panes more room than users have)."""
+    return playwright.chromium.launch(
+        executable_path=CHROMIUM, headless=True, ignore_default_args=["--hide-scrollbars"]
+    )
+
+
 # Package scope: the sync Playwright API runs an event loop in the main thread until it is
 # closed, which later tests that call asyncio.run must not find still running.
 @pytest.fixture(scope="package")
@@ -89,7 +97,7 @@ def browser() -> Iterator[Any]:
     if not os.access(CHROMIUM, os.X_OK):
         _missing(f"no Chromium at {CHROMIUM}")
     with sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=CHROMIUM, headless=True)
+        chromium = launch_chromium(p)
         try:
             yield chromium
         finally:

@@ -21,6 +21,13 @@ BYTES_OF = """(name) => {
   for (let i = 0; i < b.length; i += 8192) s += String.fromCharCode(...b.subarray(i, i + 8192));
   return btoa(s);
 }"""
+CANVAS_RGBA = """(selector) => {
+  const c = document.querySelector(selector);
+  const b = c.getContext("2d").getImageData(0, 0, c.width, c.height).data;
+  let s = "";
+  for (let i = 0; i < b.length; i += 8192) s += String.fromCharCode(...b.subarray(i, i + 8192));
+  return [c.height, c.width, btoa(s)];
+}"""
 
 
 @dataclass
@@ -49,9 +56,25 @@ def open_viewer(browser: Any, live: Live) -> View:
     return view
 
 
+def run_example(view: View, timeout_ms: int = 180_000) -> float:
+    """Click "Run example" (the preselected bright-field one) and wait for the height map;
+    returns the seconds it took."""
+    start = time.perf_counter()
+    view.page.click("#run-example")
+    view.page.wait_for_selector("body[data-result][data-state=done]", timeout=timeout_ms)
+    return time.perf_counter() - start
+
+
 def page_floats(page: Any, name: str) -> np.ndarray:
     """A Float32Array of window.celldepthViewer, as float32."""
     return np.frombuffer(base64.b64decode(page.evaluate(BYTES_OF, name)), "<f4")
+
+
+def canvas_rgb(page: Any, selector: str) -> np.ndarray:
+    """The backing store of a canvas as uint8 (height, width, 3)."""
+    height, width, b64 = page.evaluate(CANVAS_RGBA, selector)
+    rgba = np.frombuffer(base64.b64decode(b64), np.uint8).reshape(height, width, 4)
+    return rgba[..., :3]
 
 
 def pixel_to_mouse(page: Any, canvas: str, x: int, y: int, shape: tuple[int, ...]) -> tuple:

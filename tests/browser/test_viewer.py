@@ -7,7 +7,6 @@ what it holds and draws with the API's own answer to the same request made here 
 from __future__ import annotations
 
 import io
-import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,7 @@ from tests.browser.pages import (
     open_viewer,
     page_floats,
     pixel_to_mouse,
+    run_example,
 )
 
 pytestmark = pytest.mark.browser
@@ -39,10 +39,7 @@ def viewer(browser: Any, live: Live, report: dict[str, float]) -> Iterator[View]
     view = open_viewer(browser, live)
     report["page load to ready (token prompt answered)"] = view.load_s
     assert view.page.input_value("#example") == "brightfield"
-    start = time.perf_counter()
-    view.page.click("#run-example")
-    view.page.wait_for_selector("body[data-result][data-state=done]", timeout=180_000)
-    report["bright-field example through the page"] = time.perf_counter() - start
+    report["bright-field example through the page"] = run_example(view)
     yield view
     view.context.close()
     assert not view.errors, view.errors
@@ -98,6 +95,7 @@ def test_hover_shows_the_api_height(viewer: View, answer: dict[str, Any]) -> Non
 def test_drag_draws_a_profile_in_um(viewer: View, answer: dict[str, Any]) -> None:
     depth, page = answer["depth"], viewer.page
     (x0, y0), (x1, y1) = (40, 400), (600, 90)
+    page.click("#tool-line")  # a drag pans by default
     page.mouse.move(*pixel_to_mouse(page, "#height-canvas", x0, y0, depth.shape))
     page.mouse.down()
     page.mouse.move(*pixel_to_mouse(page, "#height-canvas", x1, y1, depth.shape), steps=8)

@@ -5,8 +5,9 @@ import { floatsOfBase64 } from "./api.js";
 import { finiteRange } from "./colormaps.js";
 import { profile } from "./maps.js";
 import { drawColorbar, drawProfile } from "./plots.js";
-import { $, redrawOverlays, scene, state, views } from "./state.js";
+import { $, redrawOverlays, scene, setSize, state, views } from "./state.js";
 import { drawSurface } from "./surface.js";
+import { refreshViews } from "./toolbar.js";
 import { readoutText, status } from "./ui.js";
 
 /** Show the values at pixel (x, y) in the read-out (text and data-* attributes). */
@@ -30,19 +31,16 @@ export function showResult(body, ms) {
   state.result = body;
   state.depth = floatsOfBase64(body.depth_b64);
   state.uncertainty = body.uncertainty_b64 ? floatsOfBase64(body.uncertainty_b64) : null;
-  scene.width = width;
-  scene.height = height;
+  setSize(width, height);
   scene.pixelSizeUm = body.pixel_size_um;
   state.range = finiteRange(state.depth);
   views.height.showFloat(state.depth, width, height, "viridis", ...state.range);
-  drawColorbar($("height-bar"), "viridis", ...state.range);
   scene.contactRange = state.range;
   drawColorbar($("contacts-bar"), "viridis", ...state.range);
   $("panel-uncertainty").hidden = !state.uncertainty;
   if (state.uncertainty) {
     const r = finiteRange(state.uncertainty);
     views.uncertainty.showFloat(state.uncertainty, width, height, "cividis", ...r);
-    drawColorbar($("uncertainty-bar"), "cividis", ...r);
   }
   const engine = Object.values(body.timings_ms || {}).reduce((a, b) => a + b, 0);
   $("height-note").textContent = `${width}×${height} px at ${body.pixel_size_um} µm/px · ` +
@@ -54,6 +52,7 @@ export function showResult(body, ms) {
   showError();
   if (!scene.line) scene.line = { x0: 0, y0: height >> 1, x1: width - 1, y1: height >> 1 };
   setLine(scene.line);
+  refreshViews();
   updateButtons();
   if ($("toggle-3d").getAttribute("aria-pressed") === "true") surface();
   document.body.dataset.result = body.request_id;
@@ -83,7 +82,6 @@ export function showError() {
   state.error = err;
   const r = finiteRange(err);
   views.error.showFloat(err, t.width, t.height, "cividis", ...r);
-  drawColorbar($("error-bar"), "cividis", ...r);
   $("error-note").textContent = `${t.name}: MAE ${(sum / err.length).toFixed(3)} µm · RMSE ` +
     `${Math.sqrt(sq / err.length).toFixed(3)} µm · max ${r[1].toFixed(3)} µm`;
 }

@@ -9,15 +9,20 @@ import { drawColorbar } from "./plots.js";
 import {
   hover, lineFromInputs, setLine, showError, showResult, surface, updateButtons,
 } from "./results.js";
-import { $, redrawOverlays, scene, state, views } from "./state.js";
+import { $, redrawOverlays, scene, setSize, state, views } from "./state.js";
 import { encodeNpy } from "./tiff.js";
+import { panFrom, refreshViews, wireToolbar, zoomBy } from "./toolbar.js";
 import { problemBox, saveBlob, setBusy, status, targetsCsv } from "./ui.js";
+
+const PLAN_COUNT = "300"; // the count field's default (index.html), as in the README
 
 const handlers = {
   hover: (x, y) => hover(x, y),
   leave: () => { scene.cursor = null; redrawOverlays(); },
   line: (line) => setLine(line),
   redrawAll: () => redrawOverlays(),
+  pan: (start, du, dv) => panFrom(start, du, dv),
+  zoom: (factor, u, v) => zoomBy(factor, u, v),
 };
 
 async function setImage(blob, name) {
@@ -25,14 +30,14 @@ async function setImage(blob, name) {
   state.image = { blob, name };
   Object.assign(state, { result: null, depth: null, uncertainty: null, error: null });
   Object.assign(scene, { targets: null, line: null, cursor: null });
-  scene.width = shown.width;
-  scene.height = shown.height;
+  setSize(shown.width, shown.height); // an image of another size is shown whole
   if (shown.source) views.image.showImage(shown.source, shown.width, shown.height);
   else views.image.clear();
   for (const k of ["height", "uncertainty", "error"]) views[k].clear();
   $("panel-uncertainty").hidden = true;
   $("panel-error").hidden = true;
   $("image-note").textContent = `${name}: ${shown.note}`;
+  refreshViews();
   updateButtons();
 }
 
@@ -98,7 +103,7 @@ async function plan() {
     const form = new FormData();
     form.append("image", state.image.blob, state.image.name);
     form.append("strategy", $("strategy").value);
-    form.append("count", $("count").value || "60");
+    form.append("count", $("count").value || PLAN_COUNT);
     const size = $("pixel-size").value.trim();
     if (size) form.append("pixel_size_um", size);
     if (state.contacts) form.append("contacts", state.contacts.blob, state.contacts.name);
@@ -196,6 +201,7 @@ function wire() {
   for (const k of ["image", "height", "uncertainty", "error"]) {
     views[k] = new MapView($(`panel-${k}`), scene, handlers);
   }
+  wireToolbar();
   $("controls").addEventListener("submit", (e) => { e.preventDefault(); complete(); });
   $("run-example").addEventListener("click", runExample);
   $("plan").addEventListener("click", plan);
@@ -226,7 +232,7 @@ function wire() {
     for (const f of e.dataTransfer.files) await takeFile(f, null);
   });
   new ResizeObserver(() => {
-    redrawOverlays();
+    refreshViews();
     if (state.profile) setLine(state.profile.line);
     if (!$("surface-box").hidden) surface();
   }).observe(document.querySelector(".panels"));
