@@ -16,6 +16,7 @@ import time
 import numpy as np
 
 from service.core import baselines, planner, segment
+from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
 from training.sim.contacts_sim import simulate_contacts
 from training.sim.simulate import SceneConfig, simulate_scene
 
@@ -43,13 +44,15 @@ def main() -> int:
     ap.add_argument("--counts", type=int, nargs="+", default=[50, 150, 300])
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
+    px, tip = DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM  # every scene's scale and tip
     scenes = []
     for _ in range(args.scenes):
         modality = "phase" if rng.random() < 0.3 else "brightfield"
-        cfg = SceneConfig(modality=modality, confluence=float(rng.uniform(0.3, 0.9)))
+        confluence = float(rng.uniform(0.3, 0.9))
+        cfg = SceneConfig(pixel_size_um=px, modality=modality, confluence=confluence)
         scenes.append(simulate_scene(cfg, rng))
     for i, sc in enumerate(scenes):
-        labels = segment.segment_cells(sc.image)
+        labels = segment.segment_cells(sc.image, pixel_size_um=px)
         fg, gt = labels > 0, sc.labels > 0
         iou = (fg & gt).sum() / max((fg | gt).sum(), 1)
         ok, total = cells_recovered(sc.labels, labels)
@@ -60,12 +63,14 @@ def main() -> int:
             secs = []
             for sc in scenes:
                 t0 = time.perf_counter()
-                targets = planner.plan(sc.image, count, strategy, seed=0)
+                targets = planner.plan(
+                    sc.image, count, strategy, seed=0, tip_diameter_um=tip, pixel_size_um=px
+                )
                 secs.append(time.perf_counter() - t0)
                 xy = np.array([(t.x, t.y) for t in targets], float)
-                pts, _ = simulate_contacts(sc.height, xy, np.random.default_rng(count))
+                pts, _ = simulate_contacts(sc.height, xy, np.random.default_rng(count), px, tip)
                 for method in baselines.FILLS:
-                    depth = baselines.fill(method, pts, sc.height.shape, sc.image)
+                    depth = baselines.fill(method, pts, sc.height.shape, sc.image, pixel_size_um=px)
                     mae[method].append(float(np.abs(depth - sc.height).mean()))
             cols = " ".join(f"{m}={np.mean(v):.3f}" for m, v in mae.items())
             print(f"{strategy:8s} N={count:4d} MAE µm: {cols}  plan {np.mean(secs):.2f}s")

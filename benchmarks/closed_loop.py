@@ -80,8 +80,10 @@ def run_next(
     discount_taken: bool = True,
 ) -> dict[int, tuple[float, float]]:
     """{count: (MAE, expected MAE)} along the closed loop of strategy next."""
-    spacing = planner.min_spacing_px(tip, px)
-    start = planner.plan(image, args.start, "regions", args.seed, tip, px)
+    spacing = planner.min_spacing_px(tip_diameter_um=tip, pixel_size_um=px)
+    start = planner.plan(
+        image, args.start, "regions", args.seed, tip_diameter_um=tip, pixel_size_um=px
+    )
     points = measure(height, np.array([[t.x, t.y] for t in start]), rng, px, tip)
     taken = args.start
     out = {}
@@ -101,7 +103,7 @@ def run_fixed(model, image, height, strategy, counts, args, rng, px, tip):
     """{count: (MAE, expected MAE)} of a non-adaptive strategy planned for each count."""
     out = {}
     for n in counts:
-        plan = planner.plan(image, n, strategy, args.seed, tip, px)
+        plan = planner.plan(image, n, strategy, args.seed, tip_diameter_um=tip, pixel_size_um=px)
         points = measure(height, np.array([[t.x, t.y] for t in plan]), rng, px, tip)
         out[n] = score(predict(model, image, points, px), height)
     return out

@@ -129,7 +129,7 @@ class Engine:
         rng = np.random.default_rng(0)
         image = (rng.random(shape) * 255).astype(np.uint8)
         pts = np.array([[5, 5, 0.0], [70, 8, 1.0], [40, 60, 2.0], [10, 50, 0.5]], np.float64)
-        baselines.fill("delaunay", pts, shape, image)
+        baselines.fill("delaunay", pts, shape, image, pixel_size_um=model.pixel_size_um)
         if model.predictor is None:
             return
         with self.pinned(model):
@@ -222,7 +222,10 @@ class Engine:
             pred = self._network(image, cset, px, t, tta, full=True)
         else:
             with _stage(t, "fill"):
-                pred = Prediction(baselines.fill(method, cset.points, image.shape[:2], image), None)
+                filled = baselines.fill(
+                    method, cset.points, image.shape[:2], image, pixel_size_um=px
+                )
+                pred = Prediction(filled, None)
         depth = np.ascontiguousarray(pred.depth, dtype=np.float32)
         self.metrics.observe_stages(method, t)
         if self.capture is not None:

@@ -30,7 +30,9 @@ def plan(req: PlanRequest, model: ServedModel, settings: Settings, metrics: Metr
     if req.strategy == planner_next.STRATEGY:
         return _plan_next(req, model, image, px, tip, settings, metrics, t)
     with stage(t, "plan"):
-        targets = planner.plan(image, count, req.strategy, seed, tip, px)
+        targets = planner.plan(
+            image, count, req.strategy, seed, tip_diameter_um=tip, pixel_size_um=px
+        )
     metrics.observe_stages("plan", t)
     return PlanResult(list(targets), req.strategy, req.request_id, t)
 
@@ -61,7 +63,7 @@ def _plan_next(
     pred = predictor.predict_full(image, cset, px, tta=model.tta, timings=t, max_pixels=limit)
     assert pred.uncertainty is not None
     with stage(t, "plan"):
-        spacing = planner.min_spacing_px(tip, px)
+        spacing = planner.min_spacing_px(tip_diameter_um=tip, pixel_size_um=px)
         pts = planner_next.plan_next(pred.uncertainty, cset.points, req.count, spacing)
         targets = planner.targets_of(pts, image.shape[:2])
     metrics.observe_stages("plan", t)

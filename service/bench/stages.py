@@ -18,6 +18,7 @@ import numpy as np
 from service.api.rest.representations import depth_b64
 from service.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
 from service.core import augment, contacts, imageio, preprocess
+from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
 from service.engine import CompleteRequest, Engine
 from service.runtime.session import open_session
 from service.settings import Settings
@@ -47,7 +48,9 @@ def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
         "parse_contacts": lambda: contacts.parse_contacts(frame.contacts_json),
         "validate": lambda: contacts.validate(parsed, shape),
         "normalize": lambda: preprocess.normalize_image(frame.image),
-        "local_spread": lambda: augment.local_spread(pts, shape, tip, px),
+        "local_spread": lambda: augment.local_spread(
+            pts, shape, tip_diameter_um=tip, pixel_size_um=px
+        ),
         "global_fill": lambda: augment.global_fill(pts, shape),
         "onnx_inference": lambda: session.run(["depth"], feeds),
         "encode_npy": lambda: imageio.encode_npy(depth),
@@ -126,6 +129,8 @@ def feeds_640x480(seed: int = 0) -> dict[str, np.ndarray]:
     """Padded network inputs of the synthetic 640×480 frame with 300 contacts."""
     frame = synthetic_frame(300, seed)
     feeds, _ = preprocess.pad_inputs(
-        preprocess.network_inputs(frame.image, frame.points, 0.5, 0.293)
+        preprocess.network_inputs(
+            frame.image, frame.points, DEFAULT_TIP_DIAMETER_UM, DEFAULT_PIXEL_SIZE_UM
+        )
     )
     return feeds

@@ -30,8 +30,9 @@ from service.core.errors import FieldError, InvalidInput
 from service.core.raster import fill_points
 
 
-def footprint_radius_px(tip_diameter_um: float = 0.5, pixel_size_um: float = 0.293) -> float:
-    """Radius of the pipette tip's footprint in pixels: ``tip_diameter_um / 2 / pixel_size_um``.
+def footprint_radius_px(*, tip_diameter_um: float, pixel_size_um: float) -> float:
+    """Radius of the pipette tip's footprint in pixels: ``tip_diameter_um / 2 / pixel_size_um``
+    (tip diameter in µm, pixel size in µm/px).
 
     0.5 µm tip at 0.293 µm/px -> 0.853 px (a 1.7 px wide disc touching a 3×3 block).
     """
@@ -72,14 +73,17 @@ def _finite_points(points: np.ndarray) -> np.ndarray:
 def local_spread(
     points: np.ndarray,
     shape: tuple[int, int],
-    tip_diameter_um: float = 0.5,
-    pixel_size_um: float = 0.293,
+    *,
+    tip_diameter_um: float,
+    pixel_size_um: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Spread each contact's height over the tip footprint around its nearest pixel.
 
     Args:
         points: (N, 3) x, y (px), height (µm); non-finite rows are ignored.
         shape: (H, W) of the output maps.
+        tip_diameter_um: the pipette tip's diameter (µm).
+        pixel_size_um: the image's pixel size (µm/px).
     Returns:
         depth: float32 (H, W) µm, 0 where no contact reaches.
         weight: float32 (H, W) in [0, 1], the footprint weight of the contact that owns the
@@ -93,7 +97,9 @@ def local_spread(
     pts = _finite_points(points)
     if pts.shape[0] == 0:
         return depth, weight
-    dx, dy, wts = footprint(footprint_radius_px(tip_diameter_um, pixel_size_um))
+    dx, dy, wts = footprint(
+        footprint_radius_px(tip_diameter_um=tip_diameter_um, pixel_size_um=pixel_size_um)
+    )
     cx = np.clip(np.rint(pts[:, 0]), 0, w - 1).astype(np.int64)
     cy = np.clip(np.rint(pts[:, 1]), 0, h - 1).astype(np.int64)
     px, py = cx[:, None] + dx[None, :], cy[:, None] + dy[None, :]

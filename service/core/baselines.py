@@ -1,7 +1,9 @@
 """Classical dense fills of sparse contacts: the baselines the network is compared with.
 
-Every fill takes ``points`` (N,3) float (x px, y px, height µm), ``shape`` (H, W) and an
-optional ``image`` and returns float32 (H, W) µm. Definitions:
+Every fill takes ``points`` (N,3) float (x px, y px, height µm), ``shape`` (H, W), an
+optional ``image`` and the image's ``pixel_size_um`` (µm/px, keyword) and returns float32
+(H, W) µm. Only ``ellipse`` reads the pixel size (it segments cells, whose size is in µm);
+the others work in pixels and ignore it. Definitions:
 
 - ``nearest``: every pixel takes the height of the Euclidean-nearest contact, contacts taken
   at their rounded pixel (exact distance transform; contacts sharing a pixel are averaged;
@@ -32,8 +34,7 @@ optional ``image`` and returns float32 (H, W) µm. Definitions:
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from functools import partial
+from typing import Protocol
 
 import numpy as np
 from scipy import ndimage as ndi
@@ -49,7 +50,18 @@ BILINEAR_LAMBDA = 0.05
 BILINEAR_MAX_NODES = 4096  # 64×64-ish; beyond, the fill is no longer a coarse baseline
 DOME_POWER = 8
 
-Fill = Callable[[np.ndarray, tuple[int, int], np.ndarray | None], np.ndarray]
+
+class Fill(Protocol):
+    """A dense fill (module doc): float32 (H, W) µm from points, shape, image, pixel size."""
+
+    def __call__(
+        self,
+        points: np.ndarray,
+        shape: tuple[int, int],
+        image: np.ndarray | None = None,
+        *,
+        pixel_size_um: float,
+    ) -> np.ndarray: ...
 
 
 def _points(points: np.ndarray) -> np.ndarray:
@@ -61,7 +73,11 @@ def _points(points: np.ndarray) -> np.ndarray:
 
 
 def nearest_fill(
-    points: np.ndarray, shape: tuple[int, int], image: np.ndarray | None = None
+    points: np.ndarray,
+    shape: tuple[int, int],
+    image: np.ndarray | None = None,
+    *,
+    pixel_size_um: float | None = None,
 ) -> np.ndarray:
     """Height of the nearest contact at every pixel; float32 (H,W) µm.
 
@@ -83,7 +99,11 @@ def nearest_fill(
 
 
 def delaunay_fill(
-    points: np.ndarray, shape: tuple[int, int], image: np.ndarray | None = None
+    points: np.ndarray,
+    shape: tuple[int, int],
+    image: np.ndarray | None = None,
+    *,
+    pixel_size_um: float | None = None,
 ) -> np.ndarray:
     """The paper's global augmentation (Delaunay + barycentric); float32 (H,W) µm."""
     return np.asarray(augment.global_fill(_points(points), shape), np.float32)
@@ -140,7 +160,11 @@ def bilinear_grid(n_points: int, shape: tuple[int, int]) -> tuple[int, int]:
 
 
 def bilinear_fill(
-    points: np.ndarray, shape: tuple[int, int], image: np.ndarray | None = None
+    points: np.ndarray,
+    shape: tuple[int, int],
+    image: np.ndarray | None = None,
+    *,
+    pixel_size_um: float | None = None,
 ) -> np.ndarray:
     """Least-squares bilinear spline through the contacts (module doc); float32 (H,W) µm."""
     pts = _points(points)
@@ -175,9 +199,11 @@ def ellipse_fill(
     points: np.ndarray,
     shape: tuple[int, int],
     image: np.ndarray | None = None,
-    pixel_size_um: float = 0.293,
+    *,
+    pixel_size_um: float,
 ) -> np.ndarray:
-    """Five-point ellipse fitting (module doc); float32 (H,W) µm. Needs ``image``."""
+    """Five-point ellipse fitting (module doc); float32 (H,W) µm. Needs ``image``, whose cells
+    are segmented at ``pixel_size_um`` (µm/px)."""
     if image is None:
         reason = "the ellipse method segments cells in the image; none was given"
         raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
@@ -185,7 +211,7 @@ def ellipse_fill(
         reason = f"image is {image.shape[:2]}, depth grid is {tuple(shape)}"
         raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
     pts = _points(points)
-    ellipses = cell_ellipses(segment_cells(image, pixel_size_um))
+    ellipses = cell_ellipses(segment_cells(image, pixel_size_um=pixel_size_um))
     radii = [ell.radius(pts[:, 0], pts[:, 1]) for ell in ellipses]
     outside = np.ones(len(pts), bool)
     for r in radii:
@@ -226,13 +252,13 @@ def fill(
     points: np.ndarray,
     shape: tuple[int, int],
     image: np.ndarray | None = None,
-    pixel_size_um: float = 0.293,
+    *,
+    pixel_size_um: float,
 ) -> np.ndarray:
-    """Dense float32 (H,W) µm fill by ``method`` (a key of FILLS); InvalidInput("method") else."""
+    """Dense float32 (H,W) µm fill by ``method`` (a key of FILLS) of an image of
+    ``pixel_size_um`` (µm/px); InvalidInput("method") for an unknown method."""
     if method not in FILLS:
         reason = f"unknown method {method!r}; valid: {', '.join(FILLS)}"
         raise InvalidInput(f"method: {reason}", [FieldError("method", reason)])
-    fn = (
-        partial(ellipse_fill, pixel_size_um=pixel_size_um) if method == "ellipse" else FILLS[method]
-    )
-    return np.asarray(fn(points, (int(shape[0]), int(shape[1])), image), np.float32)
+    grid = (int(shape[0]), int(shape[1]))
+    return np.asarray(FILLS[method](points, grid, image, pixel_size_um=pixel_size_um), np.float32)

@@ -1,7 +1,7 @@
 """Contact planning: where to touch the dish with the micropipette.
 
-``plan(image, count, strategy)`` returns integer pixel targets (x = column, y = row,
-origin top-left). Strategies:
+``plan(image, count, strategy, tip_diameter_um=…, pixel_size_um=…)`` returns integer pixel
+targets (x = column, y = row, origin top-left). Strategies:
 
 - ``uniform``: stratified random sampling on a jittered grid.
 - ``regions``: the paper's planner (4×4 sub-regions, ORB similarity groups that share a
@@ -53,8 +53,9 @@ class Target:
     region: int
 
 
-def min_spacing_px(tip_diameter_um: float = 0.5, pixel_size_um: float = 0.293) -> int:
-    """Minimum distance between two targets in pixels (2 × footprint width)."""
+def min_spacing_px(*, tip_diameter_um: float, pixel_size_um: float) -> int:
+    """Minimum distance between two targets in pixels (2 × footprint width) for a tip of
+    ``tip_diameter_um`` (µm) on an image of ``pixel_size_um`` (µm/px)."""
     radius = tip_diameter_um / pixel_size_um / 2.0
     footprint = 2 * math.ceil(radius) + 1
     return 2 * footprint
@@ -150,10 +151,12 @@ def plan(
     count: int,
     strategy: str = "regions",
     seed: int = 0,
-    tip_diameter_um: float = 0.5,
-    pixel_size_um: float = 0.293,
+    *,
+    tip_diameter_um: float,
+    pixel_size_um: float,
 ) -> list[Target]:
-    """Plan ``count`` contact targets on ``image`` ((H,W) or (H,W,C), any dtype).
+    """Plan ``count`` contact targets on ``image`` ((H,W) or (H,W,C), any dtype) for a tip of
+    ``tip_diameter_um`` (µm) on an image of ``pixel_size_um`` (µm/px).
 
     Returns exactly ``count`` targets when the image can hold them at the spacing rule,
     else as many as fit. Deterministic for a given ``seed``.
@@ -162,7 +165,7 @@ def plan(
     image = np.asarray(image)
     _check(image, count, strategy, tip_diameter_um, pixel_size_um)
     shape = (int(image.shape[0]), int(image.shape[1]))
-    spacing = min_spacing_px(tip_diameter_um, pixel_size_um)
+    spacing = min_spacing_px(tip_diameter_um=tip_diameter_um, pixel_size_um=pixel_size_um)
     rng = np.random.default_rng(seed)
     capacity = max(1, shape[0] // spacing) * max(1, shape[1] // spacing)
     if strategy == "ellipse5":
@@ -186,7 +189,7 @@ def plan_ellipse5(
     on the substrate, then anywhere.
     """
     shape = (int(image.shape[0]), int(image.shape[1]))
-    labels = segment_cells(image, pixel_size_um)
+    labels = segment_cells(image, pixel_size_um=pixel_size_um)
     fg = labels > 0
     pts: list[tuple[int, int]] = []
     regs: list[int] = []

@@ -187,7 +187,7 @@ def plan_regions(
     shape = (gray.shape[0], gray.shape[1])
     descs, counts = region_features(orb_input(gray, pixel_size_um))
     groups = group_regions(dissimilarity(descs, counts))
-    fg = foreground_mask(image, pixel_size_um)
+    fg = foreground_mask(image, pixel_size_um=pixel_size_um)
     fg_frac = float(fg.mean())
     n_sub = (
         count if fg_frac < 0.02 else (0 if fg_frac > 0.98 else round(SUBSTRATE_FRACTION * count))

@@ -161,9 +161,11 @@ def network_inputs(
     norm = normalize_image(image)
     shape = (int(norm.shape[0]), int(norm.shape[1]))
     if use_local:
-        sparse, weight = local_spread(points, shape, tip_diameter_um, pixel_size_um)
-    else:
-        sparse, weight = local_spread(points, shape, 1e-6, 1.0)
+        sparse, weight = local_spread(
+            points, shape, tip_diameter_um=tip_diameter_um, pixel_size_um=pixel_size_um
+        )
+    else:  # a vanishing tip: each contact on its own pixel only
+        sparse, weight = local_spread(points, shape, tip_diameter_um=1e-6, pixel_size_um=1.0)
     fill = global_fill(points, shape) if use_global else np.zeros(shape, np.float32)
     arrays = {"image": norm, "sparse": sparse, "weight": weight, "fill": fill}
     return {k: np.ascontiguousarray(arrays[k][None, None], dtype=np.float32) for k in INPUT_NAMES}

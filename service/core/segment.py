@@ -96,10 +96,10 @@ def _noise_texture(window_px: float) -> float:
 
 
 def texture_ratio(
-    image: np.ndarray, pixel_size_um: float = 0.293, windows_um: tuple[float, ...] = (2.0,)
+    image: np.ndarray, *, pixel_size_um: float, windows_um: tuple[float, ...] = (2.0,)
 ) -> list[np.ndarray]:
     """Local texture / that of pure camera noise, one float32 (H,W) map per window;
-    ≈1 on bare substrate.
+    ≈1 on bare substrate. ``pixel_size_um``: the image's pixel size (µm/px).
 
     Texture = local standard deviation (Gaussian window σ = each of ``windows_um``) of the
     illumination-flattened, noise-normalized, lightly blurred (σ = 1 px) image.
@@ -118,11 +118,13 @@ def _disk(radius_px: float) -> np.ndarray:
 
 
 def foreground_mask(
-    image: np.ndarray, pixel_size_um: float = 0.293, min_area_um2: float = 150.0
+    image: np.ndarray, *, pixel_size_um: float, min_area_um2: float = 150.0
 ) -> np.ndarray:
-    """Cell foreground of a grey or colour image: bool (H,W), True = cell, False = substrate."""
+    """Cell foreground of a grey or colour image: bool (H,W), True = cell, False = substrate.
+    ``pixel_size_um``: the image's pixel size (µm/px); smaller blobs than ``min_area_um2``
+    (µm²) are dropped."""
     gray, px, shape = _working_copy(image, pixel_size_um)
-    ratios = texture_ratio(gray, px, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
+    ratios = texture_ratio(gray, pixel_size_um=px, windows_um=(TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
     mask = _mask_from_ratio(ratios, px, min_area_um2)
     return _full_size(mask.astype(np.uint8), shape).astype(bool)
 
@@ -244,11 +246,13 @@ def _split(mask: np.ndarray, ratio: np.ndarray, px_um: float) -> np.ndarray:
 
 
 def segment_cells(
-    image: np.ndarray, pixel_size_um: float = 0.293, min_area_um2: float = 150.0
+    image: np.ndarray, *, pixel_size_um: float, min_area_um2: float = 150.0
 ) -> np.ndarray:
-    """Label map of cells: int32 (H,W), 0 = substrate, 1..n = cells (largest first)."""
+    """Label map of cells: int32 (H,W), 0 = substrate, 1..n = cells (largest first).
+    ``pixel_size_um``: the image's pixel size (µm/px), which sets every length of the
+    pipeline; cells smaller than ``min_area_um2`` (µm²) are dropped."""
     gray, px, shape = _working_copy(image, pixel_size_um)
-    ratios = texture_ratio(gray, px, (TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
+    ratios = texture_ratio(gray, pixel_size_um=px, windows_um=(TEXTURE_WINDOW_UM, FINE_WINDOW_UM))
     mask = _mask_from_ratio(ratios, px, min_area_um2)
     if not mask.any():
         return np.zeros(shape, np.int32)

@@ -14,7 +14,8 @@ from service.core.augment import footprint, footprint_radius_px, global_fill, lo
 from service.core.delaunay_jit import triangulate
 from service.core.errors import InvalidInput
 
-E1 = math.exp(-1 / (2 * (0.25 / 0.293) ** 2))  # edge-neighbour weight at the defaults
+RIG = {"tip_diameter_um": 0.5, "pixel_size_um": 0.293}  # the paper's tip on a 20× objective
+E1 = math.exp(-1 / (2 * (0.25 / 0.293) ** 2))  # edge-neighbour weight on RIG
 E2 = E1**2  # corner weight
 
 
@@ -22,18 +23,18 @@ E2 = E1**2  # corner weight
 
 
 def test_footprint_radius_from_tip_and_pixel() -> None:
-    assert footprint_radius_px() == pytest.approx(0.5 / 0.293 / 2)
-    assert footprint_radius_px(1.0, 0.1) == pytest.approx(5.0)
+    assert footprint_radius_px(**RIG) == pytest.approx(0.5 / 0.293 / 2)
+    assert footprint_radius_px(tip_diameter_um=1.0, pixel_size_um=0.1) == pytest.approx(5.0)
 
 
 @pytest.mark.parametrize(("tip", "px"), [(0.0, 0.293), (0.5, -1.0), (math.nan, 0.293)])
 def test_footprint_radius_rejects_bad_values(tip: float, px: float) -> None:
     with pytest.raises(InvalidInput, match="must be a positive number"):
-        footprint_radius_px(tip, px)
+        footprint_radius_px(tip_diameter_um=tip, pixel_size_um=px)
 
 
-def test_footprint_is_3x3_at_defaults_with_gaussian_weights() -> None:
-    dx, dy, w = footprint(footprint_radius_px())
+def test_footprint_is_3x3_on_the_rig_with_gaussian_weights() -> None:
+    dx, dy, w = footprint(footprint_radius_px(**RIG))
     got = {(int(a), int(b)): float(c) for a, b, c in zip(dx, dy, w, strict=True)}
     assert set(got) == {(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1)}
     assert got[(0, 0)] == 1.0
@@ -42,13 +43,14 @@ def test_footprint_is_3x3_at_defaults_with_gaussian_weights() -> None:
 
 
 def test_footprint_grows_with_magnification_and_shrinks_to_one_pixel() -> None:
-    dx, _, _ = footprint(footprint_radius_px(0.5, 0.1465))  # 40x: 1.71 px radius
+    radius = footprint_radius_px(tip_diameter_um=0.5, pixel_size_um=0.1465)  # 40x: 1.71 px
+    dx, _, _ = footprint(radius)
     assert dx.size == 21  # 5x5 without the corners the tip disc does not reach
     assert footprint(0.3)[0].size == 1
 
 
 def test_local_spread_single_contact() -> None:
-    depth, weight = local_spread(np.array([[10.2, 20.4, 3.0]]), (40, 30))
+    depth, weight = local_spread(np.array([[10.2, 20.4, 3.0]]), (40, 30), **RIG)
     assert depth.dtype == np.float32 and weight.dtype == np.float32
     assert depth.shape == (40, 30)
     assert np.count_nonzero(weight) == 9
@@ -61,7 +63,7 @@ def test_local_spread_single_contact() -> None:
 
 def test_local_spread_overlap_larger_weight_wins() -> None:
     pts = np.array([[10, 10, 1.0], [11, 10, 2.0]])
-    depth, weight = local_spread(pts, (20, 20))
+    depth, weight = local_spread(pts, (20, 20), **RIG)
     assert depth[10, 10] == 1.0 and depth[10, 11] == 2.0  # own pixels (weight 1) win
     assert weight[10, 10] == 1.0 and weight[10, 11] == 1.0
     assert depth[10, 12] == 2.0 and depth[10, 9] == 1.0
@@ -71,23 +73,23 @@ def test_local_spread_overlap_larger_weight_wins() -> None:
 def test_local_spread_tie_goes_to_nearer_contact_regardless_of_order() -> None:
     pts = np.array([[10.0, 10, 1.0], [12.2, 10, 2.0]])  # both own pixel 11 with weight E1
     for order in (pts, pts[::-1]):
-        depth, weight = local_spread(order, (20, 20))
+        depth, weight = local_spread(order, (20, 20), **RIG)
         assert depth[10, 11] == 1.0
         assert weight[10, 11] == pytest.approx(E1, rel=1e-6)
 
 
 def test_local_spread_clips_at_image_edges_and_ignores_non_finite() -> None:
     pts = np.array([[-0.5, -0.4, 2.0], [np.nan, 3, 1.0], [5, 5, np.inf]])
-    depth, weight = local_spread(pts, (8, 8))
+    depth, weight = local_spread(pts, (8, 8), **RIG)
     assert np.count_nonzero(weight) == 4
     assert depth[0, 0] == 2.0 and weight[0, 0] == 1.0
 
 
 def test_local_spread_empty_and_bad_shape() -> None:
-    depth, weight = local_spread(np.zeros((0, 3)), (4, 5))
+    depth, weight = local_spread(np.zeros((0, 3)), (4, 5), **RIG)
     assert not depth.any() and not weight.any()
     with pytest.raises(InvalidInput, match=r"expected an \(N, 3\) array"):
-        local_spread(np.zeros((3, 2)), (4, 5))
+        local_spread(np.zeros((3, 2)), (4, 5), **RIG)
 
 
 # --- global fill -------------------------------------------------------------------------

@@ -9,6 +9,8 @@ import pytest
 from service.core import ellipses, segment
 from tests.core.scenes import make_scene
 
+PX = 0.293  # µm per pixel of a 20× objective, the scale the scenes are drawn at
+
 
 def _best_iou(truth: np.ndarray, labels: np.ndarray) -> float:
     hits = np.bincount(labels[truth], minlength=labels.max() + 1)
@@ -20,7 +22,7 @@ def _best_iou(truth: np.ndarray, labels: np.ndarray) -> float:
 @pytest.mark.parametrize("dark", [False, True])
 def test_finds_each_separate_cell(dark: bool) -> None:
     scene = make_scene((240, 320), n_cells=4, seed=5, radius=(24, 36), gap=20, dark=dark)
-    labels = segment.segment_cells(scene.image)
+    labels = segment.segment_cells(scene.image, pixel_size_um=PX)
     assert labels.dtype == np.int32 and labels.shape == scene.image.shape
     assert labels.max() == len(scene.cells)
     for k in range(1, len(scene.cells) + 1):
@@ -35,7 +37,7 @@ def test_bare_dish_and_flat_image_have_no_cells() -> None:
     ramp = np.tile(np.linspace(80, 180, 240), (200, 1)) + rng.normal(0, 3, (200, 240))
     ramp = np.clip(ramp, 0, 255).astype(np.uint8)  # illumination gradient
     for image in (noise, ramp, np.full((64, 64), 7, np.uint8)):
-        assert not segment.segment_cells(image).any()
+        assert not segment.segment_cells(image, pixel_size_um=PX).any()
 
 
 def test_touching_cells_are_split() -> None:
@@ -46,16 +48,16 @@ def test_touching_cells_are_split() -> None:
     cv2.circle(blob, (195, 100), 45, 1, -1)
     grain = cv2.GaussianBlur(rng.normal(0, 1, (200, 300)).astype(np.float32), (0, 0), 1.5)
     image += 40 * grain * blob
-    labels = segment.segment_cells(np.clip(image, 0, 255).astype(np.uint8))
+    labels = segment.segment_cells(np.clip(image, 0, 255).astype(np.uint8), pixel_size_um=PX)
     assert labels.max() == 2
     assert labels[100, 90] != labels[100, 205] and labels[100, 90] > 0 and labels[100, 205] > 0
 
 
 def test_colour_and_16_bit_inputs_agree_with_grey() -> None:
     scene = make_scene((160, 200), n_cells=2, seed=1, radius=(24, 32), gap=20)
-    grey = segment.segment_cells(scene.image)
-    rgb = segment.segment_cells(np.repeat(scene.image[..., None], 3, axis=2))
-    wide = segment.segment_cells(scene.image.astype(np.uint16) * 257)
+    grey = segment.segment_cells(scene.image, pixel_size_um=PX)
+    rgb = segment.segment_cells(np.repeat(scene.image[..., None], 3, axis=2), pixel_size_um=PX)
+    wide = segment.segment_cells(scene.image.astype(np.uint16) * 257, pixel_size_um=PX)
     np.testing.assert_array_equal(grey, rgb)
     assert (grey > 0).sum() == pytest.approx((wide > 0).sum(), rel=0.02)
 

@@ -119,7 +119,7 @@ def _bumps(shape: tuple[int, int]) -> np.ndarray:
 
 
 def test_next_spreads_a_batch_over_uncertain_places_at_the_spacing() -> None:
-    shape, spacing = (120, 200), planner.min_spacing_px()
+    shape, spacing = (120, 200), planner.min_spacing_px(tip_diameter_um=0.5, pixel_size_um=0.293)
     sigma = _bumps(shape)
     taken = np.array([[5.0, 110.0, 0.0], [190.0, 5.0, 1.0], [100.0, 60.0, 2.0]])
     pts = planner_next.plan_next(sigma, taken, 10, spacing, length_px=12.0)

@@ -26,6 +26,7 @@ from service.api.grpc.server import GrpcServer, create_server
 from service.api.rest.app import create_app
 from service.engine import Engine
 from service.settings import Settings
+from tests.core.scenes import make_scene
 
 pb2, pb2_grpc = load()
 T = TypeVar("T")
@@ -41,6 +42,15 @@ CONTACTS: list[dict[str, Any]] = [
 def make_image(h: int = H, w: int = W, seed: int = 0) -> np.ndarray:
     """Random uint8 grey image (h, w)."""
     return (np.random.default_rng(seed).random((h, w)) * 255).astype(np.uint8)
+
+
+def cell_scene() -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """A 240×320 uint8 image of four textured cells 48–72 px across (tests.core.scenes) and
+    contacts on a 24 px grid, each the true height (µm) under it."""
+    scene = make_scene((240, 320), n_cells=4, seed=3, radius=(24, 36), gap=20)
+    grid = [(x, y) for y in range(8, 240, 24) for x in range(8, 320, 24)]
+    items = [{"x": x, "y": y, "height_um": float(scene.height[y, x])} for x, y in grid]
+    return scene.image, items
 
 
 def png(image: np.ndarray) -> bytes:

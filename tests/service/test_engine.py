@@ -12,11 +12,13 @@ import pytest
 
 from service.admission import Admission
 from service.core import baselines, preprocess, rescale, residual
+from service.core.dataset import DEFAULT_PIXEL_SIZE_UM
 from service.core.errors import InvalidInput, NotReady, Overloaded
 from service.engine import CompleteRequest, Engine, PlanRequest
 from service.runtime.card import ModelError
 from tests.service.conftest import (
     CONTACTS,
+    cell_scene,
     contacts_json,
     make_image,
     make_settings,
@@ -30,11 +32,32 @@ def test_delaunay_matches_core_fill(engine_factory: Callable[..., Engine]) -> No
     image = make_image()
     result = engine.complete(CompleteRequest(png(image), contacts_json(), method="delaunay"))
     pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
-    expected = baselines.fill("delaunay", pts, image.shape, image)
+    expected = baselines.fill(
+        "delaunay", pts, image.shape, image, pixel_size_um=DEFAULT_PIXEL_SIZE_UM
+    )
     assert result.depth.dtype == np.float32 and result.depth.shape == image.shape
     np.testing.assert_allclose(result.depth, expected, atol=1e-5)
     assert result.contacts_used == 4 and result.method == "delaunay"
     assert {"decode", "validate", "fill"} <= set(result.timings_ms)
+
+
+def test_ellipse_segments_cells_at_the_request_pixel_size(
+    engine_factory: Callable[..., Engine],
+) -> None:
+    """The same pixels are smaller cells at 0.15 µm/px than at 0.6 µm/px: each answer is the
+    core fill at the request's own scale, so the two differ."""
+    engine = engine_factory()
+    image, items = cell_scene()
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in items])
+    maps = {}
+    for px in (0.15, 0.6):
+        req = CompleteRequest(png(image), contacts_json(items), method="ellipse", pixel_size_um=px)
+        result = engine.complete(req)
+        expected = baselines.fill("ellipse", pts, image.shape, image, pixel_size_um=px)
+        np.testing.assert_allclose(result.depth, expected, atol=1e-6)
+        assert result.pixel_size_um == px
+        maps[px] = result.depth
+    assert not np.allclose(maps[0.15], maps[0.6])
 
 
 def test_network_without_model_is_not_ready(engine_factory: Callable[..., Engine]) -> None:

@@ -14,8 +14,8 @@ import pytest
 import tifffile
 from fastapi.testclient import TestClient
 
-from service.core import imageio
-from tests.service.conftest import contacts_json, make_image, png
+from service.core import baselines, imageio
+from tests.service.conftest import cell_scene, contacts_json, make_image, png
 
 Rest = Callable[..., TestClient]
 
@@ -108,6 +108,24 @@ def test_json_body_with_image_b64_and_csv_contacts(rest: Rest) -> None:
     r = rest().post("/v1/complete", json=body)
     assert r.status_code == 422  # two contacts are not enough
     assert r.json()["errors"][0]["field"].startswith("contacts")
+
+
+def test_ellipse_segments_cells_at_the_form_pixel_size(rest: Rest) -> None:
+    """pixel_size_um reaches the ellipse fill's segmentation: the answers for 0.15 and
+    0.6 µm/px are the core fill at each scale, and differ."""
+    client = rest()
+    image, items = cell_scene()
+    pts = np.array([[c["x"], c["y"], c["height_um"]] for c in items])
+    maps = {}
+    for px in (0.15, 0.6):
+        data = {"method": "ellipse", "pixel_size_um": str(px)}
+        r = post(client, png(image), contacts_json(items), data=data)
+        assert r.status_code == 200, r.text
+        assert r.json()["pixel_size_um"] == px
+        maps[px] = decode_json_depth(r.json())
+        expected = baselines.fill("ellipse", pts, image.shape, image, pixel_size_um=px)
+        np.testing.assert_allclose(maps[px], expected, atol=1e-6)
+    assert not np.allclose(maps[0.15], maps[0.6])
 
 
 def test_contacts_as_form_field(rest: Rest) -> None:

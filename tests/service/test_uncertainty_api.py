@@ -133,7 +133,7 @@ def test_sdk_and_cli_carry_uncertainty_on_both_transports(
 def _check_next(targets: list[Any], count: int) -> None:
     pts = np.array([[t.x, t.y] for t in targets], float)
     taken = np.array([[c["x"], c["y"]] for c in TAKEN])
-    spacing = planner.min_spacing_px()
+    spacing = planner.min_spacing_px(tip_diameter_um=0.5, pixel_size_um=0.293)  # the card's
     assert len(pts) == count and pdist(pts).min() >= spacing
     assert cdist(pts, taken).min() >= spacing
 

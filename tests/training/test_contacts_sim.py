@@ -144,7 +144,7 @@ def test_sim_strategies_keep_spacing_and_budget() -> None:
     for i, (cx, cy) in enumerate(((40, 40), (110, 70), (60, 95))):
         labels[(xx - cx) ** 2 + (yy - cy) ** 2 < 20**2] = i + 1
     image = np.where(labels > 0, 90, 140).astype(np.uint8)
-    spacing = min_spacing_px(0.5, 0.293)
+    spacing = min_spacing_px(tip_diameter_um=0.5, pixel_size_um=0.293)
     for strategy in CONTACT_STRATEGIES:
         pts = plan_contacts(image, labels, 80, strategy, rng, 0.5, 0.293)
         assert 60 <= len(pts) <= 80, strategy

@@ -257,7 +257,7 @@ class _ConstantSigma:
 
         from service.core import baselines
 
-        depth = baselines.fill("delaunay", cset.points, image.shape[:2], image)
+        depth = baselines.fill("delaunay", cset.points, image.shape[:2], image, pixel_size_um=px)
         return SimpleNamespace(depth=depth, uncertainty=np.full(image.shape[:2], self.sigma))
 
 
@@ -278,7 +278,7 @@ def test_evaluation_reports_the_coverage_of_predicted_intervals(tmp_path: Path) 
         given, rest = choose_inputs(pts, 25, np.random.default_rng([0, i, 25]))
         image, gt = ds.image(name), ds.depth(name)
         cset = contacts.validate(given, image.shape[:2])
-        d = baselines.fill("delaunay", cset.points, image.shape[:2], image)
+        d = baselines.fill("delaunay", cset.points, image.shape[:2], image, pixel_size_um=0.293)
         pix.append(np.mean(np.abs(d - gt) <= 0.4 * np.log(2.0)))
         held.append(
             np.mean(np.abs(sample_bilinear(d, rest[:, :2]) - rest[:, 2]) <= 0.4 * np.log(10))
@@ -332,3 +332,24 @@ def test_the_recorded_command_parses_back_to_the_same_arguments(extra: list[str]
     again = parser.parse_args(argv_of(args))
     for key in ("methods", "no_uncertainty", "max_scenes", "counts", "seed", "data_ood"):
         assert getattr(again, key) == getattr(args, key), key
+
+
+def test_classical_fills_get_the_dataset_pixel_size(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The ellipse baseline segments cells at the dataset's scale (dataset.json), not 0.293."""
+    from service.core import baselines
+    from service.core.dataset import DatasetMeta, write_meta
+
+    data = write_dataset(tmp_path / "data", count=1, seed=2, shape=(48, 56), contacts=40)
+    write_meta(data, DatasetMeta(pixel_size_um=0.6, tip_diameter_um=0.5))
+    real, seen = baselines.fill, []
+
+    def spy(*args: Any, pixel_size_um: float, **kw: Any) -> np.ndarray:
+        seen.append(pixel_size_um)
+        return real(*args, pixel_size_um=pixel_size_um, **kw)
+
+    monkeypatch.setattr(baselines, "fill", spy)
+    methods = ["ellipse", "delaunay"]
+    evaluate.evaluate_dataset({}, str(data), [20], methods, 0, None, want_sigma=False)
+    assert seen == [0.6, 0.6]

@@ -180,7 +180,9 @@ def evaluate_dataset(
                 if sigma is not None:
                     sigmas[label] = sigma
             for method in methods:
-                preds[method] = baselines.fill(method, cset.points, points_shape(image), image)
+                preds[method] = baselines.fill(
+                    method, cset.points, points_shape(image), image, pixel_size_um=px
+                )
             for method, row in score_scene(preds, gt, held, sigmas, dist).items():
                 scores[count].setdefault(method, []).append(row)
             if len(examples) < keep_examples and count == max(counts) and gt is not None:

@@ -21,6 +21,7 @@ import hashlib
 import numpy as np
 
 from service.core import planner
+from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
 
 PLANNER_STRATEGIES = tuple(planner.STRATEGIES)
 SIM_STRATEGIES = ("random", "clusters")
@@ -96,7 +97,7 @@ def plan_contacts(
     cells (the ``clusters`` operator sees them); ``strategy`` one of
     :data:`CONTACT_STRATEGIES`.
     """
-    spacing = planner.min_spacing_px(tip_diameter_um, pixel_size_um)
+    spacing = planner.min_spacing_px(tip_diameter_um=tip_diameter_um, pixel_size_um=pixel_size_um)
     shape = (int(image.shape[0]), int(image.shape[1]))
     if strategy in PLANNER_STRATEGIES:
         seed = int(rng.integers(2**31))
@@ -134,8 +135,9 @@ def planner_fingerprint() -> str:
     """sha256 of every planner strategy's targets (60 contacts, seed 0) on a fixed image."""
     img = _reference_image()
     digest = hashlib.sha256()
+    tip, px = DEFAULT_TIP_DIAMETER_UM, DEFAULT_PIXEL_SIZE_UM
     for strategy in PLANNER_STRATEGIES:
-        targets = planner.plan(img, 60, strategy=strategy, seed=0)
+        targets = planner.plan(img, 60, strategy, 0, tip_diameter_um=tip, pixel_size_um=px)
         digest.update(strategy.encode())
         digest.update(np.array([[t.x, t.y] for t in targets], "<i8").tobytes())
     return digest.hexdigest()
