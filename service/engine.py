@@ -13,7 +13,6 @@ import logging
 import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from contextlib import AbstractContextManager
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -34,14 +33,15 @@ from service.engine_types import (
     PlanResult,
 )
 from service.metrics import Metrics
-from service.runtime.card import ModelCard, ModelError
-from service.runtime.predictor import Prediction, Predictor
+from service.runtime.card import ModelError
+from service.runtime.predictor import Prediction
 from service.runtime.predictor import stage as _stage
 from service.served import ModelSlot, ServedModel
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
 T = TypeVar("T")
+R = TypeVar("R")
 __all__ = [
     "CLASSICAL",
     "METHODS",
@@ -101,25 +101,9 @@ class Engine:
     # -- the served model (one immutable snapshot; see service.served) ------------------------
     @property
     def model(self) -> ServedModel:
-        """The snapshot this thread is pinned to (its request's), else the current one."""
-        return self.serving.model
-
-    def pinned(self, model: ServedModel | None = None) -> AbstractContextManager[ServedModel]:
-        """``with engine.pinned() as m``: card, predictor, tta, model_ref... read ``m``."""
-        return self.serving.pinned(model)
-
-    @property
-    def card(self) -> ModelCard | None:
-        return self.model.card
-
-    @property
-    def predictor(self) -> Predictor | None:
-        return self.model.predictor
-
-    @property
-    def tta(self) -> str:
-        """The test-time symmetry ensemble requests run with (setting, else the model's)."""
-        return self.model.tta
+        """The current snapshot. Read it once and use that object: card, predictor, tta,
+        ref() and methods() of one snapshot agree with each other across a live swap."""
+        return self.serving.current
 
     def _check(self, model: ServedModel) -> None:
         """Run the classical fill and ``model``'s network once on a tiny input; ModelError if the
@@ -132,12 +116,11 @@ class Engine:
         baselines.fill("delaunay", pts, shape, image, pixel_size_um=model.pixel_size_um)
         if model.predictor is None:
             return
-        with self.pinned(model):
-            try:
-                cset = contacts.validate(pts, shape)
-                depth = self._network(image, cset, self.pixel_size_default, {}, self.tta).depth
-            except Exception as exc:
-                raise ModelError(f"{where}: warm-up inference failed: {exc}") from exc
+        try:
+            cset = contacts.validate(pts, shape)
+            depth = self._network(model, image, cset, model.pixel_size_um, {}, model.tta).depth
+        except Exception as exc:
+            raise ModelError(f"{where}: warm-up inference failed: {exc}") from exc
         if depth.shape != shape:
             raise ModelError(f"{where}: warm-up output {depth.shape} for input {shape}")
 
@@ -151,20 +134,6 @@ class Engine:
         self._draining = True
         self.metrics.ready.set(0)
 
-    @property
-    def network_available(self) -> bool:
-        return self.model.network_available
-
-    @property
-    def pixel_size_default(self) -> float:
-        return self.model.pixel_size_um
-
-    def methods(self) -> list[str]:
-        return list(METHODS) if self.network_available else list(CLASSICAL)
-
-    def model_ref(self) -> dict[str, str]:
-        return self.model.ref()
-
     def shutdown(self, grace_s: float) -> bool:
         """Stop admitting, wait up to grace_s for admitted requests; True if all finished."""
         self.begin_drain()
@@ -177,15 +146,15 @@ class Engine:
 
     # -- admission ---------------------------------------------------------------------------
     def submit(
-        self, fn: Callable[..., T], *args: Any, model: ServedModel | None = None
+        self, fn: Callable[[R, ServedModel], T], req: R, model: ServedModel | None = None
     ) -> Future[T]:
-        """Admit (or raise Overloaded / NotReady at once) and run fn(*args) on the engine pool,
-        pinned to ``model`` (default: the snapshot current now, at admission)."""
+        """Admit (or raise Overloaded / NotReady at once) and run ``fn(req, model)`` on the
+        engine pool (``model`` default: the snapshot current now, at admission)."""
         if not self._warm.is_set():
             raise NotReady("engine is warming up; retry in a moment")
         slot = self._counted(self.admission.try_acquire)
         try:
-            fut = self._pool.submit(self._run_pinned, model or self.model, fn, *args)
+            fut = self._pool.submit(fn, req, model or self.model)
         except RuntimeError:
             slot.release()
             raise NotReady("server is shutting down") from None
@@ -206,20 +175,17 @@ class Engine:
             raise
 
     # -- work (run on the pool) --------------------------------------------------------------
-    def _run_pinned(self, model: ServedModel, fn: Callable[..., T], *args: Any) -> T:
-        with self.pinned(model):
-            return fn(*args)
-
-    def complete(self, req: CompleteRequest) -> CompleteResult:
-        """Dense depth for one image + contacts; raises core errors naming the bad field."""
+    def complete(self, req: CompleteRequest, model: ServedModel) -> CompleteResult:
+        """Dense depth for one image + contacts with ``model`` (the snapshot the request was
+        admitted with); raises core errors naming the bad field."""
         t: dict[str, float] = {}
         method = inputs.method(req.method)
-        px = inputs.pixel_size(req.pixel_size_um, self.pixel_size_default)
+        px = inputs.pixel_size(req.pixel_size_um, model.pixel_size_um)
         image = inputs.image(req.image, self.settings, t)
         cset = inputs.contact_set(req.contacts, image.shape[:2], self.settings, t)
-        tta = inputs.tta(req.tta, self.tta) if method == "network" else "none"
+        tta = inputs.tta(req.tta, model.tta) if method == "network" else "none"
         if method == "network":
-            pred = self._network(image, cset, px, t, tta, full=True)
+            pred = self._network(model, image, cset, px, t, tta, full=True)
         else:
             with _stage(t, "fill"):
                 filled = baselines.fill(
@@ -245,7 +211,7 @@ class Engine:
             len(cset.points),
             int(cset.merged),
             px,
-            self.model_ref(),
+            model.ref(),
             req.request_id,
             t,
             tta,
@@ -255,10 +221,10 @@ class Engine:
             mae,
         )
 
-    def plan(self, req: PlanRequest) -> PlanResult:
-        """Contact targets for one image (x = column, y = row, integer pixels); see
-        service.engine_plan."""
-        return engine_plan.plan(req, self.model, self.settings, self.metrics)
+    def plan(self, req: PlanRequest, model: ServedModel) -> PlanResult:
+        """Contact targets for one image (x = column, y = row, integer pixels) with ``model``;
+        see service.engine_plan."""
+        return engine_plan.plan(req, model, self.settings, self.metrics)
 
     @property
     def answer_limit_bytes(self) -> int:
@@ -267,6 +233,7 @@ class Engine:
 
     def _network(
         self,
+        model: ServedModel,
         image: np.ndarray,
         cset: contacts.ContactSet,
         px: float,
@@ -277,7 +244,8 @@ class Engine:
         """The model's map float32 (H, W) µm (service.runtime.predictor), stages timed into t;
         with ``full`` also its uncertainty σ (predict_full), unless depth + σ (8 bytes per
         pixel) exceed :attr:`answer_limit_bytes`."""
-        if self.predictor is None:
+        predictor = model.predictor
+        if predictor is None:
             raise NoNetworkModel(
                 "no network model bundled; use method=delaunay (or nearest, bilinear, ellipse)",
                 [FieldError("method", "network model not available on this server")],
@@ -285,8 +253,6 @@ class Engine:
         h, w = image.shape[:2]
         limit = self.settings.max_pixels
         if full and 8 * h * w <= self.answer_limit_bytes:
-            return self.predictor.predict_full(
-                image, cset, px, tta=tta, timings=t, max_pixels=limit
-            )
-        depth = self.predictor.predict(image, cset, px, tta=tta, timings=t, max_pixels=limit)
+            return predictor.predict_full(image, cset, px, tta=tta, timings=t, max_pixels=limit)
+        depth = predictor.predict(image, cset, px, tta=tta, timings=t, max_pixels=limit)
         return Prediction(depth, None)

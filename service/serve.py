@@ -9,7 +9,7 @@ shortly before, are answered 503). Keep the grace below the orchestrator's kill 
 load or warm up is logged at error level and the old model keeps serving).
 
 REST runs on uvicorn's h11 protocol with the connection limits of ``api.rest.connections``
-(header timeout, connection limit, rate-limited accept errors).
+(header timeout, send timeout, connection limit, rate-limited accept errors).
 """
 
 from __future__ import annotations
@@ -57,6 +57,7 @@ FLAGS: dict[str, tuple[Any, str]] = {
     "retry_after_s": (float, "Retry-After seconds sent with 429 (default 1)"),
     "body_timeout_s": (float, "408 when the client sends no body data for this long (default 30)"),
     "body_deadline_s": (float, "408 unless the whole body arrives within this (default 120)"),
+    "send_timeout_s": (float, "reset a connection whose answer is unread this long (default 60)"),
     "header_timeout_s": (float, "close a connection without complete headers after (default 10)"),
     "keep_alive_s": (int, "close an idle keep-alive connection after this (default 5)"),
     "max_connections": (int, "open REST connections; more close the longest-idle (default 1000)"),
@@ -105,7 +106,10 @@ class Service:
             self.grpc, self.grpc_port = create_server(self.engine, settings)
         self.drain = Drain()
         self.limits = connections.ConnectionLimits(
-            connections.fit_open_files(settings.max_connections), settings.header_timeout_s
+            connections.fit_open_files(settings.max_connections),
+            settings.header_timeout_s,
+            settings.send_timeout_s,
+            self.engine.metrics,
         )
         app = create_app(
             self.engine, settings, allowed_hosts=origin.allowed_hosts(settings), drain=self.drain
@@ -195,7 +199,7 @@ class Service:
         if self.grpc is not None and not self._stopping.is_set():
             self.grpc.set_serving()
         warmup_ms = round((time.perf_counter() - start) * 1000.0, 1)
-        ready = {"methods": self.engine.methods(), "warmup_ms": warmup_ms}
+        ready = {"methods": self.engine.model.methods(), "warmup_ms": warmup_ms}
         log.info("ready", extra={"fields": ready})
         await task
 

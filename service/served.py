@@ -2,8 +2,9 @@
 
 A :class:`ServedModel` holds the model card, the predictor (its ONNX Runtime session) and the
 test-time ensemble requests run with by default. The engine keeps exactly one current snapshot;
-a request binds to the snapshot current at its admission and uses it to its end (card,
-predictor, ensemble, the model reference of its answer), whatever swaps meanwhile. A swap
+a request takes the snapshot current at its admission and is handed it explicitly
+(``Engine.complete(req, model)``, ``Engine.plan(req, model)``), so it uses one model to its end
+(card, predictor, ensemble, the model reference of its answer), whatever swaps meanwhile. A swap
 loads and warms the new model beside the old one and then replaces the reference
 (service.engine.Engine.swap_model); the old ORT session is freed when its last request is done.
 """
@@ -13,12 +14,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 from service.core.errors import CellDepthError
+from service.engine_inputs import CLASSICAL, METHODS
 from service.metrics import Metrics
 from service.runtime.card import (
     DEFAULT_PIXEL_SIZE_UM,
@@ -56,6 +57,10 @@ class ServedModel:
     @property
     def network_available(self) -> bool:
         return self.predictor is not None
+
+    def methods(self) -> list[str]:
+        """The methods a request may name with this model (the network only when present)."""
+        return list(METHODS) if self.network_available else list(CLASSICAL)
 
     @property
     def version(self) -> str:
@@ -110,24 +115,7 @@ class ModelSlot:
         self.metrics = metrics
         self.current = ServedModel.empty(settings)
         self._lock = threading.Lock()
-        self._pinned = threading.local()  # .model: the snapshot this thread's request is on
         metrics.set_model(self.current.ref())
-
-    @property
-    def model(self) -> ServedModel:
-        """The snapshot this thread is pinned to, else the current one."""
-        pinned: ServedModel | None = getattr(self._pinned, "model", None)
-        return pinned or self.current
-
-    @contextmanager
-    def pinned(self, model: ServedModel | None = None) -> Iterator[ServedModel]:
-        """Pin this thread to ``model`` (default: the current one) for the ``with`` body."""
-        before = getattr(self._pinned, "model", None)
-        self._pinned.model = bound = model or self.model
-        try:
-            yield bound
-        finally:
-            self._pinned.model = before
 
     def load(self) -> None:
         """Open the setting's model (if the file exists); ModelError if it is broken."""

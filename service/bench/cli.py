@@ -81,11 +81,11 @@ def _in_process(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: lis
     from service.bench import stages as bench_stages
 
     engine = bench_stages.make_engine(model, cfg["threads"])
-    card = engine.card
+    card = engine.model.card
     assert card is not None
     res["model"] = {"path": str(model), "name": card.name, "version": card.version}
     res["model"]["sha256"] = card.sha256
-    res["model"]["tta"] = engine.tta
+    res["model"]["tta"] = engine.model.tta
     res["model"]["card_gflops"] = _card_gflops(card.metadata)
     runs = cfg["runs"]
     if "stages" not in skip:

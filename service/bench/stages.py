@@ -33,8 +33,9 @@ def make_engine(model: Path, threads: int, workers: int = 1) -> Engine:
 
 
 def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
-    assert engine.predictor is not None, "stage timings need a network model"
-    card, session = engine.predictor.card, engine.predictor.session
+    predictor = engine.model.predictor
+    assert predictor is not None, "stage timings need a network model"
+    card, session = predictor.card, predictor.session
     shape = frame.image.shape[:2]
     pts = frame.points
     tip, px = card.tip_diameter_um, card.pixel_size_um
@@ -62,7 +63,7 @@ def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
 
 def _engine_fn(engine: Engine, frame: Frame, method: str) -> Callable[[], object]:
     req = CompleteRequest(frame.png, frame.contacts_json, None, method, "bench")
-    return lambda: engine.complete(req)
+    return lambda: engine.complete(req, engine.model)
 
 
 def stage_timings(

@@ -45,7 +45,8 @@ def test_request_becomes_a_dataset_sample(
     engine = engine_factory(capture_dir=tmp_path / "cap")
     image = make_image()
     engine.complete(
-        CompleteRequest(png(image), contacts_json(), method="delaunay", request_id="r1")
+        CompleteRequest(png(image), contacts_json(), method="delaunay", request_id="r1"),
+        engine.model,
     )
     engine.capture.close()
     names = complete_samples(tmp_path / "cap")
@@ -83,7 +84,9 @@ def test_the_captured_sample_is_the_frame_the_engine_decoded(
     data = _tiffs()[kind]
     served = imageio.decode_image(data)  # what the engine runs on: page 0, uint8 / float32
     engine = engine_factory(capture_dir=tmp_path / "cap")
-    result = engine.complete(CompleteRequest(data, contacts_json(), method="delaunay"))
+    result = engine.complete(
+        CompleteRequest(data, contacts_json(), method="delaunay"), engine.model
+    )
     assert result.depth.shape == served.shape[:2]
     engine.capture.close()
     (name,) = complete_samples(tmp_path / "cap")
@@ -147,7 +150,9 @@ def test_full_disk_is_logged_and_does_not_fail_the_request(
 
     monkeypatch.setattr("service.core.dataset.atomic_write", no_space)
     engine = engine_factory(capture_dir=tmp_path / "cap")
-    result = engine.complete(CompleteRequest(png(make_image()), contacts_json(), method="delaunay"))
+    result = engine.complete(
+        CompleteRequest(png(make_image()), contacts_json(), method="delaunay"), engine.model
+    )
     assert result.depth.shape == (48, 64)
     engine.capture.close()
     assert "No space left on device" in caplog.text

@@ -30,7 +30,9 @@ from tests.service.conftest import (
 def test_delaunay_matches_core_fill(engine_factory: Callable[..., Engine]) -> None:
     engine = engine_factory()
     image = make_image()
-    result = engine.complete(CompleteRequest(png(image), contacts_json(), method="delaunay"))
+    result = engine.complete(
+        CompleteRequest(png(image), contacts_json(), method="delaunay"), engine.model
+    )
     pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
     expected = baselines.fill(
         "delaunay", pts, image.shape, image, pixel_size_um=DEFAULT_PIXEL_SIZE_UM
@@ -52,7 +54,7 @@ def test_ellipse_segments_cells_at_the_request_pixel_size(
     maps = {}
     for px in (0.15, 0.6):
         req = CompleteRequest(png(image), contacts_json(items), method="ellipse", pixel_size_um=px)
-        result = engine.complete(req)
+        result = engine.complete(req, engine.model)
         expected = baselines.fill("ellipse", pts, image.shape, image, pixel_size_um=px)
         np.testing.assert_allclose(result.depth, expected, atol=1e-6)
         assert result.pixel_size_um == px
@@ -62,19 +64,21 @@ def test_ellipse_segments_cells_at_the_request_pixel_size(
 
 def test_network_without_model_is_not_ready(engine_factory: Callable[..., Engine]) -> None:
     engine = engine_factory()
-    assert engine.methods() == ["delaunay", "nearest", "bilinear", "ellipse"]
+    assert engine.model.methods() == ["delaunay", "nearest", "bilinear", "ellipse"]
     with pytest.raises(NotReady, match="no network model"):
-        engine.complete(CompleteRequest(png(make_image()), contacts_json()))
+        engine.complete(CompleteRequest(png(make_image()), contacts_json()), engine.model)
 
 
 def test_network_runs_the_model_on_padded_inputs(
     engine_factory: Callable[..., Engine], tiny_model: Path
 ) -> None:
     engine = engine_factory(model=tiny_model)
-    assert engine.network_available and engine.card is not None
-    assert engine.card.name == "tiny-test" and engine.card.pad_multiple == 32
+    assert engine.model.network_available and engine.model.card is not None
+    assert engine.model.card.name == "tiny-test" and engine.model.card.pad_multiple == 32
     image = make_image()
-    result = engine.complete(CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293))
+    result = engine.complete(
+        CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293), engine.model
+    )
     pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
     x = preprocess.network_inputs(image, pts, 0.5, 0.293)
     expected = np.maximum(x["fill"] + x["weight"] * (x["sparse"] - x["fill"]), 0)[0, 0]
@@ -93,14 +97,17 @@ def test_network_applies_the_models_residual_correction(
             tmp_path / "post.onnx", extra_meta={"postprocess": {"residual_correction": params}}
         )
     )
-    assert plain.card is not None and plain.card.residual is None
-    assert post.card is not None and post.card.residual == residual.ResidualCorrection(**params)
+    assert plain.model.card is not None and plain.model.card.residual is None
+    assert post.model.card is not None
+    assert post.model.card.residual == residual.ResidualCorrection(**params)
     image = make_image()
     req = CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293)
-    before, after = plain.complete(req), post.complete(req)
+    before, after = plain.complete(req, plain.model), post.complete(req, post.model)
     pts = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])
     x = preprocess.network_inputs(image, pts, 0.5, 0.293)
-    expected = residual.correct(before.depth, pts, x["sparse"], x["weight"], post.card.residual)
+    expected = residual.correct(
+        before.depth, pts, x["sparse"], x["weight"], post.model.card.residual
+    )
     np.testing.assert_allclose(after.depth, expected, atol=1e-5)
     assert "correct" in after.timings_ms and "correct" not in before.timings_ms
 
@@ -120,7 +127,7 @@ def test_other_pixel_size_resamples_and_returns_input_grid(
     image = make_image(96, 128)
     items = [{**c, "x": c["x"] * 2, "y": c["y"] * 2} for c in CONTACTS]
     result = engine.complete(
-        CompleteRequest(png(image), contacts_json(items), pixel_size_um=0.1465)
+        CompleteRequest(png(image), contacts_json(items), pixel_size_um=0.1465), engine.model
     )
     assert result.depth.shape == (96, 128)
     assert result.pixel_size_um == pytest.approx(0.1465)
@@ -141,7 +148,7 @@ def test_oversize_at_the_model_scale_is_refused_before_resampling(
     tracemalloc.start()
     try:
         with pytest.raises(InvalidInput) as info:
-            engine.complete(CompleteRequest(png(make_image()), contacts_json(), 10.0))
+            engine.complete(CompleteRequest(png(make_image()), contacts_json(), 10.0), engine.model)
         peak = tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()
@@ -155,7 +162,7 @@ def test_unknown_method_names_the_field(engine_factory: Callable[..., Engine], m
     engine = engine_factory()
     req = CompleteRequest(png(make_image()), contacts_json(), method=method)
     with pytest.raises(InvalidInput) as info:
-        engine.complete(req)
+        engine.complete(req, engine.model)
     assert info.value.errors[0].field == "method"
 
 
@@ -167,11 +174,13 @@ def test_errors_quote_at_most_40_characters_of_a_value(
     long = "x" * 5000
     with pytest.raises(InvalidInput) as info:
         if field == "strategy":
-            engine.plan(PlanRequest(png(make_image()), 5, long))
+            engine.plan(PlanRequest(png(make_image()), 5, long), engine.model)
         elif field == "pixel_size_um":
-            engine.complete(CompleteRequest(png(make_image()), contacts_json(), long))  # type: ignore[arg-type]
+            engine.complete(CompleteRequest(png(make_image()), contacts_json(), long), engine.model)  # type: ignore[arg-type]
         else:
-            engine.complete(CompleteRequest(png(make_image()), contacts_json(), **{field: long}))
+            engine.complete(
+                CompleteRequest(png(make_image()), contacts_json(), **{field: long}), engine.model
+            )
     assert info.value.errors[0].field == field
     assert len(str(info.value)) < 200 and long[:40] not in str(info.value)
 
@@ -180,7 +189,9 @@ def test_errors_quote_at_most_40_characters_of_a_value(
 def test_bad_pixel_size(engine_factory: Callable[..., Engine], px: float) -> None:
     engine = engine_factory()
     with pytest.raises(InvalidInput) as info:
-        engine.complete(CompleteRequest(png(make_image()), contacts_json(), px, "delaunay"))
+        engine.complete(
+            CompleteRequest(png(make_image()), contacts_json(), px, "delaunay"), engine.model
+        )
     assert info.value.errors[0].field == "pixel_size_um"
 
 
@@ -207,35 +218,36 @@ def test_plan_numbers_are_checked_for_every_caller(
     """The engine's own checks: an in-process caller gets the transports' field errors."""
     req = PlanRequest(png(make_image()), 5, "uniform")
     setattr(req, field, value)
+    engine = engine_factory()
     with pytest.raises(InvalidInput) as info:
-        engine_factory().plan(req)
+        engine.plan(req, engine.model)
     assert info.value.errors[0].field == field and len(str(info.value)) < 200
 
 
 def test_plan_returns_targets_inside_the_image(engine_factory: Callable[..., Engine]) -> None:
     engine = engine_factory()
-    result = engine.plan(PlanRequest(png(make_image(96, 128)), 20, "uniform"))
+    result = engine.plan(PlanRequest(png(make_image(96, 128)), 20, "uniform"), engine.model)
     assert 0 < len(result.targets) <= 20
     assert all(0 <= t.x < 128 and 0 <= t.y < 96 for t in result.targets)
     with pytest.raises(InvalidInput):
-        engine.plan(PlanRequest(png(make_image()), 20, "spiral"))
+        engine.plan(PlanRequest(png(make_image()), 20, "spiral"), engine.model)
 
 
 def test_submit_refuses_before_warm_up_and_when_full() -> None:
     engine = Engine(make_settings(queue_size=1))
     with pytest.raises(NotReady):
-        engine.submit(lambda: 1)
+        engine.submit(lambda _req, _model: 1, None)
     engine.warm_up()
     gate = threading.Event()
-    first = engine.submit(gate.wait, 10)
+    first = engine.submit(lambda timeout, _model: gate.wait(timeout), 10)
     with pytest.raises(Overloaded) as info:
-        engine.submit(lambda: 1)
+        engine.submit(lambda _req, _model: 1, None)
     assert info.value.retry_after_s == pytest.approx(1.0)
     gate.set()
     assert first.result(5) is True
     assert engine.shutdown(5.0)
     with pytest.raises(NotReady):
-        engine.submit(lambda: 1)
+        engine.submit(lambda _req, _model: 1, None)
 
 
 def test_admission_close_and_wait_idle() -> None:
@@ -275,3 +287,16 @@ def test_model_with_wrong_output_shape_fails_warm_up(tmp_path: Path) -> None:
     with pytest.raises(ModelError, match="warm-up"):
         engine.warm_up()
     assert not engine.ready
+
+
+def test_the_served_model_is_passed_explicitly() -> None:
+    """complete and plan take the request's model as an argument; no thread-local state
+    decides which model a request uses."""
+    import inspect
+
+    from service import served
+
+    for fn in (Engine.complete, Engine.plan):
+        params = list(inspect.signature(fn).parameters)
+        assert params[1:] == ["req", "model"], (fn.__name__, params)
+    assert "threading.local" not in inspect.getsource(served)

@@ -80,9 +80,13 @@ def test_engine_averages_the_models_symmetry_passes(
     engine_factory: Callable[..., Engine], tmp_path: Path, mode: str
 ) -> None:
     engine = engine_factory(model=write_shift_model(tmp_path / "m.onnx", mode))
-    assert engine.card is not None and engine.card.tta == mode and engine.tta == mode
+    assert (
+        engine.model.card is not None and engine.model.card.tta == mode and engine.model.tta == mode
+    )
     image = make_image(H, W)
-    result = engine.complete(CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293))
+    result = engine.complete(
+        CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293), engine.model
+    )
     np.testing.assert_allclose(result.depth, _expected(_fill(image), mode), atol=1e-4)
 
 
@@ -91,16 +95,26 @@ def test_setting_overrides_the_models_mode(
 ) -> None:
     path = write_shift_model(tmp_path / "m.onnx", "flip4")
     engine = engine_factory(model=path, tta="none")
-    assert engine.card is not None and engine.card.tta == "flip4" and engine.tta == "none"
+    assert (
+        engine.model.card is not None
+        and engine.model.card.tta == "flip4"
+        and engine.model.tta == "none"
+    )
     image = make_image(H, W)
-    result = engine.complete(CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293))
+    result = engine.complete(
+        CompleteRequest(png(image), contacts_json(), pixel_size_um=0.293), engine.model
+    )
     np.testing.assert_allclose(result.depth, _expected(_fill(image), "none"), atol=1e-4)
 
 
 def test_model_without_tta_runs_one_pass(tmp_path: Path) -> None:
     engine = Engine(make_settings(model=write_shift_model(tmp_path / "m.onnx", None)))
     engine.load()
-    assert engine.card is not None and engine.card.tta == "none" and engine.tta == "none"
+    assert (
+        engine.model.card is not None
+        and engine.model.card.tta == "none"
+        and engine.model.tta == "none"
+    )
 
 
 def test_unknown_tta_metadata_fails_at_load(tmp_path: Path) -> None:

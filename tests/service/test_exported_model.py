@@ -29,8 +29,10 @@ def test_engine_runs_an_exported_random_model(tmp_path: Path) -> None:
     engine = Engine(make_settings(model=path))
     engine.load()
     engine.warm_up()
-    assert engine.card is not None and engine.card.name == "random-test"
-    result = engine.complete(CompleteRequest(png(make_image(50, 70)), contacts_json()))
+    assert engine.model.card is not None and engine.model.card.name == "random-test"
+    result = engine.complete(
+        CompleteRequest(png(make_image(50, 70)), contacts_json()), engine.model
+    )
     assert result.depth.shape == (50, 70) and result.depth.dtype == np.float32
     assert np.isfinite(result.depth).all() and float(result.depth.min()) >= 0.0
     engine.shutdown(5)

@@ -28,7 +28,7 @@ def test_complete_matches_the_engine(running: Any) -> None:
     answer, call = r.stub.Complete.with_call(complete_request(method="delaunay"), timeout=30)
     depth = np.frombuffer(answer.depth, "<f4").reshape(answer.height, answer.width)
     direct = r.engine.complete(
-        CompleteRequest(png(make_image()), contacts_json(), method="delaunay")
+        CompleteRequest(png(make_image()), contacts_json(), method="delaunay"), r.engine.model
     ).depth
     np.testing.assert_array_equal(depth, direct)
     assert (answer.units, answer.dtype, answer.contacts_used) == ("um", "float32", 4)
@@ -112,7 +112,7 @@ def test_token_in_authorization_metadata(running: Any) -> None:
 def test_full_queue_is_resource_exhausted_with_retry_after(running: Any) -> None:
     r = running(queue_size=1)
     gate = threading.Event()
-    held = r.engine.submit(gate.wait, 10)
+    held = r.engine.submit(lambda timeout, _model: gate.wait(timeout), 10)
     try:
         with pytest.raises(grpc.RpcError) as info:
             r.stub.Complete(complete_request(method="delaunay"), timeout=30)
@@ -126,7 +126,9 @@ def test_full_queue_is_resource_exhausted_with_retry_after(running: Any) -> None
 def test_deadline_is_honoured(running: Any) -> None:
     r = running(workers=1)
     gate = threading.Event()
-    held = r.engine.submit(gate.wait, 10)  # occupies the only worker
+    held = r.engine.submit(
+        lambda timeout, _model: gate.wait(timeout), 10
+    )  # occupies the only worker
     try:
         with pytest.raises(grpc.RpcError) as info:
             r.stub.Complete(complete_request(method="delaunay"), timeout=0.5)
@@ -159,7 +161,7 @@ def answered_while_held(engine: Engine, call: Callable[[], T]) -> T:
     """Run ``call`` while the engine's only worker is busy, so that the server must wait for
     the answer; release the worker once the call is admitted (in flight), return its result."""
     gate = threading.Event()
-    held = engine.submit(gate.wait, 30)
+    held = engine.submit(lambda timeout, _model: gate.wait(timeout), 30)
     with ThreadPoolExecutor(1) as pool:
         pending = pool.submit(call)
         for _ in range(600):  # until admitted behind the held work; at most 30 s
@@ -209,7 +211,7 @@ def test_a_cancelled_call_drops_its_queued_work(
     r = running(workers=1)
     caplog.set_level(logging.INFO, logger="celldepth.grpc")
     gate = threading.Event()
-    held = r.engine.submit(gate.wait, 30)
+    held = r.engine.submit(lambda timeout, _model: gate.wait(timeout), 30)
     try:
         call = r.stub.Complete.future(complete_request(method="delaunay"))
         for _ in range(600):  # until admitted behind the held work; at most 30 s

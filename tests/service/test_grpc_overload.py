@@ -71,7 +71,9 @@ def test_burst_over_admission_refuses_with_retry_after_and_health_answers(
     r = saturated
     caplog.set_level(logging.INFO, logger="celldepth.grpc")
     gate = threading.Event()
-    held = r.engine.submit(gate.wait, 60)  # one admission slot + the only engine worker
+    held = r.engine.submit(
+        lambda timeout, _model: gate.wait(timeout), 60
+    )  # one admission slot + the only engine worker
     burst, checks = 24, 8
     start = threading.Barrier(burst + checks)
     req = complete_request(method="delaunay")

@@ -24,6 +24,7 @@ from service.api.grpc.build import load
 from service.client import DepthClient
 from service.client.exceptions import Unauthorized
 from service.engine import CompleteRequest
+from service.served import ServedModel
 from tests.service.conftest import (
     CONTACTS,
     Live,
@@ -81,10 +82,10 @@ def test_request_admitted_before_a_swap_finishes_on_the_old_model(
     engine = make_engine(model=models["1.0.0"], workers=1)
     entered, release = threading.Event(), threading.Event()
 
-    def held(req: CompleteRequest) -> Any:
+    def held(req: CompleteRequest, model: ServedModel) -> Any:
         entered.set()
         assert release.wait(20)
-        return engine.complete(req)
+        return engine.complete(req, model)
 
     try:
         before = engine.submit(held, request())
@@ -97,7 +98,7 @@ def test_request_admitted_before_a_swap_finishes_on_the_old_model(
     finally:
         release.set()
         engine.shutdown(5)
-    assert (old.version, new.version, engine.model_ref()["version"]) == ("1.0.0", "2.0.0", "2.0.0")
+    assert (old.version, new.version, engine.model.ref()["version"]) == ("1.0.0", "2.0.0", "2.0.0")
     assert first.model["version"] == "1.0.0" and np.all(first.depth == 1.0)
     assert second.model["version"] == "2.0.0" and np.all(second.depth == 2.0)
 
@@ -305,4 +306,4 @@ def test_bad_request_body_names_path(
     extra = {"path": str(models["2.0.0"]), "force": True}
     resp = httpx.post(live.http_url + "/v1/admin/model", json=extra, headers=AUTH)
     assert resp.status_code == 422 and resp.json()["errors"][0]["field"] == "force", resp.text
-    assert live.engine.model_ref()["version"] == "1.0.0"
+    assert live.engine.model.ref()["version"] == "1.0.0"

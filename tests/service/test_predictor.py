@@ -31,7 +31,7 @@ def test_every_stage_is_timed_and_the_engine_reports_them(
         tmp_path / "post.onnx", extra_meta={"postprocess": {"residual_correction": CORRECTION}}
     )
     engine = engine_factory(model=post)
-    result = engine.complete(CompleteRequest(png(image), contacts_json()))
+    result = engine.complete(CompleteRequest(png(image), contacts_json()), engine.model)
     stages = {"decode", "validate", "rescale", "augment", "infer", "correct", "restore"}
     assert stages <= set(result.timings_ms)
 

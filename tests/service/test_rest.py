@@ -158,7 +158,7 @@ def test_full_queue_answers_429_with_retry_after(rest: Rest) -> None:
     client = rest(queue_size=1, retry_after_s=2.5)
     engine = client.app.state.engine  # type: ignore[attr-defined]
     gate = threading.Event()
-    held = engine.submit(gate.wait, 10)
+    held = engine.submit(lambda timeout, _model: gate.wait(timeout), 10)
     try:
         r = post(client)
         assert r.status_code == 429 and r.headers["retry-after"] == "3"

@@ -123,8 +123,8 @@ def test_the_files_sha256_is_the_cards_and_the_engines() -> None:
     assert card["sha256"] == digest and card["file"] == BUNDLED_MODEL.name
     engine = Engine(make_settings(model=BUNDLED_MODEL))
     engine.load()
-    assert engine.card is not None and engine.card.sha256 == digest
-    assert engine.model_ref() == {
+    assert engine.model.card is not None and engine.model.card.sha256 == digest
+    assert engine.model.ref() == {
         "name": card["name"],
         "version": card["version"],
         "sha256": digest,

@@ -14,7 +14,7 @@ import torch
 
 from service.core import rescale
 from tests.training.tiny_scenes import write_dataset
-from training.eval import evaluate, manifest
+from training.eval import evaluate, evaluate_cli, manifest
 from training.modeling.unet import UNetConfig, build_unet
 
 
@@ -61,7 +61,7 @@ def _tiny_onnx(path: Path, seed: int) -> Path:
 
 def _evaluate_args(argv: list[str]) -> argparse.Namespace:
     parser = argparse.ArgumentParser()
-    evaluate.add_arguments(parser)
+    evaluate_cli.add_arguments(parser)
     return parser.parse_args(argv)
 
 
@@ -74,7 +74,7 @@ def test_two_scene_evaluation_has_every_row(tmp_path: Path) -> None:
     argv = ["--model", str(model), "--data", str(data), "--counts", "20", "50"]
     argv += ["--ablation", f"no-refine={ablation}", "--data-ood", f"copy={data}"]
     argv += ["--out", str(out), "--threads", "1", "--ledger", str(tmp_path / "ledger.jsonl")]
-    assert evaluate.run(_evaluate_args([*argv, "--bootstrap", "300"])) == 0
+    assert evaluate_cli.run(_evaluate_args([*argv, "--bootstrap", "300"])) == 0
     report = json.loads((out / "evaluation.json").read_text())
     methods = {"network", "no-refine", "nearest", "bilinear", "delaunay", "ellipse"}
     rows = report["datasets"]["main"]["rows"]
@@ -125,12 +125,12 @@ def test_a_model_is_scored_on_a_test_set_once_unless_a_reason_is_given(
     book = tmp_path / "ledger.jsonl"
     argv = ["--model", str(model), "--data", str(data), "--counts", "20", "--methods", "delaunay"]
     argv += ["--threads", "1", "--ledger", str(book), "--bootstrap", "50", "--no-uncertainty"]
-    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r1")])) == 0
-    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r2")])) == 2
+    assert evaluate_cli.run(_evaluate_args([*argv, "--out", str(tmp_path / "r1")])) == 0
+    assert evaluate_cli.run(_evaluate_args([*argv, "--out", str(tmp_path / "r2")])) == 2
     assert "already scored on test set 'tiny-sim0'" in capsys.readouterr().err
     assert not (tmp_path / "r2" / "evaluation.json").exists()  # refused before scoring
     why = ["--rescore-reason", "figure for the docs"]
-    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r3"), *why])) == 0
+    assert evaluate_cli.run(_evaluate_args([*argv, "--out", str(tmp_path / "r3"), *why])) == 0
     entries = [json.loads(line) for line in book.read_text().splitlines()]
     assert [e["rescore_reason"] for e in entries] == [None, "figure for the docs"]
     assert all(e["model_sha256"] == entries[0]["model_sha256"] for e in entries)
@@ -144,22 +144,22 @@ def test_changed_or_unfrozen_sets_are_refused(
     book = tmp_path / "ledger.jsonl"
     argv = ["--model", str(model), "--data", str(data), "--counts", "20", "--methods", "delaunay"]
     argv += ["--threads", "1", "--ledger", str(book), "--bootstrap", "50"]
-    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r0")])) == 2
+    assert evaluate_cli.run(_evaluate_args([*argv, "--out", str(tmp_path / "r0")])) == 2
     assert "not a frozen test set" in capsys.readouterr().err
     loose = _evaluate_args([*argv, "--out", str(tmp_path / "r1"), "--allow-unfrozen"])
-    assert evaluate.run(loose) == 0
+    assert evaluate_cli.run(loose) == 0
     report = json.loads((tmp_path / "r1" / "evaluation.json").read_text())
     assert report["datasets"]["main"]["testset"]["name"] == "unfrozen:data"
     assert not book.exists()  # an unfrozen folder is no test-set score
     carded = _evaluate_args([*argv, "--out", str(tmp_path / "r1"), "--allow-unfrozen", "--card"])
-    assert evaluate.run(carded) == 2 and not model.with_suffix(".md").exists()
+    assert evaluate_cli.run(carded) == 2 and not model.with_suffix(".md").exists()
     assert "--card: every set must be a frozen test set" in capsys.readouterr().err
     manifest.freeze(data, "tiny-sim0", "test")
     depth = data / "depth" / "s000.tif"
     depth.write_bytes(depth.read_bytes()[:-4] + b"\0\0\0\1")  # the truth changed
-    assert evaluate.run(_evaluate_args([*argv, "--out", str(tmp_path / "r2")])) == 2
+    assert evaluate_cli.run(_evaluate_args([*argv, "--out", str(tmp_path / "r2")])) == 2
     assert "no longer matches its manifest" in capsys.readouterr().err
-    assert evaluate.run(loose) == 2  # --allow-unfrozen never covers a changed frozen set
+    assert evaluate_cli.run(loose) == 2  # --allow-unfrozen never covers a changed frozen set
 
 
 def test_rescale_round_trip_and_points() -> None:
@@ -224,7 +224,7 @@ def test_evaluation_scores_exactly_what_the_engine_serves(tmp_path: Path) -> Non
     png = cv2.imencode(".png", image)[1].tobytes()
     csv = "x,y,height_um\n" + "\n".join(",".join(map(repr, p)) for p in points.tolist())
     for method in ("network", "delaunay"):
-        served = engine.complete(CompleteRequest(png, csv, 0.2, method)).depth
+        served = engine.complete(CompleteRequest(png, csv, 0.2, method), engine.model).depth
         np.testing.assert_array_equal(example["preds"][method], served)
     engine.shutdown(5)
 
@@ -324,12 +324,12 @@ def test_progress_bars_show_on_a_terminal_only_and_never_when_quiet(
 def test_the_recorded_command_parses_back_to_the_same_arguments(extra: list[str]) -> None:
     """The command in the report and the ledger reproduces the run: every option that changes
     what is scored (baselines, σ, scene limit) is in it."""
-    from training.eval.report import argv_of
+    from training.eval.config import argv_of
 
     parser = argparse.ArgumentParser()
-    evaluate.add_arguments(parser)
+    evaluate_cli.add_arguments(parser)
     args = parser.parse_args(["--model", "m.onnx", "--data", "d", "--out", "r", *extra])
-    again = parser.parse_args(argv_of(args))
+    again = parser.parse_args(argv_of(evaluate_cli.config_from_args(args)))
     for key in ("methods", "no_uncertainty", "max_scenes", "counts", "seed", "data_ood"):
         assert getattr(again, key) == getattr(args, key), key
 

@@ -14,9 +14,9 @@ import numpy as np
 
 from service.api.grpc.gateway import REQUEST_ID
 from service.api.grpc.requests import complete_request, plan_request
-from service.core.dataset import DEFAULT_TIP_DIAMETER_UM
 from service.engine import Engine
 from service.runtime.card import DEFAULT_PAD_MULTIPLE
+from service.served import ServedModel
 
 T = TypeVar("T")
 NO_DEADLINE_S = 1e7
@@ -38,13 +38,15 @@ class DepthCompletionServicer:
         self.engine = engine
         self.pb2 = pb2
 
-    def _run(self, fn: Callable[[Any], T], req: Any, context: grpc.ServicerContext) -> T:
+    def _run(
+        self, fn: Callable[[Any, ServedModel], T], req: Any, context: grpc.ServicerContext
+    ) -> T:
         """Admit, compute on the engine pool, honour the deadline (if the client set one)."""
-        model = self.engine.model  # the request is pinned to it: metadata and answer agree
+        model = self.engine.model  # the request runs on it: metadata and answer agree
         context.send_initial_metadata(
             (("x-request-id", req.request_id), ("x-model-version", model.version))
         )
-        future = self.engine.submit(fn, req, model=model)
+        future = self.engine.submit(fn, req, model)
         context.add_callback(future.cancel)  # the call ended first: drop the work if not started
         try:
             return future.result(timeout=wait_limit(context))
@@ -94,22 +96,21 @@ class DepthCompletionServicer:
         )
 
     def GetModel(self, request: Any, context: grpc.ServicerContext) -> Any:
-        with self.engine.pinned():  # one snapshot for the whole card (live swaps)
-            return self._model_card()
+        return self._model_card(self.engine.model)  # one snapshot for the whole card
 
-    def _model_card(self) -> Any:
-        card = self.engine.card
+    def _model_card(self, model: ServedModel) -> Any:
+        card = model.card
         return self.pb2.ModelCard(
-            **self.engine.model_ref(),
-            pixel_size_um=self.engine.pixel_size_default,
-            tip_diameter_um=card.tip_diameter_um if card else DEFAULT_TIP_DIAMETER_UM,
+            **model.ref(),
+            pixel_size_um=model.pixel_size_um,
+            tip_diameter_um=model.tip_diameter_um,
             pad_multiple=card.pad_multiple if card else DEFAULT_PAD_MULTIPLE,
             inputs=card.inputs if card else [],
             outputs=card.outputs if card else [],
-            methods=self.engine.methods(),
+            methods=model.methods(),
             default_method="network",
-            network_available=self.engine.network_available,
-            default_tta=self.engine.tta,
+            network_available=model.network_available,
+            default_tta=model.tta,
             metrics_json=json.dumps(card.metrics if card else {}, default=str),
             metadata_json=json.dumps(card.metadata if card else {}, default=str),
         )

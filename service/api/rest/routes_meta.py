@@ -10,10 +10,9 @@ from fastapi import APIRouter, Depends, Query, Request, Response
 from service.api.rest.deps import EngineDep, require_token
 from service.api.rest.errors import CROSS_SITE_READ, problem_responses
 from service.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
-from service.core.dataset import DEFAULT_TIP_DIAMETER_UM
 from service.core.errors import FieldError, InvalidInput, NotReady
-from service.engine import Engine
 from service.runtime.card import DEFAULT_PAD_MULTIPLE, ModelCard
+from service.served import ServedModel
 
 router = APIRouter()
 
@@ -45,24 +44,24 @@ def _headline(card: ModelCard | None) -> list[HeadlineMetric]:
     return sorted(out, key=lambda m: m.contacts)
 
 
-def _summary(engine: Engine) -> dict[str, Any]:
-    card = engine.card
+def _summary(model: ServedModel) -> dict[str, Any]:
+    card = model.card
     return {
-        **engine.model_ref(),
-        "pixel_size_um": engine.pixel_size_default,
-        "tip_diameter_um": card.tip_diameter_um if card else DEFAULT_TIP_DIAMETER_UM,
-        "methods": engine.methods(),
+        **model.ref(),
+        "pixel_size_um": model.pixel_size_um,
+        "tip_diameter_um": model.tip_diameter_um,
+        "methods": model.methods(),
         "default_method": "network",
-        "network_available": engine.network_available,
-        "default_tta": engine.tta,
+        "network_available": model.network_available,
+        "default_tta": model.tta,
         "headline_metrics": _headline(card),
     }
 
 
-def _full(engine: Engine) -> ModelCardOut:
-    card = engine.card
+def _full(model: ServedModel) -> ModelCardOut:
+    card = model.card
     return ModelCardOut(
-        **_summary(engine),
+        **_summary(model),
         pad_multiple=card.pad_multiple if card else DEFAULT_PAD_MULTIPLE,
         inputs=card.inputs if card else [],
         outputs=card.outputs if card else [],
@@ -91,9 +90,9 @@ def read_model(
         raise InvalidInput(
             "unknown query parameter", [FieldError(name[:64], reason) for name in unknown[:8]]
         )
-    with engine.pinned() as model:  # one snapshot for the body and its header (live swaps)
-        response.headers["X-Model-Version"] = model.version
-        return _full(engine) if full else ModelSummaryOut(**_summary(engine))
+    model = engine.model  # one snapshot for the body and its header (live swaps)
+    response.headers["X-Model-Version"] = model.version
+    return _full(model) if full else ModelSummaryOut(**_summary(model))
 
 
 @router.get(
@@ -105,9 +104,9 @@ def read_model(
     summary="The whole model card: training, evaluation, preprocessing, provenance",
 )
 def read_model_card(engine: EngineDep, response: Response) -> ModelCardOut:
-    with engine.pinned() as model:
-        response.headers["X-Model-Version"] = model.version
-        return _full(engine)
+    model = engine.model
+    response.headers["X-Model-Version"] = model.version
+    return _full(model)
 
 
 @router.get(
@@ -131,8 +130,9 @@ def read_health() -> Health:
 def read_ready(engine: EngineDep) -> Health:
     if not engine.ready:
         raise NotReady("engine not ready (warming up or shutting down)")
+    model = engine.model
     return Health(
-        status="ready", network_available=engine.network_available, methods=engine.methods()
+        status="ready", network_available=model.network_available, methods=model.methods()
     )
 
 
