@@ -3,8 +3,9 @@
 A radial sweep after Sinclair's S-hull, in the half-edge form popularized by the Delaunator
 library (our own implementation, compiled with numba): points are inserted in order of
 distance from a seed triangle's circumcentre, each one joined to the hull edges it sees,
-and every new edge is legalized by Lawson flips. It is 5-20x faster than qhull for the
-contact counts celldepth sees, which matters because global_fill runs on every request.
+and every new edge is legalized by Lawson flips. It is faster than qhull (through scipy) for
+the contact counts celldepth sees, which matters because global_fill runs on every request:
+benchmarks/bench_global_fill.py times the two (docs/performance.md, "Global fill").
 
 The result is only used when it is *certainly* a Delaunay triangulation of all the points,
 so that the fill matches ``scipy.interpolate.LinearNDInterpolator``: :func:`triangulate`

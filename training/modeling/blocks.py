@@ -24,8 +24,10 @@ def conv_bn_relu(in_ch: int, out_ch: int, kernel: int = 3, stride: int = 1) -> n
 def up_bn_relu(in_ch: int, out_ch: int) -> nn.Sequential:
     """Transposed conv 2×2 stride 2 + BatchNorm + ReLU: doubles H and W exactly.
 
-    Kernel 2 (no overlap) costs a quarter of the MACs of 4×4 and runs ~2.5× faster in ONNX
-    Runtime on CPU; the following 3×3 conv supplies the spatial context.
+    Kernel 2 (no overlap: each input pixel writes its own 2×2 output block) takes a quarter of
+    the multiply-adds of kernel 4 stride 2 padding 1, and needs no summing of overlapping
+    contributions; the following 3×3 conv supplies the spatial context. Both are timed in ONNX
+    Runtime by benchmarks/bench_layers.py (docs/performance.md, "Layer choices").
     """
     return nn.Sequential(
         nn.ConvTranspose2d(in_ch, out_ch, 2, 2, 0, bias=False),

@@ -10,17 +10,19 @@ a constant map constant up to the borders.
 
 Why non-negative: with NLSPN's signed aff = tanh(a)/γ the row sums stay 1 but
 |centre| + Σ|aff| reaches 1 + 2·Σ|negative aff|, so a step can amplify a checkerboard up to
-3×; measured here with random guidance: ×10³ after 18 steps. With aff ≥ 0 every step is a
-convex combination (maximum principle): the output stays within the range of the initial map
-and the contacts for any number of iterations.
+3×, and repeated steps compound it. With aff ≥ 0 every step is a convex combination (maximum
+principle): the output stays within the range of the initial map and the contacts for any
+number of iterations. The growth of a checkerboard under random guidance, both ways, is
+measured by benchmarks/bench_layers.py (docs/performance.md, "Layer choices").
 
 Sampling is bilinear with ONNX DeformConv semantics (corners outside the image read zero),
 formulated for speed: the 8×4 corner indices and weights of every pixel are computed once
 (the offsets do not change between iterations), so one step is a gather (ONNX
 ``GatherElements``), a multiply and a sum, identical in training and in the exported graph.
-Measured single-thread on this machine, 6 steps at 160×120: 6.6 ms with GatherElements vs
-12.7 ms with the DeformConv op and an all-ones 3×3 weight (which recomputes the bilinear
-footprint every step) — the NSPN would otherwise be a quarter of the model's latency.
+The ONNX DeformConv op with an all-ones 3×3 weight and the affinities as its mask computes the
+same step, but recomputes the bilinear footprint of every tap at every step; the two are
+timed against each other by benchmarks/bench_layers.py (docs/performance.md, "Layer
+choices").
 
 The iteration count is fixed and the loop is plain Python, so export unrolls it. Contacts are
 re-injected before each step and once more after the last: d ← (1 − w)·d + w·sparse, with w
