@@ -17,6 +17,8 @@ from prometheus_client.exposition import CONTENT_TYPE_LATEST
 LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 
 OUTCOMES = {401: "unauthorized", 429: "overloaded", 503: "unavailable"}
+# REST connections a limit closed (service.api.rest.connections), by event
+CONNECTION_EVENTS = ("evicted", "refused", "timed_out", "send_timed_out")
 
 
 def outcome_of(status: int) -> str:
@@ -79,6 +81,16 @@ class Metrics:
         )
         for result in ("ok", "failed"):
             self.model_swaps.labels(result)  # exported as 0 before the first swap
+        self.connection_events = Counter(
+            "celldepth_connection_events",
+            "REST connections closed by a limit, by event: evicted (the idle one, at the "
+            "connection limit), refused (every one busy), timed_out (headers too slow), "
+            "send_timed_out (answer unread for CELLDEPTH_SEND_TIMEOUT_S; reset).",
+            ["event"],
+            registry=self.registry,
+        )
+        for event in CONNECTION_EVENTS:
+            self.connection_events.labels(event)
         self.model = Info(
             "celldepth_model",
             "The model serving now: name, version, sha256 (name 'none': no network model).",

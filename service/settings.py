@@ -62,6 +62,12 @@ class Settings(BaseSettings):
     body_deadline_s: float = Field(
         default=120.0, gt=0, description="the whole body must arrive within this (else 408)"
     )
+    send_timeout_s: float = Field(
+        default=60.0,
+        gt=0,
+        description="a client must read its answer: once the server's send buffers are full, "
+        "it has this long to take them (else the connection is reset and the answer dropped)",
+    )
     header_timeout_s: float = Field(
         default=10.0,
         gt=0,

@@ -100,15 +100,18 @@ def server() -> Iterator[Server]:
 
 
 @contextmanager
-def subprocess_server(overrides: dict[str, str] | None = None) -> Iterator[Server]:
+def subprocess_server(
+    overrides: dict[str, str] | None = None, authenticated: bool = True
+) -> Iterator[Server]:
     """A ``celldepth serve`` subprocess with SUBPROCESS_SETTINGS (and ``overrides``): the
-    bundled model unless ``overrides`` names another ``CELLDEPTH_MODEL``."""
-    token = secrets.token_urlsafe(16)
+    bundled model unless ``overrides`` names another ``CELLDEPTH_MODEL``; a fresh bearer token,
+    or none (``authenticated`` False: no ``CELLDEPTH_API_TOKEN``, not even an inherited one)."""
+    token = secrets.token_urlsafe(16) if authenticated else None
     launch = Launch(
         {**SUBPROCESS_SETTINGS, "OMP_NUM_THREADS": "1", **(overrides or {})},
         token=token,
         # the contract is the product's: the bundled model
-        drop=("CELLDEPTH_CAPTURE_DIR", "CELLDEPTH_MODEL"),
+        drop=("CELLDEPTH_CAPTURE_DIR", "CELLDEPTH_MODEL", "CELLDEPTH_API_TOKEN"),
     )
     with launch.serving("celldepth-contract-") as served:
         yield Server(

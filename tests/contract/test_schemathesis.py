@@ -2,9 +2,10 @@
 positive and negative mode, a bounded number of examples per operation.
 
 A schema can only say that ``image`` is "binary" and ``contacts`` is text, so positive cases get
-real uploads from custom strategies: an encoded image (PNG 8/16-bit, TIFF, JPEG, BMP; grey, RGB or
-RGBA; 8–64 px a side), contacts inside it and, where the case sends one, an objective's pixel
-size. Negative mode keeps schemathesis' own invalid data. The server has its bundled model, so
+real uploads (tests.contract.uploads): an encoded image (PNG 8/16-bit, TIFF, JPEG, BMP; grey, RGB
+or RGBA; 8–64 px a side), contacts inside it and, where the case sends one, an objective's pixel
+size. Negative mode keeps schemathesis' own invalid data. test_schemathesis_cli runs the stock
+CLI against servers with and without a token. The server has its bundled model, so
 method=network (the default) is held to the schema like every other method: a 503 fails.
 
 ``CELLDEPTH_SCHEMATHESIS_EXAMPLES`` sets the examples per operation and mode (default 25);
@@ -29,9 +30,8 @@ from hypothesis import strategies as st
 from schemathesis import GenerationMode
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
-from service.settings import BUNDLED_MODEL
-from tests.contract import payloads as P
 from tests.contract.conftest import Server
+from tests.contract.uploads import real_body, real_upload
 
 MAX_EXAMPLES = int(os.environ.get("CELLDEPTH_SCHEMATHESIS_EXAMPLES", "25"))
 SHRINK = os.environ.get("CELLDEPTH_SCHEMATHESIS_SHRINK", "") == "1"
@@ -46,30 +46,7 @@ OPERATIONS = [
     ("GET", "/metrics"),
 ]
 MODES = [GenerationMode.POSITIVE, GenerationMode.NEGATIVE]
-FORMATS = [
-    (".png", np.uint8, 0),
-    (".png", np.uint16, 0),
-    (".png", np.uint8, 3),
-    (".png", np.uint8, 4),
-    (".tif", np.uint16, 0),
-    (".jpg", np.uint8, 0),
-    (".bmp", np.uint8, 3),
-]
-
-
-@st.composite
-def uploads(draw: st.DrawFn) -> dict[str, Any]:
-    """A real image file and contacts inside it: {"image": bytes, "contacts": JSON or CSV}."""
-    h, w = draw(st.integers(8, 64)), draw(st.integers(8, 64))
-    ext, dtype, channels = draw(st.sampled_from(FORMATS))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    image = P.encode(P.make_image(rng, (h, w), dtype, channels), ext)
-    contacts = P.plane_contacts(rng, (h, w), draw(st.integers(4, min(60, h * w // 2))))
-    text = draw(st.sampled_from([P.contacts_json, P.contacts_csv]))(contacts)
-    # 10x, 20x, 40x objectives: the network resamples to its own scale, and an extreme pixel size
-    # times the image size may exceed max_pixels (a documented 422 the schema cannot express)
-    pixel_size = draw(st.sampled_from([0.586, 0.293, 0.1465]))
-    return {"image": image, "contacts": text, "contact_list": contacts, "pixel_size_um": pixel_size}
+UPLOADS = st.integers(0, 2**32 - 1).map(lambda seed: real_upload(np.random.default_rng(seed)))
 
 
 @pytest.fixture(scope="session")
@@ -78,31 +55,6 @@ def api_schema(server: Server) -> Any:
     return schemathesis.openapi.from_url(
         f"{server.base_url}/openapi.json", headers=server.auth_headers, timeout=30
     )
-
-
-def _use_real_upload(case: Any, upload: dict[str, Any]) -> None:
-    """Put a real image (and fitting contacts) into a positive case's body, in its own shape."""
-    body = case.body
-    if not isinstance(body, dict):
-        return
-    if "image" in body:
-        body["image"] = upload["image"]
-        if "contacts" in body:
-            body["contacts"] = upload["contacts"]
-    if "image_b64" in body:
-        body["image_b64"] = P.b64(upload["image"])
-        if "contacts" in body:
-            body["contacts"] = upload["contact_list"]
-    if body.get("strategy") == "next":  # next needs the contacts taken so far: a documented
-        # 422 the schema cannot express (contacts are optional for every other strategy)
-        if "image" in body:
-            body["contacts"] = upload["contacts"]
-        if "image_b64" in body:
-            body["contacts"] = upload["contact_list"]
-    if body.get("pixel_size_um") is not None:
-        body["pixel_size_um"] = upload["pixel_size_um"]
-    if "path" in body:  # POST /v1/admin/model: swap to the model the server already serves
-        body["path"] = str(BUNDLED_MODEL)
 
 
 def test_schema_has_the_contract_operations(api_schema: Any) -> None:
@@ -129,10 +81,11 @@ def test_operation(api_schema: Any, server: Server, verb: str, path: str, mode: 
         phases=phases,
         suppress_health_check=list(HealthCheck),
     )
-    @given(case=operation.as_strategy(generation_mode=mode), upload=uploads())
+    @given(case=operation.as_strategy(generation_mode=mode), upload=UPLOADS)
     def check(case: Any, upload: dict[str, Any]) -> None:
-        if mode is GenerationMode.POSITIVE:
-            _use_real_upload(case, upload)
+        if mode is GenerationMode.POSITIVE and isinstance(case.body, dict):
+            # in place: a body set anew is revalidated, and one with binary parts counts as invalid
+            case.body.update(real_body(case.body, upload))
         response = case.call(**sent)
         # a swap's path is a file on the server's disk: an external server may lack this one (422)
         skip = [positive_data_acceptance] if path == "/v1/admin/model" else []

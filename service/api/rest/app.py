@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import importlib.metadata
 from collections.abc import Collection
-from typing import Any
 
 from fastapi import Depends, FastAPI
-from fastapi.openapi.utils import get_openapi
 
-from service.api.rest import errors
+from service.api.rest import errors, openapi
 from service.api.rest.deps import require_token
 from service.api.rest.middleware import Drain, RequestContextMiddleware
 from service.api.rest.origin import CrossSiteMiddleware, allowed_origins
@@ -17,27 +15,11 @@ from service.api.rest.routes_admin import router as admin_router
 from service.api.rest.routes_depth import router as depth_router
 from service.api.rest.routes_meta import router as meta_router
 from service.api.rest.routes_viewer import router as viewer_router
-from service.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
 from service.engine import Engine
 from service.settings import Settings
 
 DESCRIPTION = """Dense height maps (µm) of cell dishes from a microscope image and sparse
 micropipette contacts. Errors are RFC 9457 `application/problem+json`."""
-
-
-def _openapi(app: FastAPI) -> dict[str, Any]:
-    if app.openapi_schema:
-        return app.openapi_schema
-    schema = get_openapi(
-        title=app.title, version=app.version, description=app.description, routes=app.routes
-    )
-    components = schema.setdefault("components", {}).setdefault("schemas", {})
-    for model in (CompleteJSONRequest, PlanJSONRequest):
-        extra = model.model_json_schema(ref_template="#/components/schemas/{model}")
-        components.update(extra.pop("$defs", {}))
-        components[model.__name__] = extra
-    app.openapi_schema = schema
-    return schema
 
 
 def _version() -> str:
@@ -59,7 +41,8 @@ def create_app(
     ``allowed_hosts``: Host names accepted (``celldepth serve`` passes
     ``origin.allowed_hosts(settings)``); None = no Host check, for in-process clients.
     ``drain``: the shutdown cutoff of in-flight requests (see middleware.Drain).
-    /docs and /redoc (scripts from a CDN) exist only with ``settings.docs``; /openapi.json always.
+    /docs and /redoc (scripts from a CDN) exist only with ``settings.docs``; /openapi.json always
+    (bearer security in it only when ``settings`` sets a token: see api.rest.openapi).
     """
     settings = settings or engine.settings
     app = FastAPI(
@@ -86,7 +69,8 @@ def create_app(
         body_deadline_s=settings.body_deadline_s,
         drain=drain,
         metrics=engine.metrics,
-        model_version=lambda: engine.model_ref()["version"],
+        model_version=lambda: engine.model.version,
     )
-    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    token_set = settings.token() is not None
+    app.openapi = lambda: openapi.document(app, token_set)  # type: ignore[method-assign]
     return app

@@ -7,19 +7,31 @@
 * Connection limit: at most ``max_connections`` open. One more closes the connection idle
   longest (no request in progress: new, between keep-alive requests, or still sending its
   headers); when every connection has a request in progress it is answered 503 and closed.
+* Send timeout: a client that does not read its answer is cut off. When the transport's write
+  buffer fills (asyncio calls ``pause_writing``: the socket's buffers are full, the client
+  reads slower than the server writes), the client has ``send_timeout_s`` to take it back
+  down to the low-water mark (``resume_writing``). Otherwise the connection is reset (RST,
+  not a FIN after the kernel's queue drains): the buffered answer is dropped, its memory
+  and file released, and a handler waiting to send more is freed. The keep-alive and header
+  timeouts only ``close()`` a connection, which asyncio holds open until its buffer drains.
 * Open-file limit: ``fit_open_files`` raises the soft RLIMIT_NOFILE so that the limit, a
   few accept bursts (BACKLOG each) and RESERVED_FILES fit.
 
-Each event is counted (``ConnectionLimits.counts``) and logged as a warning of
-``celldepth.connections``, which ``logs.configure`` rate-limits (as it does asyncio's
-``socket.accept() out of system resource``): a flood of connections is a few log lines.
+Each event is counted (``ConnectionLimits.counts``, and the ``celldepth_connection_events``
+metric when a Metrics is given) and logged as a warning of ``celldepth.connections``, which
+``logs.configure`` rate-limits (as it does asyncio's ``socket.accept() out of system
+resource``): a flood of connections is a few log lines.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import logging
+import math
+import socket
+import struct
 import uuid
 from collections import OrderedDict
 from typing import ClassVar
@@ -28,6 +40,7 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from service.api.rest.errors import PROBLEM_JSON, problem_body
 from service.core.errors import FieldError
+from service.metrics import CONNECTION_EVENTS, Metrics
 
 log = logging.getLogger("celldepth.connections")
 RESERVED_FILES = 256  # model, logs, gRPC sockets, capture files, ...
@@ -36,6 +49,7 @@ RESERVED_FILES = 256  # model, logs, gRPC sockets, capture files, ...
 # ACCEPT_BURSTS backlogs more than the connection limit.
 BACKLOG = 256
 ACCEPT_BURSTS = 4
+RESET_ON_CLOSE = struct.pack("ii", 1, 0)  # SO_LINGER on, 0 s: close() sends RST, drops the queue
 
 
 def raw_problem(
@@ -61,12 +75,20 @@ def raw_problem(
 class ConnectionLimits:
     """State shared by all connections of one server: who is idle (oldest first), counts."""
 
-    def __init__(self, max_connections: int, header_timeout_s: float) -> None:
+    def __init__(
+        self,
+        max_connections: int,
+        header_timeout_s: float,
+        send_timeout_s: float = math.inf,
+        metrics: Metrics | None = None,
+    ) -> None:
         self.max_connections = max_connections
         self.header_timeout_s = header_timeout_s
+        self.send_timeout_s = send_timeout_s
+        self.metrics = metrics
         self.live: set[GuardedH11Protocol] = set()
         self.idle: OrderedDict[GuardedH11Protocol, None] = OrderedDict()
-        self.counts = {"evicted": 0, "refused": 0, "timed_out": 0}
+        self.counts = dict.fromkeys(CONNECTION_EVENTS, 0)
 
     def make_room(self) -> bool:
         """Close the longest-idle connection if the newest one is one too many; False if none
@@ -82,15 +104,19 @@ class ConnectionLimits:
 
     def note(self, event: str, msg: str) -> None:
         self.counts[event] += 1
+        if self.metrics is not None:
+            self.metrics.connection_events.labels(event).inc()
         fields = {"open": len(self.live), "limit": self.max_connections, **self.counts}
         log.warning(msg, extra={"fields": fields})
 
 
 class GuardedH11Protocol(H11Protocol):
-    """uvicorn's h11 protocol with a header timeout and a connection limit (``limits``)."""
+    """uvicorn's h11 protocol with a header timeout, a send timeout and a connection limit
+    (``limits``)."""
 
     limits: ClassVar[ConnectionLimits]
     _timer: asyncio.TimerHandle | None = None
+    _send_timer: asyncio.TimerHandle | None = None
     _is_idle = False
     _partial = False
 
@@ -111,6 +137,7 @@ class GuardedH11Protocol(H11Protocol):
 
     def connection_lost(self, exc: Exception | None) -> None:
         self._leave_idle()
+        self._stop_send_timer()
         self.limits.live.discard(self)
         super().connection_lost(exc)
 
@@ -123,6 +150,17 @@ class GuardedH11Protocol(H11Protocol):
     def on_response_complete(self) -> None:
         super().on_response_complete()
         self._sync()
+
+    def pause_writing(self) -> None:
+        """The write buffer is over its high-water mark: the client has send_timeout_s."""
+        super().pause_writing()
+        if self._send_timer is None and math.isfinite(self.limits.send_timeout_s):
+            self._send_timer = self.loop.call_later(self.limits.send_timeout_s, self._send_timeout)
+
+    def resume_writing(self) -> None:
+        """Back under the low-water mark: the client is reading."""
+        super().resume_writing()
+        self._stop_send_timer()
 
     def close_quietly(self) -> None:
         """Close without an answer (idle connection, or after a raw answer was written)."""
@@ -154,6 +192,24 @@ class GuardedH11Protocol(H11Protocol):
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
+
+    def _stop_send_timer(self) -> None:
+        if self._send_timer is not None:
+            self._send_timer.cancel()
+            self._send_timer = None
+
+    def _send_timeout(self) -> None:
+        """The client left the answer unread for send_timeout_s: reset the connection."""
+        self._send_timer = None
+        sock = self.transport.get_extra_info("socket")
+        if sock is not None:
+            with contextlib.suppress(OSError):  # already gone: abort() alone is enough
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, RESET_ON_CLOSE)
+        limit = f"{self.limits.send_timeout_s:g} s"
+        self.limits.note("send_timed_out", f"reset connections whose answer was unread for {limit}")
+        self._leave_idle()
+        self.limits.live.discard(self)
+        self.transport.abort()
 
     def _header_timeout(self) -> None:
         self._timer = None

@@ -11,7 +11,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from service.core.errors import FieldError, Unauthorized
 from service.engine import Engine
 
-bearer = HTTPBearer(auto_error=False, description="CELLDEPTH_API_TOKEN, when the server sets one")
+bearer = HTTPBearer(auto_error=False, description="the server's CELLDEPTH_API_TOKEN")
 
 
 def get_engine(request: Request) -> Engine:

@@ -30,8 +30,9 @@ from service.api.rest.schemas import (
     PlanResponse,
     TargetOut,
     WarningOut,
+    integer_bounds,
 )
-from service.core import fields, symmetry
+from service.core import symmetry
 from service.core.warnings import to_header
 from service.engine import METHODS, STRATEGIES, CompleteResult
 
@@ -86,14 +87,9 @@ PLAN_BODY: dict[str, Any] = {
                         "description": "strategy next (required there): the contacts taken so "
                         f"far; {CONTACTS_DOC}",
                     },
-                    "count": {"type": "integer", "minimum": 1, "maximum": 20000, "default": 300},
+                    "count": {"type": "integer", **integer_bounds("count"), "default": 300},
                     "strategy": {"type": "string", "enum": list(STRATEGIES), "default": "regions"},
-                    "seed": {
-                        "type": "integer",
-                        "minimum": 0,
-                        "maximum": fields.RANGES["seed"][1],
-                        "default": 0,
-                    },
+                    "seed": {"type": "integer", **integer_bounds("seed"), "default": 0},
                     "pixel_size_um": PIXEL_SIZE,
                     "tip_diameter_um": {"type": "number", "exclusiveMinimum": 0, "maximum": 50},
                 },

@@ -45,10 +45,25 @@ Integer = Annotated[int, BeforeValidator(integral)]
 """An integer field: JSON Schema's integer (300.0 counts), strict otherwise (no true, no "300")."""
 
 
+def _exact_top(high: float, integer: bool) -> bool:
+    """Whether ``maximum: high`` says what it means. JSON Schema validators compare numbers as
+    doubles, so an integer bound a double cannot hold (seed's 2**63 - 1) would let 2**63 pass;
+    such a bound is given as ``exclusiveMaximum: high + 1`` instead."""
+    return not integer or float(high) == high
+
+
+def integer_bounds(name: str) -> dict[str, int]:
+    """JSON Schema bounds of an integer field of RANGES (a multipart form field's schema)."""
+    low, high, _, integer = RANGES[name]
+    top = {"maximum": high} if _exact_top(high, integer) else {"exclusiveMaximum": high + 1}
+    return {"minimum": int(low), **{k: int(v) for k, v in top.items()}}
+
+
 def _ranged(name: str, default: Any, **kwargs: Any) -> Any:
     """Field() of a number field bounded by the one table service.core.fields.RANGES."""
     low, high, exclusive, integer = RANGES[name]
-    kwargs.update({"le": high, ("gt" if exclusive else "ge"): low})
+    top = {"le": high} if _exact_top(high, integer) else {"lt": high + 1}
+    kwargs.update({**top, ("gt" if exclusive else "ge"): low})
     if not integer:
         kwargs["allow_inf_nan"] = False
     return Field(default, **kwargs)
