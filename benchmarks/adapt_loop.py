@@ -71,6 +71,7 @@ from training.data.split import choose_inputs
 from training.eval import bootstrap, report, testsets
 from training.eval.evaluate import score_scene
 from training.eval.manifest import refuse_test_sets
+from training.fields import options_argv
 
 SALT = 770011  # keeps this benchmark's scene seeds apart from every other use of --seed
 REFUSED = 3  # celldepth-train adapt's exit status when the guard refuses
@@ -495,16 +496,18 @@ def report_md(out: dict[str, Any]) -> str:
     return "\n".join(parts)
 
 
-def parse(argv: list[str]) -> argparse.Namespace:
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    """The options (``argv`` None: the process's own) with the scale's values filled in and
+    ``command``, their command line."""
     family, contrast, _ = testsets.heldout_choice()
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--scale", choices=tuple(SCALES), default="full")
     p.add_argument(
         "--base",
         type=Path,
         default=Path("service/models/celldepth-default.pt"),
         help="the base's NAME.pt (or NAME.onnx); both files must exist",
     )
-    p.add_argument("--scale", choices=tuple(SCALES), default="full")
     p.add_argument("--capture-scenes", type=int)
     p.add_argument("--eval-scenes", type=int)
     p.add_argument("--pixel-size", dest="px", type=float, default=0.4, help="the rig's µm/px")
@@ -523,6 +526,8 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--work", type=Path, default=Path("runs/adapt-loop"), help="scenes, captures")
     p.add_argument("--out", type=Path, default=Path("benchmarks/results/adapt_loop"))
     args = p.parse_args(argv)
+    words = options_argv(p, args, {"px": "--pixel-size"})
+    command = shlex.join(["python", "benchmarks/adapt_loop.py", *words])
     for key, value in SCALES[args.scale].items():
         if getattr(args, key) is None:
             setattr(args, key, value)
@@ -534,6 +539,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
         args.bf_data = Path("data/bench-bf")
     if args.bf_data is not None:
         refuse_test_sets(args.bf_data, "adapt_loop --bf-data")
+    args.command = command
     return args
 
 
@@ -627,7 +633,6 @@ def run_loop(args: argparse.Namespace, timer: Timer) -> dict[str, Any]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
     args = parse(argv)
     for sub in ("rig", "captures", "adapt-data", "adapted"):  # this script's own folders
         shutil.rmtree(args.work / sub, ignore_errors=True)
@@ -638,7 +643,7 @@ def main(argv: list[str] | None = None) -> int:
     got = run_loop(args, timer)
     served = got["served"]
     out: dict[str, Any] = {
-        "command": shlex.join(["python", "benchmarks/adapt_loop.py", *argv]),
+        "command": args.command,
         "rig": rig,
         "base": {
             "onnx": str(args.base_onnx),

@@ -48,6 +48,7 @@ from benchmarks.layer_graphs import (
 from service.bench.common import loadavg, machine, time_ms
 from service.bench.flops import node_flops
 from service.runtime.session import open_session
+from training.fields import options_argv
 from training.modeling.model import channels
 from training.modeling.nspn import NEIGHBOURS, NSPN
 
@@ -233,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
     load_before = loadavg()
-    given = sys.argv[1:] if argv is None else argv
+    given = options_argv(parser, args)  # the options that differ from the defaults
     res: dict[str, Any] = {
         "command": shlex.join(["python", "benchmarks/bench_layers.py", *given]),
         "seed": args.seed,

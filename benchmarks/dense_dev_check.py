@@ -20,6 +20,7 @@ Prints, per count, the mean MAE (µm) vs depth/ for no correction and for each s
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
@@ -34,15 +35,26 @@ from training.data.split import choose_inputs
 from training.eval.manifest import TestSetError, refuse_test_sets
 
 
-def main(argv: list[str]) -> int:
-    data, model_path, counts = argv[0], argv[1], [int(c) for c in argv[2].split(",")]
+def parse(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("data", help="development dataset folder (with depth/)")
+    p.add_argument("model", help="exported .onnx model")
+    p.add_argument("counts", help="given contacts, comma-separated: 50,150,300")
+    p.add_argument("settings", nargs="*", help="tta=MODE and r0,r1,s,clip corrections")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse(argv)
+    data, model_path = args.data, args.model
+    counts = [int(c) for c in args.counts.split(",")]
     try:
         refuse_test_sets(data, "dense_dev_check")
     except TestSetError as exc:
         raise SystemExit(str(exc)) from None
     ds, model = Dataset(data), Predictor.open(model_path)
     variants: dict[str, ResidualCorrection | None] = {"none": None}
-    for arg in argv[3:]:
+    for arg in args.settings:
         if arg.startswith("tta="):
             model.tta = symmetry.check_mode(arg.removeprefix("tta="), "tta")
         else:
@@ -65,4 +77,4 @@ def main(argv: list[str]) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(sys.argv[1:]))
+    raise SystemExit(main())

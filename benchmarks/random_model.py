@@ -3,7 +3,8 @@
 Same architecture and cost as the bundled model (width and NSPN iterations of
 ``training/configs/celldepth-default.yaml`` unless given), so inference timings are
 representative without a trained model. Writes a checkpoint in the training
-format (never commit it) and runs ``celldepth-train export`` on it.
+format (never commit it) and exports it (training.export.onnx.export, the function behind
+``celldepth-train export``).
 
     python benchmarks/random_model.py --out runs/celldepth-random.onnx [--width 24]
 """
@@ -22,7 +23,7 @@ from training.modeling.build import build_from_config
 
 
 def write_checkpoint(path: Path, width: int, iterations: int, seed: int) -> Path:
-    """torch.save a random CellDepthNet in the checkpoint format of training.loop.train."""
+    """torch.save a random CellDepthNet in the checkpoint format of training.loop.trainer."""
     torch.manual_seed(seed)
     net, model_config = build_from_config({"width": width, "nspn_iterations": iterations})
     train_cfg = {"pixel_size_um": 0.293, "tip_diameter_um": 0.5, "note": "random init (bench)"}
@@ -48,12 +49,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     ckpt = write_checkpoint(args.out.with_suffix(".pt"), args.width, args.iterations, args.seed)
-    ex = argparse.ArgumentParser()
-    export.add_arguments(ex)
-    ex_args = ex.parse_args(
-        [str(ckpt), "--out", str(args.out), "--name", "celldepth-random", "--version", "0.0.0"]
-    )
-    return export.run(ex_args)
+    cfg = export.ExportConfig(name="celldepth-random", version="0.0.0")
+    try:
+        export.export(cfg, ckpt, args.out)
+    except export.ExportError as exc:
+        print(f"EXPORT FAILED: {exc}", file=sys.stderr)
+        return 1
+    return 0
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import sys
 import tempfile
 from collections.abc import Callable
@@ -42,6 +43,7 @@ if str(ROOT) not in sys.path:  # run as a script from a checkout
 
 from service.bench.common import stats, synthetic_frame  # noqa: E402
 from service.bench.server import NPY, NPZ, ServerProcess, rest_caller, take_turns  # noqa: E402
+from training.fields import options_argv  # noqa: E402
 
 TARGET_RATIO = 1.10
 DEPTH, SIGMA = "depth", "uncertainty"
@@ -119,10 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     res: dict[str, Any] = measure(args.model, args.runs, args.threads)
     res["cores"] = len(os.sched_getaffinity(0))
-    command = "python benchmarks/uncertainty_cost.py " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
-    text = markdown(res, command.strip(), args.model)
+    command = shlex.join(["python", "benchmarks/uncertainty_cost.py", *options_argv(p, args)])
+    text = markdown(res, command, args.model)
     print(text)
     if args.out:
         args.out.parent.mkdir(parents=True, exist_ok=True)

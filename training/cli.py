@@ -2,7 +2,8 @@
 
 Each subcommand lives in its own module, which provides
 ``add_arguments(parser: argparse.ArgumentParser) -> None`` and
-``run(args: argparse.Namespace) -> int``. Modules are imported lazily so that
+``run(args: argparse.Namespace) -> int``: it parses into the stage's typed config and calls
+the stage's function, which other stages call directly. Modules are imported lazily so that
 ``celldepth-train simulate`` does not pay for importing torch.
 """
 
@@ -10,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -21,7 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "adapt": ("training.adapt.cli", "fine-tune a shipped model on a rig's captures, guarded"),
     "recipe": ("training.recipe", "regenerate data, train, export: the reproducible model"),
     "export": ("training.export.onnx", "export a checkpoint to ONNX with the NSPN unrolled"),
-    "evaluate": ("training.eval.evaluate", "Table I/II and baseline comparison on a dataset"),
+    "evaluate": ("training.eval.evaluate_cli", "Table I/II and baseline comparison on a dataset"),
     "card": ("training.eval.card", "rewrite a model card from an existing evaluation report"),
     "testset": ("training.eval.testset_cli", "freeze, verify, list and make the named test sets"),
     "retag": (
@@ -29,7 +29,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "change an exported model's serving metadata, weights untouched",
     ),
     "calibrate": (
-        "training.tuning.calibrate",
+        "training.tuning.calibrate_cli",
         "fit the uncertainty calibration on a dev set's held-out contacts",
     ),
 }
@@ -50,8 +50,17 @@ def build_parser(argv: list[str]) -> tuple[argparse.ArgumentParser, argparse.Nam
     return cmd, cmd.parse_args(argv[1:])
 
 
+def command_words(argv: list[str] | None) -> list[str]:
+    """``argv`` (None: argparse reads the process's arguments) as [COMMAND, its arguments…]."""
+    head = argparse.ArgumentParser(add_help=False)
+    head.add_argument("command", nargs="?")
+    head.add_argument("rest", nargs=argparse.REMAINDER)
+    known, extra = head.parse_known_args(argv)
+    return [known.command, *known.rest] if known.command else extra
+
+
 def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
+    argv = command_words(argv)
     parser, args = build_parser(argv)
     if args is None:
         parser.print_help()

@@ -1,6 +1,7 @@
 """Training configuration: one dataclass, loadable from YAML/JSON and overridable by flags.
 
-Precedence: dataclass defaults < config file (``--config FILE``) < command-line flags.
+Precedence: dataclass defaults < config file (``--config FILE``) < command-line flags. The
+flags are derived from the fields (training.fields), so a new field needs no hand-written one.
 """
 
 from __future__ import annotations
@@ -10,7 +11,12 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from training.fields import about, setting
+
 CONTACT_MODELS = ("point", "tip_max")  # how the loss reads the map at a contact
+ARCHS = ("celldepth", "unet")
+SCHEDULES = ("cosine", "onecycle", "constant")
+DISTILL_MODES = ("none", "hflip", "flip4", "d4")
 
 
 @dataclass
@@ -22,75 +28,98 @@ class TrainConfig:
     Data: crops of ``crop`` px (a multiple of 32); per sample the contacts are split
     into input (1 - ``heldout_fraction``) / held-out, and the input set is subsampled
     to a uniform random count in [``count_min``, ``count_max``] (capped by availability).
-    Loss weights: see training/loop/losses.py.
+    Loss weights: see training/loop/losses.py. Each field's ``help`` is its
+    ``celldepth-train train`` flag's help (training.fields).
     """
 
     # model
-    arch: str = "celldepth"
-    model_width: int = 16
-    nspn_iterations: int = 6
-    refine: bool = True
-    use_local: bool = True
-    use_global: bool = True
+    arch: str = setting("celldepth", "network", choices=ARCHS)
+    model_width: int = setting(16, "channels per branch at 1/4")
+    nspn_iterations: int = setting(6, "NSPN refinement steps")
+    refine: bool = setting(True, "NSPN refinement (--no-refine: Table II ablation)")
+    use_local: bool = setting(True, "local spread input (--no-local-aug: ablation)")
+    use_global: bool = setting(True, "global fill input (--no-global-aug: ablation)")
     # optimisation: the schedule counts optimizer steps (training/loop/schedule.py)
-    steps: int | None = None  # None: epochs × steps per epoch
-    epochs: int = 40  # used only when steps is None
-    batch_size: int = 8
-    lr: float = 2e-3
-    weight_decay: float = 1e-4
-    schedule: str = "cosine"  # "cosine" | "onecycle" | "constant", over steps
-    warmup_steps: int = 100  # linear warmup, at most a fifth of the run
-    grad_clip: float = 1.0
-    seed: int = 0
-    eval_every: int | None = None  # validate / keep best every K steps (None: every epoch)
+    steps: int | None = setting(
+        None, "optimizer steps of the run (the schedule's length; none: epochs × steps/epoch)"
+    )
+    epochs: int = setting(40, "used only without steps: epochs × steps/epoch")
+    batch_size: int = setting(8, "samples per optimizer step")
+    lr: float = setting(2e-3, "peak learning rate (AdamW)")
+    weight_decay: float = setting(1e-4, "AdamW weight decay")
+    schedule: str = setting("cosine", "learning-rate shape over the steps", choices=SCHEDULES)
+    warmup_steps: int = setting(100, "linear warmup steps, at most a fifth of the run")
+    grad_clip: float = setting(1.0, "gradient norm clip (0: off)")
+    seed: int = setting(0, "training seed (weights, sample order, augmentation)")
+    eval_every: int | None = setting(
+        None, "validate and keep the best every K steps (none: every epoch)"
+    )
     # safety cap only: a run it stops is cut short by wall time, so NOT reproducible; the
     # run's summary.json and last metrics line record that it triggered
-    time_budget_min: float | None = None
+    time_budget_min: float | None = setting(
+        None, "safety cap: stop after this wall time (recorded; such a run is not reproducible)"
+    )
     # data
-    crop: int = 256
-    samples_per_epoch: int | None = None  # None: one sample per training scene
-    count_min: int = 30
-    count_max: int = 400
-    heldout_fraction: float = 0.3
+    crop: int = setting(256, "training crop side, px (a multiple of 32)")
+    samples_per_epoch: int | None = setting(
+        None, "samples per epoch (none: one per training scene)"
+    )
+    count_min: int = setting(30, "fewest input contacts per sample")
+    count_max: int = setting(400, "most input contacts per sample")
+    heldout_fraction: float = setting(0.3, "share of a sample's contacts held out for the loss")
     # validation scenes come from each dataset's split.json (training.data.split_file);
     # val_fraction only splits a folder that has none yet
-    val_fraction: float = 0.1
-    val_counts: list[int] = field(default_factory=lambda: [50, 300])
-    val_max_scenes: int = 24  # at most this many, evenly spaced over the sorted list
-    val_seed: int = 0  # held-out contacts of the validation items (apart from seed)
-    num_workers: int = 1
-    jitter_gain: float = 0.15  # multiplicative gain drawn from 1 ± this
-    jitter_gamma: float = 0.2  # gamma drawn from exp(± this)
-    jitter_noise: float = 0.01  # Gaussian noise sigma up to this (image in [0, 1])
-    jitter_invert: float = 0.5  # probability of inverting the grey image (contrast polarity)
-    jitter_blur: float = 0.0  # Gaussian blur sigma up to this (px), on half of the samples
+    val_fraction: float = setting(0.1, "split of a folder without split.json")
+    val_counts: list[int] = field(
+        default_factory=lambda: [50, 300],
+        metadata=about("input contact counts of the validation items"),
+    )
+    val_max_scenes: int = setting(24, "validation scenes, evenly spaced over the sorted list")
+    val_seed: int = setting(0, "held-out contacts of the validation items (apart from seed)")
+    num_workers: int = setting(1, "DataLoader worker processes")
+    jitter_gain: float = setting(0.15, "multiplicative image gain drawn from 1 ± this")
+    jitter_gamma: float = setting(0.2, "image gamma drawn from exp(± this)")
+    jitter_noise: float = setting(0.01, "Gaussian noise sigma up to this (image in [0, 1])")
+    jitter_invert: float = setting(0.5, "probability of inverting the grey image (polarity)")
+    jitter_blur: float = setting(0.0, "Gaussian blur sigma up to this (px), on half the samples")
     # frame rescale factor drawn log-uniformly from this range before cropping (apparent cell
     # size and contact density per pixel vary with it); [1, 1] = off
-    scale_range: list[float] = field(default_factory=lambda: [1.0, 1.0])
+    scale_range: list[float] = field(
+        default_factory=lambda: [1.0, 1.0],
+        metadata=about("frame rescale factor range LO HI, log-uniform ([1, 1]: off)", nargs=2),
+    )
     # loss weights
-    w_heldout: float = 1.0
-    w_init: float = 0.5
-    w_aux: float = 0.25
-    w_input: float = 0.1
-    w_smooth: float = 0.02
-    edge_alpha: float = 10.0
+    w_heldout: float = setting(1.0, "loss weight: held-out contacts")
+    w_init: float = setting(0.5, "loss weight: the initial (pre-NSPN) map")
+    w_aux: float = setting(0.25, "loss weight: the deep-supervision outputs")
+    w_input: float = setting(0.1, "loss weight: input contacts")
+    w_smooth: float = setting(0.02, "loss weight: edge-aware smoothness")
+    edge_alpha: float = setting(10.0, "edge-aware smoothness: image-gradient sharpness")
     # σ head (per-pixel Laplace uncertainty, training/modeling/model.py) and its NLL weight
-    uncertainty: bool = False
-    w_uncertainty: float = 0.1
+    uncertainty: bool = setting(False, "σ head: per-pixel Laplace scale of the error")
+    w_uncertainty: float = setting(0.1, "loss weight: the σ head's Laplace NLL")
     # one-pass distillation of the test-time ensemble (training/loop/distill.py): a term
     # w_distill · |depth − MODE ensemble of the frozen distill_teacher| on the training crops
-    distill_tta: str = "none"  # none | hflip | flip4 | d4
-    distill_teacher: str | None = None  # checkpoint or exported NAME.pt
-    w_distill: float = 0.5
+    distill_tta: str = setting(
+        "none",
+        "pull the one-pass output towards this ensemble of --distill-teacher",
+        choices=DISTILL_MODES,
+    )
+    distill_teacher: str | None = setting(None, "frozen teacher: checkpoint or exported NAME.pt")
+    w_distill: float = setting(0.5, "weight of the distillation term")
     # how a contact reads the map in the loss: "point" (the map at the contact) or "tip_max"
     # (the max over the tip disc, as a real tip touches: training.loop.losses module docstring)
-    contact_model: str = "point"
+    contact_model: str = setting(
+        "point",
+        "how the loss reads the map at a contact (see training.loop.losses)",
+        choices=CONTACT_MODELS,
+    )
     # overrides of the dataset's own metadata (None: take from dataset.json)
-    pixel_size_um: float | None = None
-    tip_diameter_um: float | None = None
+    pixel_size_um: float | None = setting(None, "µm per pixel (none: the dataset's)")
+    tip_diameter_um: float | None = setting(None, "tip diameter, µm (none: the dataset's)")
     # logging
-    plot_every: int = 1
-    threads: int | None = None
+    plot_every: int = setting(1, "redraw the plots every K evaluation points (0: never)")
+    threads: int | None = setting(None, "torch intra-op threads")
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -116,10 +145,15 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
         data = json.loads(text)
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a mapping of config keys, got {type(data).__name__}")
-    unknown = sorted(set(data) - config_fields())
+    return check_config_keys(data, str(path))
+
+
+def check_config_keys(values: dict[str, Any], where: str) -> dict[str, Any]:
+    """``values``, or ValueError naming ``where`` and the keys that are no TrainConfig field."""
+    unknown = sorted(set(values) - config_fields())
     if unknown:
-        raise ValueError(f"{path}: unknown config keys {unknown}")
-    return data
+        raise ValueError(f"{where}: unknown config keys {unknown}")
+    return values
 
 
 def build_config(file_values: dict[str, Any], overrides: dict[str, Any]) -> TrainConfig:
@@ -143,13 +177,13 @@ def validate_config(cfg: TrainConfig) -> None:
         raise ValueError(f"need 3 <= count_min <= count_max, got {cfg.count_min}, {cfg.count_max}")
     if len(cfg.scale_range) != 2 or not 0.0 < cfg.scale_range[0] <= cfg.scale_range[1]:
         raise ValueError(f"scale_range must be [lo, hi] with 0 < lo <= hi, got {cfg.scale_range}")
-    if cfg.schedule not in ("cosine", "onecycle", "constant"):
+    if cfg.schedule not in SCHEDULES:
         raise ValueError(f"schedule must be cosine, onecycle or constant, got {cfg.schedule!r}")
-    if cfg.arch not in ("celldepth", "unet"):
+    if cfg.arch not in ARCHS:
         raise ValueError(f"arch must be celldepth or unet, got {cfg.arch!r}")
     if cfg.uncertainty and cfg.arch != "celldepth":
         raise ValueError("uncertainty: the σ head exists for arch celldepth only")
-    if cfg.distill_tta not in ("none", "hflip", "flip4", "d4"):
+    if cfg.distill_tta not in DISTILL_MODES:
         raise ValueError(f"distill_tta must be none, hflip, flip4 or d4, got {cfg.distill_tta!r}")
     if cfg.distill_tta != "none" and not cfg.distill_teacher:
         raise ValueError("distill_teacher: required with distill_tta (a checkpoint or NAME.pt)")

@@ -6,9 +6,14 @@ One command from nothing to a shipped model, driven by ``training/configs/recipe
    :func:`derived_seed` (S, part index); no part may use the held-out family or contrast;
 2. train on all parts at once (``RUN/train``, the step schedule, ``--seed S``);
 3. export ``RUN/train/best.pt`` to ``RUN/model/NAME.onnx`` + ``NAME.pt``;
-4. write ``RUN/provenance.json``: the recipe's sha256, scale, seeds, the equivalent command of
-   every step with its wall time, data content and split hashes, the training summary (steps
-   made, what stopped it, s/step), the model's and weights' sha256, package versions.
+4. write ``RUN/provenance.json``: the recipe's sha256, scale, seeds, every step's config (as a
+   dict), its equivalent command line and its wall time, data content and split hashes, the
+   training summary (steps made, what stopped it, s/step), the model's and weights' sha256,
+   package versions.
+
+The stage is :func:`run_recipe` over a :class:`RecipeConfig`; each step calls its stage's
+function (training.sim.stage.simulate, training.loop.trainer.train,
+training.export.onnx.export) with a typed config built from the recipe, never a command line.
 
 ``--scale smoke`` applies the recipe's ``smoke`` overrides (tiny scenes, a few steps) and runs
 the same code path end to end in seconds. ``--resume`` keeps parts already simulated and
@@ -23,15 +28,26 @@ import json
 import platform
 import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import partial
 from importlib import metadata
 from pathlib import Path
-from typing import Any
-from unittest import mock
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 import yaml
 
 from service.runtime.card import sha256_file
+from training import fields
+from training.config import TrainConfig, build_config, check_config_keys
+from training.sim import config as sim_config
+from training.sim.config import SimConfig
+
+if TYPE_CHECKING:
+    from training.loop.trainer import TrainResult
+
+T = TypeVar("T")
 
 RECIPE = Path(__file__).resolve().parent / "configs" / "recipe.yaml"
 SEED_SALT = 20250  # keeps recipe data seeds apart from other uses of S
@@ -57,6 +73,9 @@ def load_recipe(path: Path, scale: str) -> dict[str, Any]:
         for part in recipe["parts"]:
             part["count"] = smoke.get("count", part["count"])
     check_held_out(recipe)
+    for i in range(len(recipe["parts"])):  # every part a valid simulation, before any runs
+        sim_config.settings(part_config(recipe, i, 0))
+    build_config(check_config_keys(recipe["train"], "train"), {})  # a valid TrainConfig
     return recipe
 
 
@@ -74,78 +93,100 @@ def check_held_out(recipe: dict[str, Any]) -> None:
                 )
 
 
-def simulate_argv(recipe: dict[str, Any], index: int, root: Path, seed: int) -> list[str]:
-    """``celldepth-train simulate`` arguments (after the subcommand) of part ``index``."""
+@dataclass(frozen=True)
+class RecipeConfig:
+    """A recipe run: the seed S, the scale (``smoke``: the recipe's tiny overrides), the
+    recipe file, simulator processes (the same data for any) and whether to resume."""
+
+    seed: int
+    scale: str = "full"
+    recipe: Path = RECIPE
+    workers: int = 2
+    resume: bool = False
+
+
+class RecipeError(ValueError):
+    """A recipe that cannot run (bad file, held-out data in a part, a finished run)."""
+
+
+@dataclass(frozen=True)
+class RecipeResult:
+    """The shipped model (``NAME.onnx``; ``NAME.pt`` beside it) and the provenance record."""
+
+    model: Path
+    provenance: dict[str, Any]
+
+
+def part_config(recipe: dict[str, Any], index: int, seed: int) -> SimConfig:
+    """The SimConfig of part ``index``: the shared ``simulate`` flags, the part's own, its
+    count and data seed."""
     part = recipe["parts"][index]
-    argv = ["--out", str(root), "--count", str(part["count"]), "--seed", str(seed)]
-    for key, value in {**recipe["simulate"], **part["flags"]}.items():
-        values = value if isinstance(value, list) else [value]
-        argv += [f"--{key.replace('_', '-')}", *(str(v) for v in values)]
-    return argv
+    values = {**recipe["simulate"], **part["flags"], "count": part["count"], "seed": seed}
+    return sim_config.from_values(values)
 
 
 class Steps:
-    """The equivalent command line and wall time of every step, for the provenance."""
+    """The config, the equivalent command line and the wall time of every step."""
 
     def __init__(self) -> None:
         self.done: list[dict[str, Any]] = []
 
-    def run(self, what: str, module: Any, argv: list[str]) -> None:
-        """Parse ``argv`` with ``module``'s parser and run it as ``celldepth-train WHAT``."""
-        parser = argparse.ArgumentParser(prog=f"celldepth-train {what}")
-        module.add_arguments(parser)
-        args = parser.parse_args(argv)
+    def run(self, stage: str, config: Any, command: str, call: Callable[[], T]) -> T:
+        """``call()`` (the stage's function), recorded as ``stage``."""
         t0 = time.perf_counter()
-        with mock.patch.object(sys, "argv", ["celldepth-train", what, *argv]):
-            code = int(module.run(args) or 0)
+        result = call()
         seconds = round(time.perf_counter() - t0, 1)
-        self.done.append({"command": " ".join(["celldepth-train", what, *argv]), "s": seconds})
-        if code != 0:
-            raise SystemExit(f"recipe: step failed (exit {code}): celldepth-train {what}")
+        record = {"stage": stage, "config": fields.as_dict(config), "command": command}
+        self.done.append({**record, "s": seconds})
+        return result
 
 
-def make_data(
-    recipe: dict[str, Any], out: Path, args: argparse.Namespace, steps: Steps
-) -> list[Path]:
-    """Simulate every part into ``OUT/data/PART`` (kept when ``--resume`` finds it whole)."""
-    import cv2
-
+def make_data(recipe: dict[str, Any], out: Path, cfg: RecipeConfig, steps: Steps) -> list[Path]:
+    """Simulate every part into ``OUT/data/PART`` (kept when ``resume`` finds it whole)."""
     from training.data.split_file import split_path
-    from training.sim import cli as sim_cli
+    from training.sim.stage import simulate
 
-    # OpenCV's thread pool, once started in this process, deadlocks the simulator's forked
-    # workers (their cv2.setNumThreads); the workers run one thread each anyway
-    cv2.setNumThreads(1)
     roots = []
     for i, part in enumerate(recipe["parts"]):
         root = out / "data" / part["name"]
         roots.append(root)
-        if args.resume and split_path(root).exists():
+        if cfg.resume and split_path(root).exists():
             continue
-        argv = simulate_argv(recipe, i, root, derived_seed(args.seed, i))
-        steps.run("simulate", sim_cli, [*argv, "--workers", str(args.workers), "--overwrite"])
+        sim = part_config(recipe, i, derived_seed(cfg.seed, i))
+        call = partial(simulate, sim, root, workers=cfg.workers, overwrite=True)
+        steps.run("simulate", sim, sim_config.command_line(sim, root), call)
     return roots
 
 
-def train_and_export(
-    recipe: dict[str, Any], out: Path, roots: list[Path], args: argparse.Namespace, steps: Steps
-) -> Path:
-    """Write RUN/train-config.json, train, export; returns the ONNX path."""
-    from training.export import onnx as export
-    from training.loop import train
+def train_config(recipe: dict[str, Any], run_dir: Path, cfg: RecipeConfig) -> TrainConfig:
+    """The recipe's TrainConfig with seed S (below it, with ``resume``, the checkpoint's)."""
+    from training.loop.trainer import resumed_values
 
-    config = out / "train-config.json"
-    config.write_text(json.dumps(recipe["train"], indent=1) + "\n")
+    base = (resumed_values(run_dir) if cfg.resume else None) or {}
+    return build_config({**base, **recipe["train"]}, {"seed": cfg.seed})
+
+
+def train_and_export(
+    recipe: dict[str, Any], out: Path, roots: list[Path], cfg: RecipeConfig, steps: Steps
+) -> tuple[Path, TrainResult]:
+    """Train on every part, export the best checkpoint; returns the ONNX path and the run."""
+    from training.export import onnx as export
+    from training.loop import train as train_cli
+    from training.loop.trainer import train
+
     run_dir = out / "train"
-    argv = ["--data", *map(str, roots), "--out", str(run_dir), "--config", str(config)]
-    argv += ["--seed", str(args.seed), *(["--resume"] if args.resume else [])]
-    steps.run("train", train, argv)
+    tcfg = train_config(recipe, run_dir, cfg)
+    command = train_cli.command_line(tcfg, roots, run_dir, resume=cfg.resume)
+    call = partial(train, tcfg, roots, run_dir, resume=cfg.resume)
+    result = steps.run("train", tcfg, command, call)
     ex = recipe["export"]
+    ecfg = export.ExportConfig(
+        name=ex["name"], version=str(ex["version"]), tta=ex["tta"], bench=bool(ex.get("bench"))
+    )
     model = out / "model" / f"{ex['name']}.onnx"
-    argv = [str(run_dir / "best.pt"), "--out", str(model), "--name", ex["name"]]
-    argv += ["--version", str(ex["version"]), "--tta", ex["tta"]]
-    steps.run("export", export, argv + ([] if ex.get("bench") else ["--no-bench"]))
-    return model
+    command = export.command_line(ecfg, result.best, model)
+    steps.run("export", ecfg, command, partial(export.export, ecfg, result.best, model))
+    return model, result
 
 
 def versions() -> dict[str, str]:
@@ -160,27 +201,19 @@ def versions() -> dict[str, str]:
 
 
 def provenance(
-    recipe_path: Path,
-    recipe: dict[str, Any],
-    args: argparse.Namespace,
-    model: Path,
-    steps: Steps,
+    cfg: RecipeConfig, recipe: dict[str, Any], model: Path, run: TrainResult, steps: Steps
 ) -> dict[str, Any]:
     """The provenance record of a finished recipe run (module docstring, step 4)."""
-    run_dir = args.out / "train"
-    summary = json.loads((run_dir / "summary.json").read_text())
-    config = json.loads((run_dir / "config.json").read_text())
+    summary = run.summary()
     done = summary["steps_done"]
     return {
-        "recipe": {"file": recipe_path.name, "sha256": sha256_file(recipe_path)},
-        "scale": args.scale,
-        "seed": args.seed,
-        "data_seeds": {
-            p["name"]: derived_seed(args.seed, i) for i, p in enumerate(recipe["parts"])
-        },
+        "recipe": {"file": cfg.recipe.name, "sha256": sha256_file(cfg.recipe)},
+        "scale": cfg.scale,
+        "seed": cfg.seed,
+        "data_seeds": {p["name"]: derived_seed(cfg.seed, i) for i, p in enumerate(recipe["parts"])},
         "held_out": recipe["held_out"],
         "steps": steps.done,
-        "training_data": config["training_data"],
+        "training_data": run.training_data,
         # s_per_step: the run's wall time (steps, data waits, validation) per step
         "training": {**summary, "s_per_step": round(summary["elapsed_s"] / max(done, 1), 3)},
         "model": {
@@ -193,6 +226,25 @@ def provenance(
     }
 
 
+def run_recipe(cfg: RecipeConfig, out: Path) -> RecipeResult:
+    """Simulate, train, export and write ``OUT/provenance.json`` (module docstring).
+    RecipeError for a recipe that cannot run or an ``out`` that holds a finished run."""
+    try:
+        recipe = load_recipe(cfg.recipe, cfg.scale)
+    except (ValueError, KeyError, TypeError) as exc:
+        raise RecipeError(f"{cfg.recipe}: {exc}") from None
+    if (out / "provenance.json").exists() and not cfg.resume:
+        raise RecipeError(f"{out} holds a finished run (another --out, or --resume)")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "recipe.json").write_text(json.dumps(copy.deepcopy(recipe), indent=1) + "\n")
+    steps = Steps()
+    roots = make_data(recipe, out, cfg, steps)
+    model, run = train_and_export(recipe, out, roots, cfg, steps)
+    record = provenance(cfg, recipe, model, run, steps)
+    (out / "provenance.json").write_text(json.dumps(record, indent=1) + "\n")
+    return RecipeResult(model, record)
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, required=True, help="run folder (data, train, model)")
     p.add_argument("--seed", type=int, required=True, help="S: the training seed, data seeds")
@@ -203,21 +255,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from training.export.onnx import ExportError
+
+    cfg = RecipeConfig(args.seed, args.scale, args.recipe, args.workers, args.resume)
     try:
-        recipe = load_recipe(args.recipe, args.scale)
-    except (ValueError, KeyError, TypeError) as exc:
-        print(f"recipe: {args.recipe}: {exc}", file=sys.stderr)
+        result = run_recipe(cfg, args.out)
+    except RecipeError as exc:
+        print(f"recipe: {exc}", file=sys.stderr)
         return 2
-    out: Path = args.out
-    if (out / "provenance.json").exists() and not args.resume:
-        print(f"recipe: {out} holds a finished run (another --out, or --resume)", file=sys.stderr)
-        return 2
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "recipe.json").write_text(json.dumps(copy.deepcopy(recipe), indent=1) + "\n")
-    steps = Steps()
-    roots = make_data(recipe, out, args, steps)
-    model = train_and_export(recipe, out, roots, args, steps)
-    record = provenance(args.recipe, recipe, args, model, steps)
-    (out / "provenance.json").write_text(json.dumps(record, indent=1) + "\n")
-    print(f"recipe: wrote {model}, {model.with_suffix('.pt')} and {out / 'provenance.json'}")
+    except ExportError as exc:
+        print(f"recipe: the export step failed: {exc}", file=sys.stderr)
+        return 1
+    model = result.model
+    print(f"recipe: wrote {model}, {model.with_suffix('.pt')} and {args.out / 'provenance.json'}")
     return 0

@@ -115,3 +115,27 @@ def test_full_recipe_is_a_step_scheduled_valid_config() -> None:
 
 def test_finished_run_is_not_overwritten(smoke: tuple[Path, Path]) -> None:
     assert recipe.run(_args("--out", str(smoke[0]), "--seed", "4", "--scale", "smoke")) == 2
+
+
+def test_provenance_records_every_steps_config(smoke: tuple[Path, Path]) -> None:
+    """Each step is its stage's function over a typed config: the record holds the config
+    (as a dict) and an equivalent command line that parses back to it."""
+    import shlex
+
+    from training.config import TrainConfig
+    from training.loop import train as train_cli
+
+    run = smoke[0]
+    prov = json.loads((run / "provenance.json").read_text())
+    sim, _, train, export = prov["steps"]
+    assert [s["stage"] for s in prov["steps"]] == ["simulate", "simulate", "train", "export"]
+    assert (sim["config"]["seed"], sim["config"]["count"]) == (prov["data_seeds"]["brightfield"], 3)
+    assert (train["config"]["nspn_iterations"], train["config"]["seed"]) == (2, 4)
+    stored = json.loads((run / "train" / "config.json").read_text())["train_config"]
+    assert stored == {**train["config"], "tip_diameter_um": 0.5}  # resolved from the data
+    assert (export["config"]["name"], export["config"]["bench"]) == ("celldepth-recipe", False)
+    parser = argparse.ArgumentParser()
+    train_cli.add_arguments(parser)
+    args = parser.parse_args(shlex.split(train["command"])[2:])
+    assert train_cli.config_from_args(args) == TrainConfig(**train["config"])
+    assert not (run / "train-config.json").exists()  # no file glues the steps together

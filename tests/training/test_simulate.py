@@ -228,11 +228,16 @@ def test_cli_broad_settings_recorded_and_independent_of_workers(tmp_path: object
 
 def test_cli_legacy_flags_map_onto_the_new_ones() -> None:
     from training.sim import cli as simulate_cli
+    from training.sim.config import settings
 
     base = ["--out", "x", "--count", "1", "--seed", "0"]
-    s = simulate_cli._settings(_parse([*base, "--modality", "mixed", "--strategy", "uniform"]))
+
+    def resolved(argv: list[str]) -> dict[str, Any]:
+        return settings(simulate_cli.config_from_args(_parse(argv)))
+
+    s = resolved([*base, "--modality", "mixed", "--strategy", "uniform"])
     assert s["contrast"] == ["brightfield", "phase"] and s["contact_strategy"] == ["uniform"]
-    s = simulate_cli._settings(_parse([*base, "--family", "mixed", "--contrast", "dic"]))
+    s = resolved([*base, "--family", "mixed", "--contrast", "dic"])
     assert len(s["family"]) >= 3 and s["contrast"] == ["dic"] and s["modality"] == "dic"
     for flag, value in (
         ("--family", "yeast"),
@@ -241,6 +246,6 @@ def test_cli_legacy_flags_map_onto_the_new_ones() -> None:
         ("--contact-model", "soft"),
     ):
         with pytest.raises(SystemExit, match=flag):
-            simulate_cli._settings(_parse([*base, flag, value]))
+            resolved([*base, flag, value])
     with pytest.raises(SystemExit, match="--pixel-size"):
-        simulate_cli._settings(_parse([*base, "--pixel-size", "0.1", "0.2", "0.3"]))
+        resolved([*base, "--pixel-size", "0.1", "0.2", "0.3"])

@@ -6,6 +6,7 @@ import argparse
 import itertools
 import json
 import shutil
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -16,8 +17,10 @@ from service.core.dataset import Dataset
 from tests.training.tiny_scenes import write_dataset
 from training.config import TrainConfig, build_config, load_config_file
 from training.data.samples import ContactSamples, SampleSpec, collate
-from training.loop import train
+from training.loop import train, trainer
+from training.loop.hooks import Hook
 from training.loop.losses import LossWeights, weak_supervision_loss
+from training.loop.runner import Runner
 from training.modeling.build import build_for_training
 
 torch.set_num_threads(1)
@@ -214,17 +217,19 @@ def test_step_schedule_is_reproducible_and_resumes_mid_epoch(
     summary = json.loads((a / "summary.json").read_text())
     assert summary == summary | {"steps_done": 5, "stopped_by": "steps", "reproducible": True}
 
-    real_step = train.train_step
+    real_step = trainer.train_step
 
-    def crash_after_four(r: train.Runner, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    def crash_after_four(
+        r: Runner, batch: dict[str, torch.Tensor], hooks: Sequence[Hook] = ()
+    ) -> dict[str, float]:
         if r.step == 4:
             raise KeyboardInterrupt
-        return real_step(r, batch)
+        return real_step(r, batch, hooks)
 
-    monkeypatch.setattr(train, "train_step", crash_after_four)
+    monkeypatch.setattr(trainer, "train_step", crash_after_four)
     with pytest.raises(KeyboardInterrupt):
         train.run(_tiny_run(tiny, c, *common))
-    monkeypatch.setattr(train, "train_step", real_step)
+    monkeypatch.setattr(trainer, "train_step", real_step)
     assert train.run(_tiny_run(tiny, c, *common, "--resume")) == 0  # from last.pt at step 3
     wc = _weights(c / "last.pt")
     assert all(torch.equal(wa[k], wc[k]) for k in wa)

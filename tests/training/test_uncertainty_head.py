@@ -22,7 +22,7 @@ from training.export import onnx as export
 from training.loop.losses import LossWeights, contact_laplace_nll, weak_supervision_loss
 from training.modeling.build import build_from_checkpoint, model_config_for
 from training.modeling.model import SIGMA_FLOOR_UM, SIGMA_INIT_UM, ModelConfig, build_model
-from training.tuning import calibrate
+from training.tuning import calibrate, calibrate_cli
 
 torch.set_num_threads(1)
 
@@ -165,10 +165,10 @@ def test_calibrate_command_writes_a_sidecar_the_predictor_reads(
     data = write_dataset(tmp_path / "dev", 3, seed=9, shape=(48, 64), contacts=90)
     model = write_tiny_model(tmp_path / "tiny.onnx")
     parser = argparse.ArgumentParser()
-    calibrate.add_arguments(parser)
+    calibrate_cli.add_arguments(parser)
     side = sidecar_path(model)
     argv = [str(model), "--data", str(data), "--sidecar", str(side), "--counts", "20", "40"]
-    assert calibrate.run(parser.parse_args([*argv, "--scenes", "3", "--threads", "1"])) == 0
+    assert calibrate_cli.run(parser.parse_args([*argv, "--scenes", "3", "--threads", "1"])) == 0
     body = json.loads(side.read_text())
     assert body["source"] == "ensemble-spread" and body["distribution"] == "laplace"
     assert body["fitted_on"]["scenes"] == 3 and body["fitted_on"]["counts"] == [20, 40]
@@ -181,7 +181,7 @@ def test_calibrate_command_writes_a_sidecar_the_predictor_reads(
     )
     retagged = tmp_path / "retagged.onnx"
     argv = [str(model), "--data", str(data), "--out", str(retagged), "--counts", "20"]
-    assert calibrate.run(parser.parse_args([*argv, "--scenes", "2", "--threads", "1"])) == 0
+    assert calibrate_cli.run(parser.parse_args([*argv, "--scenes", "2", "--threads", "1"])) == 0
     before, after = onnx.load(str(model)), onnx.load(str(retagged))
     assert before.graph.SerializeToString() == after.graph.SerializeToString()
     meta = {p.key: json.loads(p.value) for p in after.metadata_props}
@@ -192,7 +192,7 @@ def test_calibrate_command_writes_a_sidecar_the_predictor_reads(
     (data / "testset.json").write_text(json.dumps({"name": "frozen", "sha256": "0" * 64}))
     other = tmp_path / "other.json"
     argv = [str(model), "--data", str(data), "--sidecar", str(other), "--scenes", "1"]
-    assert calibrate.run(parser.parse_args(argv)) == 2 and not other.exists()
+    assert calibrate_cli.run(parser.parse_args(argv)) == 2 and not other.exists()
     assert "test set" in capsys.readouterr().err
 
 

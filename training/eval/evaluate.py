@@ -1,4 +1,7 @@
-"""`celldepth-train evaluate`: Table I / II and the classical baselines on frozen test sets.
+"""The evaluate stage: Table I / II and the classical baselines on frozen test sets.
+
+:func:`evaluate` over an :class:`~training.eval.config.EvaluateConfig`; its command line,
+``celldepth-train evaluate``, is training.eval.evaluate_cli.
 
 For every scene and every count in ``--counts`` a seeded random subset of the scene's contacts
 is the input (training.data.split.choose_inputs, capped by availability) and the rest are held
@@ -21,10 +24,9 @@ evaluation.json, evaluation.png (and reliability.png) into ``--out``.
 
 from __future__ import annotations
 
-import argparse
 import json
-import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,11 +34,11 @@ import numpy as np
 
 from service.core import baselines, contacts, metrics
 from service.runtime.predictor import Predictor
-from training.config import name_value_pairs
 from training.data.split import choose_inputs
-from training.eval import bootstrap, ledger, manifest, progress, uncertainty
+from training.eval import ledger, manifest, progress, uncertainty
+from training.eval.config import EvaluateConfig
 from training.eval.manifest import TestSetError, TestSetId
-from training.eval.report import BASELINES, report_head, report_md, summarize
+from training.eval.report import report_head, report_md, summarize
 
 
 def _distribution() -> str:
@@ -46,57 +48,6 @@ def _distribution() -> str:
     except ImportError:  # a service without uncertainty: the name the interval function takes
         return "laplace"
     return str(getattr(served, "DISTRIBUTION", "laplace"))
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--model", required=True, help="ONNX model (e.g. service/models/…onnx)")
-    p.add_argument("--data", required=True, help="main evaluation dataset folder")
-    p.add_argument(
-        "--data-ood",
-        nargs="*",
-        default=[],
-        metavar="NAME=DIR",
-        help="further datasets reported in their own tables",
-    )
-    p.add_argument("--counts", nargs="+", type=int, default=[50, 150, 300])
-    p.add_argument(
-        "--ablation",
-        nargs="*",
-        default=[],
-        metavar="NAME=MODEL.onnx",
-        help="Table II: further models, scored on --data",
-    )
-    p.add_argument("--methods", nargs="*", default=list(BASELINES), help="classical baselines")
-    p.add_argument("--out", required=True, help="report folder")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--max-scenes", type=int, help="use only the first N scenes of each set")
-    p.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads")
-    p.add_argument("--bootstrap", type=int, default=bootstrap.RESAMPLES, help="resamples")
-    p.add_argument("--ledger", type=Path, default=ledger.DEFAULT_LEDGER, help="the test ledger")
-    p.add_argument("--rescore-reason", help="why a model is scored again on a set (recorded)")
-    p.add_argument(
-        "--allow-unfrozen",
-        action="store_true",
-        help="also score folders that are not frozen test sets (not in the ledger or a card)",
-    )
-    p.add_argument("--no-uncertainty", action="store_true", help="skip σ and its coverage")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument(
-        "--card",
-        action="store_true",
-        help="also write the model card MODEL.json + MODEL.md beside --model",
-    )
-    p.add_argument(
-        "--train-data", nargs="*", default=[], help="training dataset folder(s), for the model card"
-    )
-    p.add_argument("--card-notes", help="markdown file of notes/limitations for the model card")
-    p.add_argument(
-        "--card-command",
-        nargs="*",
-        default=[],
-        metavar="STEP=COMMAND",
-        help="commands to reproduce, recorded in the model card",
-    )
 
 
 def score_scene(
@@ -202,87 +153,86 @@ def points_shape(image: np.ndarray) -> tuple[int, int]:
     return int(image.shape[0]), int(image.shape[1])
 
 
-def run(args: argparse.Namespace) -> int:
-    try:
-        return _run(args)
-    except TestSetError as exc:
-        print(f"evaluate: {exc}", file=sys.stderr)
-        return 2
+@dataclass(frozen=True)
+class EvaluateResult:
+    """The report (evaluation.json's content), its markdown and the folder it was written to."""
+
+    report: dict[str, Any]
+    markdown: str
+    out: Path
 
 
-def _run(args: argparse.Namespace) -> int:
+def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
+    """Score, write evaluation.md / .json / .png (and reliability.png) into ``cfg.out``, record
+    the scores in the ledger and (``cfg.card``) write the card. TestSetError when the release
+    gate refuses a set (module docstring)."""
     from training.eval import plots
 
-    models = {"network": Predictor.open(args.model, args.threads)}
-    ablations = name_value_pairs(args.ablation, "--ablation")
-    models.update({n: Predictor.open(p, args.threads) for n, p in ablations})
-    datasets = [("main", args.data), *name_value_pairs(args.data_ood, "--data-ood")]
-    sets, pairs, book = _release_gate(args, models, ablations, datasets)
-    out = Path(args.out)
+    models = {"network": Predictor.open(cfg.model, cfg.threads)}
+    models.update({n: Predictor.open(p, cfg.threads) for n, p in cfg.ablation})
+    datasets = [("main", cfg.data), *cfg.data_ood]
+    sets, pairs, book = _release_gate(cfg, models, datasets)
+    out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    report = report_head(args, models["network"], ablations, _distribution())
-    examples = _score_sets(args, models, ablations, datasets, sets, report)
+    report = report_head(cfg, models["network"], cfg.ablation, _distribution())
+    examples = _score_sets(cfg, models, datasets, sets, report)
     if plots.plot_reliability(report["datasets"], out / "reliability.png"):
         report["reliability_png"] = "reliability.png"
-    order = ["network", *(n for n, _ in ablations), *args.methods]
+    order = ["network", *(n for n, _ in cfg.ablation), *cfg.methods]
+    markdown = report_md(report, order)
     (out / "evaluation.json").write_text(json.dumps(report, indent=1))
-    (out / "evaluation.md").write_text(report_md(report, order))
-    plots.plot_comparison(examples, ["network", *args.methods], out / "evaluation.png")
-    book.append(ledger.score_entries(pairs, report["command"], args.rescore_reason, str(out)))
-    if args.card:
+    (out / "evaluation.md").write_text(markdown)
+    plots.plot_comparison(examples, ["network", *cfg.methods], out / "evaluation.png")
+    book.append(ledger.score_entries(pairs, report["command"], cfg.rescore_reason, str(out)))
+    if cfg.card:
         from training.eval.card import write_from_report
 
-        commands = dict(name_value_pairs(args.card_command, "--card-command"))
         meta = models["network"].metadata()
-        write_from_report(args.model, out, report, meta, args.train_data, commands, args.card_notes)
-    print((out / "evaluation.md").read_text())
-    return 0
+        notes, commands = cfg.card_notes, dict(cfg.card_commands)
+        write_from_report(cfg.model, out, report, meta, cfg.train_data, commands, notes)
+    return EvaluateResult(report, markdown, out)
 
 
 Pair = tuple[str, str, TestSetId]
 
 
 def _release_gate(
-    args: argparse.Namespace,
-    models: dict[str, Predictor],
-    ablations: list[tuple[str, str]],
-    datasets: list[tuple[str, str]],
+    cfg: EvaluateConfig, models: dict[str, Predictor], datasets: list[tuple[str, Path]]
 ) -> tuple[dict[str, TestSetId], list[Pair], ledger.Ledger]:
     """Before any scoring: every set frozen and intact (or allowed unfrozen), and no model
     scored on a set twice without a reason. Returns the sets' ids, the (model file, model
     sha256, set) pairs to record and the ledger; TestSetError otherwise."""
-    sets = {name: manifest.identify(path, args.allow_unfrozen) for name, path in datasets}
-    if args.card and not all(ts.frozen for ts in sets.values()):
+    sets = {name: manifest.identify(path, cfg.allow_unfrozen) for name, path in datasets}
+    if cfg.card and not all(ts.frozen for ts in sets.values()):
         raise TestSetError("--card: every set must be a frozen test set (no --allow-unfrozen)")
-    files = {n: Path(p).name for n, p in [("network", args.model), *ablations]}
+    files = {n: Path(p).name for n, p in [("network", cfg.model), *cfg.ablation]}
     pairs = [
         (files[label], models[label].card.sha256, sets[name])
         for name, _ in datasets
         for label in (models if name == "main" else ["network"])
     ]
-    book = ledger.Ledger(args.ledger)
-    ledger.check_release(book, pairs, args.rescore_reason)
+    book = ledger.Ledger(cfg.ledger)
+    ledger.check_release(book, pairs, cfg.rescore_reason)
     return sets, pairs, book
 
 
 def _score_sets(
-    args: argparse.Namespace,
+    cfg: EvaluateConfig,
     models: dict[str, Predictor],
-    ablations: list[tuple[str, str]],
-    datasets: list[tuple[str, str]],
+    datasets: list[tuple[str, Path]],
     sets: dict[str, TestSetId],
     report: dict[str, Any],
 ) -> list[dict[str, Any]]:
     """Score every set into ``report["datasets"]`` (ablations on the main set only); returns
     the main set's example maps for the figure."""
     examples: list[dict[str, Any]] = []
-    opts = {"quiet": args.quiet, "want_sigma": not args.no_uncertainty}
+    opts = {"quiet": cfg.quiet, "want_sigma": cfg.uncertainty}
     for name, path in datasets:
         use = models if name == "main" else {"network": models["network"]}
         res = evaluate_dataset(
-            use, path, args.counts, args.methods, args.seed, args.max_scenes, **opts
+            use, str(path), cfg.counts, cfg.methods, cfg.seed, cfg.max_scenes, **opts
         )
-        rows = summarize(res["scores"], args.bootstrap, args.seed)
+        rows = summarize(res["scores"], cfg.bootstrap, cfg.seed)
         report["datasets"][name] = {
             "path": str(path),
             "testset": sets[name].to_json(),
@@ -292,7 +242,8 @@ def _score_sets(
             "seconds_per_image": res["seconds_per_image"],
         }
         if name == "main":
-            keep = {"network", "delaunay", *(n for n, _ in ablations)}
-            report["ablation_rows"] = [r for r in rows if r["method"] in keep] if ablations else []
+            keep = {"network", "delaunay", *(n for n, _ in cfg.ablation)}
+            ablated = bool(cfg.ablation)
+            report["ablation_rows"] = [r for r in rows if r["method"] in keep] if ablated else []
             examples = res["examples"]
     return examples

@@ -10,17 +10,19 @@ carry the mean coverage of its nominal intervals (training.eval.uncertainty; key
 
 from __future__ import annotations
 
-import argparse
-import json
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from training.eval import bootstrap
+from training.eval.config import BASELINES, EvaluateConfig, argv_of
 from training.eval.uncertainty import NOMINAL
+from training.fields import as_dict
 
-BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")  # evaluate's default --methods
+__all__ = ["BASELINES", "argv_of", "report_head", "report_md", "summarize"]
+
 DEPTH_KEYS = ("mae", "rmse", "imae", "irmse")
 CI_KEYS = ("mae", "heldout_mae", "mae_vs_delaunay", "heldout_vs_delaunay")
 
@@ -175,51 +177,29 @@ def report_md(report: dict[str, Any], order: list[str]) -> str:
 
 
 def report_head(
-    args: argparse.Namespace, model: Any, ablations: list[tuple[str, str]], distribution: str
+    cfg: EvaluateConfig, model: Any, ablations: list[tuple[str, Path]], distribution: str
 ) -> dict[str, Any]:
-    """The report's identity part: model, ablations, counts, seed, bootstrap, command."""
+    """The report's identity part: model, ablations, counts, seed, bootstrap, the config (as a
+    dict) and its command line (which the ledger records)."""
     meta = model.metadata()
     keys = ("name", "version", "pixel_size_um", "tip_diameter_um")
     return {
         "model": {
-            "path": str(args.model),
+            "path": str(cfg.model),
             "sha256": model.card.sha256,
             "meta": {k: v for k, v in meta.items() if k in keys},
         },
         "ablations": {n: {"path": str(p)} for n, p in ablations},
-        "counts": args.counts,
-        "seed": args.seed,
+        "counts": cfg.counts,
+        "seed": cfg.seed,
         "bootstrap": {
-            "resamples": args.bootstrap,
-            "seed": args.seed,
+            "resamples": cfg.bootstrap,
+            "seed": cfg.seed,
             "level": bootstrap.LEVEL,
             "method": "percentile; scenes resampled with replacement, paired across methods",
         },
         "uncertainty_distribution": distribution,
         "datasets": {},
-        "command": "celldepth-train evaluate " + " ".join(argv_of(args)),
+        "config": as_dict(cfg),
+        "command": "celldepth-train evaluate " + " ".join(argv_of(cfg)),
     }
-
-
-def argv_of(args: argparse.Namespace) -> list[str]:
-    """The evaluate command line that reproduces the report (recorded in it and the ledger);
-    ``--methods`` appears when it is not the default, every baseline."""
-    argv = ["--model", str(args.model), "--data", str(args.data)]
-    if args.data_ood:
-        argv += ["--data-ood", *args.data_ood]
-    if args.ablation:
-        argv += ["--ablation", *args.ablation]
-    argv += ["--counts", *map(str, args.counts), "--seed", str(args.seed), "--out", str(args.out)]
-    if list(args.methods) != list(BASELINES):
-        argv += ["--methods", *args.methods]
-    if args.max_scenes:
-        argv += ["--max-scenes", str(args.max_scenes)]
-    if getattr(args, "no_uncertainty", False):
-        argv += ["--no-uncertainty"]
-    if args.bootstrap != bootstrap.RESAMPLES:
-        argv += ["--bootstrap", str(args.bootstrap)]
-    if args.allow_unfrozen:
-        argv += ["--allow-unfrozen"]
-    if args.rescore_reason:
-        argv += ["--rescore-reason", json.dumps(args.rescore_reason)]
-    return argv

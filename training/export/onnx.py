@@ -1,5 +1,8 @@
 """`celldepth-train export RUN/best.pt --out model.onnx`: checkpoint -> ONNX, verified.
 
+The stage is :func:`export` over an :class:`ExportConfig`; the command line (one flag per
+field, training.fields) only parses.
+
 The graph has inputs ``image, sparse, weight, fill`` and output ``depth`` (plus ``uncertainty``,
 the σ head's per-pixel Laplace scale in µm, for a model trained with ``uncertainty: true``), all
 float32 (1, 1, H, W) with H and W dynamic (multiples of 32: the engine pads, see
@@ -14,7 +17,7 @@ weights_sha256: the sha256 of ``NAME.pt``, the weights-only checkpoint written b
 
 After export the model must pass ``onnx.checker`` and match the PyTorch model (torch deform
 impl) on fresh realistic inputs at two sizes to ≤ 1e-3 µm (max abs); otherwise the output
-is deleted and the command exits 1.
+is deleted (ExportError; the command exits 1).
 """
 
 from __future__ import annotations
@@ -22,30 +25,40 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import shlex
 import sys
 import time
 import warnings
-from datetime import UTC, datetime
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import onnx
-import onnxruntime as ort
 import torch
 from torch import nn
 
-from service.core import preprocess, symmetry
+from service.core import symmetry
 from service.core.residual import ResidualCorrection
 from service.runtime.session import open_session
+from training import fields
 from training.config import residual_correction_arg
+from training.export.metadata import (
+    INPUT_NAMES,
+    OUTPUT_NAME,
+    UNCERTAINTY_NAME,
+    attach_metadata,
+    metadata,
+)
 from training.export.perf import gflops, inputs_for, median_p95, run_times_ms
 from training.export.weights import sha256_hex, weights_bytes, write_weights
+from training.fields import setting
 from training.modeling.build import build_from_checkpoint
 
-INPUT_NAMES = list(preprocess.INPUT_NAMES)
-OUTPUT_NAME = "depth"
-UNCERTAINTY_NAME = "uncertainty"  # second output of a model with a σ head
+__all__ = ["ExportConfig", "ExportError", "ExportResult", "add_arguments", "attach_metadata"]
+__all__ += ["command_line", "config_from_args", "export", "metadata", "parity", "run"]
+__all__ += ["to_onnx_bytes"]
+
 DEFAULT_OPSET = 19
 PARITY_TOL_UM = 1e-3
 PARITY_SIZES = ((480, 640), (256, 320))
@@ -100,70 +113,6 @@ def to_onnx_bytes(net: nn.Module, opset: int = DEFAULT_OPSET) -> bytes:
     return buf.getvalue()
 
 
-def metadata(
-    ckpt: dict[str, Any],
-    model_cfg: dict[str, Any],
-    name: str,
-    version: str,
-    opset: int,
-    post: ResidualCorrection | None = None,
-    tta: str = "none",
-) -> dict[str, str]:
-    """metadata_props: every value a JSON string. ``post``: the contact-consistency
-    correction the engine applies after the network (service.core.residual), if any;
-    ``tta``: the test-time symmetry ensemble it runs with (service.core.symmetry)."""
-    train_cfg = ckpt.get("train_config", {}) or {}
-    normalization = {
-        "function": "service.core.preprocess.normalize_image",
-        "version": getattr(preprocess, "NORMALIZATION_VERSION", preprocess.NORMALIZATION),
-        "description": preprocess.NORMALIZATION,
-    }
-    props: dict[str, Any] = {
-        "name": name,
-        "version": version,
-        "model_config": model_cfg,
-        "training_config": train_cfg,
-        "pixel_size_um": train_cfg.get("pixel_size_um", 0.293),
-        "tip_diameter_um": train_cfg.get("tip_diameter_um", 0.5),
-        "pad_multiple": preprocess.PAD_MULTIPLE,
-        "normalization": normalization,
-        "nspn_iterations": model_cfg.get("nspn_iterations", 0),
-        # how the engine must build the inputs (Table II ablations turn these off)
-        "use_local": bool(train_cfg.get("use_local", True)),
-        "use_global": bool(train_cfg.get("use_global", True)),
-        "metrics": ckpt.get("metrics", {}),
-        "epoch": ckpt.get("epoch"),
-        "step": ckpt.get("step"),
-        # per training folder: content and split hashes (training.data.run_data)
-        "training_data": ckpt.get("training_data", []),
-        "created": datetime.now(UTC).isoformat(timespec="seconds"),
-        "torch_version": torch.__version__,
-        "onnxruntime_version": ort.__version__,
-        "opset": opset,
-        "inputs": INPUT_NAMES,
-        "output": OUTPUT_NAME,
-    }
-    if model_cfg.get("uncertainty"):
-        props["outputs"] = [OUTPUT_NAME, UNCERTAINTY_NAME]
-    if post is not None:
-        props["postprocess"] = {"residual_correction": post.to_json()}
-    props["tta"] = symmetry.check_mode(tta)
-    return {k: json.dumps(v, default=str) for k, v in props.items()}
-
-
-def attach_metadata(model_bytes: bytes, props: dict[str, str]) -> onnx.ModelProto:
-    """Parse, set metadata_props and doc string, run the checker."""
-    model = onnx.load_from_string(model_bytes)
-    del model.metadata_props[:]
-    for key, value in props.items():
-        entry = model.metadata_props.add()
-        entry.key, entry.value = key, value
-    model.doc_string = "celldepth: image + sparse contacts -> dense height (µm)"
-    model.producer_name = "celldepth-train export"
-    onnx.checker.check_model(model, full_check=True)
-    return model
-
-
 def parity(
     session: Any,
     reference: nn.Module,
@@ -189,20 +138,115 @@ def parity(
     return results
 
 
+@dataclass(frozen=True)
+class ExportConfig:
+    """How a checkpoint becomes a served model: the metadata's name and version, the NSPN
+    iterations to unroll (None: the trained count), the opset, the parity inputs' seed, the
+    engine's test-time ensemble and contact-consistency correction, and whether to measure
+    params / GFLOPs / ORT latency (with ``threads``)."""
+
+    name: str = setting("celldepth-default", "model name in the metadata")
+    version: str = setting("0.1.0", "model version in the metadata")
+    iterations: int | None = setting(None, "NSPN iterations to unroll (none: as trained)")
+    opset: int = setting(DEFAULT_OPSET, "ONNX opset (≥ 19)")
+    seed: int = setting(12345, "seed of the parity inputs")
+    threads: int = setting(2, "ORT threads for the latency figure")
+    tta: str = setting(
+        "none",
+        "test-time symmetry ensemble the engine runs the model with (1/2/4/8 passes)",
+        choices=list(symmetry.MODES),
+    )
+    residual_correction: ResidualCorrection | None = None
+    bench: bool = True
+
+
+class ExportError(RuntimeError):
+    """The exported graph failed its parity check (the output was deleted)."""
+
+
+@dataclass(frozen=True)
+class ExportResult:
+    """The written model ``onnx`` and weights-only ``weights`` (NAME.pt beside it), the parity
+    per size ((H, W), max |ORT − torch| µm) and the metadata ``props`` written."""
+
+    onnx: Path
+    weights: Path
+    parity: list[tuple[tuple[int, int], float]]
+    props: dict[str, str]
+
+
+def export(
+    cfg: ExportConfig, checkpoint: Path, out: Path, *, optimized_out: Path | None = None
+) -> ExportResult:
+    """Export ``checkpoint`` to ``out`` (+ ``out.pt``), verified (module docstring).
+    ValueError for an opset below 19; ExportError when parity fails."""
+    if cfg.opset < 19:
+        raise ValueError("--opset must be ≥ 19 (DeformConv)")
+    ckpt = torch.load(checkpoint, map_location="cpu", weights_only=False)
+    net, model_cfg = build_from_checkpoint(ckpt, "onnx", cfg.iterations)
+    reference, _ = build_from_checkpoint(ckpt, "torch", cfg.iterations)
+    post, tta = cfg.residual_correction, cfg.tta
+    props = metadata(ckpt, model_cfg, cfg.name, cfg.version, cfg.opset, post, tta)
+    pt_bytes = weights_bytes(ckpt["model"], model_cfg)  # NAME.pt beside NAME.onnx
+    props["weights_sha256"] = json.dumps(sha256_hex(pt_bytes))
+    t0 = time.perf_counter()
+    model = attach_metadata(to_onnx_bytes(net, cfg.opset), props)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    onnx.save(model, str(out))
+    print(
+        f"exported {out} ({out.stat().st_size / 1e6:.2f} MB, opset {cfg.opset}) "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
+    diffs = check_parity(out, reference, props, cfg.seed)
+    write_weights(out.with_suffix(".pt"), pt_bytes)
+    if cfg.bench:
+        report(out, reference, cfg.threads, optimized_out)
+    return ExportResult(out, out.with_suffix(".pt"), diffs, props)
+
+
+def check_parity(
+    out: Path, reference: nn.Module, props: dict[str, str], seed: int
+) -> list[tuple[tuple[int, int], float]]:
+    """Parity of the written model with ``reference``; deletes it and raises ExportError
+    above PARITY_TOL_UM."""
+    session = open_session(out)
+    pixel, tip = json.loads(props["pixel_size_um"]), json.loads(props["tip_diameter_um"])
+    diffs = parity(session, reference, pixel, tip, seed)
+    for (h, w), diff in diffs:
+        print(f"parity {h}x{w}: max |onnxruntime - torch| = {diff:.2e} µm")
+    worst = max(d for _, d in diffs)
+    if not worst <= PARITY_TOL_UM:
+        out.unlink(missing_ok=True)
+        raise ExportError(f"parity {worst:.3e} µm > {PARITY_TOL_UM} µm; deleted {out}")
+    return diffs
+
+
+def report(out: Path, reference: nn.Module, threads: int, optimized_out: Path | None) -> None:
+    """Print params, GFLOPs and ORT latency at 640×480; optionally write an optimized model."""
+    params = sum(p.numel() for p in reference.parameters())
+    print(f"parameters: {params:,}  GFLOPs at 640x480: {gflops(reference, (480, 640)):.2f}")
+    if optimized_out:
+        open_session(out, level="extended", optimized_out=optimized_out)
+        print(f"wrote ORT-optimized model {optimized_out}")
+    med, p95 = median_p95(run_times_ms(str(out), (480, 640), threads=threads))
+    print(f"ORT latency at 640x480, {threads} threads: median {med:.1f} ms, p95 {p95:.1f} ms")
+
+
+def command_line(cfg: ExportConfig, checkpoint: Path, out: Path) -> str:
+    """The ``celldepth-train export`` command that runs ``cfg``."""
+    argv = [str(checkpoint), "--out", str(out), *fields.config_argv(cfg)]
+    return shlex.join(["celldepth-train", "export", *argv])
+
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("checkpoint", type=Path, help="training checkpoint, e.g. RUN/best.pt")
     p.add_argument("--out", type=Path, required=True, help="output .onnx path")
-    p.add_argument("--iterations", type=int, help="NSPN iterations to unroll (default: trained)")
-    p.add_argument("--opset", type=int, default=DEFAULT_OPSET, help="ONNX opset (≥ 19)")
-    p.add_argument("--name", default="celldepth-default", help="model name in the metadata")
-    p.add_argument("--version", default="0.1.0", help="model version in the metadata")
-    p.add_argument("--seed", type=int, default=12345, help="seed of the parity inputs")
-    p.add_argument("--threads", type=int, default=2, help="ORT threads for the latency figure")
     p.add_argument(
         "--optimized-out",
         type=Path,
         help="also write an ORT offline-optimized model (ORT_ENABLE_EXTENDED)",
     )
+    fields.add_flags(p, ExportConfig, skip=("residual_correction", "bench"), with_defaults=True)
     p.add_argument("--no-bench", action="store_true", help="skip params/GFLOPs/latency figures")
     p.add_argument(
         "--residual-correction",
@@ -212,59 +256,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         '\'{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 8, "clip_um": 1}\' '
         "(choose them with python -m training.tuning.residual_sweep)",
     )
-    p.add_argument(
-        "--tta",
-        choices=list(symmetry.MODES),
-        default="none",
-        help="test-time symmetry ensemble the engine runs the model with (1/2/4/8 passes)",
-    )
+
+
+def config_from_args(args: argparse.Namespace) -> ExportConfig:
+    cfg = ExportConfig(**fields.given(args, ExportConfig))
+    return replace(cfg, residual_correction=args.residual_correction, bench=not args.no_bench)
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.opset < 19:
-        print("export: --opset must be ≥ 19 (DeformConv)", file=sys.stderr)
+    try:
+        export(config_from_args(args), args.checkpoint, args.out, optimized_out=args.optimized_out)
+    except ValueError as exc:
+        print(f"export: {exc}", file=sys.stderr)
         return 2
-    ckpt = torch.load(args.checkpoint, map_location="cpu", weights_only=False)
-    net, model_cfg = build_from_checkpoint(ckpt, "onnx", args.iterations)
-    reference, _ = build_from_checkpoint(ckpt, "torch", args.iterations)
-    post = getattr(args, "residual_correction", None)
-    tta = getattr(args, "tta", "none")
-    props = metadata(ckpt, model_cfg, args.name, args.version, args.opset, post, tta)
-    pt_bytes = weights_bytes(ckpt["model"], model_cfg)  # NAME.pt beside NAME.onnx
-    props["weights_sha256"] = json.dumps(sha256_hex(pt_bytes))
-    t0 = time.perf_counter()
-    model = attach_metadata(to_onnx_bytes(net, args.opset), props)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    onnx.save(model, str(args.out))
-    print(
-        f"exported {args.out} ({args.out.stat().st_size / 1e6:.2f} MB, opset {args.opset}) "
-        f"in {time.perf_counter() - t0:.1f} s"
-    )
-    session = open_session(args.out)
-    pixel, tip = json.loads(props["pixel_size_um"]), json.loads(props["tip_diameter_um"])
-    diffs = parity(session, reference, pixel, tip, args.seed)
-    for (h, w), diff in diffs:
-        print(f"parity {h}x{w}: max |onnxruntime - torch| = {diff:.2e} µm")
-    worst = max(d for _, d in diffs)
-    if not worst <= PARITY_TOL_UM:
-        args.out.unlink(missing_ok=True)
-        print(
-            f"EXPORT FAILED: parity {worst:.3e} µm > {PARITY_TOL_UM} µm; deleted {args.out}",
-            file=sys.stderr,
-        )
+    except ExportError as exc:
+        print(f"EXPORT FAILED: {exc}", file=sys.stderr)
         return 1
-    write_weights(args.out.with_suffix(".pt"), pt_bytes)
-    if not args.no_bench:
-        report(args, reference)
     return 0
-
-
-def report(args: argparse.Namespace, reference: nn.Module) -> None:
-    """Print params, GFLOPs and ORT latency at 640×480; optionally write an optimized model."""
-    params = sum(p.numel() for p in reference.parameters())
-    print(f"parameters: {params:,}  GFLOPs at 640x480: {gflops(reference, (480, 640)):.2f}")
-    if args.optimized_out:
-        open_session(args.out, level="extended", optimized_out=args.optimized_out)
-        print(f"wrote ORT-optimized model {args.optimized_out}")
-    med, p95 = median_p95(run_times_ms(str(args.out), (480, 640), threads=args.threads))
-    print(f"ORT latency at 640x480, {args.threads} threads: median {med:.1f} ms, p95 {p95:.1f} ms")

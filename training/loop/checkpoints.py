@@ -1,5 +1,6 @@
 """Evaluation points of a run (rank 0, every ``eval_every`` steps and at the last step):
-validation, a metrics.jsonl line, ``last.pt`` / ``best.pt``, the plots.
+validation, a metrics.jsonl line and the plots (:func:`log_point`, training.loop.hooks.EvalHook),
+``last.pt`` / ``best.pt`` (:func:`save_point`, training.loop.hooks.CheckpointHook).
 
 Validation = held-out-contact MAE (µm) on full frames of the validation scenes of each
 dataset's stored split (contacts only), per input count, for the network and for the Delaunay
@@ -121,14 +122,15 @@ def save_checkpoint(r: RunState, path: Path, record: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
-def evaluation_point(
+def log_point(
     r: RunState,
     train_parts: dict[str, float],
     val_items: list[dict[str, Any]],
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Rank 0: validate, log a metrics.jsonl line, save last/best, draw the plots; returns
-    the record. ``extra`` (e.g. ``stopped_by``) is added to the record."""
+    """Rank 0: validate, append the record to the history and metrics.jsonl, keep the best
+    (``best`` / ``best_step``), draw the plots; returns the record. ``extra`` (e.g.
+    ``stopped_by``) is added to the record."""
     res: dict[str, Any] = {"val": {}, "val_delaunay": {}, "examples": []}
     res["val_mae"] = train_parts.get("heldout_l1", math.inf)
     if val_items:
@@ -150,9 +152,6 @@ def evaluation_point(
     improved = res["val_mae"] < r.best
     if improved:
         r.best, r.best_step = res["val_mae"], r.step
-    save_checkpoint(r, r.out / "last.pt", record)
-    if improved:
-        save_checkpoint(r, r.out / "best.pt", record)
     if r.cfg.plot_every and len(r.history) % r.cfg.plot_every == 0:
         plots.plot_curves(r.history, r.out / "curves.png")
         plots.plot_examples(res["examples"], r.out / "examples.png")
@@ -162,3 +161,12 @@ def evaluation_point(
         f"delaunay {res['val_delaunay']}{' *' if improved else ''}"
     )
     return record
+
+
+def save_point(r: RunState) -> None:
+    """Rank 0: ``last.pt`` with the latest record, and ``best.pt`` when that record set the
+    best (``best_step`` is this step)."""
+    record = r.history[-1] if r.history else {}
+    save_checkpoint(r, r.out / "last.pt", record)
+    if r.best_step == r.step:
+        save_checkpoint(r, r.out / "best.pt", record)

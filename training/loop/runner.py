@@ -1,12 +1,13 @@
 """State of one training run (rank-local): config, data and split, network, optimizer, step
-counters; rank 0 writes everything. Built by training.loop.train."""
+counters; rank 0 writes everything. Built by training.loop.trainer."""
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import time
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,6 @@ from training.config import CONTACT_MODELS, TrainConfig, validate_config
 from training.data.run_data import open_run_data
 from training.data.samples import ContactSamples, SampleSpec, collate
 from training.export.weights import load_into
-from training.loop.distill import load_teacher
 from training.loop.losses import LossWeights, tip_disc_offsets
 from training.loop.schedule import EpochSampler, Plan, make_plan, samples_per_rank
 from training.modeling.build import build_for_training
@@ -69,29 +69,50 @@ def loss_weights(cfg: TrainConfig) -> LossWeights:
     )
 
 
-class Runner:
-    """One run: ``cfg``, ``data`` (datasets, stored split, records), ``model``/``net`` (DDP
-    wrapper or the model), ``opt``, ``plan`` and the counters ``step``, ``epoch``,
-    ``batch_in_epoch``, ``elapsed`` (s), ``best`` / ``best_step``."""
+def load_last(out: Path) -> dict[str, Any] | None:
+    """``OUT/last.pt`` (the whole training checkpoint), or None when there is none."""
+    path = Path(out) / "last.pt"
+    return torch.load(path, map_location="cpu", weights_only=False) if path.exists() else None
 
-    def __init__(self, args: argparse.Namespace, cfg_from: Any) -> None:
+
+class Runner:
+    """One run: ``cfg`` (pixel size and tip resolved from the data), ``data`` (datasets, stored
+    split, records), ``model``/``net`` (DDP wrapper or the model), ``opt``, ``plan`` and the
+    counters ``step``, ``epoch``, ``batch_in_epoch``, ``elapsed`` (s), ``best`` / ``best_step``.
+
+    Built fresh; :meth:`start` then restores ``OUT/last.pt`` (``resume``) or loads the
+    ``init`` weights, and wraps the model for DDP."""
+
+    def __init__(
+        self,
+        cfg: TrainConfig,
+        data: Sequence[Path],
+        out: Path,
+        *,
+        resume: bool = False,
+        init: Path | None = None,
+    ) -> None:
         self.rank, self.world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-        self.out = Path(args.out)
-        ckpt = self._load_last() if args.resume else None
-        self.cfg: TrainConfig = cfg_from(args, ckpt["train_config"] if ckpt else None)
-        cfg = self.cfg
+        self.out, self.resume, self.init = Path(out), resume, init
         if cfg.threads:
             torch.set_num_threads(cfg.threads)
         self.device = self._init_distributed()
         torch.manual_seed(cfg.seed + self.rank)
-        self.data = open_run_data(args.data, cfg.val_fraction)
+        self.data = open_run_data(data, cfg.val_fraction)
         meta = self.data.dataset.meta
-        cfg.pixel_size_um = cfg.pixel_size_um or float(meta.pixel_size_um)
-        cfg.tip_diameter_um = cfg.tip_diameter_um or float(meta.tip_diameter_um)
-        self.spec = sample_spec(cfg)
+        self.cfg: TrainConfig = replace(
+            cfg,
+            pixel_size_um=cfg.pixel_size_um or float(meta.pixel_size_um),
+            tip_diameter_um=cfg.tip_diameter_um or float(meta.tip_diameter_um),
+        )
+        self.spec = sample_spec(self.cfg)
         self.train_names, self.val_names = self.data.train_names, self.data.val_names
         if not self.train_names:
             raise ValueError("--data: the split files list no training scenes")
+        self._build(self.cfg)
+
+    def _build(self, cfg: TrainConfig) -> None:
+        """Plan, network, optimizer, loss weights and fresh counters."""
         self.plan: Plan = make_plan(cfg, len(self.train_names), self.world)
         self.model, self.model_config = build_for_training(cfg)
         self.model.to(self.device)
@@ -99,19 +120,20 @@ class Runner:
             self.model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
         )
         self.weights = loss_weights(cfg)
-        self.teacher: nn.Module | None = None  # frozen, for --distill-tta (training.loop.distill)
-        if cfg.distill_tta != "none" and cfg.distill_teacher:
-            self.teacher = load_teacher(cfg.distill_teacher, self.device)
         self.epoch, self.batch_in_epoch, self.step, self.elapsed = 0, 0, 0, 0.0
         self._last = time.perf_counter()
         self.best, self.best_step = math.inf, -1
         self.history: list[dict[str, Any]] = []
-        self.init = getattr(args, "init", None)
+        self.net: nn.Module = self.model
+
+    def start(self) -> None:
+        """Restore ``OUT/last.pt`` (with ``resume``, when there is one) or load the ``init``
+        weights; then wrap the model for DDP."""
+        ckpt = load_last(self.out) if self.resume else None
         if ckpt:
             self._restore(ckpt)
         elif self.init:
-            load_into(self.model, self.model_config, self.init)
-        self.net: nn.Module = self.model
+            load_into(self.model, self.model_config, str(self.init))
         if self.world > 1:
             ids = [self.device.index] if self.device.type == "cuda" else None
             self.net = nn.parallel.DistributedDataParallel(self.model, device_ids=ids)
@@ -119,10 +141,6 @@ class Runner:
     @property
     def data_records(self) -> list[dict[str, Any]]:
         return self.data.records
-
-    def _load_last(self) -> dict[str, Any] | None:
-        path = self.out / "last.pt"
-        return torch.load(path, map_location="cpu", weights_only=False) if path.exists() else None
 
     def _init_distributed(self) -> torch.device:
         cuda = torch.cuda.is_available()

@@ -6,7 +6,7 @@ unset). An epoch is one pass over ``samples_per_epoch`` samples (default: one pe
 scene) in an order drawn from ``seed + epoch``; a run stopped mid-epoch resumes at the next
 batch of that order (:class:`EpochSampler`), so an interrupted and resumed run makes the
 same steps on the same samples as an uninterrupted one. Wall time plays no part:
-``time_budget_min`` is only a safety cap that ends a run early (training.loop.train).
+``time_budget_min`` is only a safety cap that ends a run early (training.loop.trainer).
 """
 
 from __future__ import annotations

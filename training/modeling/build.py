@@ -2,8 +2,9 @@
 
 The dict is what checkpoints store as ``model_config`` (and the export copies into the ONNX
 metadata): ``asdict(ModelConfig)`` for CellDepthNet, ``{"arch": "unet", **asdict(UNetConfig)}``
-for the baseline. Training builds from its TrainConfig (:func:`build_for_training`); export,
-tuning and benchmarks rebuild from a checkpoint (:func:`build_from_checkpoint`).
+for the baseline. Training builds from its TrainConfig (:func:`build_for_training`: TrainConfig
+-> ModelConfig -> network, the dict only for the checkpoint); export, tuning and benchmarks
+rebuild from a checkpoint's dict (:func:`build_from_checkpoint`).
 """
 
 from __future__ import annotations
@@ -18,24 +19,35 @@ from training.modeling.model import ModelConfig, build_model
 from training.modeling.unet import UNetConfig, build_unet
 
 
-def model_config_for(cfg: TrainConfig) -> dict[str, Any]:
-    """The model_config dict of a training run's network.
+def network_config(cfg: TrainConfig) -> ModelConfig | UNetConfig:
+    """The network hyper-parameters of a training run: a ModelConfig (CellDepthNet) or a
+    UNetConfig (``arch: unet``).
 
     Table II's "no local augmentation" (``use_local=False``) is a preprocessing flag: contacts
     enter as single pixels (service.core.preprocess.network_inputs), and the export records it
     in the metadata; CellDepthNet still reads its sparse and weight inputs.
     """
     if cfg.arch == "unet":
-        ucfg = UNetConfig(width=cfg.model_width, use_local=cfg.use_local, use_global=cfg.use_global)
-        return {"arch": "unet", **asdict(ucfg)}
-    mcfg = ModelConfig(
+        return UNetConfig(width=cfg.model_width, use_local=cfg.use_local, use_global=cfg.use_global)
+    return ModelConfig(
         width=cfg.model_width,
         nspn_iterations=cfg.nspn_iterations,
         refine=cfg.refine,
         use_global=cfg.use_global,
         uncertainty=cfg.uncertainty,
     )
-    return asdict(mcfg)
+
+
+def config_dict(net_cfg: ModelConfig | UNetConfig) -> dict[str, Any]:
+    """The ``model_config`` dict a checkpoint stores for ``net_cfg`` (module docstring)."""
+    if isinstance(net_cfg, UNetConfig):
+        return {"arch": "unet", **asdict(net_cfg)}
+    return asdict(net_cfg)
+
+
+def model_config_for(cfg: TrainConfig) -> dict[str, Any]:
+    """The model_config dict of a training run's network."""
+    return config_dict(network_config(cfg))
 
 
 def build_from_config(
@@ -63,8 +75,12 @@ def build_from_config(
 
 
 def build_for_training(cfg: TrainConfig) -> tuple[nn.Module, dict[str, Any]]:
-    """The network a training run trains (torch deform impl) and its model_config dict."""
-    return build_from_config(model_config_for(cfg))
+    """The network a training run trains (torch deform impl), built from its ModelConfig (or
+    UNetConfig) directly, and the model_config dict its checkpoints store."""
+    net_cfg = network_config(cfg)
+    if isinstance(net_cfg, UNetConfig):
+        return build_unet(net_cfg), config_dict(net_cfg)
+    return build_model(net_cfg), config_dict(net_cfg)
 
 
 def build_from_checkpoint(

@@ -1,4 +1,6 @@
-"""`celldepth-train calibrate MODEL.onnx --data DIR (--out NEW.onnx | --sidecar FILE)`.
+"""The calibrate stage: :func:`calibrate` over a :class:`CalibrateConfig` (its command line,
+`celldepth-train calibrate MODEL.onnx --data DIR (--out NEW.onnx | --sidecar FILE)`, is
+training.tuning.calibrate_cli).
 
 Calibrates the per-pixel uncertainty σ (service.core.uncertainty: Laplace errors, E|e| = σ)
 from contacts alone. On each development scene 30 % of the contacts are held out
@@ -19,17 +21,17 @@ prefixes of ``d4``: none = 1 pass, hflip = 2, flip4 = 4). Then:
 
 ``--out`` writes the model with metadata ``uncertainty`` via retag (graph byte-identical, so
 only metadata and the file's sha256 change); ``--sidecar`` writes the same object, plus the
-model's sha256 and the command, to a JSON file (``NAME.uncertainty.json`` beside the model is
-what the service reads).
+model's sha256, the config and its command line, to a JSON file (``NAME.uncertainty.json``
+beside the model is what the service reads).
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
-import sys
-from collections.abc import Callable, Iterator
+import shlex
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,24 +43,41 @@ from service.core import contacts, rescale, symmetry, uncertainty
 from service.core.metrics import sample_bilinear
 from service.runtime.card import sha256_file
 from service.runtime.predictor import ModelScaleMap, Predictor
+from training import fields
 from training.data.split import heldout_scenes
+from training.fields import about, setting
 from training.tuning.scenes import open_dev
 
 MODES = tuple(symmetry.MODES)  # none, hflip, flip4, d4: prefixes of d4's passes
 FEATURES = ("abs_err", "spread", "distance_um", "head")
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", type=Path, help="exported .onnx model")
-    p.add_argument("--data", nargs="+", required=True, help="development dataset folder(s)")
-    out = p.add_mutually_exclusive_group(required=True)
-    out.add_argument("--out", type=Path, help="write the retagged model here")
-    out.add_argument("--sidecar", type=Path, help="write the calibration JSON here instead")
-    p.add_argument("--counts", type=int, nargs="+", default=[30, 60, 120, 200])
-    p.add_argument("--scenes", type=int, default=24, help="dev scenes to use (the last N)")
-    p.add_argument("--match", choices=("median", "mean"), default="median")
-    p.add_argument("--distance-powers", type=float, nargs="+", default=[0.5, 0.75, 1.0])
-    p.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0: default)")
+@dataclass(frozen=True)
+class CalibrateConfig:
+    """How the calibration is fitted (module docstring)."""
+
+    counts: list[int] = field(
+        default_factory=lambda: [30, 60, 120, 200],
+        metadata=about("contacts given to the model per scene"),
+    )
+    scenes: int = setting(24, "dev scenes to use (the last N)")
+    match: str = setting("median", "the final one-scale fit", choices=("median", "mean"))
+    distance_powers: list[float] = field(
+        default_factory=lambda: [0.5, 0.75, 1.0], metadata=about("candidate powers p of d_um")
+    )
+    threads: int = setting(0, "ONNX Runtime threads (0: default)")
+
+
+class CalibrateError(RuntimeError):
+    """Retagging the model failed; nothing was written."""
+
+
+@dataclass(frozen=True)
+class CalibrateResult:
+    """The file written (the retagged model or the sidecar) and the calibration object."""
+
+    path: Path
+    body: dict[str, Any]
 
 
 def mode_maps(
@@ -226,58 +245,62 @@ def fit_head(
     return uncertainty.Calibration(s, calibrated=True), report
 
 
-def run(args: argparse.Namespace) -> int:
-    model = Predictor.open(args.model, args.threads)
-    try:
-        feats, fitted_on = collect(model, list(args.data), args.counts, args.scenes)
-    except ValueError as exc:  # a test set (TestSetError) or a dataset problem
-        print(f"calibrate: {exc}", file=sys.stderr)
-        return 2
-    source = "head" if model.has_head else "ensemble-spread"
-    if model.has_head:
-        cal, report = fit_head(feats, args.match)
+def calibrate(
+    cfg: CalibrateConfig,
+    model: Path,
+    data: Sequence[Path],
+    *,
+    out: Path | None = None,
+    sidecar: Path | None = None,
+) -> CalibrateResult:
+    """Fit the calibration of ``model`` on the dev folders ``data``; write the retagged model
+    to ``out`` or the calibration JSON to ``sidecar`` (exactly one). ValueError for a test
+    set or a dataset problem; CalibrateError when retagging fails."""
+    if (out is None) == (sidecar is None):
+        raise ValueError("calibrate: give exactly one of out and sidecar")
+    predictor = Predictor.open(model, cfg.threads)
+    feats, fitted_on = collect(predictor, [str(d) for d in data], cfg.counts, cfg.scenes)
+    source = "head" if predictor.has_head else "ensemble-spread"
+    if predictor.has_head:
+        cal, report = fit_head(feats, cfg.match)
     else:
-        cal, report = fit_fallback(feats, list(args.distance_powers), args.match)
-    cal = dataclasses.replace(cal, fitted_on={**fitted_on, "match": args.match})
+        cal, report = fit_fallback(feats, list(cfg.distance_powers), cfg.match)
+    cal = dataclasses.replace(cal, fitted_on={**fitted_on, "match": cfg.match})
     body = {**cal.to_json(source), "diagnostics": report}
     for mode, row in report.items():
         cells = ", ".join(f"{k} {v:.3f}" for k, v in row.items())
         print(f"{source} {mode}: {cells}")
-    if args.sidecar is not None:
-        return write_sidecar(args, body, model.card.version)
-    return write_retagged(args, body)
+    if sidecar is not None:
+        record = {"config": fields.as_dict(cfg), "command": command_of(cfg, model, data, sidecar)}
+        return write_sidecar(sidecar, model, body, predictor.card.version, record)
+    assert out is not None
+    return write_retagged(model, out, body)
 
 
-def command_of(args: argparse.Namespace) -> str:
-    """The command line that reproduces this calibration."""
-    out = "--sidecar" if args.sidecar is not None else "--out"
-    parts = [
-        f"celldepth-train calibrate {args.model} --data {' '.join(map(str, args.data))}",
-        f"{out} {args.sidecar if args.sidecar is not None else args.out}",
-        f"--counts {' '.join(map(str, args.counts))} --scenes {args.scenes} --match {args.match}",
-        f"--distance-powers {' '.join(f'{p:g}' for p in args.distance_powers)}",
-    ]
-    return " ".join(parts)
+def command_of(cfg: CalibrateConfig, model: Path, data: Sequence[Path], sidecar: Path) -> str:
+    """The ``celldepth-train calibrate`` command that reproduces a sidecar's calibration."""
+    argv = [str(model), "--data", *map(str, data), "--sidecar", str(sidecar)]
+    return shlex.join(["celldepth-train", "calibrate", *argv, *fields.config_argv(cfg)])
 
 
-def write_sidecar(args: argparse.Namespace, body: dict[str, Any], version: str) -> int:
-    """Write the calibration JSON with the model's identity and the command that fitted it."""
-    side = {
-        "model_sha256": sha256_file(args.model),
-        "model_version": version,
-        **body,
-        "command": command_of(args),
-    }
-    args.sidecar.parent.mkdir(parents=True, exist_ok=True)
-    args.sidecar.write_text(json.dumps(side, indent=1) + "\n")
-    print(f"wrote {args.sidecar}")
-    return 0
+def write_sidecar(
+    path: Path, model: Path, body: dict[str, Any], version: str, record: dict[str, Any]
+) -> CalibrateResult:
+    """Write the calibration JSON with the model's identity, the config that fitted it and its
+    command line."""
+    side = {"model_sha256": sha256_file(model), "model_version": version, **body, **record}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(side, indent=1) + "\n")
+    print(f"wrote {path}")
+    return CalibrateResult(path, side)
 
 
-def write_retagged(args: argparse.Namespace, body: dict[str, Any]) -> int:
+def write_retagged(model: Path, out: Path, body: dict[str, Any]) -> CalibrateResult:
     """Write the model with metadata ``uncertainty`` (training.export.retag: graph unchanged)."""
     from training.export import retag
 
     changes: dict[str, object | None] = {"uncertainty": body}
     summary = "metadata 'uncertainty', graph unchanged"
-    return retag.write_retagged(args.model, args.out, changes, "calibrate", summary)
+    if retag.write_retagged(model, out, changes, "calibrate", summary) != 0:
+        raise CalibrateError(f"retagging {model} failed; nothing written")
+    return CalibrateResult(out, body)
