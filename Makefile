@@ -21,8 +21,8 @@ serve:
 	$(BIN)/celldepth serve
 
 lint: venv
-	$(BIN)/ruff check service training tests benchmarks setup.py
-	$(BIN)/ruff format --check service training tests benchmarks setup.py
+	$(BIN)/ruff check service training tests benchmarks setup.py requirements
+	$(BIN)/ruff format --check service training tests benchmarks setup.py requirements
 	$(BIN)/mypy service training benchmarks
 
 test: lint browser
