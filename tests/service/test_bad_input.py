@@ -37,17 +37,11 @@ def client() -> Iterator[TestClient]:
 
 @pytest.fixture(scope="module")
 def stub() -> Iterator[Any]:
-    from service.api.grpc.server import create_server
-    from tests.service.conftest import make_engine
+    from tests.service.conftest import Running
 
-    engine = make_engine()
-    server, port = create_server(engine, engine.settings)
-    server.start()
-    server.set_serving()
-    with grpc.insecure_channel(f"127.0.0.1:{port}") as channel:
-        yield pb2_grpc.DepthCompletionStub(channel)
-    server.stop(0)
-    engine.shutdown(5)
+    served = Running()
+    yield served.stub
+    served.close()
 
 
 def _post(client: TestClient, image: bytes, contacts: bytes, method: str = "delaunay"):
