@@ -206,19 +206,19 @@ class Engine:
         # σ cannot see a mistake that puts the input in doubt: no confident frame estimate then
         mae = None if input_in_doubt(notes) else pred.expected_mae_um
         return CompleteResult(
-            depth,
-            method,
-            len(cset.points),
-            int(cset.merged),
-            px,
-            model.ref(),
-            req.request_id,
-            t,
-            tta,
-            notes,
-            pred.uncertainty,
-            pred.source,
-            mae,
+            depth=depth,
+            method=method,
+            contacts_used=len(cset.points),
+            contacts_merged=int(cset.merged),
+            pixel_size_um=px,
+            model=model.ref(),
+            request_id=req.request_id,
+            timings_ms=t,
+            tta=tta,
+            warnings=notes,
+            uncertainty=pred.uncertainty,
+            uncertainty_source=pred.source,
+            expected_mae_um=mae,
         )
 
     def plan(self, req: PlanRequest, model: ServedModel) -> PlanResult:
@@ -247,7 +247,8 @@ class Engine:
         predictor = model.predictor
         if predictor is None:
             raise NoNetworkModel(
-                "no network model bundled; use method=delaunay (or nearest, bilinear, ellipse)",
+                f"no network model bundled; use method={CLASSICAL[0]} "
+                f"(or {', '.join(CLASSICAL[1:])})",
                 [FieldError("method", "network model not available on this server")],
             )
         h, w = image.shape[:2]

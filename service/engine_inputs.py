@@ -15,14 +15,17 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from service.core import contacts, fields, imageio, planner, planner_next, symmetry
+from service.core import baselines, contacts, fields, imageio, planner, planner_next, symmetry
 from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
 from service.engine_types import ContactsIn
 from service.runtime.predictor import stage
 from service.settings import Settings
 
-CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")
-METHODS = ("network", *CLASSICAL)
+# The name lists of a request (tests/service/test_name_lists.py holds the transports, the SDK's
+# CLI and the docs to them); the tta modes are service.core.symmetry.MODES.
+NETWORK = "network"  # the method of the served model (service.runtime.predictor)
+CLASSICAL = tuple(baselines.FILLS)  # the fills that need no model
+METHODS = (NETWORK, *CLASSICAL)
 STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
 PIXEL_SIZE_RANGE_UM = fields.RANGES["pixel_size_um"][:2]  # µm per pixel, as the transports
 
@@ -35,7 +38,7 @@ def _unknown(field: str, value: object, known: Iterable[str]) -> InvalidInput:
 def method(value: str | None) -> str:
     """A request's method, stripped and lower-cased (absent: ``network``); InvalidInput if it
     is not one of :data:`METHODS`."""
-    name = (value or "network").strip().lower()
+    name = (value or NETWORK).strip().lower()
     if name not in METHODS:
         raise _unknown("method", value, METHODS)
     return name

@@ -34,7 +34,9 @@ def plan(req: PlanRequest, model: ServedModel, settings: Settings, metrics: Metr
             image, count, req.strategy, seed, tip_diameter_um=tip, pixel_size_um=px
         )
     metrics.observe_stages("plan", t)
-    return PlanResult(list(targets), req.strategy, req.request_id, t)
+    return PlanResult(
+        targets=list(targets), strategy=req.strategy, request_id=req.request_id, timings_ms=t
+    )
 
 
 def _plan_next(
@@ -67,4 +69,10 @@ def _plan_next(
         pts = planner_next.plan_next(pred.uncertainty, cset.points, req.count, spacing)
         targets = planner.targets_of(pts, image.shape[:2])
     metrics.observe_stages("plan", t)
-    return PlanResult(targets, req.strategy, req.request_id, t, pred.expected_mae_um)
+    return PlanResult(
+        targets=targets,
+        strategy=req.strategy,
+        request_id=req.request_id,
+        timings_ms=t,
+        expected_mae_um=pred.expected_mae_um,
+    )

@@ -1,4 +1,7 @@
-"""Requests and results of the engine (plain data shared by the engine and both transports)."""
+"""Requests and results of the engine (plain data shared by the engine and both transports).
+
+Results are built with keywords only; service.api.wire is their one map to the wire (REST JSON,
+headers, gRPC), and a field it does not map fails tests/service/test_wire.py."""
 
 from __future__ import annotations
 
@@ -33,7 +36,7 @@ class CompleteRequest:
     tta: str | None = None  # test-time ensemble for this request; None: the server's
 
 
-@dataclass
+@dataclass(kw_only=True)
 class CompleteResult:
     """depth: float32 (H, W) µm, same size as the input image; pixel_size_um: the pixel size
     used (µm per pixel, the request's or the default); warnings: likely mistakes in the request
@@ -72,7 +75,7 @@ class PlanRequest:
     contacts: ContactsIn | None = None
 
 
-@dataclass
+@dataclass(kw_only=True)
 class PlanResult:
     """expected_mae_um: strategy ``next`` only, the expected MAE (µm) of the map from the
     contacts taken so far, before the planned ones."""

@@ -14,13 +14,17 @@ import os
 from pathlib import Path
 from typing import Literal
 
-from pydantic import Field, SecretStr
+from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from service.core import symmetry
 
 BUNDLED_MODEL = Path(__file__).resolve().parent / "models" / "celldepth-default.onnx"
 MIB = 1024 * 1024
 # defaults shown in the settings table where repr(default) would not say what the user gets
 SHOWN_DEFAULTS = {"threads": "cores available", "model": "service/models/celldepth-default.onnx"}
+TTA_CHOICES = ("model", *symmetry.MODES)  # model: the model's own (its metadata key tta)
+_PASSES = "/".join(str(len(syms)) for syms in symmetry.MODES.values())
 
 
 def available_cores() -> int:
@@ -111,12 +115,21 @@ class Settings(BaseSettings):
     capture_dir: Path | None = Field(
         default=None, description="write each request as a training sample"
     )
-    tta: Literal["model", "none", "hflip", "flip4", "d4"] = Field(
+    tta: str = Field(
         default="model",
+        json_schema_extra={"enum": list(TTA_CHOICES)},
         description="test-time flip ensemble: 'model' = the model's own (metadata tta); "
-        "none/hflip/flip4/d4 = 1/2/4/8 passes per request",
+        f"{'/'.join(symmetry.MODES)} = {_PASSES} passes per request",
     )
     log_level: Literal["debug", "info", "warning", "error"] = "info"
+
+    @field_validator("tta")
+    @classmethod
+    def _known_tta(cls, value: str) -> str:
+        """One of TTA_CHOICES, exactly as written (CELLDEPTH_TTA=D4 is refused)."""
+        if value not in TTA_CHOICES:
+            raise ValueError(f"must be one of {', '.join(TTA_CHOICES)}")
+        return value
 
     def token(self) -> str | None:
         """The bearer token in clear, or None when authentication is off."""

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from service.api.rest.representations import depth_b64
+from service.api.wire import depth_b64
 from service.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
 from service.core import augment, contacts, imageio, preprocess
 from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
@@ -62,7 +62,9 @@ def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
 
 
 def _engine_fn(engine: Engine, frame: Frame, method: str) -> Callable[[], object]:
-    req = CompleteRequest(frame.png, frame.contacts_json, None, method, "bench")
+    req = CompleteRequest(
+        image=frame.png, contacts=frame.contacts_json, method=method, request_id="bench"
+    )
     return lambda: engine.complete(req, engine.model)
 
 

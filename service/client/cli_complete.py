@@ -12,7 +12,6 @@ error: E|error| = σ) in the format of its suffix (.tif/.tiff/.npy/.png); a meth
 from __future__ import annotations
 
 import argparse
-import base64
 import dataclasses
 import json
 import sys
@@ -23,7 +22,7 @@ import numpy as np
 from service.client.cli_common import add_connection_arguments, client_from, refuse_overwrite
 from service.client.exceptions import CellDepthClientError
 from service.client.types import DepthResult
-from service.core import depthio
+from service.core import depthio, symmetry
 
 # suffix -> what the file holds (said after writing it)
 FORMATS = {
@@ -57,34 +56,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--pixel-size-um", type=float, help="µm per pixel (default: the model's)")
     parser.add_argument(
         "--tta",
-        choices=["none", "hflip", "flip4", "d4"],
+        choices=list(symmetry.MODES),
         help="network's test-time ensemble (default: the server's; none = one pass, fastest)",
     )
     add_connection_arguments(parser)
-
-
-def _json_answer(result: DepthResult) -> bytes:
-    h, w = result.depth.shape
-    body = {
-        "width": w,
-        "height": h,
-        "units": "um",
-        "dtype": "float32",
-        "depth_b64": base64.b64encode(result.depth.astype("<f4").tobytes()).decode("ascii"),
-        "pixel_size_um": result.pixel_size_um,
-        "method": result.method,
-        "model": result.model,
-        "tta": result.tta,
-        "contacts_used": result.contacts_used,
-        "request_id": result.request_id,
-        "warnings": [{"code": w.code, "message": w.message} for w in result.warnings],
-        "uncertainty_b64": None
-        if result.uncertainty is None
-        else base64.b64encode(result.uncertainty.astype("<f4").tobytes()).decode("ascii"),
-        "uncertainty_source": result.uncertainty_source,
-        "expected_mae_um": result.expected_mae_um,
-    }
-    return json.dumps(body).encode()
 
 
 def write_depth(path: Path, result: DepthResult, force: bool = False) -> None:
@@ -101,7 +76,7 @@ def write_depth(path: Path, result: DepthResult, force: bool = False) -> None:
     elif suffix == ".png":
         data = depthio.encode_png16(depth)
     elif suffix == ".json":
-        data = _json_answer(result)
+        data = json.dumps(result.to_rest()).encode()
     else:
         raise ValueError(f"unknown output format {suffix!r}: use {', '.join(FORMATS)}")
     with path.open("wb" if force else "xb") as out:

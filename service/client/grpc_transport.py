@@ -18,7 +18,7 @@ from service.client.exceptions import (
     TransportError,
     Unauthorized,
 )
-from service.client.types import DepthResult, RequestWarning, Target, f32_map
+from service.client.types import DepthResult, Target
 
 HEALTH_TIMEOUT_S = 5.0
 VIOLATION = re.compile(r"^(?P<head>[^\[.]+)\[(?P<index>\d+)\](?P<rest>.*)$")
@@ -107,22 +107,7 @@ class GrpcTransport:
             req.pixel_size_um = float(pixel_size_um)
         req.method = method or ""
         req.tta = tta or ""
-        r = self._call("Complete", req)
-        return DepthResult(
-            depth=f32_map(r.depth, r.height, r.width),
-            model={"name": r.model.name, "version": r.model.version, "sha256": r.model.sha256},
-            request_id=r.request_id,
-            method=r.method,
-            contacts_used=r.contacts_used,
-            contacts_merged=r.contacts_merged,
-            pixel_size_um=r.pixel_size_um,
-            timings_ms=dict(r.timings_ms),
-            tta=r.tta or "none",
-            warnings=[RequestWarning(w.code, w.message) for w in r.warnings],
-            uncertainty=f32_map(r.uncertainty, r.height, r.width) if r.uncertainty else None,
-            uncertainty_source=r.uncertainty_source or "none",
-            expected_mae_um=r.expected_mae_um if r.HasField("expected_mae_um") else None,
-        )
+        return DepthResult.from_grpc(self._call("Complete", req))
 
     def plan(
         self,

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import base64
 from collections.abc import Mapping
 from typing import Any
 
@@ -14,7 +13,7 @@ from service.client.exceptions import (
     TransportError,
     for_status,
 )
-from service.client.types import DepthResult, RequestWarning, Target, f32_map
+from service.client.types import DepthResult, RequestWarning, Target
 from service.core.warnings import from_header
 
 
@@ -94,28 +93,7 @@ class RestTransport:
         }
         headers = {"Accept": "application/json"}
         body = self._send("POST", "/v1/complete", files=files, data=data, headers=headers).json()
-        shape = (body["height"], body["width"])
-        unc = body.get("uncertainty_b64")
-        mae = body.get("expected_mae_um")
-        return DepthResult(
-            depth=f32_map(base64.b64decode(body["depth_b64"]), *shape),
-            model=dict(body["model"]),
-            request_id=body["request_id"],
-            method=body["method"],
-            contacts_used=int(body["contacts_used"]),
-            contacts_merged=int(body["contacts_merged"]),
-            pixel_size_um=float(body["pixel_size_um"]),
-            timings_ms=dict(body.get("timings_ms", {})),
-            tta=str(body.get("tta", "none")),
-            warnings=[
-                RequestWarning(str(w.get("code", "")), str(w.get("message", "")))
-                for w in body.get("warnings") or []
-                if isinstance(w, dict)
-            ],
-            uncertainty=f32_map(base64.b64decode(unc), *shape) if unc else None,
-            uncertainty_source=str(body.get("uncertainty_source", "none")),
-            expected_mae_um=None if mae is None else float(mae),
-        )
+        return DepthResult.from_rest(body)
 
     def plan(
         self,

@@ -1,7 +1,12 @@
-"""Plain data of the SDK and conversions of user inputs (no server-side imports)."""
+"""Plain data of the SDK and conversions of user inputs (no server-side imports).
+
+:class:`DepthResult` is the one place the SDK reads an answer of either transport
+(``from_rest``, ``from_grpc``) and writes it back as the REST JSON (``to_rest``).
+"""
 
 from __future__ import annotations
 
+import base64
 import io
 import json
 from collections.abc import Iterable, Mapping, Sequence
@@ -17,7 +22,7 @@ ImageIn = np.ndarray | bytes | str | Path
 ContactsIn = np.ndarray | bytes | str | Path | Iterable[Any]
 
 
-@dataclass
+@dataclass(kw_only=True)
 class DepthResult:
     """depth: float32 (H, W) height map in µm, on the input image's pixel grid.
 
@@ -44,6 +49,74 @@ class DepthResult:
     uncertainty_source: str = "none"
     expected_mae_um: float | None = None
 
+    @classmethod
+    def from_rest(cls, body: Mapping[str, Any]) -> DepthResult:
+        """The JSON answer of /v1/complete (absent optional keys take the defaults)."""
+        shape = (body["height"], body["width"])
+        unc = body.get("uncertainty_b64")
+        mae = body.get("expected_mae_um")
+        return cls(
+            depth=f32_map(base64.b64decode(body["depth_b64"]), *shape),
+            model=dict(body["model"]),
+            request_id=body["request_id"],
+            method=body["method"],
+            contacts_used=int(body["contacts_used"]),
+            contacts_merged=int(body["contacts_merged"]),
+            pixel_size_um=float(body["pixel_size_um"]),
+            timings_ms=dict(body.get("timings_ms", {})),
+            tta=str(body.get("tta", "none")),
+            warnings=[
+                RequestWarning(str(w.get("code", "")), str(w.get("message", "")))
+                for w in body.get("warnings") or []
+                if isinstance(w, dict)
+            ],
+            uncertainty=f32_map(base64.b64decode(unc), *shape) if unc else None,
+            uncertainty_source=str(body.get("uncertainty_source", "none")),
+            expected_mae_um=None if mae is None else float(mae),
+        )
+
+    @classmethod
+    def from_grpc(cls, r: Any) -> DepthResult:
+        """A celldepth.v1.CompleteResponse message (empty strings read as the defaults)."""
+        return cls(
+            depth=f32_map(r.depth, r.height, r.width),
+            model={"name": r.model.name, "version": r.model.version, "sha256": r.model.sha256},
+            request_id=r.request_id,
+            method=r.method,
+            contacts_used=r.contacts_used,
+            contacts_merged=r.contacts_merged,
+            pixel_size_um=r.pixel_size_um,
+            timings_ms=dict(r.timings_ms),
+            tta=r.tta or "none",
+            warnings=[RequestWarning(w.code, w.message) for w in r.warnings],
+            uncertainty=f32_map(r.uncertainty, r.height, r.width) if r.uncertainty else None,
+            uncertainty_source=r.uncertainty_source or "none",
+            expected_mae_um=r.expected_mae_um if r.HasField("expected_mae_um") else None,
+        )
+
+    def to_rest(self) -> dict[str, Any]:
+        """The JSON answer of /v1/complete this result reads back from (its keys in order)."""
+        h, w = self.depth.shape
+        return {
+            "width": w,
+            "height": h,
+            "units": "um",
+            "dtype": "float32",
+            "depth_b64": f32_b64(self.depth),
+            "model": dict(self.model),
+            "method": self.method,
+            "pixel_size_um": self.pixel_size_um,
+            "contacts_used": self.contacts_used,
+            "contacts_merged": self.contacts_merged,
+            "request_id": self.request_id,
+            "timings_ms": dict(self.timings_ms),
+            "tta": self.tta,
+            "warnings": [{"code": w.code, "message": w.message} for w in self.warnings],
+            "uncertainty_b64": None if self.uncertainty is None else f32_b64(self.uncertainty),
+            "uncertainty_source": self.uncertainty_source,
+            "expected_mae_um": self.expected_mae_um,
+        }
+
 
 @dataclass(frozen=True)
 class Target:
@@ -58,6 +131,12 @@ def f32_map(raw: bytes, height: int, width: int) -> np.ndarray:
     """Little-endian float32 row-major bytes (both transports' wire layout) as a writable
     float32 (height, width) array."""
     return np.frombuffer(raw, dtype="<f4").reshape(height, width).astype(np.float32)
+
+
+def f32_b64(arr: np.ndarray) -> str:
+    """A float32 (H, W) map as base64 of its little-endian row-major bytes (:func:`f32_map`'s
+    inverse after decoding)."""
+    return base64.b64encode(np.ascontiguousarray(arr, dtype="<f4").tobytes()).decode("ascii")
 
 
 def image_bytes(image: ImageIn) -> bytes:

@@ -239,9 +239,10 @@ def _paint_dome(out: np.ndarray, ell: Ellipse, height: float, z0: float) -> None
     win[inside] = np.maximum(win[inside], dome[inside]) if height >= z0 else dome[inside]
 
 
+# The classical methods, in the order the service lists them (service.engine_inputs.METHODS).
 FILLS: dict[str, Fill] = {
-    "nearest": nearest_fill,
     "delaunay": delaunay_fill,
+    "nearest": nearest_fill,
     "bilinear": bilinear_fill,
     "ellipse": ellipse_fill,
 }

@@ -176,23 +176,3 @@ def test_rest_json_body_tta_is_validated(rest: Callable[..., Any], tmp_path: Pat
     assert bad.status_code == 422
     assert any("tta" in str(e.get("field", "")) for e in bad.json()["errors"])
     assert client.get("/v1/model").json()["default_tta"] == "none"
-
-
-def test_every_spelled_out_mode_list_matches_symmetry_modes() -> None:
-    """schemas, settings and the SDK's CLI (which must not import service.core) list the modes
-    themselves; they must stay the ones the engine knows."""
-    import argparse
-    from typing import get_args
-
-    from service.api.rest.schemas import TTA
-    from service.client.cli_complete import add_arguments
-    from service.core import symmetry
-    from service.settings import Settings
-
-    modes = list(symmetry.MODES)
-    assert list(get_args(TTA)) == modes
-    assert list(get_args(Settings.model_fields["tta"].annotation)) == ["model", *modes]
-    parser = argparse.ArgumentParser()
-    add_arguments(parser)
-    choices = next(a.choices for a in parser._actions if a.dest == "tta")
-    assert list(choices or []) == modes

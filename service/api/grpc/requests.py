@@ -51,7 +51,14 @@ def complete_request(msg: Any, request_id: str) -> CompleteRequest:
     pixel_size_um = optional(msg, "pixel_size_um")
     if pixel_size_um is not None:
         fields.check_range("pixel_size_um", pixel_size_um)
-    return CompleteRequest(bytes(msg.image), _contacts(msg), pixel_size_um, method, request_id, tta)
+    return CompleteRequest(
+        image=bytes(msg.image),
+        contacts=_contacts(msg),
+        pixel_size_um=pixel_size_um,
+        method=method,
+        request_id=request_id,
+        tta=tta,
+    )
 
 
 def plan_request(msg: Any, request_id: str) -> PlanRequest:
@@ -71,5 +78,12 @@ def plan_request(msg: Any, request_id: str) -> PlanRequest:
             fields.check_range(name, value)
     taken = _contacts(msg) if msg.contacts or msg.contacts_text else None
     return PlanRequest(
-        bytes(msg.image), count, strategy, seed, pixel_size_um, tip, request_id, taken
+        image=bytes(msg.image),
+        count=count,
+        strategy=strategy,
+        seed=seed,
+        pixel_size_um=pixel_size_um,
+        tip_diameter_um=tip,
+        request_id=request_id,
+        contacts=taken,
     )

@@ -1,4 +1,5 @@
-"""celldepth.v1.DepthCompletion: translate messages to engine requests and back; nothing else."""
+"""celldepth.v1.DepthCompletion: translate messages to engine requests and back (results via
+service.api.wire); nothing else."""
 
 from __future__ import annotations
 
@@ -10,8 +11,8 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 import grpc
-import numpy as np
 
+from service.api import wire
 from service.api.grpc.gateway import REQUEST_ID
 from service.api.grpc.requests import complete_request, plan_request
 from service.engine import Engine
@@ -60,40 +61,11 @@ class DepthCompletionServicer:
 
     def Complete(self, request: Any, context: grpc.ServicerContext) -> Any:
         req = complete_request(request, REQUEST_ID.get())
-        r = self._run(self.engine.complete, req, context)
-        h, w = r.depth.shape
-        unc = b"" if r.uncertainty is None else np.ascontiguousarray(r.uncertainty, "<f4").tobytes()
-        return self.pb2.CompleteResponse(
-            uncertainty=unc,
-            uncertainty_source=r.uncertainty_source,
-            expected_mae_um=r.expected_mae_um,
-            width=w,
-            height=h,
-            units="um",
-            dtype="float32",
-            depth=np.ascontiguousarray(r.depth, dtype="<f4").tobytes(),
-            model=self.pb2.ModelRef(**r.model),
-            method=r.method,
-            pixel_size_um=r.pixel_size_um,
-            contacts_used=r.contacts_used,
-            contacts_merged=r.contacts_merged,
-            request_id=r.request_id,
-            timings_ms=r.timings_ms,
-            tta=r.tta,
-            warnings=[self.pb2.Warning(code=w.code, message=w.message) for w in r.warnings],
-        )
+        return wire.complete_to_grpc(self._run(self.engine.complete, req, context), self.pb2)
 
     def Plan(self, request: Any, context: grpc.ServicerContext) -> Any:
         req = plan_request(request, REQUEST_ID.get())
-        r = self._run(self.engine.plan, req, context)
-        targets = [self.pb2.Target(x=int(t.x), y=int(t.y), region=int(t.region)) for t in r.targets]
-        return self.pb2.PlanResponse(
-            targets=targets,
-            strategy=r.strategy,
-            request_id=r.request_id,
-            timings_ms=r.timings_ms,
-            expected_mae_um=r.expected_mae_um,
-        )
+        return wire.plan_to_grpc(self._run(self.engine.plan, req, context), self.pb2)
 
     def GetModel(self, request: Any, context: grpc.ServicerContext) -> Any:
         return self._model_card(self.engine.model)  # one snapshot for the whole card

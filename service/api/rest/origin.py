@@ -23,6 +23,7 @@ from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from service.api import wire
 from service.api.rest.errors import PROBLEM_JSON, problem_body
 from service.core import fields
 from service.core.errors import FieldError
@@ -37,11 +38,8 @@ CORS_HEADERS = [
     (b"access-control-allow-headers", b"Authorization, Content-Type, Accept, X-Request-ID"),
     (b"access-control-max-age", b"600"),
 ]
-EXPOSED = (
-    b"X-Request-ID, X-Model-Version, X-Method, X-Contacts-Used, X-Depth-Shape, X-TTA, "
-    b"X-Pixel-Size-Um, X-Warnings, X-Warning-Messages, X-Uncertainty-Source, X-Expected-MAE-Um, "
-    b"Server-Timing, Retry-After"
-)
+# the request id (every answer), the depth answers' own headers, and Retry-After (429, 503)
+EXPOSED = ", ".join(("X-Request-ID", *wire.HEADERS, "Retry-After")).encode("latin-1")
 
 
 def _names(text: str) -> frozenset[str]:

@@ -150,13 +150,22 @@ async def complete_request(request: Request, max_bytes: int, rid: str) -> Comple
         image = await _file_bytes(form, "image")
         text = await _file_bytes(form, "contacts")
         px, method, tta = _number(form, "pixel_size_um"), _name(form, "method"), _name(form, "tta")
-        return CompleteRequest(image, text, px, method, rid, tta)
+        return CompleteRequest(
+            image=image, contacts=text, pixel_size_um=px, method=method, request_id=rid, tta=tta
+        )
     if media == "application/json":
         body = await _json(request, CompleteJSONRequest)
         method, tta = fields.name(body.method, "method"), fields.name(body.tta, "tta")
         points = _json_contacts(body.contacts)
         image = _b64(body.image_b64, "image_b64")
-        return CompleteRequest(image, points, body.pixel_size_um, method, rid, tta)
+        return CompleteRequest(
+            image=image,
+            contacts=points,
+            pixel_size_um=body.pixel_size_um,
+            method=method,
+            request_id=rid,
+            tta=tta,
+        )
     raise _unsupported(request)
 
 
@@ -170,14 +179,14 @@ async def plan_request(request: Request, max_bytes: int, rid: str) -> PlanReques
         if "contacts" in form:
             points = await _file_bytes(form, "contacts")
         return PlanRequest(
-            image,
-            300 if count is None else count,
-            _name(form, "strategy") or "regions",
-            0 if seed is None else seed,
-            _number(form, "pixel_size_um"),
-            _number(form, "tip_diameter_um"),
-            rid,
-            points,
+            image=image,
+            count=300 if count is None else count,
+            strategy=_name(form, "strategy") or "regions",
+            seed=0 if seed is None else seed,
+            pixel_size_um=_number(form, "pixel_size_um"),
+            tip_diameter_um=_number(form, "tip_diameter_um"),
+            request_id=rid,
+            contacts=points,
         )
     if media == "application/json":
         b = await _json(request, PlanJSONRequest)
@@ -185,6 +194,13 @@ async def plan_request(request: Request, max_bytes: int, rid: str) -> PlanReques
         image = _b64(b.image_b64, "image_b64")
         taken = None if b.contacts is None else _json_contacts(b.contacts)
         return PlanRequest(
-            image, b.count, strategy, b.seed, b.pixel_size_um, b.tip_diameter_um, rid, taken
+            image=image,
+            count=b.count,
+            strategy=strategy,
+            seed=b.seed,
+            pixel_size_um=b.pixel_size_um,
+            tip_diameter_um=b.tip_diameter_um,
+            request_id=rid,
+            contacts=taken,
         )
     raise _unsupported(request)

@@ -7,7 +7,6 @@ binary types carry the depth alone; JSON carries both (``depth_b64``, ``uncertai
 
 from __future__ import annotations
 
-import base64
 import io
 import math
 from collections.abc import Callable
@@ -85,8 +84,3 @@ def encode_npz(depth: np.ndarray, uncertainty: np.ndarray | None) -> bytes:
     out = io.BytesIO()
     np.savez(out, **arrays)  # type: ignore[arg-type]
     return out.getvalue()
-
-
-def depth_b64(depth: np.ndarray) -> str:
-    """Base64 of float32 little-endian, row-major (H, W) µm."""
-    return base64.b64encode(np.ascontiguousarray(depth, dtype="<f4").tobytes()).decode("ascii")

@@ -1,4 +1,5 @@
-"""POST /v1/complete and POST /v1/plan: parse, hand to the engine, encode. No computing here."""
+"""POST /v1/complete and POST /v1/plan: parse, hand to the engine, encode (service.api.wire).
+No computing here."""
 
 from __future__ import annotations
 
@@ -9,32 +10,19 @@ from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
+from service.api import wire
 from service.api.rest import parsing
 from service.api.rest.deps import EngineDep
 from service.api.rest.errors import CROSS_SITE_WRITE, problem_responses
-from service.api.rest.representations import (
-    ENCODERS,
-    JSON,
-    NPY,
-    NPZ,
-    PNG,
-    TIFF,
-    choose,
-    depth_b64,
-    encode_npz,
-)
+from service.api.rest.representations import ENCODERS, JSON, NPY, NPZ, PNG, TIFF, choose, encode_npz
 from service.api.rest.schemas import (
     NEXT_NEEDS_CONTACTS,
     CompleteResponse,
-    ModelRef,
     PlanResponse,
-    TargetOut,
-    WarningOut,
     integer_bounds,
 )
 from service.core import symmetry
-from service.core.warnings import to_header
-from service.engine import METHODS, STRATEGIES, CompleteResult
+from service.engine import METHODS, STRATEGIES
 
 router = APIRouter(prefix="/v1", tags=["depth"])
 PIXEL_SIZE = {"type": "number", "minimum": 0.01, "maximum": 10.0, "description": "µm per pixel"}
@@ -103,57 +91,6 @@ PLAN_BODY: dict[str, Any] = {
 ERRORS = (400, 401, 406, 408, 413, 415, 422, 429, 503, *CROSS_SITE_WRITE)
 
 
-ANSWER_HEADERS = {
-    "X-Pixel-Size-Um": {
-        "description": "the pixel size used, µm per pixel (the request's or the model's)",
-        "schema": {"type": "string", "examples": ["0.293"]},
-    },
-    "X-Warnings": {
-        "description": "comma-separated warning codes (as the JSON answer's warnings); absent "
-        "when there are none",
-        "schema": {"type": "string", "examples": ["contacts_look_like_um, pixel_size_default"]},
-    },
-    "X-Warning-Messages": {
-        "description": "the warnings themselves, for answers without JSON: code=message per "
-        "warning, joined by ', ', each message percent-encoded UTF-8 ('%', ',' and all but "
-        "printable ASCII as %XX; decode with urllib.parse.unquote or decodeURIComponent); "
-        "absent when there are none",
-        "schema": {
-            "type": "string",
-            "examples": [
-                "pixel_size_default=pixel_size_um not given: the default 0.293 %C2%B5m/px"
-            ],
-        },
-    },
-    "X-Expected-MAE-Um": {
-        "description": "expected_mae_um, µm; absent without σ and when a warning doubts the "
-        "input (contacts_look_like_um)",
-        "schema": {"type": "string", "examples": ["0.213"]},
-    },
-}
-
-
-def _headers(result: CompleteResult) -> dict[str, str]:
-    timing = ", ".join(f"{k};dur={v:.2f}" for k, v in result.timings_ms.items())
-    h, w = result.depth.shape
-    headers = {
-        "Server-Timing": timing,
-        "X-Method": result.method,
-        "X-Model-Version": result.model["version"],  # the model this request was pinned to
-        "X-Contacts-Used": str(result.contacts_used),
-        "X-Depth-Shape": f"{h},{w}",
-        "X-TTA": result.tta,
-        "X-Pixel-Size-Um": repr(float(result.pixel_size_um)),
-    }
-    if result.warnings:
-        headers["X-Warnings"] = ", ".join(w.code for w in result.warnings)
-        headers["X-Warning-Messages"] = to_header(result.warnings)
-    headers["X-Uncertainty-Source"] = result.uncertainty_source
-    if result.expected_mae_um is not None:
-        headers["X-Expected-MAE-Um"] = f"{result.expected_mae_um:.6g}"
-    return headers
-
-
 @router.post(
     "/complete",
     summary="Dense height map (µm) from an image and sparse contacts",
@@ -170,7 +107,7 @@ def _headers(result: CompleteResult) -> dict[str, str]:
                 PNG: {**BINARY, "description": "uint16 nm"},
                 NPZ: {**BINARY, "description": "NumPy .npz: depth and uncertainty, float32 µm"},
             },
-            "headers": ANSWER_HEADERS,
+            "headers": wire.HEADER_DOCS,
         },
         **problem_responses(*ERRORS),
     },
@@ -181,30 +118,11 @@ async def complete_depth(request: Request, engine: EngineDep) -> Response:
     rid = request.state.request_id
     req = await parsing.complete_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.complete, req))
-    headers = _headers(result)
-    unc = result.uncertainty
+    headers = wire.complete_headers(result)
     if media == JSON:
-        h, w = result.depth.shape
-        body = CompleteResponse(
-            width=w,
-            height=h,
-            depth_b64=depth_b64(result.depth),
-            model=ModelRef(**result.model),
-            method=result.method,
-            pixel_size_um=result.pixel_size_um,
-            contacts_used=result.contacts_used,
-            contacts_merged=result.contacts_merged,
-            request_id=rid,
-            timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
-            tta=result.tta,
-            warnings=[WarningOut(code=w.code, message=w.message) for w in result.warnings],
-            uncertainty_b64=None if unc is None else depth_b64(unc),
-            uncertainty_source=result.uncertainty_source,
-            expected_mae_um=result.expected_mae_um,
-        )
-        return JSONResponse(body.model_dump(), headers=headers)
+        return JSONResponse(wire.complete_to_rest(result), headers=headers)
     if media == NPZ:
-        data = await run_in_threadpool(encode_npz, result.depth, unc)
+        data = await run_in_threadpool(encode_npz, result.depth, result.uncertainty)
     else:
         data = await run_in_threadpool(ENCODERS[media], result.depth, result.pixel_size_um)
     return Response(data, media_type=media, headers=headers)
@@ -222,12 +140,4 @@ async def plan_contacts(request: Request, engine: EngineDep) -> PlanResponse:
     rid = request.state.request_id
     req = await parsing.plan_request(request, engine.settings.max_body_bytes, rid)
     result = await asyncio.wrap_future(engine.submit(engine.plan, req))
-    targets = [TargetOut(x=int(t.x), y=int(t.y), region=int(t.region)) for t in result.targets]
-    return PlanResponse(
-        targets=targets,
-        count=len(targets),
-        strategy=result.strategy,
-        request_id=rid,
-        timings_ms={k: round(v, 3) for k, v in result.timings_ms.items()},
-        expected_mae_um=result.expected_mae_um,
-    )
+    return wire.plan_to_rest(result)

@@ -2,15 +2,32 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, SkipValidation
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    SkipValidation,
+    WithJsonSchema,
+)
 
+from service.core import symmetry, uncertainty
 from service.core.fields import RANGES, integral
+from service.engine_inputs import METHODS, STRATEGIES
 
-Method = Literal["network", "delaunay", "nearest", "bilinear", "ellipse"]
-Strategy = Literal["regions", "uniform", "ellipse5", "next"]  # next: needs contacts + network
-TTA = Literal["none", "hflip", "flip4", "d4"]  # service.core.symmetry.MODES
+
+def one_of(names: Iterable[str]) -> WithJsonSchema:
+    """The JSON Schema of a name field: a string, one of ``names`` (a registry's; the engine
+    checks the value, as for the other transports)."""
+    return WithJsonSchema({"enum": list(names), "type": "string"})
+
+
+Method = Annotated[str, one_of(METHODS)]
+Strategy = Annotated[str, one_of(STRATEGIES)]  # next: needs contacts + network
+TTA = Annotated[str, one_of(symmetry.MODES)]
 
 
 class FieldErrorOut(BaseModel):
@@ -143,7 +160,7 @@ class CompleteResponse(BaseModel):
     )
     uncertainty_source: str = Field(
         "none",
-        json_schema_extra={"enum": ["head", "ensemble-spread", "none"]},
+        json_schema_extra={"enum": list(uncertainty.SOURCES)},
         description="where σ came from: the network's head, the ensemble-spread fallback, or none",
     )
     expected_mae_um: float | None = Field(
