@@ -49,7 +49,7 @@ def test_without_a_token_no_route_declares_security_or_401(rest: Rest) -> None:
     for path, verb in GUARDED + OPEN:
         operation = spec["paths"][path][verb]
         assert "security" not in operation and "401" not in operation["responses"], path
-    assert client.get("/v1/model").status_code == 200  # what the schema now says
+    assert client.get("/v1/model").status_code == 200  # as the schema says
 
 
 @pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer anything"}])
