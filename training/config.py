@@ -11,12 +11,14 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from service.core import symmetry
 from training.fields import about, setting
 
 CONTACT_MODELS = ("point", "tip_max")  # how the loss reads the map at a contact
-ARCHS = ("celldepth", "unet")
-SCHEDULES = ("cosine", "onecycle", "constant")
-DISTILL_MODES = ("none", "hflip", "flip4", "d4")
+ARCH_CELLDEPTH, ARCH_UNET = "celldepth", "unet"
+ARCHS = (ARCH_CELLDEPTH, ARCH_UNET)  # the networks (training.modeling.build)
+SCHEDULES = ("cosine", "onecycle", "constant")  # LR schedules (training.loop.schedule)
+DISTILL_MODES = tuple(symmetry.MODES)  # test-time ensembles a teacher can be run with
 
 
 @dataclass
@@ -178,13 +180,15 @@ def validate_config(cfg: TrainConfig) -> None:
     if len(cfg.scale_range) != 2 or not 0.0 < cfg.scale_range[0] <= cfg.scale_range[1]:
         raise ValueError(f"scale_range must be [lo, hi] with 0 < lo <= hi, got {cfg.scale_range}")
     if cfg.schedule not in SCHEDULES:
-        raise ValueError(f"schedule must be cosine, onecycle or constant, got {cfg.schedule!r}")
+        raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")
     if cfg.arch not in ARCHS:
-        raise ValueError(f"arch must be celldepth or unet, got {cfg.arch!r}")
-    if cfg.uncertainty and cfg.arch != "celldepth":
+        raise ValueError(f"arch must be one of {', '.join(ARCHS)}, got {cfg.arch!r}")
+    if cfg.uncertainty and cfg.arch != ARCH_CELLDEPTH:
         raise ValueError("uncertainty: the σ head exists for arch celldepth only")
     if cfg.distill_tta not in DISTILL_MODES:
-        raise ValueError(f"distill_tta must be none, hflip, flip4 or d4, got {cfg.distill_tta!r}")
+        raise ValueError(
+            f"distill_tta must be one of {', '.join(DISTILL_MODES)}, got {cfg.distill_tta!r}"
+        )
     if cfg.distill_tta != "none" and not cfg.distill_teacher:
         raise ValueError("distill_teacher: required with distill_tta (a checkpoint or NAME.pt)")
     for key in ("steps", "eval_every"):

@@ -349,3 +349,22 @@ def test_distill_tta_trains_with_a_frozen_teacher(tiny: Path, tmp_path: Path) ->
 
     frozen = load_teacher(str(teacher / "last.pt"), torch.device("cpu"))
     assert not frozen.training and not any(p.requires_grad for p in frozen.parameters())
+
+
+def test_every_schedule_name_gives_its_own_curve_and_others_are_refused() -> None:
+    """training.config.SCHEDULES is the one list: each name has its own LR curve."""
+    from dataclasses import replace
+
+    from training.config import SCHEDULES, TrainConfig
+    from training.loop.schedule import lr_factor, make_plan
+
+    base = TrainConfig(steps=100)
+    curves = set()
+    for name in SCHEDULES:
+        cfg = replace(base, schedule=name)
+        plan = make_plan(cfg, n_train=64)
+        curves.add(tuple(round(lr_factor(cfg, s, plan), 6) for s in range(plan.total)))
+    assert len(curves) == len(SCHEDULES)
+    with pytest.raises(ValueError, match="schedule must be one of"):
+        bad = replace(base, schedule="linear")
+        lr_factor(bad, 0, make_plan(base, n_train=64))

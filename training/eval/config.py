@@ -6,9 +6,10 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from service.core import baselines
 from training.eval import bootstrap, ledger
 
-BASELINES = ("nearest", "bilinear", "delaunay", "ellipse")  # evaluate's default methods
+BASELINES = tuple(baselines.FILLS)  # evaluate's default methods: every classical fill
 
 
 @dataclass(frozen=True)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch.utils.data import Sampler
 
-from training.config import TrainConfig
+from training.config import SCHEDULES, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,10 @@ def lr_factor(cfg: TrainConfig, step: int, plan: Plan) -> float:
 
     Linear warmup over ``plan.warmup`` steps ((step + 1) / warmup), then ``cosine`` from 1 to
     0.01 or ``onecycle`` linearly to 0.01 over the remaining steps; ``constant``: 1.
+    Raises ValueError for a schedule not in training.config.SCHEDULES.
     """
+    if cfg.schedule not in SCHEDULES:
+        raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")
     if cfg.schedule == "constant":
         return 1.0
     if step < plan.warmup:

@@ -14,7 +14,7 @@ from typing import Any
 
 from torch import nn
 
-from training.config import TrainConfig
+from training.config import ARCH_UNET, TrainConfig
 from training.modeling.model import ModelConfig, build_model
 from training.modeling.unet import UNetConfig, build_unet
 
@@ -27,7 +27,7 @@ def network_config(cfg: TrainConfig) -> ModelConfig | UNetConfig:
     enter as single pixels (service.core.preprocess.network_inputs), and the export records it
     in the metadata; CellDepthNet still reads its sparse and weight inputs.
     """
-    if cfg.arch == "unet":
+    if cfg.arch == ARCH_UNET:
         return UNetConfig(width=cfg.model_width, use_local=cfg.use_local, use_global=cfg.use_global)
     return ModelConfig(
         width=cfg.model_width,
@@ -41,7 +41,7 @@ def network_config(cfg: TrainConfig) -> ModelConfig | UNetConfig:
 def config_dict(net_cfg: ModelConfig | UNetConfig) -> dict[str, Any]:
     """The ``model_config`` dict a checkpoint stores for ``net_cfg`` (module docstring)."""
     if isinstance(net_cfg, UNetConfig):
-        return {"arch": "unet", **asdict(net_cfg)}
+        return {"arch": ARCH_UNET, **asdict(net_cfg)}
     return asdict(net_cfg)
 
 
@@ -64,10 +64,10 @@ def build_from_config(
     returned config, which has every ModelConfig field (defaults filled in).
     """
     cfg = dict(config)
-    if (arch or cfg.get("arch")) == "unet":
+    if (arch or cfg.get("arch")) == ARCH_UNET:
         cfg.pop("arch", None)
         ucfg = UNetConfig(**{k: v for k, v in cfg.items() if k in asdict(UNetConfig())})
-        return build_unet(ucfg), {"arch": "unet", **asdict(ucfg)}
+        return build_unet(ucfg), {"arch": ARCH_UNET, **asdict(ucfg)}
     stored = ModelConfig.from_dict(cfg)
     steps = stored.nspn_iterations if iterations is None else iterations
     mcfg = replace(stored, deform_impl=deform_impl, nspn_iterations=steps)
