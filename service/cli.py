@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import Any
+from types import ModuleType
 
 # What a subcommand needs beyond the base install (the SDK), for the error message.
 EXTRAS = {"serve": "serve", "bench": "serve"}
@@ -49,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     return int(_import(argv[0]).run(args) or 0)
 
 
-def _import(command: str) -> Any:
+def _import(command: str) -> ModuleType:
     """The subcommand's module; SystemExit(2) naming the extra to install if one is missing."""
     try:
         return importlib.import_module(COMMANDS[command][0])

@@ -14,7 +14,7 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -22,22 +22,18 @@ from service import engine_inputs as inputs
 from service import engine_plan
 from service.admission import Admission
 from service.core import baselines, contacts, uncertainty
-from service.core.errors import CellDepthError, FieldError, NotReady
+from service.core.errors import CellDepthError, FieldError, ModelError, NoNetworkModel, NotReady
+from service.core.timing import stage
 from service.core.warnings import input_in_doubt, request_warnings
 from service.engine_inputs import CLASSICAL, METHODS, PIXEL_SIZE_RANGE_UM, STRATEGIES
-from service.engine_types import (
-    CompleteRequest,
-    CompleteResult,
-    NoNetworkModel,
-    PlanRequest,
-    PlanResult,
-)
+from service.engine_types import CompleteRequest, CompleteResult, PlanRequest, PlanResult
 from service.metrics import Metrics
-from service.runtime.card import ModelError
 from service.runtime.predictor import Prediction
-from service.runtime.predictor import stage as _stage
 from service.served import ModelSlot, ServedModel
 from service.settings import Settings
+
+if TYPE_CHECKING:
+    from service.capture import Capture
 
 log = logging.getLogger("celldepth.engine")
 T = TypeVar("T")
@@ -50,7 +46,6 @@ __all__ = [
     "CompleteRequest",
     "CompleteResult",
     "Engine",
-    "NoNetworkModel",
     "PlanRequest",
     "PlanResult",
 ]
@@ -69,7 +64,7 @@ class Engine:
         self._pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine")
         self._warm = threading.Event()
         self._draining = False
-        self.capture: Any = None
+        self.capture: Capture | None = None
         if settings.capture_dir is not None:
             from service.capture import Capture
 
@@ -187,7 +182,7 @@ class Engine:
         if method == "network":
             pred = self._network(model, image, cset, px, t, tta, full=True)
         else:
-            with _stage(t, "fill"):
+            with stage(t, "fill"):
                 filled = baselines.fill(
                     method, cset.points, image.shape[:2], image, pixel_size_um=px
                 )

@@ -17,8 +17,8 @@ import numpy as np
 
 from service.core import baselines, contacts, fields, imageio, planner, planner_next, symmetry
 from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
+from service.core.timing import stage
 from service.engine_types import ContactsIn
-from service.runtime.predictor import stage
 from service.settings import Settings
 
 # The name lists of a request (tests/service/test_name_lists.py holds the transports, the SDK's

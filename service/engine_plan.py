@@ -8,10 +8,10 @@ import numpy as np
 
 from service import engine_inputs as inputs
 from service.core import planner, planner_next
-from service.core.errors import FieldError, InvalidInput
-from service.engine_types import NoNetworkModel, PlanRequest, PlanResult
+from service.core.errors import FieldError, InvalidInput, NoNetworkModel
+from service.core.timing import stage
+from service.engine_types import PlanRequest, PlanResult
 from service.metrics import Metrics
-from service.runtime.predictor import stage
 from service.served import ServedModel
 from service.settings import Settings
 

@@ -11,17 +11,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from service.core import contacts, planner
-from service.core.errors import NotReady
 from service.core.warnings import RequestWarning
 
 ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
-
-
-class NoNetworkModel(NotReady):
-    """method=network on a server without a model: 503 like NotReady, but permanent, so it is
-    sent without Retry-After (clients do not retry it)."""
-
-    title = "No network model"
 
 
 @dataclass

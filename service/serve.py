@@ -23,9 +23,9 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import uvicorn
 from pydantic import ValidationError
@@ -33,14 +33,16 @@ from pydantic import ValidationError
 from service import logs
 from service.api.rest import connections, origin
 from service.api.rest.middleware import Drain
+from service.core.errors import ModelError, SwapInProgress
 from service.engine import Engine
-from service.runtime.card import ModelError
-from service.served import SwapInProgress
 from service.settings import Settings
+
+if TYPE_CHECKING:
+    from service.api.grpc.server import GrpcServer
 
 log = logging.getLogger("celldepth.serve")
 # flag -> (type, help); each maps to the Settings field of the same name
-FLAGS: dict[str, tuple[Any, str]] = {
+FLAGS: dict[str, tuple[Callable[[str], object], str]] = {
     "http_host": (str, "REST bind address (default 127.0.0.1; 0.0.0.0 for all interfaces)"),
     "http_port": (int, "REST port (default 8080; 0 = any free port)"),
     "grpc_host": (str, "gRPC bind address (default 127.0.0.1)"),
@@ -98,7 +100,7 @@ class Service:
         self.settings = settings
         self.engine = Engine(settings)
         self.engine.load()
-        self.grpc: Any = None
+        self.grpc: GrpcServer | None = None
         self.grpc_port: int | None = None
         if settings.grpc_port >= 0:
             from service.api.grpc.server import create_server

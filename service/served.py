@@ -18,26 +18,15 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from service.core.errors import CellDepthError
+from service.core.errors import ModelError, SwapInProgress
 from service.engine_inputs import CLASSICAL, METHODS
 from service.metrics import Metrics
-from service.runtime.card import (
-    DEFAULT_PIXEL_SIZE_UM,
-    DEFAULT_TIP_DIAMETER_UM,
-    ModelCard,
-    ModelError,
-)
+from service.runtime.card import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard
 from service.runtime.predictor import Predictor
 from service.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
 NO_MODEL = {"name": "none", "version": "none", "sha256": ""}
-
-
-class SwapInProgress(CellDepthError):
-    """Another model swap (or the start's warm-up) is running -> REST 409."""
-
-    title = "Model swap in progress"
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ from __future__ import annotations
 import base64
 from collections.abc import Callable
 from types import ModuleType
-from typing import Any, Final
+from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
@@ -25,6 +25,9 @@ from service.api.rest.schemas import (
 )
 from service.core.warnings import to_header
 from service.engine_types import CompleteResult, PlanResult
+
+if TYPE_CHECKING:
+    from service.api.grpc._gen import celldepth_pb2
 
 UNITS: Final = "um"
 DTYPE: Final = "float32"
@@ -127,7 +130,7 @@ def complete_headers(r: CompleteResult) -> dict[str, str]:
     return {name: value for name, value in values.items() if value is not None}
 
 
-def complete_to_grpc(r: CompleteResult, pb2: ModuleType) -> Any:
+def complete_to_grpc(r: CompleteResult, pb2: ModuleType) -> celldepth_pb2.CompleteResponse:
     """``r`` as a celldepth.v1.CompleteResponse (``pb2``: the generated module,
     service.api.grpc.build.load())."""
     h, w = r.depth.shape
@@ -166,7 +169,7 @@ def plan_to_rest(r: PlanResult) -> PlanResponse:
     )
 
 
-def plan_to_grpc(r: PlanResult, pb2: ModuleType) -> Any:
+def plan_to_grpc(r: PlanResult, pb2: ModuleType) -> celldepth_pb2.PlanResponse:
     """``r`` as a celldepth.v1.PlanResponse (``pb2`` as for :func:`complete_to_grpc`)."""
     return pb2.PlanResponse(
         targets=[pb2.Target(x=int(t.x), y=int(t.y), region=int(t.region)) for t in r.targets],

@@ -14,10 +14,14 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from service.settings import BUNDLED_MODEL, Settings, available_cores
+
+if TYPE_CHECKING:
+    from service.bench.common import Frame
 
 SECTIONS = ("stages", "flops", "levers", "e2e", "load", "memory")
 
@@ -54,7 +58,7 @@ def _plan(args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
-def _timed_section(res: dict[str, Any], name: str, fn: Any) -> None:
+def _timed_section(res: dict[str, Any], name: str, fn: Callable[[], object]) -> None:
     from service.bench.common import loadavg
 
     before, t0 = loadavg(), time.perf_counter()
@@ -67,7 +71,7 @@ def _timed_section(res: dict[str, Any], name: str, fn: Any) -> None:
     }
 
 
-def _card_gflops(meta: dict[str, Any]) -> Any:
+def _card_gflops(meta: dict[str, Any]) -> float | None:
     """A GFLOPs figure the model card states (any key containing 'gflop', one level deep)."""
     for source in (meta, *(v for v in meta.values() if isinstance(v, dict))):
         for key, value in source.items():
@@ -151,7 +155,7 @@ def _served(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[st
 
 
 def _overload_other_queues(
-    res: dict[str, Any], model: Path, cfg: dict[str, Any], frame: Any
+    res: dict[str, Any], model: Path, cfg: dict[str, Any], frame: Frame
 ) -> list[dict[str, Any]]:
     """The 4× level again against servers with other admission limits: 2 × workers and the
     default queue_size (what the admission limit does to admitted latency under overload)."""

@@ -15,7 +15,11 @@ def get(data: dict[str, Any], *path: str) -> Any:
 
 
 def _target(
-    name: str, measured: Any, limit: Any, unit: str, higher_is_better: bool = False
+    name: str,
+    measured: float | None,
+    limit: float | None,
+    unit: str,
+    higher_is_better: bool = False,
 ) -> dict[str, Any]:
     if measured is None or limit is None:
         return {"target": name, "measured": measured, "limit": limit, "unit": unit, "met": None}
@@ -80,7 +84,7 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
     ]
 
 
-def fmt(value: Any) -> str:
+def fmt(value: object) -> str:
     if value is None:
         return "–"
     if isinstance(value, float):

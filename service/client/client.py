@@ -7,6 +7,7 @@ from collections.abc import Callable
 from typing import Any, Literal, TypeVar
 
 from service.client.exceptions import RETRYABLE, CellDepthClientError, NotReady
+from service.client.transport import SwapsModels, Transport
 from service.client.types import (
     ContactsIn,
     DepthResult,
@@ -47,7 +48,7 @@ class DepthClient:
         self.retries = max(0, retries)
         self.backoff_s = backoff_s
         self._sleep = sleep
-        self._transport: Any
+        self._transport: Transport
         if transport == "rest":
             from service.client.rest import RestTransport
 
@@ -144,11 +145,9 @@ class DepthClient:
         not a celldepth model or failed its warm-up; the old model keeps serving; 409: another
         swap is running). Not retried.
         """
-        swap = getattr(self._transport, "swap_model", None)
-        if swap is None:
+        if not isinstance(self._transport, SwapsModels):
             raise ValueError("swap_model needs the REST transport (the admin route is REST only)")
-        result: dict[str, Any] = swap(str(path))
-        return result
+        return self._transport.swap_model(str(path))
 
     def wait_until_ready(self, timeout: float = 60.0, interval: float = 0.25) -> None:
         """Poll readiness until the server answers ready; NotReady after ``timeout`` seconds."""

@@ -7,6 +7,7 @@ import re
 from typing import Any
 
 import grpc
+from google.protobuf.message import Message
 
 from service.client.exceptions import (
     CellDepthClientError,
@@ -86,7 +87,7 @@ class GrpcTransport:
         self.metadata = (("authorization", f"Bearer {token}"),) if token else ()
         self.timeout = timeout
 
-    def _call(self, method: str, request: Any) -> Any:
+    def _call(self, method: str, request: Message) -> Any:
         try:
             return getattr(self.stub, method)(request, timeout=self.timeout, metadata=self.metadata)
         except grpc.RpcError as err:

@@ -12,11 +12,14 @@ import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from service.core.warnings import RequestWarning
+
+if TYPE_CHECKING:
+    from service.api.grpc._gen import celldepth_pb2
 
 ImageIn = np.ndarray | bytes | str | Path
 ContactsIn = np.ndarray | bytes | str | Path | Iterable[Any]
@@ -76,7 +79,7 @@ class DepthResult:
         )
 
     @classmethod
-    def from_grpc(cls, r: Any) -> DepthResult:
+    def from_grpc(cls, r: celldepth_pb2.CompleteResponse) -> DepthResult:
         """A celldepth.v1.CompleteResponse message (empty strings read as the defaults)."""
         return cls(
             depth=f32_map(r.depth, r.height, r.width),
@@ -161,7 +164,7 @@ def image_bytes(image: ImageIn) -> bytes:
     return out.getvalue()
 
 
-def _contact(item: Any, index: int) -> dict[str, Any]:
+def _contact(item: object, index: int) -> dict[str, Any]:
     if isinstance(item, Mapping):
         out = {k: item[k] for k in ("x", "y", "height_um") if k in item}
         if "kind" in item:

@@ -94,7 +94,7 @@ def _decode(data: bytes | str) -> str:
     return text.lstrip("\ufeff")
 
 
-def _kind(value: Any, index: int, errors: list[FieldError]) -> str:
+def _kind(value: object, index: int, errors: list[FieldError]) -> str:
     if value is None:
         return "unknown"
     if not isinstance(value, str):
@@ -107,7 +107,7 @@ def _kind(value: Any, index: int, errors: list[FieldError]) -> str:
     return kind
 
 
-def parse_kinds(values: Sequence[Any]) -> list[str]:
+def parse_kinds(values: Sequence[object]) -> list[str]:
     """Kinds of structured contacts, read as parse_json and parse_csv read them (None or blank:
     "unknown"; case and surrounding spaces ignored); InvalidInput naming ``contacts.kind`` and
     the index of every other value."""
@@ -154,7 +154,7 @@ def parse_json(data: bytes | str) -> list[Contact]:
     return from_objects(doc)
 
 
-def from_objects(doc: list[Any]) -> list[Contact]:
+def from_objects(doc: Sequence[object]) -> list[Contact]:
     """Contacts from decoded JSON objects ``{"x", "y", "height_um"[, "kind"]}``: the rule of
     :func:`parse_json`, also for a JSON request body's ``contacts`` list.
 

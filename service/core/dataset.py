@@ -38,17 +38,13 @@ import numpy as np
 import tifffile
 
 from service.core import depthio, imageio
-from service.core.errors import CellDepthError
+from service.core.errors import CellDepthError, DatasetError
 
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
 KINDS = ("cell", "substrate", "unknown")
 DEFAULT_PIXEL_SIZE_UM = 0.293
 DEFAULT_TIP_DIAMETER_UM = 0.5
 _META_KEYS = ("pixel_size_um", "tip_diameter_um", "modality", "source")
-
-
-class DatasetError(ValueError):
-    """A dataset folder or one of its files is missing or malformed; the message names the file."""
 
 
 @dataclass

@@ -1,9 +1,11 @@
-"""Plain exceptions raised by the core and the engine.
+"""Every exception class of the server side (the SDK has its own: service/client/exceptions.py).
 
-Each transport maps them exactly once (REST: RFC 9457 problem+json in
-``service/api/rest/errors.py``; gRPC: status codes with ``google.rpc.BadRequest``
-details in ``service/api/grpc/errors.py``). The docstring of each class names the
-status it becomes.
+The :class:`CellDepthError` family are the answers: each transport maps them exactly once
+(REST: RFC 9457 problem+json in ``service/api/rest/errors.py``; gRPC: status codes with
+``google.rpc.BadRequest`` details in ``service/api/grpc/errors.py``), and the docstring of each
+class names the status it becomes; those REST alone raises say "REST only". :class:`ModelError`
+and :class:`DatasetError` are never answered as themselves: the docstring of each says who
+catches them.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ class FieldError:
 
 
 class CellDepthError(Exception):
-    """Base class of every error the core and the engine raise on purpose."""
+    """Base class of the errors that become an answer (raised on purpose by the core, the
+    engine and the REST adapter); a subclass in neither table would be 500 / INTERNAL."""
 
     title = "celldepth error"
 
@@ -82,10 +85,56 @@ class NotReady(CellDepthError):
     title = "Service unavailable"
 
 
+class NoNetworkModel(NotReady):
+    """method=network on a server without a model: REST 503, gRPC UNAVAILABLE like NotReady,
+    but permanent, so it is sent without Retry-After (clients do not retry it)."""
+
+    title = "No network model"
+
+
 class Unauthorized(CellDepthError):
     """Missing or wrong bearer token -> REST 401, gRPC UNAUTHENTICATED."""
 
     title = "Unauthorized"
+
+
+class Forbidden(CellDepthError):
+    """The route is switched off on this server (admin without a token) -> REST 403 (REST only:
+    the admin route has no gRPC method)."""
+
+    title = "Forbidden"
+
+
+class NotAcceptable(CellDepthError):
+    """No supported representation matches the Accept header -> REST 406 (REST only: gRPC
+    answers one message type)."""
+
+    title = "Not acceptable"
+
+
+class RequestTimeout(CellDepthError):
+    """The client stopped sending the body -> REST 408 (REST only: gRPC has the deadline)."""
+
+    title = "Request timeout"
+
+
+class SwapInProgress(CellDepthError):
+    """Another model swap (or the start's warm-up) is running -> REST 409 (REST only: the swap
+    is the REST admin route or SIGHUP, which logs it)."""
+
+    title = "Model swap in progress"
+
+
+class ModelError(Exception):
+    """The model file lacks what the engine relies on (raised at start, never per request):
+    the start fails, SIGHUP logs it, the admin route answers it as InvalidInput naming
+    ``path``."""
+
+
+class DatasetError(ValueError):
+    """A dataset folder or one of its files is missing or malformed; the message names the file.
+    Raised by service.core.dataset and training's readers (and in the capture's background
+    writes); no transport answers it."""
 
 
 @dataclass

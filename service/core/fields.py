@@ -52,7 +52,7 @@ def cut(text: str, limit: int) -> str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def show(value: Any, limit: int = SHOWN_CHARS) -> str:
+def show(value: object, limit: int = SHOWN_CHARS) -> str:
     """``repr(value)`` cut to ``limit`` characters (ending in ``...`` when cut)."""
     try:
         text = repr(value)
@@ -122,7 +122,7 @@ def check_range(field: str, value: float) -> None:
         raise _out_of_range(field, show(value))
 
 
-def integral(value: Any) -> Any:
+def integral(value: object) -> object:
     """An integral float (``300.0``, ``3e2``) as int, as JSON Schema's ``integer`` reads it;
     any other value unchanged (booleans too: they are not numbers here)."""
     if isinstance(value, float) and value.is_integer():

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import struct
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 
@@ -38,6 +37,8 @@ REASONS = {
 
 LOOKAHEAD = 9
 """Huffman codes up to this many bits are decoded with one table look-up."""
+Frame = tuple[tuple[int, int], dict[int, tuple[int, int, int]]]
+"""A SOF0/SOF1 frame header: ((width, height), {component id: (h, v, quantization table)})."""
 
 
 @njit
@@ -211,7 +212,7 @@ def _layout(
     return mcus, np.array(blocks, np.int64), slots
 
 
-def _frame(payload: bytes) -> tuple[tuple[int, int], dict[int, tuple[int, int, int]]] | None:
+def _frame(payload: bytes) -> Frame | None:
     """((width, height), {component id: (h, v, quantization table)}) of a SOF0/SOF1 payload."""
     if len(payload) < 6 or len(payload) < 6 + 3 * payload[5]:
         return None  # a frame header libjpeg refuses itself
@@ -233,7 +234,9 @@ class _Tables:
     defined: set[int] = field(default_factory=set)
 
 
-def _replay(data: bytes, start: int, sos: bytes, frame: Any, restart: int, t: _Tables) -> Any:
+def _replay(
+    data: bytes, start: int, sos: bytes, frame: Frame | None, restart: int, t: _Tables
+) -> tuple[int, int] | None:
     """(status, end) of the scan whose header is ``sos`` and data begin at ``start``; None when
     the header is one libjpeg refuses itself (unknown component or table, zero sampling)."""
     if frame is None:
@@ -251,7 +254,7 @@ def _replay(data: bytes, start: int, sos: bytes, frame: Any, restart: int, t: _T
 def scan_error(data: bytes) -> str | None:
     """Why the scans of a sequential Huffman JPEG are corrupt, or None (sound or not checked)."""
     tables = _Tables()
-    frame: Any = None
+    frame: Frame | None = None
     restart, i = 0, 2
     while i + 4 <= len(data) and data[i] == 0xFF:
         marker = data[i + 1]

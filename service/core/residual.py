@@ -68,7 +68,7 @@ def from_metadata(meta: dict[str, Any]) -> ResidualCorrection | None:
     return from_params(params, "postprocess.residual_correction")
 
 
-def from_params(params: Any, where: str | None = None) -> ResidualCorrection:
+def from_params(params: object, where: str | None = None) -> ResidualCorrection:
     """A correction from its JSON object ({ring_inner_px: …, …}); ValueError (prefixed with
     ``where`` if given) if it is not an object, TypeError/ValueError for bad keys or values."""
     if not isinstance(params, dict):

@@ -67,7 +67,7 @@ MODES: dict[str, tuple[Symmetry, ...]] = {
 }
 
 
-def check_mode(mode: Any, where: str = "tta") -> str:
+def check_mode(mode: object, where: str = "tta") -> str:
     """The mode name, lower-cased; ValueError naming ``where`` if it is not one of MODES."""
     name = str(mode).strip().lower() if isinstance(mode, str) else None
     if name not in MODES:

@@ -99,7 +99,7 @@ def _number(data: Mapping[str, Any], key: str, default: float, where: str) -> fl
     return float(value)
 
 
-def from_json(data: Any, where: str = "uncertainty") -> Calibration:
+def from_json(data: object, where: str = "uncertainty") -> Calibration:
     """A Calibration from its JSON object; ValueError naming the bad key."""
     if not isinstance(data, Mapping):
         raise ValueError(f"{where}: expected an object, got {type(data).__name__}")

@@ -9,7 +9,6 @@ sibling ``NAME.json`` model card, when present, adds fields the ONNX file lacks.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -17,14 +16,12 @@ from typing import Any
 
 from service.core import residual, symmetry
 from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
+from service.core.errors import ModelError
+from service.core.hashing import sha256_file
 
 REQUIRED_INPUTS = ("image", "sparse", "weight", "fill")
 REQUIRED_OUTPUT = "depth"
 DEFAULT_PAD_MULTIPLE = 32
-
-
-class ModelError(Exception):
-    """The model file lacks what the engine relies on (raised at start, never per request)."""
 
 
 @dataclass
@@ -49,14 +46,6 @@ class ModelCard:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 def decode_metadata(raw_meta: dict[str, str]) -> dict[str, Any]:

@@ -25,9 +25,6 @@ from __future__ import annotations
 
 import json
 import logging
-import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypedDict, Unpack
@@ -36,21 +33,12 @@ import numpy as np
 
 from service.core import preprocess, rescale, residual, symmetry, uncertainty
 from service.core.contacts import ContactSet
-from service.core.errors import FieldError, InvalidInput
-from service.runtime.card import ModelCard, ModelError, decode_metadata
+from service.core.errors import FieldError, InvalidInput, ModelError
+from service.core.timing import stage
+from service.runtime.card import ModelCard, decode_metadata
 from service.runtime.session import SHRINK_ABOVE_PIXELS, load_model, shrink_run_options
 
 log = logging.getLogger("celldepth.engine")
-
-
-@contextmanager
-def stage(timings: dict[str, float], name: str) -> Iterator[None]:
-    """Add the wall time of the ``with`` body to ``timings[name]`` (ms)."""
-    start = time.perf_counter()
-    try:
-        yield
-    finally:
-        timings[name] = timings.get(name, 0.0) + (time.perf_counter() - start) * 1000.0
 
 
 class RunOptions(TypedDict, total=False):
@@ -260,7 +248,7 @@ def sidecar_path(model_path: str | Path) -> Path:
 def load_calibration(card: ModelCard) -> uncertainty.Calibration:
     """The model's uncertainty calibration: metadata ``uncertainty``, else a sidecar naming the
     model's sha256, else uncalibrated defaults. ModelError if the one found is malformed."""
-    data: Any = card.metadata.get("uncertainty")
+    data: object = card.metadata.get("uncertainty")
     where = f"{card.path}: metadata 'uncertainty'"
     # A predictor built in memory (a torch checkpoint in the sweeps) has no file, so no sidecar.
     side = sidecar_path(card.path) if str(card.path) else None

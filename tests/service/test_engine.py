@@ -13,9 +13,8 @@ import pytest
 from service.admission import Admission
 from service.core import baselines, preprocess, rescale, residual
 from service.core.dataset import DEFAULT_PIXEL_SIZE_UM
-from service.core.errors import InvalidInput, NotReady, Overloaded
+from service.core.errors import InvalidInput, ModelError, NotReady, Overloaded
 from service.engine import CompleteRequest, Engine, PlanRequest
-from service.runtime.card import ModelError
 from tests.service.conftest import (
     CONTACTS,
     cell_scene,

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from service.core import preprocess
+from service.core.errors import ModelError
 from service.engine import CompleteRequest, Engine
-from service.runtime.card import ModelError
 from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
 
 H, W = 64, 96  # multiples of 32: no padding, so the expected maps need no pad rule

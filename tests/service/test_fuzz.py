@@ -12,8 +12,8 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from service.api.rest.errors import NotAcceptable
 from service.api.rest.representations import OFFERED, choose
+from service.core.errors import NotAcceptable
 from tests.service.badinput import GOOD, GOOD_CONTACTS
 
 FUZZ = settings(

@@ -13,8 +13,8 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from service.api.rest.errors import RequestTimeout
 from service.api.rest.middleware import Drain, RequestContextMiddleware
+from service.core.errors import RequestTimeout
 from service.logs import RateLimitFilter
 from service.metrics import Metrics
 

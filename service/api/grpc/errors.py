@@ -13,7 +13,8 @@ from __future__ import annotations
 
 import hmac
 import math
-from typing import Any, NamedTuple
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import grpc
 from google.protobuf import any_pb2
@@ -24,6 +25,7 @@ from service.core.errors import (
     FieldError,
     InvalidInput,
     MalformedInput,
+    NoNetworkModel,
     NotReady,
     Overloaded,
     PayloadTooLarge,
@@ -31,12 +33,13 @@ from service.core.errors import (
     UnsupportedMediaType,
 )
 from service.core.fields import cut
-from service.engine import NoNetworkModel
 
 DETAILS_KEY = "grpc-status-details-bin"
 MESSAGE_MAX_CHARS = 500
 DESCRIPTION_MAX_CHARS = 200
 VIOLATIONS_MAX_CHARS = 3000
+Metadata = Sequence[tuple[str, str | bytes]]
+"""A call's invocation metadata: (key, value) pairs; values of ``-bin`` keys are bytes."""
 
 CODES: dict[type[CellDepthError], grpc.StatusCode] = {
     MalformedInput: grpc.StatusCode.INVALID_ARGUMENT,
@@ -82,9 +85,9 @@ def violation_field(err: FieldError) -> str:
     return f"{head}[{err.index}]{dot}{rest}"
 
 
-def violations(errors: list[FieldError]) -> list[Any]:
+def violations(errors: list[FieldError]) -> list[error_details_pb2.BadRequest.FieldViolation]:
     """BadRequest.FieldViolation per error, as many as fit in VIOLATIONS_MAX_CHARS."""
-    out: list[Any] = []
+    out: list[error_details_pb2.BadRequest.FieldViolation] = []
     budget = VIOLATIONS_MAX_CHARS
     for e in errors:
         field = cut(violation_field(e), DESCRIPTION_MAX_CHARS)
@@ -114,7 +117,7 @@ def to_status(exc: CellDepthError) -> RpcStatus:
     return RpcStatus(code, message, tuple(metadata))
 
 
-def check_token(token: str | None, metadata: tuple[Any, ...] | None) -> None:
+def check_token(token: str | None, metadata: Metadata | None) -> None:
     """Raise Unauthorized unless ``authorization: Bearer TOKEN`` matches (no-op if token None)."""
     if token is None:
         return

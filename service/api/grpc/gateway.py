@@ -24,11 +24,12 @@ import logging
 import time
 import uuid
 from collections.abc import Callable
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import grpc
+from google.protobuf.message import Message
 
-from service.api.grpc.errors import HTTP_EQUIVALENT, check_token, to_status
+from service.api.grpc.errors import HTTP_EQUIVALENT, Metadata, check_token, to_status
 from service.core import fields
 from service.core.errors import CellDepthError, FieldError, InvalidInput, MalformedInput
 from service.metrics import Metrics
@@ -47,10 +48,17 @@ class Undecodable(NamedTuple):
     reason: str
 
 
-def lenient(deserialize: Callable[[bytes], Any] | None) -> Callable[[bytes], Any]:
+Incoming = Message | Undecodable | bytes
+"""What a wrapped handler is given: the parsed message, Undecodable, or (for a call refused at
+arrival, whose message is never parsed) its bytes."""
+Handler = Callable[[Incoming, grpc.ServicerContext], Message | None]
+"""A unary handler: the answer message (None only where ``context.abort`` returned)."""
+
+
+def lenient(deserialize: Callable[[bytes], Message] | None) -> Callable[[bytes], Incoming]:
     """``deserialize``, answering Undecodable instead of raising (grpc would say INTERNAL)."""
 
-    def parse(raw: bytes) -> Any:
+    def parse(raw: bytes) -> Incoming:
         if deserialize is None:
             return raw
         try:
@@ -61,7 +69,7 @@ def lenient(deserialize: Callable[[bytes], Any] | None) -> Callable[[bytes], Any
     return parse
 
 
-def request_id_of(request: Any, metadata: tuple[Any, ...] | None) -> tuple[str, FieldError | None]:
+def request_id_of(request: Incoming, metadata: Metadata | None) -> tuple[str, FieldError | None]:
     """(request id to use, error for a ``request_id`` field that breaks the rule, or None).
 
     The message's ``request_id`` if set and valid; else ``x-request-id`` metadata if valid
@@ -80,14 +88,14 @@ def request_id_of(request: Any, metadata: tuple[Any, ...] | None) -> tuple[str, 
     return (header if fields.request_id_ok(header) else uuid.uuid4().hex), error
 
 
-def _raising(exc: CellDepthError) -> Callable[[Any, grpc.ServicerContext], Any]:
-    def refuse(_request: Any, _context: grpc.ServicerContext) -> Any:
+def _raising(exc: CellDepthError) -> Handler:
+    def refuse(_request: Incoming, _context: grpc.ServicerContext) -> Message:
         raise exc
 
     return refuse
 
 
-def _check_request(request: Any, error: FieldError | None) -> None:
+def _check_request(request: Incoming, error: FieldError | None) -> None:
     if isinstance(request, Undecodable):
         reason = f"is not a valid request message: {request.reason}"
         raise MalformedInput(f"body {reason}", [FieldError("body", reason)])
@@ -122,7 +130,7 @@ class GatewayInterceptor(grpc.ServerInterceptor):
         if handler is None or not method.startswith(SERVICE_PREFIX) or not handler.unary_unary:
             return handler
         endpoint = method.removeprefix(SERVICE_PREFIX)
-        inner: Callable[[Any, grpc.ServicerContext], Any] = handler.unary_unary
+        inner: Handler = handler.unary_unary
         deserialize = lenient(handler.request_deserializer)
         refusal = self._refusal() if endpoint in ADMITTED else None
         if refusal is not None:  # refused at arrival: the message is not even parsed
@@ -145,10 +153,10 @@ class GatewayInterceptor(grpc.ServerInterceptor):
     def _behavior(
         self,
         endpoint: str,
-        inner: Callable[[Any, grpc.ServicerContext], Any],
-        metadata: tuple[Any, ...] | None,
-    ) -> Callable[[Any, grpc.ServicerContext], Any]:
-        def behavior(request: Any, context: grpc.ServicerContext) -> Any:
+        inner: Handler,
+        metadata: Metadata | None,
+    ) -> Handler:
+        def behavior(request: Incoming, context: grpc.ServicerContext) -> Message | None:
             start = time.perf_counter()
             code = grpc.StatusCode.OK
             rid, rid_error = request_id_of(request, metadata)
@@ -170,6 +178,7 @@ class GatewayInterceptor(grpc.ServerInterceptor):
                 context.abort(code, "internal error; see the server log")
             finally:
                 self._record(endpoint, code, time.perf_counter() - start, context, rid)
+            return None  # not reached: context.abort raises
 
         return behavior
 

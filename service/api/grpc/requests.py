@@ -11,23 +11,29 @@ as REST names its field: ``contacts.kind`` with the contact's index (BadRequest 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
+
+from google.protobuf.message import Message
 
 from service.core import contacts, fields
 from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
 from service.engine import CompleteRequest, PlanRequest
 from service.engine_types import ContactsIn
 
+if TYPE_CHECKING:
+    from service.api.grpc._gen import celldepth_pb2
+
 DEFAULT_COUNT = 300
 DEFAULT_STRATEGY = "regions"
 
 
-def optional(msg: Any, name: str) -> Any:
-    """The value of a proto3 ``optional`` field, None when it is unset."""
+def optional(msg: Message, name: str) -> float | None:
+    """The value of a proto3 ``optional`` number field (all of celldepth.v1's are double), None
+    when it is unset."""
     return getattr(msg, name) if msg.HasField(name) else None
 
 
-def _contacts(msg: Any) -> ContactsIn:
+def _contacts(msg: celldepth_pb2.CompleteRequest | celldepth_pb2.PlanRequest) -> ContactsIn:
     """Structured contacts (x, y px; height_um µm; kind read as in JSON/CSV) or the text."""
     if len(msg.contacts) > contacts.MAX_CONTACTS:
         reason = f"too many contacts: {len(msg.contacts)} > {contacts.MAX_CONTACTS}"
@@ -44,7 +50,7 @@ def _contacts(msg: Any) -> ContactsIn:
     raise InvalidInput(f"contacts {reason}", [FieldError("contacts", reason)])
 
 
-def complete_request(msg: Any, request_id: str) -> CompleteRequest:
+def complete_request(msg: celldepth_pb2.CompleteRequest, request_id: str) -> CompleteRequest:
     """A ``celldepth.v1.CompleteRequest`` as the engine's CompleteRequest; InvalidInput if bad."""
     method = fields.name(msg.method, "method")
     tta = fields.name(msg.tta, "tta")
@@ -61,7 +67,7 @@ def complete_request(msg: Any, request_id: str) -> CompleteRequest:
     )
 
 
-def plan_request(msg: Any, request_id: str) -> PlanRequest:
+def plan_request(msg: celldepth_pb2.PlanRequest, request_id: str) -> PlanRequest:
     """A ``celldepth.v1.PlanRequest`` as the engine's PlanRequest (count 0: 300; strategy "":
     regions; contacts: None when both contacts and contacts_text are empty); InvalidInput
     naming ``count``, ``seed``, ``strategy``, ``pixel_size_um``, ``tip_diameter_um`` or

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+import threading
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any
 
 import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
@@ -42,7 +42,7 @@ class GrpcServer:
         for name in ("", SERVICE_NAME):
             self.health.set(name, health_pb2.HealthCheckResponse.SERVING)
 
-    def stop(self, grace: float | None) -> Any:
+    def stop(self, grace: float | None) -> threading.Event:
         """Health NOT_SERVING, refuse new calls, let admitted ones finish; returns an Event."""
         self.health.enter_graceful_shutdown()
         return self.server.stop(grace)

@@ -8,18 +8,22 @@ from collections.abc import Callable
 from concurrent.futures import CancelledError
 from concurrent.futures import TimeoutError as FutureTimeout
 from types import ModuleType
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import grpc
 
 from service.api import wire
 from service.api.grpc.gateway import REQUEST_ID
 from service.api.grpc.requests import complete_request, plan_request
-from service.engine import Engine
+from service.engine import CompleteRequest, Engine, PlanRequest
 from service.runtime.card import DEFAULT_PAD_MULTIPLE
 from service.served import ServedModel
 
+if TYPE_CHECKING:
+    from service.api.grpc._gen import celldepth_pb2
+
 T = TypeVar("T")
+R = TypeVar("R", CompleteRequest, PlanRequest)
 NO_DEADLINE_S = 1e7
 """``time_remaining()`` above this many seconds (~4 months) means the client set no deadline."""
 
@@ -39,9 +43,7 @@ class DepthCompletionServicer:
         self.engine = engine
         self.pb2 = pb2
 
-    def _run(
-        self, fn: Callable[[Any, ServedModel], T], req: Any, context: grpc.ServicerContext
-    ) -> T:
+    def _run(self, fn: Callable[[R, ServedModel], T], req: R, context: grpc.ServicerContext) -> T:
         """Admit, compute on the engine pool, honour the deadline (if the client set one)."""
         model = self.engine.model  # the request runs on it: metadata and answer agree
         context.send_initial_metadata(
@@ -59,18 +61,24 @@ class DepthCompletionServicer:
             context.abort(grpc.StatusCode.CANCELLED, "the call ended before the answer")
             raise
 
-    def Complete(self, request: Any, context: grpc.ServicerContext) -> Any:
+    def Complete(
+        self, request: celldepth_pb2.CompleteRequest, context: grpc.ServicerContext
+    ) -> celldepth_pb2.CompleteResponse:
         req = complete_request(request, REQUEST_ID.get())
         return wire.complete_to_grpc(self._run(self.engine.complete, req, context), self.pb2)
 
-    def Plan(self, request: Any, context: grpc.ServicerContext) -> Any:
+    def Plan(
+        self, request: celldepth_pb2.PlanRequest, context: grpc.ServicerContext
+    ) -> celldepth_pb2.PlanResponse:
         req = plan_request(request, REQUEST_ID.get())
         return wire.plan_to_grpc(self._run(self.engine.plan, req, context), self.pb2)
 
-    def GetModel(self, request: Any, context: grpc.ServicerContext) -> Any:
+    def GetModel(
+        self, request: celldepth_pb2.GetModelRequest, context: grpc.ServicerContext
+    ) -> celldepth_pb2.ModelCard:
         return self._model_card(self.engine.model)  # one snapshot for the whole card
 
-    def _model_card(self, model: ServedModel) -> Any:
+    def _model_card(self, model: ServedModel) -> celldepth_pb2.ModelCard:
         card = model.card
         return self.pb2.ModelCard(
             **model.ref(),

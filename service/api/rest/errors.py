@@ -23,16 +23,19 @@ from service.core import fields
 from service.core.errors import (
     CellDepthError,
     FieldError,
+    Forbidden,
     InvalidInput,
     MalformedInput,
+    NoNetworkModel,
+    NotAcceptable,
     NotReady,
     Overloaded,
     PayloadTooLarge,
+    RequestTimeout,
+    SwapInProgress,
     Unauthorized,
     UnsupportedMediaType,
 )
-from service.engine import NoNetworkModel
-from service.served import SwapInProgress
 
 log = logging.getLogger("celldepth.rest")
 PROBLEM_JSON = "application/problem+json"
@@ -40,24 +43,6 @@ FIELD_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 # pydantic location parts that name no field: request parts and union-member tags
 REQUEST_PARTS = ("body", "query", "path", "header", "cookie")
 LOC_TAGS = frozenset((*REQUEST_PARTS, "str", "int", "float", "bool", "none", "list", "dict"))
-
-
-class NotAcceptable(CellDepthError):
-    """No supported representation matches the Accept header -> REST 406."""
-
-    title = "Not acceptable"
-
-
-class Forbidden(CellDepthError):
-    """The route is switched off on this server (admin without a token) -> REST 403."""
-
-    title = "Forbidden"
-
-
-class RequestTimeout(CellDepthError):
-    """The client stopped sending the body -> REST 408."""
-
-    title = "Request timeout"
 
 
 # error class -> (HTTP status, slug)

@@ -24,8 +24,8 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.rest.errors import PROBLEM_JSON, RequestTimeout, problem_body
-from service.core.errors import FieldError, PayloadTooLarge
+from service.api.rest.errors import PROBLEM_JSON, problem_body
+from service.core.errors import FieldError, PayloadTooLarge, RequestTimeout
 from service.metrics import Metrics
 
 log = logging.getLogger("celldepth.access")

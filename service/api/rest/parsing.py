@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import base64
 import binascii
-from typing import Any
+from typing import Literal, TypeVar, overload
 
 from fastapi import Request
 from fastapi.exceptions import RequestValidationError
@@ -33,6 +33,7 @@ from service.engine_types import ContactsIn
 
 ACCEPTED_BODIES = "multipart/form-data or application/json"
 B64_IGNORED = str.maketrans("", "", " \t\r\n")
+M = TypeVar("M", bound=BaseModel)
 
 
 def _media_type(request: Request) -> str:
@@ -70,7 +71,7 @@ async def _form(request: Request, max_bytes: int) -> FormData:
         raise _malformed(f"malformed multipart body: {fields.show(str(exc), 80)}") from None
 
 
-async def _json(request: Request, model: type[BaseModel]) -> Any:
+async def _json(request: Request, model: type[M]) -> M:
     raw = await _body(request)
     try:
         data = fields.loads(raw)
@@ -107,7 +108,12 @@ def _form_text(form: FormData, name: str) -> str | None:
     return value
 
 
-def _number(form: FormData, name: str) -> Any:
+@overload
+def _number(form: FormData, name: Literal["count", "seed"]) -> int | None: ...
+@overload
+def _number(form: FormData, name: Literal["pixel_size_um", "tip_diameter_um"]) -> float | None: ...
+def _number(form: FormData, name: str) -> int | float | None:
+    """A number form field (int for the integer fields of fields.RANGES), None when blank."""
     value = _form_text(form, name)
     if value is None or value.strip() == "":
         return None
@@ -125,7 +131,7 @@ def _b64(text: str, field: str) -> bytes:
         raise _malformed("is not base64", field) from None
 
 
-def _json_contacts(value: Any) -> ContactsIn:
+def _json_contacts(value: object) -> ContactsIn:
     """The JSON body's contacts: a list of objects (core rule) or JSON/CSV text (engine)."""
     if isinstance(value, str):
         return value

@@ -13,9 +13,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from service.api.rest.errors import NotAcceptable
 from service.core import imageio
-from service.core.errors import FieldError
+from service.core.errors import FieldError, NotAcceptable
 
 JSON = "application/json"
 NPY = "application/x-npy"

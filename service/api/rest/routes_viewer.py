@@ -46,7 +46,7 @@ def examples_dir() -> Path | None:
     return folder if (root / "pyproject.toml").is_file() and folder.is_dir() else None
 
 
-def _entry(name: str, item: Any, folder: Path) -> dict[str, Any] | None:
+def _entry(name: str, item: object, folder: Path) -> dict[str, Any] | None:
     """One manifest item as {name, image, contacts, truth, pixel_size_um}, or None if unusable."""
     if not isinstance(item, dict) or not isinstance(item.get("image"), str):
         return None

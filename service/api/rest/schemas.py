@@ -76,7 +76,7 @@ def integer_bounds(name: str) -> dict[str, int]:
     return {"minimum": int(low), **{k: int(v) for k, v in top.items()}}
 
 
-def _ranged(name: str, default: Any, **kwargs: Any) -> Any:
+def _ranged(name: str, default: float | None, **kwargs: Any) -> Any:
     """Field() of a number field bounded by the one table service.core.fields.RANGES."""
     low, high, exclusive, integer = RANGES[name]
     top = {"le": high} if _exact_top(high, integer) else {"lt": high + 1}
