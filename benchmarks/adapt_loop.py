@@ -66,7 +66,7 @@ from service.bench.server import ServerProcess
 from service.client import DepthClient
 from service.client.types import contacts_payload
 from service.core.dataset import Dataset
-from service.runtime.card import sha256_file
+from service.core.hashing import sha256_file
 from training.data.split import choose_inputs
 from training.eval import bootstrap, report, testsets
 from training.eval.evaluate import score_scene

@@ -23,33 +23,17 @@ import platform
 import statistics
 import sys
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 from scipy.interpolate import LinearNDInterpolator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from service.bench.common import loadavg
 from service.core.augment import global_fill
 from service.core.delaunay_jit import tied_triangles, triangulate
 
 HEIGHT, WIDTH = 480, 640
-
-
-def _median_ms(fn: Callable[[], object], repeats: int, warmup: int = 2) -> tuple[float, float]:
-    """Median wall-clock and median CPU (process) time of ``fn`` in ms.
-
-    CPU time is less disturbed by other processes on a shared machine; both are printed.
-    """
-    for _ in range(warmup):
-        fn()
-    wall, cpu = [], []
-    for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        fn()
-        wall.append(time.perf_counter() - w0)
-        cpu.append(time.process_time() - c0)
-    return 1e3 * statistics.median(wall), 1e3 * statistics.median(cpu)
 
 
 def _contacts(n: int, rng: np.random.Generator, integer: bool) -> np.ndarray:
@@ -166,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{platform.processor() or platform.machine()}, "
         f"{os.cpu_count()} CPUs, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
     )
-    print(f"load average before: {' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    print(f"load average before: {' '.join(f'{v:.2f}' for v in loadavg())}")
     print(
         "| contacts | positions | compiled path | global_fill ms | LinearND ms | ratio "
         "| CPU ms fill / LinearND | CPU ratio | max abs diff in hull, off ties (µm) "

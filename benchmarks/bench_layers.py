@@ -60,7 +60,7 @@ RANGE_TOL = 1e-5  # float32 rounding of a convex combination of values in [-1, 1
 def _timed(model: bytes, feeds: dict[str, np.ndarray], runs: int) -> tuple[dict, np.ndarray]:
     session = open_session(model, 1)
 
-    def run() -> Any:
+    def run() -> list[np.ndarray]:
         return session.run(None, feeds)
 
     return time_ms(run, runs), run()[0]
@@ -70,7 +70,9 @@ def _ops(model: bytes, op: str) -> int:
     return sum(n.op_type == op for n in onnx.load_from_string(model).graph.node)
 
 
-def bench_nspn(rng: Any, runs: int, width: int, iterations: int = 6) -> dict[str, Any]:
+def bench_nspn(
+    rng: np.random.Generator, runs: int, width: int, iterations: int = 6
+) -> dict[str, Any]:
     """6 steps at 160×120: GatherElements (project) vs DeformConv; the whole module too."""
     h, w = NSPN_HW
     raw = torch.from_numpy(rng.standard_normal((1, RAW_CH, h, w)).astype(np.float32))
@@ -112,7 +114,7 @@ def _checkerboard(h: int, w: int) -> Tensor:
     )
 
 
-def bench_growth(rng: Any, draws: int, steps: int = 18) -> dict[str, Any]:
+def bench_growth(rng: np.random.Generator, draws: int, steps: int = 18) -> dict[str, Any]:
     """A ±1 checkerboard through ``steps`` steps (no contacts), per random guidance draw:
     min, max and max |value| with signed and with non-negative affinities."""
     h, w = NSPN_HW

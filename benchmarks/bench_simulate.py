@@ -18,7 +18,7 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from training.sim.render import RenderConfig
+from training.sim.render_config import RenderConfig
 from training.sim.simulate import CONTRASTS, FAMILIES, Scene, SceneConfig, simulate_scene
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import io
 import warnings
-from typing import Any
+from collections.abc import Iterable
 
 import numpy as np
 import onnx
@@ -58,7 +58,7 @@ def export_bytes(module: nn.Module, args: tuple[Tensor, ...], names: list[str]) 
     return buf.getvalue()
 
 
-def _reinject_nodes(nodes: list[Any], d: str, tag: str) -> str:
+def _reinject_nodes(nodes: list[onnx.NodeProto], d: str, tag: str) -> str:
     """Append d + weight·(sparse − d) to ``nodes``; returns its output's name."""
     nodes.append(helper.make_node("Sub", ["sparse", d], [f"{tag}_diff"]))
     nodes.append(helper.make_node("Mul", ["weight", f"{tag}_diff"], [f"{tag}_dw"]))
@@ -70,7 +70,7 @@ def deform_steps_graph(h: int, w: int, iterations: int) -> bytes:
     """The same steps with one DeformConv per step: inputs init, sparse, weight (1, 1, H, W),
     offset (1, 18, H, W) (tap-major (dy, dx), centre tap 0), mask (1, 9, H, W) (affinities,
     centre weight at tap 4); output ``out`` (1, 1, H, W)."""
-    nodes: list[Any] = []
+    nodes: list[onnx.NodeProto] = []
     d = "init"
     for i in range(iterations):
         d = _reinject_nodes(nodes, d, f"r{i}")
@@ -89,7 +89,7 @@ def deform_steps_graph(h: int, w: int, iterations: int) -> bytes:
         d = f"s{i}"
     nodes.append(helper.make_node("Identity", [_reinject_nodes(nodes, d, "last")], ["out"]))
 
-    def value(name: str, ch: int) -> Any:
+    def value(name: str, ch: int) -> onnx.ValueInfoProto:
         return helper.make_tensor_value_info(name, TensorProto.FLOAT, [1, ch, h, w])
 
     ins = [value("init", 1), value("sparse", 1), value("weight", 1)]
@@ -125,7 +125,9 @@ def signed_coefficients(net: NSPN, raw: Tensor) -> tuple[Ring, Tensor, Tensor]:
     return ring, aff, 1.0 - (aff * valid_k).sum(dim=1, keepdim=True)
 
 
-def step_feeds(raw: Tensor, aff: Tensor, centre: Tensor, init: Tensor, rng: Any) -> dict:
+def step_feeds(
+    raw: Tensor, aff: Tensor, centre: Tensor, init: Tensor, rng: np.random.Generator
+) -> dict:
     """{"gather": feeds of the Steps graph, "deform": feeds of the DeformConv graph} for the
     same coefficients: raw (1, 25, H, W) head outputs, aff (1, 8, H·W), centre (1, 1, H·W),
     init (1, 1, H, W) µm; contacts (weight 1, 0–6 µm) pin about 1 % of the cells."""
@@ -145,6 +147,6 @@ def step_feeds(raw: Tensor, aff: Tensor, centre: Tensor, init: Tensor, rng: Any)
     return {"gather": gather, "deform": deform}
 
 
-def as_feeds(names: list[str], tensors: Any) -> dict[str, np.ndarray]:
+def as_feeds(names: list[str], tensors: Iterable[Tensor]) -> dict[str, np.ndarray]:
     """ORT feeds: ``names`` paired with the numpy arrays of ``tensors``."""
     return {n: t.numpy() for n, t in zip(names, tensors, strict=True)}

@@ -23,6 +23,7 @@ import argparse
 import json
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -118,7 +119,7 @@ def _caller(
 
 
 def _classes(answers: list[Answer]) -> dict[str, int]:
-    def count(pred: Any) -> int:
+    def count(pred: Callable[[Answer], bool]) -> int:
         return sum(1 for a in answers if pred(a))
 
     return {
@@ -237,7 +238,7 @@ def markdown(res: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
 
-    def ms(v: Any) -> str:
+    def ms(v: float | None) -> str:
         return "–" if v is None else f"{v:.0f}"
 
     for w in res["windows"]:

@@ -9,10 +9,13 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from service.core import symmetry
 from training.fields import about, setting
+
+if TYPE_CHECKING:
+    from service.core.residual import ResidualCorrection
 
 CONTACT_MODELS = ("point", "tip_max")  # how the loss reads the map at a contact
 ARCH_CELLDEPTH, ARCH_UNET = "celldepth", "unet"
@@ -199,7 +202,7 @@ def validate_config(cfg: TrainConfig) -> None:
         raise ValueError("warmup_steps must be >= 0, epochs and batch_size >= 1")
 
 
-def residual_correction_arg(text: str) -> Any:
+def residual_correction_arg(text: str) -> ResidualCorrection:
     """argparse type of ``--residual-correction JSON`` (export, retag) -> ResidualCorrection."""
     import argparse
 

@@ -19,21 +19,26 @@ import json
 import types
 import typing
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
+T = TypeVar("T")
 
 
-def about(help: str = "", **meta: Any) -> dict[str, Any]:
+def about(help: str = "", **meta: object) -> dict[str, object]:
     """A field's flag metadata: ``help`` and any of ``choices``, ``metavar``, ``nargs``,
     ``aliases``. A list field is ``field(default_factory=…, metadata=about(…))``."""
     return {"help": help, **meta}
 
 
-def setting(default: Any, help: str = "", **meta: Any) -> Any:
+def setting(default: T, help: str = "", **meta: object) -> T:
     """A dataclass field with an immutable ``default`` and its flag metadata (:func:`about`)."""
     return dataclasses.field(default=default, metadata=about(help, **meta))
 
 
-def required(help: str = "", **meta: Any) -> Any:
+def required(help: str = "", **meta: object) -> Any:
     """A dataclass field without a default (a required flag) with flag metadata."""
     return dataclasses.field(metadata=about(help, **meta))
 
@@ -42,7 +47,7 @@ def required(help: str = "", **meta: Any) -> Any:
 class Kind:
     """What a field's annotation says: the element type, a list of them, None allowed."""
 
-    base: Any
+    base: type
     many: bool = False
     optional: bool = False
 
@@ -115,7 +120,7 @@ def add_flags(
         p.add_argument(*names, type=k.base, required=required, **kw)
 
 
-def _shown(value: Any) -> str:
+def _shown(value: object) -> str:
     return " ".join(map(str, value)) if isinstance(value, list) else str(value)
 
 
@@ -136,7 +141,7 @@ def coerce(cls: type, values: Mapping[str, Any], where: str) -> dict[str, Any]:
     return {k: _coerce(kind[k], v) for k, v in values.items()}
 
 
-def _coerce(kind: Kind, value: Any) -> Any:
+def _coerce(kind: Kind, value: object) -> object:
     if value is None:
         return None
     if kind.many:
@@ -145,7 +150,7 @@ def _coerce(kind: Kind, value: Any) -> Any:
     return value if kind.base is bool else kind.base(value)
 
 
-def config_argv(cfg: Any, *, skip: Iterable[str] = ()) -> list[str]:
+def config_argv(cfg: DataclassInstance, *, skip: Iterable[str] = ()) -> list[str]:
     """The flags that turn the defaults into ``cfg``: one per field that differs from its
     default (in field order; a ``to_json`` value as its JSON)."""
     base = defaults(type(cfg))
@@ -164,13 +169,13 @@ def config_argv(cfg: Any, *, skip: Iterable[str] = ()) -> list[str]:
     return argv
 
 
-def _text(value: Any) -> str:
+def _text(value: object) -> str:
     if hasattr(value, "to_json"):
         return json.dumps(value.to_json())
     return str(value)
 
 
-def as_dict(cfg: Any) -> dict[str, Any]:
+def as_dict(cfg: DataclassInstance) -> dict[str, Any]:
     """``cfg`` as a JSON-ready dict (paths as strings, ``to_json`` values as their JSON)."""
     out = {}
     for f in dataclasses.fields(cfg):
@@ -179,7 +184,7 @@ def as_dict(cfg: Any) -> dict[str, Any]:
     return out
 
 
-def _plain(value: Any) -> Any:
+def _plain(value: object) -> object:
     if isinstance(value, list | tuple):
         return [_plain(v) for v in value]
     if value is None or isinstance(value, bool | int | float | str | dict):

@@ -38,13 +38,15 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 import yaml
 
-from service.runtime.card import sha256_file
+from service.core.hashing import sha256_file
 from training import fields
 from training.config import TrainConfig, build_config, check_config_keys
 from training.sim import config as sim_config
 from training.sim.config import SimConfig
 
 if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
+
     from training.loop.trainer import TrainResult
 
 T = TypeVar("T")
@@ -131,7 +133,7 @@ class Steps:
     def __init__(self) -> None:
         self.done: list[dict[str, Any]] = []
 
-    def run(self, stage: str, config: Any, command: str, call: Callable[[], T]) -> T:
+    def run(self, stage: str, config: DataclassInstance, command: str, call: Callable[[], T]) -> T:
         """``call()`` (the stage's function), recorded as ``stage``."""
         t0 = time.perf_counter()
         result = call()

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from service.core.dataset import DatasetMeta, write_meta
-from service.runtime.card import sha256_file
+from service.core.hashing import sha256_file
 from tests.training.tiny_scenes import write_dataset
 from training.adapt import cli as adapt
 from training.adapt import score

@@ -12,12 +12,12 @@ import tifffile
 
 from service.core.dataset import (
     Dataset,
-    DatasetError,
     DatasetMeta,
     parse_contacts_csv,
     write_meta,
     write_sample,
 )
+from service.core.errors import DatasetError
 
 
 def _sample(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:

@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.core.dataset import Dataset, DatasetError
+from service.core.dataset import Dataset
+from service.core.errors import DatasetError
 from tests.training.tiny_scenes import write_dataset
 from training.data.union import DatasetUnion, open_datasets
 

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from training.sim import camera
-from training.sim.render import RenderConfig, objective
+from training.sim.render import objective
+from training.sim.render_config import RenderConfig
 from training.sim.simulate import CONTRASTS, Scene, SceneConfig, simulate_scene
 
 CLEAN = RenderConfig(max_debris=0, max_dust=0)  # no debris: the OPL is the cells'

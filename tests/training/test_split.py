@@ -114,7 +114,7 @@ def test_heldout_scenes_seeds_scene_j_with_j(tmp_path: Path) -> None:
 
 
 def test_split_file_is_written_once_and_read_back(tmp_path: Path) -> None:
-    from service.core.dataset import DatasetError
+    from service.core.errors import DatasetError
     from training.data import split_file
 
     root = write_dataset(tmp_path / "d", count=10, seed=1)
@@ -134,7 +134,7 @@ def test_split_file_is_written_once_and_read_back(tmp_path: Path) -> None:
 
 
 def test_extend_keeps_every_listed_scene_on_its_side(tmp_path: Path) -> None:
-    from service.core.dataset import DatasetError
+    from service.core.errors import DatasetError
     from training.data import split_file
 
     root = write_dataset(tmp_path / "d", count=8, seed=1)

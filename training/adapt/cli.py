@@ -12,7 +12,7 @@ import sys
 from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
-from service.core.dataset import DatasetError
+from service.core.errors import DatasetError
 from training import fields
 from training.adapt.score import AdaptError
 from training.adapt.stage import DEFAULT_STEPS, AdaptConfig, adapt

@@ -16,7 +16,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from service.core.dataset import Dataset, DatasetError
+from service.core.dataset import Dataset
+from service.core.errors import DatasetError
 from training.data import split_file
 
 MIN_SCENES = 2  # a split needs one training and one validation scene

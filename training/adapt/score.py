@@ -15,8 +15,8 @@ from typing import Any
 import numpy as np
 
 import service.models
+from service.core.hashing import sha256_file
 from service.core.residual import ResidualCorrection
-from service.runtime.card import sha256_file
 from service.runtime.predictor import Predictor
 from training.tuning import residual_sweep
 

@@ -30,6 +30,7 @@ from typing import Any
 
 import torch
 
+from service.core.residual import ResidualCorrection
 from service.runtime.predictor import Predictor
 from training import fields
 from training.adapt import data as rig
@@ -41,6 +42,7 @@ from training.fields import about, setting
 from training.loop.trainer import train
 
 DEFAULT_STEPS = 600
+PostJson = str | dict[str, float]  # the card's postprocess: "none" or the correction's JSON
 
 
 @dataclass(frozen=True)
@@ -107,7 +109,9 @@ def _scale(base: Base) -> dict[str, float]:
     return {"pixel_size_um": card.pixel_size_um, "tip_diameter_um": card.tip_diameter_um}
 
 
-def export_model(ckpt: Path, out: Path, cfg: AdaptConfig, base: Base, post: Any) -> None:
+def export_model(
+    ckpt: Path, out: Path, cfg: AdaptConfig, base: Base, post: ResidualCorrection | None
+) -> None:
     """training.export.onnx on ``ckpt`` -> ``out`` (+ .pt), with the base's tta and ``post``."""
     version = cfg.version or f"{base.predictor.card.version}+rig"
     ecfg = export.ExportConfig(
@@ -165,7 +169,9 @@ class Scoring:
     before: float
 
 
-def judge(cfg: AdaptConfig, b: Base, ckpt: Path, s: Scoring, out: Path) -> tuple[AdaptResult, Any]:
+def judge(
+    cfg: AdaptConfig, b: Base, ckpt: Path, s: Scoring, out: Path
+) -> tuple[AdaptResult, PostJson | None]:
     """Score the adapted network under every correction variant (the base's first); export
     it with the best one when the guard passes. Returns the result and the correction's JSON
     (or "none")."""
@@ -210,10 +216,14 @@ class Provenance:
 
 
 def write_card(
-    out: Path, prov: Provenance, records: list[dict[str, Any]], mae: dict[str, float], post: Any
+    out: Path,
+    prov: Provenance,
+    records: list[dict[str, Any]],
+    mae: dict[str, float],
+    post: PostJson | None,
 ) -> None:
     """OUT/NAME.json: the card beside the model, with the adaptation's provenance."""
-    from service.runtime.card import sha256_file
+    from service.core.hashing import sha256_file
 
     cfg, base = prov.cfg, prov.base
     card = {

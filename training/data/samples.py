@@ -26,6 +26,7 @@ from torch.utils.data import Dataset as TorchDataset
 
 from service.core import preprocess, rescale
 from training.data import split
+from training.data.union import SceneSource
 
 MAP_KEYS = ("image", "sparse", "weight", "fill")
 
@@ -145,7 +146,7 @@ class ContactSamples(TorchDataset[dict[str, torch.Tensor]]):
 
     def __init__(
         self,
-        dataset: Any,
+        dataset: SceneSource,
         names: list[str],
         spec: SampleSpec,
         seed: int = 0,
@@ -222,7 +223,7 @@ def collate(items: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
 
 
 def validation_items(
-    dataset: Any, names: list[str], counts: list[int], spec: SampleSpec, seed: int
+    dataset: SceneSource, names: list[str], counts: list[int], spec: SampleSpec, seed: int
 ) -> list[dict[str, Any]]:
     """Fixed full-frame validation items: per scene one seeded held-out split
     (training.data.split.holdout), per count the input set's first ``count`` points. Maps

@@ -16,9 +16,12 @@ Same generator state, same points: same split, on any machine.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from training.data.union import SceneSource
 
 MIN_INPUTS = 3  # the engine refuses fewer (service.core.contacts.validate)
 VALIDATION_SALT = 104729  # seeds the scene split apart from every other use of the run's seed
@@ -66,7 +69,7 @@ def split_scenes(names: Sequence[str], fraction: float, seed: int) -> tuple[list
 
 
 def heldout_scenes(
-    ds: Any, names: list[str] | None, scenes: int, fraction: float = 0.3
+    ds: SceneSource, names: list[str] | None, scenes: int, fraction: float = 0.3
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """(image, held (M, 3), rest (N, 3)) per tuning scene, from contacts alone.
 

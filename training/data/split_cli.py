@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from service.core.dataset import DatasetError
+from service.core.errors import DatasetError
 from training.data import split_file
 
 

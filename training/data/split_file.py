@@ -20,7 +20,8 @@ import json
 from pathlib import Path
 from typing import Any
 
-from service.core.dataset import Dataset, DatasetError, atomic_write
+from service.core.dataset import Dataset, atomic_write
+from service.core.errors import DatasetError
 from training.data.split import split_scenes
 
 SPLIT_FILE = "split.json"

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core.dataset import Dataset, DatasetError, DatasetMeta, SampleContacts
+from service.core.dataset import Dataset, DatasetMeta, SampleContacts
+from service.core.errors import DatasetError
 
 SEPARATOR = ":"
 
@@ -93,7 +94,10 @@ def _common(values: Iterable[str]) -> str:
     return distinct[0] if len(distinct) == 1 else "mixed"
 
 
-def open_datasets(roots: Sequence[str | Path] | str | Path) -> Dataset | DatasetUnion:
+SceneSource = Dataset | DatasetUnion  # what the splitter, samples and sweeps read scenes from
+
+
+def open_datasets(roots: Sequence[str | Path] | str | Path) -> SceneSource:
     """One folder -> :class:`Dataset`; several -> :class:`DatasetUnion`."""
     if isinstance(roots, str | Path):
         return Dataset(roots)

@@ -7,7 +7,9 @@ the checkpoint; the card's ``test_metrics`` hold the evaluation on the test scen
 
 from __future__ import annotations
 
+import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -30,7 +32,7 @@ def _dataset_info(path: str) -> dict[str, Any]:
     return {"path": path, **{k: meta[k] for k in keep if k in meta}}
 
 
-def _training_data(value: Any) -> list[dict[str, Any]]:
+def _training_data(value: str | Sequence[str] | None) -> list[dict[str, Any]]:
     """One info dict per training folder (``--train-data`` may name several)."""
     paths = [value] if isinstance(value, str) else list(value or [])
     return [_dataset_info(str(p)) for p in paths if str(p)]
@@ -135,14 +137,14 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def _tta_md(tta: Any) -> str:
+def _tta_md(tta: object) -> str:
     passes = len(symmetry.MODES.get(str(tta or "none"), ()))
     if passes == 1:
         return "none (one pass)"
     return f"{tta} ({passes or '?'} mirrored/transposed passes averaged; service.core.symmetry)"
 
 
-def _post_md(post: Any) -> str:
+def _post_md(post: object) -> str:
     if not isinstance(post, dict) or not post.get("residual_correction"):
         return "none (the network's map is served as is)"
     params = ", ".join(f"{k} {v}" for k, v in post["residual_correction"].items())
@@ -186,7 +188,7 @@ def write_from_report(
     return write_card(model_path, report, meta, commands, md_text, notes)
 
 
-def add_arguments(p: Any) -> None:
+def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("model", type=Path, help="the evaluated .onnx model")
     p.add_argument("--report", type=Path, required=True, help="evaluate's --out folder")
     p.add_argument("--train-data", nargs="*", default=[], help="training dataset folder(s)")
@@ -194,7 +196,7 @@ def add_arguments(p: Any) -> None:
     p.add_argument("--card-command", nargs="*", default=[], metavar="STEP=COMMAND")
 
 
-def run(args: Any) -> int:
+def run(args: argparse.Namespace) -> int:
     """Rewrite MODEL.json/.md from an existing report (no re-evaluation); the report must be of
     this very file (same sha256)."""
     import sys

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,21 +34,13 @@ from typing import Any
 import numpy as np
 
 from service.core import baselines, contacts, metrics
+from service.core.uncertainty import DISTRIBUTION
 from service.runtime.predictor import Predictor
 from training.data.split import choose_inputs
 from training.eval import ledger, manifest, progress, uncertainty
 from training.eval.config import EvaluateConfig
 from training.eval.manifest import TestSetError, TestSetId
 from training.eval.report import report_head, report_md, summarize
-
-
-def _distribution() -> str:
-    """The error distribution the service's σ stands for (service.core.uncertainty)."""
-    try:
-        from service.core import uncertainty as served
-    except ImportError:  # a service without uncertainty: the name the interval function takes
-        return "laplace"
-    return str(getattr(served, "DISTRIBUTION", "laplace"))
 
 
 def score_scene(
@@ -78,17 +71,17 @@ def score_scene(
 
 
 def predict(
-    model: Any, image: np.ndarray, cset: contacts.ContactSet, px: float, want_sigma: bool
+    model: Predictor, image: np.ndarray, cset: contacts.ContactSet, px: float, want_sigma: bool
 ) -> tuple[np.ndarray, np.ndarray | None, float]:
     """(depth (H, W) µm, σ (H, W) µm or None, seconds of the depth pipeline) of one model.
 
-    With ``want_sigma`` and a model that has ``predict_full`` (service.runtime.predictor) its
-    σ is kept and the time of its ``uncertainty`` stage left out of the seconds."""
+    With ``want_sigma`` the σ of :meth:`Predictor.predict_full` is kept and the time of its
+    ``uncertainty`` stage left out of the seconds."""
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
-    if want_sigma and hasattr(model, "predict_full"):
+    if want_sigma:
         out = model.predict_full(image, cset, px, timings=timings)
-        depth, sigma = out.depth, getattr(out, "uncertainty", None)
+        depth, sigma = out.depth, out.uncertainty
     else:
         depth, sigma = model.predict(image, cset, px, timings=timings), None
     seconds = time.perf_counter() - t0 - timings.get("uncertainty", 0.0) / 1000.0
@@ -96,7 +89,7 @@ def predict(
 
 
 def evaluate_dataset(
-    models: dict[str, Any],
+    models: Mapping[str, Predictor],
     data: str,
     counts: list[int],
     methods: list[str],
@@ -113,7 +106,6 @@ def evaluate_dataset(
     ds = Dataset(data)
     names = ds.names[:max_scenes] if max_scenes else ds.names
     px = float(ds.meta.pixel_size_um)
-    dist = _distribution()
     scores: dict[int, dict[str, list[dict[str, float]]]] = {c: {} for c in counts}
     examples: list[dict[str, Any]] = []
     times: dict[str, list[float]] = {}
@@ -134,7 +126,7 @@ def evaluate_dataset(
                 preds[method] = baselines.fill(
                     method, cset.points, points_shape(image), image, pixel_size_um=px
                 )
-            for method, row in score_scene(preds, gt, held, sigmas, dist).items():
+            for method, row in score_scene(preds, gt, held, sigmas, DISTRIBUTION).items():
                 scores[count].setdefault(method, []).append(row)
             if len(examples) < keep_examples and count == max(counts) and gt is not None:
                 examples.append(
@@ -174,7 +166,7 @@ def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
     sets, pairs, book = _release_gate(cfg, models, datasets)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    report = report_head(cfg, models["network"], cfg.ablation, _distribution())
+    report = report_head(cfg, models["network"], cfg.ablation, DISTRIBUTION)
     examples = _score_sets(cfg, models, datasets, sets, report)
     if plots.plot_reliability(report["datasets"], out / "reliability.png"):
         report["reliability_png"] = "reliability.png"

@@ -24,11 +24,12 @@ import datetime as dt
 import hashlib
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from service.runtime.card import sha256_file
+from service.core.hashing import sha256_file
 
 MANIFEST = "testset.json"
 NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$")
@@ -171,10 +172,10 @@ def identify(root: str | Path, allow_unfrozen: bool = False) -> TestSetId:
     return verify(root)
 
 
-def refuse_test_sets(paths: Any, who: str) -> None:
+def refuse_test_sets(paths: str | Path | Sequence[str | Path], who: str) -> None:
     """TestSetError if any of ``paths`` (one path or several) is a frozen test set: choices
     (tuning sweeps, diagnostics) run on development data only."""
-    many = paths if isinstance(paths, list | tuple) else [paths]
+    many = [paths] if isinstance(paths, str | Path) else list(paths)
     for path in many:
         manifest = read_manifest(Path(path))
         if manifest is not None:

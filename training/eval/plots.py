@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
 
@@ -11,8 +11,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
-def _save(fig: Any, path: str | Path, dpi: int) -> None:
+
+def _save(fig: Figure, path: str | Path, dpi: int) -> None:
     """Lay out, write ``fig`` as PNG at ``path`` (``dpi`` dots per inch) and free it."""
     fig.tight_layout()
     fig.savefig(path, dpi=dpi)

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -20,6 +20,9 @@ from training.eval import bootstrap
 from training.eval.config import BASELINES, EvaluateConfig, argv_of
 from training.eval.uncertainty import NOMINAL
 from training.fields import as_dict
+
+if TYPE_CHECKING:
+    from service.runtime.predictor import Predictor
 
 __all__ = ["BASELINES", "argv_of", "report_head", "report_md", "summarize"]
 
@@ -177,7 +180,7 @@ def report_md(report: dict[str, Any], order: list[str]) -> str:
 
 
 def report_head(
-    cfg: EvaluateConfig, model: Any, ablations: list[tuple[str, Path]], distribution: str
+    cfg: EvaluateConfig, model: Predictor, ablations: list[tuple[str, Path]], distribution: str
 ) -> dict[str, Any]:
     """The report's identity part: model, ablations, counts, seed, bootstrap, the config (as a
     dict) and its command line (which the ledger records)."""

@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from service.core.dataset import Dataset
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.figure import Figure
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,9 +34,15 @@ def _gray(image: np.ndarray) -> np.ndarray:
 
 
 def _height_panel(
-    ax: Any, fig: Any, depth: np.ndarray | None, pts: np.ndarray, shape: tuple[int, int], top: float
+    ax: Axes,
+    fig: Figure,
+    depth: np.ndarray | None,
+    pts: np.ndarray,
+    shape: tuple[int, int],
+    top: float,
 ) -> None:
     """True height (colormap, µm) or, without depth/, the contacts coloured by height."""
+    im: ScalarMappable
     if depth is not None:
         im = ax.imshow(depth, cmap="viridis", vmin=0.0, vmax=top)
         ax.set_title(f"true height (max {depth.max():.2f} µm)")
@@ -46,7 +57,7 @@ def _height_panel(
 
 
 def _contacts_panel(
-    ax: Any, fig: Any, image: np.ndarray, pts: np.ndarray, kinds: list[str], top: float
+    ax: Axes, fig: Figure, image: np.ndarray, pts: np.ndarray, kinds: list[str], top: float
 ) -> None:
     """Contacts over the image: cells coloured by reading, substrate as red crosses."""
     ax.imshow(image, cmap="gray")

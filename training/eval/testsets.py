@@ -17,7 +17,6 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 from training.sim import GENERATOR_VERSION
 
@@ -67,7 +66,7 @@ def heldout_choice(path: Path = RECIPE) -> tuple[str, str, str]:
     return DEFAULT_HELDOUT[0], DEFAULT_HELDOUT[1], "default (no choice in recipe.yaml)"
 
 
-def _find_heldout(data: Any) -> tuple[str, str] | None:
+def _find_heldout(data: object) -> tuple[str, str] | None:
     """``held_out: {family, contrast}`` or ``heldout_family`` + ``heldout_contrast`` keys,
     at any depth of the YAML mapping."""
     if not isinstance(data, dict):

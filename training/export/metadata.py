@@ -34,7 +34,7 @@ def metadata(
     train_cfg = ckpt.get("train_config", {}) or {}
     normalization = {
         "function": "service.core.preprocess.normalize_image",
-        "version": getattr(preprocess, "NORMALIZATION_VERSION", preprocess.NORMALIZATION),
+        "version": preprocess.NORMALIZATION,
         "description": preprocess.NORMALIZATION,
     }
     props: dict[str, Any] = {

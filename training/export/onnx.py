@@ -31,10 +31,10 @@ import time
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import onnx
+import onnxruntime as ort
 import torch
 from torch import nn
 
@@ -54,6 +54,7 @@ from training.export.perf import gflops, inputs_for, median_p95, run_times_ms
 from training.export.weights import sha256_hex, weights_bytes, write_weights
 from training.fields import setting
 from training.modeling.build import build_from_checkpoint
+from training.modeling.model import CellDepthNet
 
 __all__ = ["ExportConfig", "ExportError", "ExportResult", "add_arguments", "attach_metadata"]
 __all__ += ["command_line", "config_from_args", "export", "metadata", "parity", "run"]
@@ -67,7 +68,7 @@ TRACE_SIZE = (96, 128)
 
 def output_names(net: nn.Module) -> list[str]:
     """The graph's outputs: ``depth``, and ``uncertainty`` when ``net`` has a σ head."""
-    has_head = getattr(net, "sigma_head", None) is not None
+    has_head = isinstance(net, CellDepthNet) and net.sigma_head is not None
     return [OUTPUT_NAME, UNCERTAINTY_NAME] if has_head else [OUTPUT_NAME]
 
 
@@ -114,7 +115,7 @@ def to_onnx_bytes(net: nn.Module, opset: int = DEFAULT_OPSET) -> bytes:
 
 
 def parity(
-    session: Any,
+    session: ort.InferenceSession,
     reference: nn.Module,
     pixel_size_um: float,
     tip_diameter_um: float,

@@ -9,10 +9,19 @@ on the training crops, where the teacher is a frozen network (``distill_teacher`
 checkpoint or an exported weights-only ``NAME.pt``) and its ensemble is computed on the same
 inputs, each pass's answer mapped back. Supervision stays weak: the teacher itself learned from
 contacts only, and the contact terms of the loss are unchanged.
+
+The torch transforms are not written again: :func:`forward` and :func:`inverse` move each pixel
+where ``Symmetry.forward`` / ``.inverse`` move it (the numpy transform applied once to an index
+grid, cached per shape), and :func:`ensemble` sums the passes in MODES order in float64 as
+service.core.symmetry.ensemble does, so the teacher's target is the served ensemble.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator, Mapping
+from functools import lru_cache
+
+import numpy as np
 import torch
 from torch import nn
 
@@ -23,35 +32,60 @@ from training.modeling.build import build_from_config
 MAP_KEYS = ("image", "sparse", "weight", "fill")
 
 
-def forward(s: Symmetry, x: torch.Tensor) -> torch.Tensor:
-    """(B, C, H, W) -> transformed (B, C, W, H when transposed); as Symmetry.forward."""
-    out = x.transpose(-1, -2) if s.transpose else x
-    if s.flip_rows:
-        out = out.flip(-2)
-    if s.flip_cols:
-        out = out.flip(-1)
-    return out
+@lru_cache(maxsize=64)  # 8 symmetries × 2 directions × a few crop shapes
+def _order(sym: Symmetry, shape: tuple[int, int], back: bool, device: torch.device) -> torch.Tensor:
+    """Flat source index (int64, on ``device``) of every pixel of ``Symmetry.forward`` (``back``:
+    ``.inverse``) applied to an (h, w) grid: the numpy transform, recorded as a permutation."""
+    grid = np.arange(shape[0] * shape[1], dtype=np.int64).reshape(shape)
+    moved = sym.inverse(grid) if back else sym.forward(grid)
+    return torch.from_numpy(moved.ravel()).to(device)
 
 
-def inverse(s: Symmetry, x: torch.Tensor) -> torch.Tensor:
-    """Undo :func:`forward`."""
-    out = x
-    if s.flip_cols:
-        out = out.flip(-1)
-    if s.flip_rows:
-        out = out.flip(-2)
-    return out.transpose(-1, -2) if s.transpose else out
+def _permuted(sym: Symmetry, x: torch.Tensor, back: bool) -> torch.Tensor:
+    """(..., H, W) -> the transformed tensor ((..., W, H) when ``sym`` transposes)."""
+    h, w = int(x.shape[-2]), int(x.shape[-1])
+    out_shape = (w, h) if sym.transpose else (h, w)
+    flat = x.flatten(-2)[..., _order(sym, (h, w), back, x.device)]
+    return flat.reshape(*x.shape[:-2], *out_shape)
+
+
+def forward(sym: Symmetry, x: torch.Tensor) -> torch.Tensor:
+    """The torch form of ``Symmetry.forward`` on (..., H, W): the same pixels moved."""
+    return _permuted(sym, x, back=False)
+
+
+def inverse(sym: Symmetry, x: torch.Tensor) -> torch.Tensor:
+    """The torch form of ``Symmetry.inverse``: undoes :func:`forward`."""
+    return _permuted(sym, x, back=True)
+
+
+def passes(
+    run: Callable[[dict[str, torch.Tensor]], torch.Tensor],
+    inputs: Mapping[str, torch.Tensor],
+    mode: str,
+) -> Iterator[torch.Tensor]:
+    """The ensemble's passes in ``MODES[mode]`` order, as service.core.symmetry.ensemble runs
+    them: ``run`` on each symmetry's transformed inputs, its answer mapped back (..., H, W)."""
+    for sym in MODES[check_mode(mode, "distill_tta")]:
+        yield inverse(sym, run({k: forward(sym, v) for k, v in inputs.items()}))
 
 
 @torch.no_grad()
-def ensemble(net: nn.Module, batch: dict[str, torch.Tensor], mode: str) -> torch.Tensor:
-    """Mean over MODES[mode] of ``net``'s depth (B, 1, H, W) µm on the transformed maps,
-    mapped back (square crops, or non-transposing modes, keep H, W)."""
-    outs = []
-    for s in MODES[check_mode(mode, "distill_tta")]:
-        maps = [forward(s, batch[k]) for k in MAP_KEYS]
-        outs.append(inverse(s, net(*maps)["depth"]))
-    return torch.stack(outs).mean(0)
+def ensemble(net: nn.Module, batch: Mapping[str, torch.Tensor], mode: str) -> torch.Tensor:
+    """Mean over MODES[mode] of ``net``'s depth (B, 1, H, W) µm on the transformed maps, mapped
+    back: the passes summed in float64 in MODES order, as the engine averages them
+    (service.core.symmetry.ensemble); float32 out."""
+
+    def run(maps: dict[str, torch.Tensor]) -> torch.Tensor:
+        depth: torch.Tensor = net(*(maps[k] for k in MAP_KEYS))["depth"]
+        return depth
+
+    total, n = None, 0
+    for out in passes(run, {k: batch[k] for k in MAP_KEYS}, mode):
+        total = out.double() if total is None else total + out
+        n += 1
+    assert total is not None
+    return (total / n).float()
 
 
 def load_teacher(path: str, device: torch.device) -> nn.Module:

@@ -23,10 +23,12 @@ Only ``group = offset_group = 1`` is supported (all this project needs).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import Protocol
 
 import torch
 from torch import Tensor, nn
+from torch._C import TensorType, Value
+from torch.autograd.function import FunctionCtx
 
 IMPLS = ("torch", "onnx")
 
@@ -101,12 +103,18 @@ def deform_conv2d_torch(
     return out
 
 
+class _OnnxGraph(Protocol):
+    """The graph context ONNX symbolic functions receive (only ``op`` is used)."""
+
+    def op(self, name: str, *inputs: Value, **attributes: object) -> Value: ...
+
+
 class _DeformConvOnnx(torch.autograd.Function):
     """Forward = torch reference; ``symbolic`` = ONNX ``DeformConv`` (opset 19)."""
 
     @staticmethod
     def forward(
-        ctx: Any,
+        ctx: FunctionCtx,
         x: Tensor,
         offset: Tensor,
         weight: Tensor,
@@ -120,16 +128,16 @@ class _DeformConvOnnx(torch.autograd.Function):
 
     @staticmethod
     def symbolic(
-        g: Any,
-        x: Any,
-        offset: Any,
-        weight: Any,
-        bias: Any,
-        mask: Any,
+        g: _OnnxGraph,
+        x: Value,
+        offset: Value,
+        weight: Value,
+        bias: Value,
+        mask: Value,
         stride: int,
         padding: int,
         dilation: int,
-    ) -> Any:
+    ) -> Value:
         kh, kw = _static_kernel(weight)
         return g.op(
             "DeformConv",
@@ -147,9 +155,12 @@ class _DeformConvOnnx(torch.autograd.Function):
         )
 
 
-def _static_kernel(weight: Any) -> tuple[int, int]:
+def _static_kernel(weight: Value) -> tuple[int, int]:
     """Kernel size from a traced weight value (its type carries the static shape)."""
-    sizes = weight.type().sizes()
+    kind = weight.type()
+    sizes = kind.sizes() if isinstance(kind, TensorType) else None
+    if sizes is None:
+        raise ValueError("DeformConv export: the weight's shape must be static")
     return int(sizes[2]), int(sizes[3])
 
 

@@ -21,6 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from training.sim.render_config import RenderConfig
+
 FULL_WELL_E = 32000.0
 READ_NOISE_E = 7.0
 ADC_MAX = 4095
@@ -55,7 +57,7 @@ def _exposure(intensity: np.ndarray, lo_hi: tuple[float, float], rng: np.random.
 
 def camera(
     intensity: np.ndarray,
-    cfg: Any,
+    cfg: RenderConfig,
     rng: np.random.Generator,
     params: dict[str, Any],
     bit_depth: int = 8,

@@ -14,10 +14,11 @@ import cv2
 import numpy as np
 
 from training.sim.cell_layout import smooth_noise
+from training.sim.render_config import RenderConfig
 
 
 def _drift(
-    shape: tuple[int, int], cfg: Any, rng: np.random.Generator, params: dict[str, Any]
+    shape: tuple[int, int], cfg: RenderConfig, rng: np.random.Generator, params: dict[str, Any]
 ) -> np.ndarray:
     """Multiplicative drift field float32 (H, W): smooth non-uniformity × row flicker."""
     h, w = shape
@@ -31,7 +32,7 @@ def _drift(
 
 
 def illumination(
-    shape: tuple[int, int], cfg: Any, rng: np.random.Generator, params: dict[str, Any]
+    shape: tuple[int, int], cfg: RenderConfig, rng: np.random.Generator, params: dict[str, Any]
 ) -> np.ndarray:
     """I0 field (mean ≈ 1), float32 (H, W); ``params`` records what was drawn."""
     h, w = shape

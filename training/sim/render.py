@@ -24,6 +24,7 @@ from training.sim.camera import camera
 from training.sim.families.optical import blobs
 from training.sim.illumination import illumination
 from training.sim.optics import CONTRASTS
+from training.sim.render_config import RenderConfig
 
 REFERENCE_FIELD_UM2 = 640 * 480 * 0.293**2  # the rig's 20× field
 
@@ -33,35 +34,6 @@ OBJECTIVES = (  # (smallest pixel size µm/px, name, NA range) on such rigs (typ
     (0.21, "20x", (0.40, 0.50)),
     (0.0, "40x", (0.55, 0.75)),
 )
-
-
-@dataclass
-class RenderConfig:
-    """Ranges the renderer draws from (µm, rad, fractions); ``defocus_sign`` +1, -1, 0 = mixed.
-
-    ``na`` None = drawn from the objective class of the pixel size (:data:`OBJECTIVES`).
-    ``focus_offset_um``: bound of the focus error of the in-focus modes (phase, Hoffman,
-    DIC), drawn per frame (drift between frames, ±1 µm over minutes); ``focus_tilt_um``:
-    focus change across the frame (tilted dish, drift during acquisition).
-    """
-
-    wavelength_um: float = 0.55
-    n_medium: float = 1.335
-    na: float | None = None
-    defocus_um: tuple[float, float] = (0.5, 3.0)
-    defocus_sign: int = 0
-    coherence_na: tuple[float, float] = (0.05, 0.2)
-    dn_cytoplasm: tuple[float, float] = (0.02, 0.04)
-    background_fraction: tuple[float, float] = (0.4, 0.8)
-    vignetting: tuple[float, float] = (0.05, 0.2)
-    gradient: tuple[float, float] = (0.02, 0.05)
-    max_debris: int = 20
-    max_dust: int = 3
-    prnu: float = 0.01
-    focus_offset_um: float = 1.0
-    focus_tilt_um: tuple[float, float] = (0.0, 1.0)
-    illumination_drift: tuple[float, float] = (0.0, 0.03)
-    flicker: tuple[float, float] = (0.0, 0.01)
 
 
 @dataclass

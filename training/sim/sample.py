@@ -9,16 +9,19 @@ drawn log-uniformly.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Any
+from typing import Any, TypeVar
 
 import cv2
 import numpy as np
 
 from service.core import dataset
-from training.sim import contact_plans, contacts_sim, render, simulate
+from training.sim import contact_plans, contacts_sim, simulate
+from training.sim.render_config import RenderConfig
+
+T = TypeVar("T")
 
 
-def choose(values: list[Any], rng: np.random.Generator) -> Any:
+def choose(values: list[T], rng: np.random.Generator) -> T:
     """One of ``values``: the only one without drawing, else uniformly at random."""
     return values[0] if len(values) == 1 else values[int(rng.integers(len(values)))]
 
@@ -45,7 +48,7 @@ def scene_config(settings: dict[str, Any], rng: np.random.Generator) -> simulate
         bit_depth=bits,
         confluence=float(rng.uniform(*settings["confluence"])),
         mitotic_fraction=settings["mitotic_fraction"],
-        render=replace(render.RenderConfig(), defocus_sign=sign),
+        render=replace(RenderConfig(), defocus_sign=sign),
     )
 
 
@@ -79,7 +82,7 @@ def contacts(
     return points, kinds, strategy, model
 
 
-def _jsonable(v: Any) -> Any:
+def _jsonable(v: object) -> object:
     if isinstance(v, float):
         return round(v, 4)
     if isinstance(v, np.generic):

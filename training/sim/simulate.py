@@ -19,6 +19,7 @@ import numpy as np
 from training.sim import camera, render
 from training.sim.families import FAMILIES, Canvas, Geometry
 from training.sim.optics import CONTRASTS
+from training.sim.render_config import RenderConfig
 
 __all__ = [
     "CONTRASTS",
@@ -51,7 +52,7 @@ class SceneConfig:
     margin_um: float = 20.0
     family: str = "hela"
     bit_depth: int = 8
-    render: render.RenderConfig = field(default_factory=render.RenderConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:

@@ -25,8 +25,9 @@ import numpy as np
 from service.core import dataset
 from training import fields
 from training.data import split_file
-from training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim, render
+from training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim
 from training.sim.config import SimConfig, command_line, settings
+from training.sim.render_config import RenderConfig
 from training.sim.sample import make_sample
 
 
@@ -89,7 +90,7 @@ def _meta(
     extra: dict[str, Any] = {
         "generator": GENERATOR_VERSION,
         "generator_settings": resolved,
-        "render_ranges": asdict(render.RenderConfig()),
+        "render_ranges": asdict(RenderConfig()),
         "cameras": {str(k): asdict(v) for k, v in camera.CAMERAS.items()},
         "contact_failure_rates": asdict(contacts_sim.FailureRates()),
         "planner_strategy": " ".join(resolved["contact_strategy"]),

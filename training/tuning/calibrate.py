@@ -40,8 +40,8 @@ from scipy.optimize import minimize
 from scipy.stats import spearmanr
 
 from service.core import contacts, rescale, symmetry, uncertainty
+from service.core.hashing import sha256_file
 from service.core.metrics import sample_bilinear
-from service.runtime.card import sha256_file
 from service.runtime.predictor import ModelScaleMap, Predictor
 from training import fields
 from training.data.split import heldout_scenes
@@ -81,7 +81,7 @@ class CalibrateResult:
 
 
 def mode_maps(
-    model: Predictor, image: np.ndarray, cset: Any, px: float
+    model: Predictor, image: np.ndarray, cset: contacts.ContactSet, px: float
 ) -> dict[str, ModelScaleMap]:
     """Each ensemble mode's model-grid map (with spread and head σ) from one d4 run."""
     passes: list[tuple[np.ndarray, np.ndarray | None]] = []

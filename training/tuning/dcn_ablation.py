@@ -24,7 +24,6 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from functools import partial
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -49,7 +48,9 @@ def offsets(net: nn.Module, variant: str, record: list[float] | None = None) -> 
         raise ValueError(f"variant: must be one of {VARIANTS}, got {variant!r}")
     layers = [m for m in net.modules() if isinstance(m, DeformConv2d)]
 
-    def hook(module: nn.Module, _: Any, raw: torch.Tensor, layer: DeformConv2d) -> torch.Tensor:
+    def hook(
+        module: nn.Module, _: tuple[torch.Tensor, ...], raw: torch.Tensor, layer: DeformConv2d
+    ) -> torch.Tensor:
         n_off = 2 * layer.k * layer.k
         if record is not None:
             record.append(float(raw[:, :n_off].abs().mean()))

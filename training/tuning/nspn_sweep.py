@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import torch
@@ -42,7 +41,9 @@ class TorchSession:
     def __init__(self, net: torch.nn.Module) -> None:
         self.net = net
 
-    def run(self, names: list[str], feed: dict[str, np.ndarray], options: Any = None) -> list:
+    def run(
+        self, names: list[str], feed: dict[str, np.ndarray], options: object = None
+    ) -> list[np.ndarray]:
         args = [torch.from_numpy(feed[k]) for k in preprocess.INPUT_NAMES]
         with torch.no_grad():
             return [self.net(*args)["depth"].numpy()]

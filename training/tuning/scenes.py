@@ -12,24 +12,23 @@ from __future__ import annotations
 import argparse
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from training.data.split import heldout_scenes
-from training.data.union import open_datasets
+from training.data.union import SceneSource, open_datasets
 from training.eval.manifest import refuse_test_sets
 from training.eval.progress import bar
 
 
-def open_dev(data: Path | list[Path], who: str) -> Any:
+def open_dev(data: Path | list[Path], who: str) -> SceneSource:
     """The folder(s) as one dataset (training.data.union); TestSetError for a test set."""
     refuse_test_sets(data, who)
     return open_datasets(data)
 
 
 def dev_scenes(
-    ds: Any, names: list[str] | None, scenes: int, desc: str, quiet: bool = False
+    ds: SceneSource, names: list[str] | None, scenes: int, desc: str, quiet: bool = False
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """heldout_scenes(ds, names, scenes): (image, held (M, 3), rest (N, 3)) per scene, with a
     progress bar (training.eval.progress) over them."""

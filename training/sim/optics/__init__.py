@@ -15,12 +15,13 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from training.sim.optics import brightfield, dic, hoffman, phase
+from training.sim.render_config import RenderConfig
 
 
 class ContrastMode(NamedTuple):
     """A contrast mode's two functions (see the module docstring)."""
 
-    draw: Callable[[Any, np.random.Generator], dict[str, Any]]
+    draw: Callable[[RenderConfig, np.random.Generator], dict[str, Any]]
     form: Callable[..., np.ndarray]
 
 

@@ -14,9 +14,10 @@ from typing import Any
 import numpy as np
 
 from training.sim.optics.common import coherent_pupil, freq_grid, phase
+from training.sim.render_config import RenderConfig
 
 
-def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+def draw(cfg: RenderConfig, rng: np.random.Generator) -> dict[str, Any]:
     """Scene parameters: nominal defocus (µm, signed) and condenser NA."""
     sign = cfg.defocus_sign if cfg.defocus_sign else rng.choice([-1, 1])
     dz = float(sign * rng.uniform(*cfg.defocus_um))
@@ -25,7 +26,7 @@ def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
 
 
 def form(
-    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: Any, p: dict[str, Any], dz: float
+    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: RenderConfig, p: dict[str, Any], dz: float
 ) -> np.ndarray:
     """Relative intensity float32 (H, W) at defocus ``dz`` µm of OPL/absorbance (H, W)."""
     f = freq_grid(opl.shape, px)

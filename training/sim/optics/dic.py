@@ -16,9 +16,10 @@ from typing import Any
 import numpy as np
 
 from training.sim.optics.common import absorbed, blurred_otf, directional_filter, freq_grid
+from training.sim.render_config import RenderConfig
 
 
-def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+def draw(cfg: RenderConfig, rng: np.random.Generator) -> dict[str, Any]:
     """Scene parameters: shear (µm), shear angle (rad), bias β (rad), condenser blur (µm)."""
     return {
         "shear_um": float(rng.uniform(0.1, 0.5)),
@@ -36,7 +37,7 @@ def sheared_difference(
 
 
 def form(
-    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: Any, p: dict[str, Any], dz: float
+    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: RenderConfig, p: dict[str, Any], dz: float
 ) -> np.ndarray:
     """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
     f = freq_grid(opl.shape, px)

@@ -19,9 +19,10 @@ from typing import Any
 import numpy as np
 
 from training.sim.optics.common import absorbed, blurred_otf, directional_filter, freq_grid, phase
+from training.sim.render_config import RenderConfig
 
 
-def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+def draw(cfg: RenderConfig, rng: np.random.Generator) -> dict[str, Any]:
     """Scene parameters: slit angle (rad, any), gain k (µm/rad), zones, unmodulated part."""
     return {
         "slit_angle_rad": float(rng.uniform(0.0, 2 * np.pi)),
@@ -53,7 +54,7 @@ def gradient_along(
 
 
 def form(
-    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: Any, p: dict[str, Any], dz: float
+    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: RenderConfig, p: dict[str, Any], dz: float
 ) -> np.ndarray:
     """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
     f = freq_grid(opl.shape, px)

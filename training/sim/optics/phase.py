@@ -15,9 +15,10 @@ from typing import Any
 import numpy as np
 
 from training.sim.optics.common import absorbed, defocus_mtf, freq_grid, objective_otf, phase
+from training.sim.render_config import RenderConfig
 
 
-def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
+def draw(cfg: RenderConfig, rng: np.random.Generator) -> dict[str, Any]:
     """Scene parameters: ring cut-off (cycles/µm), gain (per rad), saturation."""
     f_ring = float(rng.uniform(0.03, 0.08))  # cycles/µm: halo of ~12–35 µm
     kappa = float(rng.uniform(0.8, 1.3))  # per radian
@@ -26,7 +27,7 @@ def draw(cfg: Any, rng: np.random.Generator) -> dict[str, Any]:
 
 
 def form(
-    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: Any, p: dict[str, Any], dz: float
+    opl: np.ndarray, absorb: np.ndarray, px: float, cfg: RenderConfig, p: dict[str, Any], dz: float
 ) -> np.ndarray:
     """Relative intensity float32 (H, W) at focus error ``dz`` µm of OPL/absorbance (H, W)."""
     f_ring, sat = p["ring_cutoff_per_um"], p["phase_saturation"]
