@@ -2,6 +2,7 @@
 PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
+TYPECHECK := build/typecheck
 # .venv holds exactly one lock of requirements/ (requirements/venv.sh makes it anew when the
 # lock changes): dev for the targets below, serve for `make serve` alone.
 VENV_DEV := PY=$(PY) bash requirements/venv.sh dev
@@ -23,7 +24,12 @@ serve:
 lint: venv
 	$(BIN)/ruff check service training tests benchmarks setup.py requirements
 	$(BIN)/ruff format --check service training tests benchmarks setup.py requirements
-	$(BIN)/mypy service training benchmarks
+	@# mypy cannot follow setuptools' editable import hook from `celldepth` to service/ and
+	@# training/ (setup.py): a tree of links gives it the installed layout, made anew each run.
+	rm -rf $(TYPECHECK) && mkdir -p $(TYPECHECK)/celldepth
+	for e in service/*; do [ "$${e##*/}" = __pycache__ ] || ln -s "$(CURDIR)/$$e" $(TYPECHECK)/celldepth/; done
+	ln -s "$(CURDIR)/training" $(TYPECHECK)/celldepth/training
+	MYPYPATH=$(TYPECHECK) $(BIN)/mypy -p celldepth -p benchmarks
 
 test: lint browser
 	$(BIN)/python -m pytest -m "not slow" -q

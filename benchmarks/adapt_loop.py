@@ -4,21 +4,22 @@ Steps, each timed:
 
 1. **New rig.** ``celldepth-train simulate`` (a subprocess) makes ``--capture-scenes`` and
    ``--eval-scenes`` other scenes of a family and contrast the base never trained on (default:
-   the recipe's held-out pair, training.eval.testsets.heldout_choice) at ``--pixel-size``;
+   the recipe's held-out pair, celldepth.training.eval.testsets.heldout_choice) at ``--pixel-size``;
    seeds ``SeedSequence([seed, SALT, k])``, k = 0 captures, 1 evaluation.
 2. **Server.** ``celldepth serve --model BASE.onnx --capture-dir WORK/captures`` with a token
-   (service.bench.server.ServerProcess, free loopback ports), waited for until ready.
+   (celldepth.bench.server.ServerProcess, free loopback ports), waited for until ready.
 3. **Captures.** Each capture scene with all its contacts and its pixel size, posted through the
-   SDK (service.client.DepthClient, method network) as a rig posts them. Once they are written,
+   SDK (celldepth.client.DepthClient, method network) as a rig posts them. Once they are written,
    the capture folder is copied to ``WORK/adapt-data``, sample i in posting order named
    ``capture-{i:04d}``: capture saves every successful completion, so the scoring requests
    below land in the capture folder too, and the copy keeps the evaluation scenes out of
    adapt's data; the names make adapt's split and training order the same on every run.
 4. **Before.** The evaluation scenes through ``/v1/complete`` (method network, the server's
    ensemble, and method delaunay) at each ``--counts``: a seeded subset of the scene's contacts
-   (training.data.split.choose_inputs with ``rng([seed, scene, count])``, as evaluate draws it),
-   dense MAE against depth/ (training.eval.evaluate.score_scene), means with 95 % paired
-   bootstrap intervals over scenes (training.eval.report.summarize). The same on the
+   (celldepth.training.data.split.choose_inputs with ``rng([seed, scene, count])``, as evaluate
+   draws it),
+   dense MAE against depth/ (celldepth.training.eval.evaluate.score_scene), means with 95 % paired
+   bootstrap intervals over scenes (celldepth.training.eval.report.summarize). The same on the
    bright-field dev set ``--bf-data`` (frozen test sets refused).
 5. **Adapt.** ``celldepth-train adapt --data WORK/adapt-data --out WORK/adapted --base BASE.pt
    --seed S [--steps N]`` (a subprocess; log in WORK/adapt.log): exit 0 = the guard accepted,
@@ -62,16 +63,16 @@ from typing import Any
 import httpx
 import numpy as np
 
-from service.bench.server import ServerProcess
-from service.client import DepthClient
-from service.client.types import contacts_payload
-from service.core.dataset import Dataset
-from service.core.hashing import sha256_file
-from training.data.split import choose_inputs
-from training.eval import bootstrap, report, testsets
-from training.eval.evaluate import score_scene
-from training.eval.manifest import refuse_test_sets
-from training.fields import options_argv
+from celldepth.bench.server import ServerProcess
+from celldepth.client import DepthClient
+from celldepth.client.types import contacts_payload
+from celldepth.core.dataset import Dataset
+from celldepth.core.hashing import sha256_file
+from celldepth.training.data.split import choose_inputs
+from celldepth.training.eval import bootstrap, report, testsets
+from celldepth.training.eval.evaluate import score_scene
+from celldepth.training.eval.manifest import refuse_test_sets
+from celldepth.training.fields import options_argv
 
 SALT = 770011  # keeps this benchmark's scene seeds apart from every other use of --seed
 REFUSED = 3  # celldepth-train adapt's exit status when the guard refuses
@@ -115,7 +116,7 @@ def simulate(args: argparse.Namespace, out: Path, count: int, seed: int) -> list
     argv += ["--width", str(args.width), "--height", str(args.height)]
     argv += ["--contacts", str(args.contacts), "--contact-strategy", "regions", "--workers", "1"]
     with open(out.parent / f"{out.name}.log", "wb") as log:
-        cmd = [sys.executable, "-m", "training.cli", "simulate", *argv]
+        cmd = [sys.executable, "-m", "celldepth.training.cli", "simulate", *argv]
         subprocess.run(cmd, check=True, stdout=log, stderr=subprocess.STDOUT)
     return ["celldepth-train", "simulate", *argv]
 
@@ -214,7 +215,7 @@ def adapt(args: argparse.Namespace, data: Path, out: Path, log_path: Path) -> di
     env = {**os.environ, "OMP_NUM_THREADS": str(args.threads)}
     t0 = time.perf_counter()
     with open(log_path, "wb") as log:
-        cmd = [sys.executable, "-m", "training.cli", "adapt", *argv]
+        cmd = [sys.executable, "-m", "celldepth.training.cli", "adapt", *argv]
         rc = subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
     wall = time.perf_counter() - t0
     text = log_path.read_text(encoding="utf-8", errors="replace").replace("\r", "\n")

@@ -7,7 +7,7 @@ and the largest absolute difference on pixels inside the convex hull, away from 
 
 Exact ties: integer positions put four or more contacts on one circle now and then; there the
 Delaunay triangulation is not unique, global_fill breaks the tie by a fixed rule
-(service.core.delaunay_jit) and LinearNDInterpolator by qhull's processing order. The table
+(celldepth.core.delaunay_jit) and LinearNDInterpolator by qhull's processing order. The table
 gives the share of hull pixels in tied triangles, the largest difference there, and, for
 scale, how much LinearND differs from itself when the same contacts come in another order.
 
@@ -29,9 +29,9 @@ import numpy as np
 from scipy.interpolate import LinearNDInterpolator
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from service.bench.common import loadavg
-from service.core.augment import global_fill
-from service.core.delaunay_jit import tied_triangles, triangulate
+from celldepth.bench.common import loadavg
+from celldepth.core.augment import global_fill
+from celldepth.core.delaunay_jit import tied_triangles, triangulate
 
 HEIGHT, WIDTH = 480, 640
 

@@ -4,7 +4,7 @@ Every graph is exported (or built with onnx.helper) here and run by onnxruntime 
 intra-op thread, graph optimization "all", no spinning; torch runs with one thread too.
 
 - nspn: 6 NSPN steps at 160×120 (the bundled model's NSPN scale for a 640×480 frame) in the
-  project's formulation (training.modeling.nspn: bilinear footprints computed once, one
+  project's formulation (celldepth.training.modeling.nspn: bilinear footprints computed once, one
   GatherElements per step) against the same steps as one ONNX DeformConv per step (all-ones
   3×3 weight, the affinities and centre weight as its mask, the same offsets), which
   recomputes the bilinear footprint every step; plus the whole NSPN module (head included).
@@ -45,12 +45,12 @@ from benchmarks.layer_graphs import (
     signed_coefficients,
     step_feeds,
 )
-from service.bench.common import loadavg, machine, time_ms
-from service.bench.flops import node_flops
-from service.runtime.session import open_session
-from training.fields import options_argv
-from training.modeling.model import channels
-from training.modeling.nspn import NEIGHBOURS, NSPN
+from celldepth.bench.common import loadavg, machine, time_ms
+from celldepth.bench.flops import node_flops
+from celldepth.runtime.session import open_session
+from celldepth.training.fields import options_argv
+from celldepth.training.modeling.model import channels
+from celldepth.training.modeling.nspn import NEIGHBOURS, NSPN
 
 NSPN_HW = (120, 160)  # 640×480 at nspn_scale 4
 FRAME_HW = (480, 640)

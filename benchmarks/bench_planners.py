@@ -15,10 +15,10 @@ import time
 
 import numpy as np
 
-from service.core import baselines, planner, segment
-from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
-from training.sim.contacts_sim import simulate_contacts
-from training.sim.simulate import SceneConfig, simulate_scene
+from celldepth.core import baselines, planner, segment
+from celldepth.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
+from celldepth.training.sim.contacts_sim import simulate_contacts
+from celldepth.training.sim.simulate import SceneConfig, simulate_scene
 
 
 def cells_recovered(truth: np.ndarray, labels: np.ndarray, min_px: int = 500) -> tuple[int, int]:

@@ -18,8 +18,8 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from training.sim.render_config import RenderConfig
-from training.sim.simulate import CONTRASTS, FAMILIES, Scene, SceneConfig, simulate_scene
+from celldepth.training.sim.render_config import RenderConfig
+from celldepth.training.sim.simulate import CONTRASTS, FAMILIES, Scene, SceneConfig, simulate_scene
 
 
 def contrast(sc: Scene) -> dict[str, float]:

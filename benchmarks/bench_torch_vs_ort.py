@@ -23,13 +23,13 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from service.bench.common import loadavg, time_ms
-from service.runtime.card import decode_metadata
-from service.runtime.session import open_session
-from service.settings import BUNDLED_MODEL
-from training.export import onnx as export
-from training.export.perf import inputs_for
-from training.modeling.build import build_from_checkpoint, build_from_config
+from celldepth.bench.common import loadavg, time_ms
+from celldepth.runtime.card import decode_metadata
+from celldepth.runtime.session import open_session
+from celldepth.settings import BUNDLED_MODEL
+from celldepth.training.export import onnx as export
+from celldepth.training.export.perf import inputs_for
+from celldepth.training.modeling.build import build_from_checkpoint, build_from_config
 
 
 def _model_config(model: Path) -> dict[str, Any]:

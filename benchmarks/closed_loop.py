@@ -6,14 +6,14 @@ failures) measures the contacts wherever a strategy says.
 
 - ``next``: start from the ``regions`` plan of ``--start`` contacts, then take ``--step`` at a
   time where strategy next says (the served map's calibrated uncertainty, greedy with spacing
-  and batch diversity; service.core.planner_next), up to ``--budget``;
+  and batch diversity; celldepth.core.planner_next), up to ``--budget``;
 - ``regions`` and ``uniform``: planned for each count at once (their best use: a non-adaptive
   plan that knows the final count), measured afresh;
 - with ``--ablation`` also ``next-batch-only``: next without step 0 of
-  service.core.planner_next (no discount around the contacts taken so far), on the same
+  celldepth.core.planner_next (no discount around the contacts taken so far), on the same
   measurement noise as ``next``.
 
-Every map is the service's (service.runtime.predictor with ``--tta``; its residual correction),
+Every map is the service's (celldepth.runtime.predictor with ``--tta``; its residual correction),
 scored by dense MAE against depth/. Also the expected MAE the answer claims (mean σ) against the
 true MAE: per scene the Spearman rank correlation over the steps of ``next``, across scenes per
 count, and the mean ratio. Writes OUT.json, OUT.md (table at 50/100/150/200/300) and OUT.png.
@@ -34,10 +34,10 @@ from typing import Any
 import numpy as np
 from scipy.stats import spearmanr
 
-from service.core import contacts, metrics, planner, planner_next
-from service.core.dataset import Dataset
-from service.runtime.predictor import Prediction, Predictor
-from training.sim.contacts_sim import simulate_contacts
+from celldepth.core import contacts, metrics, planner, planner_next
+from celldepth.core.dataset import Dataset
+from celldepth.runtime.predictor import Prediction, Predictor
+from celldepth.training.sim.contacts_sim import simulate_contacts
 
 STRATEGIES = ("next", "regions", "uniform")
 ABLATION = "next-batch-only"  # next without discounting around the contacts taken so far

@@ -2,9 +2,9 @@
 
 Not a choice path (as benchmarks/dense_dev_check.py): it shows *where* models differ, scene by
 scene, beside a Delaunay fill of the same contacts. Frozen test sets are refused. Per scene a
-seeded random ``--count`` of its contacts is the input (training.data.split.choose_inputs,
+seeded random ``--count`` of its contacts is the input (celldepth.training.data.split.choose_inputs,
 ``rng(0)`` per scene), each model runs one pass (``tta=none``, no correction) through the
-engine's pipeline (service.runtime.predictor) at the scene's own pixel size.
+engine's pipeline (celldepth.runtime.predictor) at the scene's own pixel size.
 
     python benchmarks/dense_dev_by_family.py data/dev-mix A.onnx B.onnx [--count 300]
 
@@ -24,12 +24,12 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from service.core import contacts
-from service.core.baselines import delaunay_fill
-from service.core.dataset import Dataset
-from service.runtime.predictor import Predictor
-from training.data.split import choose_inputs
-from training.eval.manifest import TestSetError, refuse_test_sets
+from celldepth.core import contacts
+from celldepth.core.baselines import delaunay_fill
+from celldepth.core.dataset import Dataset
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.data.split import choose_inputs
+from celldepth.training.eval.manifest import TestSetError, refuse_test_sets
 
 
 def scene_meta(data: Path) -> dict[str, dict[str, object]]:

@@ -3,16 +3,17 @@ without corrections.
 
 Not a choice path: nothing in the training recipe or the tuning sweeps calls it, and no
 model, correction or ensemble is chosen from its numbers (choices use held-out contacts only:
-training.tuning.*; tests/training/test_tuning.py checks that nothing under training/ or
+celldepth.training.tuning.*; tests/training/test_tuning.py checks that nothing under training/ or
 service/ code names this script). It shows how far the held-out-contact choice is from what dense
 truth would have picked. Frozen test sets are refused. Per scene a seeded
-random ``count`` of its contacts is the input (training.data.split.choose_inputs, rng 0, one
+random ``count`` of its contacts is the input (celldepth.training.data.split.choose_inputs, rng 0,
+one
 permutation per scene, in order), validated as the engine validates it; the model runs through
-the engine's pipeline (service.runtime.predictor).
+the engine's pipeline (celldepth.runtime.predictor).
 
     python benchmarks/dense_dev_check.py DEV_DIR MODEL.onnx 50,150,300 [tta=MODE] [r0,r1,s,clip ...]
 
-``tta=MODE`` scores with that test-time symmetry ensemble (service.core.symmetry) instead of
+``tta=MODE`` scores with that test-time symmetry ensemble (celldepth.core.symmetry) instead of
 the model's own.
 
 Prints, per count, the mean MAE (µm) vs depth/ for no correction and for each setting given.
@@ -27,12 +28,12 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from service.core import contacts, symmetry
-from service.core.dataset import Dataset
-from service.core.residual import ResidualCorrection
-from service.runtime.predictor import Predictor
-from training.data.split import choose_inputs
-from training.eval.manifest import TestSetError, refuse_test_sets
+from celldepth.core import contacts, symmetry
+from celldepth.core.dataset import Dataset
+from celldepth.core.residual import ResidualCorrection
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.data.split import choose_inputs
+from celldepth.training.eval.manifest import TestSetError, refuse_test_sets
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:

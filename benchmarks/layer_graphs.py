@@ -1,6 +1,6 @@
 """The graphs that benchmarks/bench_layers.py compares, and their inputs.
 
-The project's NSPN steps (training.modeling.nspn) exported by torch, the same steps as one
+The project's NSPN steps (celldepth.training.modeling.nspn) exported by torch, the same steps as one
 ONNX DeformConv per step built with onnx.helper, NLSPN's signed affinities for comparison, and
 an NSPN whose head is the identity so that random head outputs can be fed directly.
 """
@@ -17,7 +17,14 @@ import torch
 from onnx import TensorProto, helper
 from torch import Tensor, nn
 
-from training.modeling.nspn import NEIGHBOURS, NSPN, Ring, propagate, ring_footprint, sample_ring
+from celldepth.training.modeling.nspn import (
+    NEIGHBOURS,
+    NSPN,
+    Ring,
+    propagate,
+    ring_footprint,
+    sample_ring,
+)
 
 OPSET = 19
 RAW_CH = 3 * NEIGHBOURS + 1  # the NSPN head's outputs: 16 offsets, 8 logits, 1 confidence

@@ -20,9 +20,9 @@ import threading
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from service.bench.common import loadavg, synthetic_frame
-from service.bench.load import run_level
-from service.bench.server import ServerProcess
+from celldepth.bench.common import loadavg, synthetic_frame
+from celldepth.bench.load import run_level
+from celldepth.bench.server import ServerProcess
 
 # first matching marker (searched from the innermost frame outwards) names the stage
 STAGES = (

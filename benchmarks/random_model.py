@@ -3,7 +3,7 @@
 Same architecture and cost as the bundled model (width and NSPN iterations of
 ``training/configs/celldepth-default.yaml`` unless given), so inference timings are
 representative without a trained model. Writes a checkpoint in the training
-format (never commit it) and exports it (training.export.onnx.export, the function behind
+format (never commit it) and exports it (celldepth.training.export.onnx.export, the function behind
 ``celldepth-train export``).
 
     python benchmarks/random_model.py --out runs/celldepth-random.onnx [--width 24]
@@ -18,12 +18,13 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from training.export import onnx as export
-from training.modeling.build import build_from_config
+from celldepth.training.export import onnx as export
+from celldepth.training.modeling.build import build_from_config
 
 
 def write_checkpoint(path: Path, width: int, iterations: int, seed: int) -> Path:
-    """torch.save a random CellDepthNet in the checkpoint format of training.loop.trainer."""
+    """torch.save a random CellDepthNet in the checkpoint format of
+    celldepth.training.loop.trainer."""
     torch.manual_seed(seed)
     net, model_config = build_from_config({"width": width, "nspn_iterations": iterations})
     train_cfg = {"pixel_size_um": 0.293, "tip_diameter_um": 0.5, "note": "random init (bench)"}

@@ -31,10 +31,10 @@ from typing import Any, Literal
 import httpx
 import numpy as np
 
-from service.bench.common import Frame, machine, stats, synthetic_frame
-from service.bench.server import ServerProcess
-from service.client import DepthClient
-from service.client.exceptions import CellDepthClientError, TransportError
+from celldepth.bench.common import Frame, machine, stats, synthetic_frame
+from celldepth.bench.server import ServerProcess
+from celldepth.client import DepthClient
+from celldepth.client.exceptions import CellDepthClientError, TransportError
 
 MODEL = Path(__file__).resolve().parents[1] / "service" / "models" / "celldepth-default.onnx"
 # kind -> weight of the mix; "bad-*" must be refused with a 4xx

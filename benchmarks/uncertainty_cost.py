@@ -7,8 +7,8 @@ The model must have the ``uncertainty`` output (a σ head). A depth-only copy is
 same graph (``onnx.utils.Extractor``: the nodes that ``depth`` needs, metadata kept, the
 ``outputs`` entry dropped), so both servers run the same weights and the difference is the
 σ head's convolution, its upsampling and the σ map's calibration and encoding. Two real
-``celldepth serve`` processes (service.bench.server.ServerProcess), one worker each, answer
-``POST /v1/complete`` with a 640×480 PNG frame and 300 contacts (service.bench.common); the
+``celldepth serve`` processes (celldepth.bench.server.ServerProcess), one worker each, answer
+``POST /v1/complete`` with a 640×480 PNG frame and 300 contacts (celldepth.bench.common); the
 variants take turns call by call, so a shared machine's load drift hits all alike:
 
 - ``depth-only``: the cut model, ``Accept: application/x-npy`` (the map alone);
@@ -41,9 +41,9 @@ ROOT = Path(__file__).resolve().parent.parent
 if str(ROOT) not in sys.path:  # run as a script from a checkout
     sys.path.insert(0, str(ROOT))
 
-from service.bench.common import stats, synthetic_frame  # noqa: E402
-from service.bench.server import NPY, NPZ, ServerProcess, rest_caller, take_turns  # noqa: E402
-from training.fields import options_argv  # noqa: E402
+from celldepth.bench.common import stats, synthetic_frame  # noqa: E402
+from celldepth.bench.server import NPY, NPZ, ServerProcess, rest_caller, take_turns  # noqa: E402
+from celldepth.training.fields import options_argv  # noqa: E402
 
 TARGET_RATIO = 1.10
 DEPTH, SIGMA = "depth", "uncertainty"

@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="celldepth-examples-") as tmp:
         for name in SCENES:
             folder = Path(tmp) / name
-            cmd = [sys.executable, "-m", "training.cli", *simulate_command(name, str(folder))]
+            cmd = [sys.executable, "-m", "celldepth.training.cli", *simulate_command(name, str(folder))]
             subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
             manifest[name] = write_scene(name, folder, args.out)
     grpc_request(args.out, "brightfield")

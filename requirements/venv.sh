@@ -38,6 +38,6 @@ rm -rf "$VENV"
 PYTHONWARNINGS="ignore:Editable installation" \
   "$VENV/bin/python" -m pip install -q --no-deps --no-build-isolation -e .
 "$VENV/bin/python" -m pip check
-"$VENV/bin/python" -m service.api.grpc.build
+"$VENV/bin/python" -m celldepth.api.grpc.build
 echo "$want" >"$VENV/.stamp-$NAME"
 echo "venv.sh: $VENV holds $LOCK ($((SECONDS - T0)) s)"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import threading
 from types import TracebackType
 
-from service.core.errors import NotReady, Overloaded
+from celldepth.core.errors import NotReady, Overloaded
 
 
 class Slot:

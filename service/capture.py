@@ -1,11 +1,11 @@
 """Capture for retraining (``--capture-dir DIR``, off by default).
 
 Each successful /v1/complete becomes one sample of the dataset format (DESIGN.md), written by
-service.core.dataset.write_sample: ``contacts/NAME.csv`` then ``images/NAME.png`` (``.tif``
+celldepth.core.dataset.write_sample: ``contacts/NAME.csv`` then ``images/NAME.png`` (``.tif``
 for a float image). The image stored is the frame the engine decoded and ran on (a TIFF's
 first page, bool as uint8 0/255, other floats as float32), so training reads back exactly what
 was served. Every file is written to a hidden temporary name, fsynced and renamed; the image
-is renamed into place LAST, and ``service.core.dataset.Dataset`` lists samples by their
+is renamed into place LAST, and ``celldepth.core.dataset.Dataset`` lists samples by their
 image, so a sample is visible exactly when it is complete, and a crash (even kill -9) never
 exposes half a sample. Leftover temporary files and contacts without an image are removed
 when capture starts. A failing write (full disk, permissions) is logged and counted, and never
@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core import dataset
-from service.metrics import Metrics
+from celldepth.core import dataset
+from celldepth.metrics import Metrics
 
 log = logging.getLogger("celldepth.capture")
 MAX_PENDING = 32
@@ -105,7 +105,8 @@ class Capture:
     def write(
         self, image: np.ndarray, points: np.ndarray, kinds: list[str], px: float, rid: str
     ) -> str:
-        """Write one sample synchronously (service.core.dataset.write_sample); returns its NAME."""
+        """Write one sample synchronously (celldepth.core.dataset.write_sample); returns its
+        NAME."""
         folder = self._dataset_for(px)
         with self._lock:
             self._count += 1

@@ -17,13 +17,16 @@ from types import ModuleType
 EXTRAS = {"serve": "serve", "bench": "serve"}
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "serve": ("service.serve", "run the REST + gRPC service over one engine"),
+    "serve": ("celldepth.serve", "run the REST + gRPC service over one engine"),
     "complete": (
-        "service.client.cli_complete",
+        "celldepth.client.cli_complete",
         "send an image + contacts to a server, save the depth map",
     ),
-    "plan": ("service.client.cli_plan", "ask a server where to place contacts"),
-    "bench": ("service.bench.cli", "benchmark stages, end-to-end latency and load on this machine"),
+    "plan": ("celldepth.client.cli_plan", "ask a server where to place contacts"),
+    "bench": (
+        "celldepth.bench.cli",
+        "benchmark stages, end-to-end latency and load on this machine",
+    ),
 }
 
 
@@ -55,7 +58,7 @@ def _import(command: str) -> ModuleType:
         return importlib.import_module(COMMANDS[command][0])
     except ModuleNotFoundError as exc:
         extra = EXTRAS.get(command)
-        if extra is None or (exc.name or "").startswith("service"):
+        if extra is None or (exc.name or "").startswith("celldepth"):
             raise
         print(
             f"celldepth {command}: needs {exc.name!r}, which the client-only install lacks; "

@@ -1,7 +1,7 @@
 """Transport-free inference: decode, validate, augment, ONNX Runtime, crop; plus the classical
 fills and the contact planner. REST and gRPC receive one Engine and only translate. Beside it:
-service.engine_inputs (the request field checks), service.engine_plan (planning),
-service.engine_types (requests and results).
+celldepth.engine_inputs (the request field checks), celldepth.engine_plan (planning),
+celldepth.engine_types (requests and results).
 
 All CPU work runs on the engine's own thread pool behind bounded admission (``submit``), so the
 event loop stays free and a full server refuses at once instead of queueing forever.
@@ -18,22 +18,22 @@ from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
-from service import engine_inputs as inputs
-from service import engine_plan
-from service.admission import Admission
-from service.core import baselines, contacts, uncertainty
-from service.core.errors import CellDepthError, FieldError, ModelError, NoNetworkModel, NotReady
-from service.core.timing import stage
-from service.core.warnings import input_in_doubt, request_warnings
-from service.engine_inputs import CLASSICAL, METHODS, PIXEL_SIZE_RANGE_UM, STRATEGIES
-from service.engine_types import CompleteRequest, CompleteResult, PlanRequest, PlanResult
-from service.metrics import Metrics
-from service.runtime.predictor import Prediction
-from service.served import ModelSlot, ServedModel
-from service.settings import Settings
+from celldepth import engine_inputs as inputs
+from celldepth import engine_plan
+from celldepth.admission import Admission
+from celldepth.core import baselines, contacts, uncertainty
+from celldepth.core.errors import CellDepthError, FieldError, ModelError, NoNetworkModel, NotReady
+from celldepth.core.timing import stage
+from celldepth.core.warnings import input_in_doubt, request_warnings
+from celldepth.engine_inputs import CLASSICAL, METHODS, PIXEL_SIZE_RANGE_UM, STRATEGIES
+from celldepth.engine_types import CompleteRequest, CompleteResult, PlanRequest, PlanResult
+from celldepth.metrics import Metrics
+from celldepth.runtime.predictor import Prediction
+from celldepth.served import ModelSlot, ServedModel
+from celldepth.settings import Settings
 
 if TYPE_CHECKING:
-    from service.capture import Capture
+    from celldepth.capture import Capture
 
 log = logging.getLogger("celldepth.engine")
 T = TypeVar("T")
@@ -52,7 +52,7 @@ __all__ = [
 
 
 class Engine:
-    """One served model (service.served.ServedModel, if a model exists) shared by all requests
+    """One served model (celldepth.served.ServedModel, if a model exists) shared by all requests
     of both transports; ``swap_model`` replaces it live."""
 
     def __init__(self, settings: Settings, metrics: Metrics | None = None) -> None:
@@ -66,7 +66,7 @@ class Engine:
         self._draining = False
         self.capture: Capture | None = None
         if settings.capture_dir is not None:
-            from service.capture import Capture
+            from celldepth.capture import Capture
 
             self.capture = Capture(settings.capture_dir, self.metrics)
 
@@ -93,7 +93,7 @@ class Engine:
         """
         return self.serving.swap(path, self._check)
 
-    # -- the served model (one immutable snapshot; see service.served) ------------------------
+    # -- the served model (one immutable snapshot; see celldepth.served) ------------------------
     @property
     def model(self) -> ServedModel:
         """The current snapshot. Read it once and use that object: card, predictor, tta,
@@ -218,7 +218,7 @@ class Engine:
 
     def plan(self, req: PlanRequest, model: ServedModel) -> PlanResult:
         """Contact targets for one image (x = column, y = row, integer pixels) with ``model``;
-        see service.engine_plan."""
+        see celldepth.engine_plan."""
         return engine_plan.plan(req, model, self.settings, self.metrics)
 
     @property
@@ -236,7 +236,7 @@ class Engine:
         tta: str,
         full: bool = False,
     ) -> Prediction:
-        """The model's map float32 (H, W) µm (service.runtime.predictor), stages timed into t;
+        """The model's map float32 (H, W) µm (celldepth.runtime.predictor), stages timed into t;
         with ``full`` also its uncertainty σ (predict_full), unless depth + σ (8 bytes per
         pixel) exceed :attr:`answer_limit_bytes`."""
         predictor = model.predictor

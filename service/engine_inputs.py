@@ -1,10 +1,10 @@
 """The engine's checks of one request's fields: method, tta, strategy, count, seed, pixel size,
 tip diameter, the contacts and the image. Each raises a core error naming the field; user values
-quoted in a message go through :func:`service.core.fields.show` (at most 40 characters).
+quoted in a message go through :func:`celldepth.core.fields.show` (at most 40 characters).
 Numbers must be real numbers (not bool; count and seed integers) of any size: NaN, ±inf and
 ints beyond float range are refused, not failed on.
 
-The transports' own checks (types, lengths, number ranges) are in service.core.fields; these
+The transports' own checks (types, lengths, number ranges) are in celldepth.core.fields; these
 are the ones that need the engine's vocabulary or limits, so they hold for every caller.
 """
 
@@ -15,15 +15,15 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from service.core import baselines, contacts, fields, imageio, planner, planner_next, symmetry
-from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
-from service.core.timing import stage
-from service.engine_types import ContactsIn
-from service.settings import Settings
+from celldepth.core import baselines, contacts, fields, imageio, planner, planner_next, symmetry
+from celldepth.core.errors import FieldError, InvalidInput, PayloadTooLarge
+from celldepth.core.timing import stage
+from celldepth.engine_types import ContactsIn
+from celldepth.settings import Settings
 
 # The name lists of a request (tests/service/test_name_lists.py holds the transports, the SDK's
-# CLI and the docs to them); the tta modes are service.core.symmetry.MODES.
-NETWORK = "network"  # the method of the served model (service.runtime.predictor)
+# CLI and the docs to them); the tta modes are celldepth.core.symmetry.MODES.
+NETWORK = "network"  # the method of the served model (celldepth.runtime.predictor)
 CLASSICAL = tuple(baselines.FILLS)  # the fills that need no model
 METHODS = (NETWORK, *CLASSICAL)
 STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
@@ -46,7 +46,7 @@ def method(value: str | None) -> str:
 
 def tta(value: str | None, default: str) -> str:
     """A request's test-time ensemble (absent or blank: ``default``, the server's);
-    InvalidInput naming ``tta`` if it is not one of service.core.symmetry.MODES."""
+    InvalidInput naming ``tta`` if it is not one of celldepth.core.symmetry.MODES."""
     if not value or not value.strip():
         return default
     try:
@@ -78,7 +78,7 @@ def count(value: int, limit: int) -> int:
 
 
 def seed(value: int) -> int:
-    """A plan request's seed, an integer in service.core.fields.RANGES; InvalidInput naming
+    """A plan request's seed, an integer in celldepth.core.fields.RANGES; InvalidInput naming
     ``seed`` if not."""
     if not _real(value, integer=True):
         reason = f"must be an integer, got {type(value).__name__}"
@@ -103,7 +103,7 @@ def pixel_size(value: float | None, default: float) -> float:
 
 def tip_diameter(value: float | None, default: float) -> float:
     """A plan request's tip diameter in µm (absent: ``default``, the model's); InvalidInput
-    naming ``tip_diameter_um`` unless a number in service.core.fields.RANGES."""
+    naming ``tip_diameter_um`` unless a number in celldepth.core.fields.RANGES."""
     if value is None:
         return default
     if not _real(value):
@@ -116,7 +116,7 @@ def tip_diameter(value: float | None, default: float) -> float:
 def contact_set(
     raw: ContactsIn, shape: tuple[int, int], settings: Settings, t: dict[str, float]
 ) -> contacts.ContactSet:
-    """A request's contacts parsed if text (service.core.contacts.parse_contacts), counted
+    """A request's contacts parsed if text (celldepth.core.contacts.parse_contacts), counted
     (PayloadTooLarge naming ``contacts`` beyond ``settings.max_contacts``) and validated
     against an image of ``shape`` (H, W); timed into t as stage ``validate``."""
     with stage(t, "validate"):
@@ -129,7 +129,7 @@ def contact_set(
 
 
 def image(data: bytes, settings: Settings, t: dict[str, float]) -> np.ndarray:
-    """The request's image (service.core.imageio.decode_image within the settings' size
+    """The request's image (celldepth.core.imageio.decode_image within the settings' size
     limits), timed into t as stage ``decode``."""
     with stage(t, "decode"):
         return imageio.decode_image(

@@ -1,19 +1,19 @@
 """The engine's contact planning (``Engine.plan``): the image-only strategies of
-service.core.planner, and strategy ``next`` from the network's uncertainty
-(service.core.planner_next). Runs on the engine pool, pinned to one served model."""
+celldepth.core.planner, and strategy ``next`` from the network's uncertainty
+(celldepth.core.planner_next). Runs on the engine pool, pinned to one served model."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from service import engine_inputs as inputs
-from service.core import planner, planner_next
-from service.core.errors import FieldError, InvalidInput, NoNetworkModel
-from service.core.timing import stage
-from service.engine_types import PlanRequest, PlanResult
-from service.metrics import Metrics
-from service.served import ServedModel
-from service.settings import Settings
+from celldepth import engine_inputs as inputs
+from celldepth.core import planner, planner_next
+from celldepth.core.errors import FieldError, InvalidInput, NoNetworkModel
+from celldepth.core.timing import stage
+from celldepth.engine_types import PlanRequest, PlanResult
+from celldepth.metrics import Metrics
+from celldepth.served import ServedModel
+from celldepth.settings import Settings
 
 
 def plan(req: PlanRequest, model: ServedModel, settings: Settings, metrics: Metrics) -> PlanResult:
@@ -50,7 +50,7 @@ def _plan_next(
     t: dict[str, float],
 ) -> PlanResult:
     """Strategy next: the network's uncertainty from the contacts taken so far, then
-    service.core.planner_next (greedy, spacing rule, batch diversity)."""
+    celldepth.core.planner_next (greedy, spacing rule, batch diversity)."""
     if req.contacts is None:
         reason = "strategy next needs the contacts taken so far"
         raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])

@@ -1,6 +1,6 @@
 """Requests and results of the engine (plain data shared by the engine and both transports).
 
-Results are built with keywords only; service.api.wire is their one map to the wire (REST JSON,
+Results are built with keywords only; celldepth.api.wire is their one map to the wire (REST JSON,
 headers, gRPC), and a field it does not map fails tests/service/test_wire.py."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.core import contacts, planner
-from service.core.warnings import RequestWarning
+from celldepth.core import contacts, planner
+from celldepth.core.warnings import RequestWarning
 
 ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
 
@@ -32,11 +32,11 @@ class CompleteRequest:
 class CompleteResult:
     """depth: float32 (H, W) µm, same size as the input image; pixel_size_um: the pixel size
     used (µm per pixel, the request's or the default); warnings: likely mistakes in the request
-    (service.core.warnings), also logged; uncertainty: float32 (H, W) µm, the per-pixel Laplace
-    scale σ of the error (E|error| = σ; service.core.uncertainty) or None, uncertainty_source
+    (celldepth.core.warnings), also logged; uncertainty: float32 (H, W) µm, the per-pixel Laplace
+    scale σ of the error (E|error| = σ; celldepth.core.uncertainty) or None, uncertainty_source
     where it came from ("head", "ensemble-spread" or "none"), expected_mae_um the mean of σ
     over the frame (None without σ, and when a warning doubts the input:
-    service.core.warnings.KINDS)."""
+    celldepth.core.warnings.KINDS)."""
 
     depth: np.ndarray
     method: str

@@ -17,7 +17,7 @@ from prometheus_client.exposition import CONTENT_TYPE_LATEST
 LATENCY_BUCKETS = (0.001, 0.0025, 0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0)
 
 OUTCOMES = {401: "unauthorized", 429: "overloaded", 503: "unavailable"}
-# REST connections a limit closed (service.api.rest.connections), by event
+# REST connections a limit closed (celldepth.api.rest.connections), by event
 CONNECTION_EVENTS = ("evicted", "refused", "timed_out", "send_timed_out")
 
 

@@ -30,15 +30,15 @@ from typing import TYPE_CHECKING
 import uvicorn
 from pydantic import ValidationError
 
-from service import logs
-from service.api.rest import connections, origin
-from service.api.rest.middleware import Drain
-from service.core.errors import ModelError, SwapInProgress
-from service.engine import Engine
-from service.settings import Settings
+from celldepth import logs
+from celldepth.api.rest import connections, origin
+from celldepth.api.rest.middleware import Drain
+from celldepth.core.errors import ModelError, SwapInProgress
+from celldepth.engine import Engine
+from celldepth.settings import Settings
 
 if TYPE_CHECKING:
-    from service.api.grpc.server import GrpcServer
+    from celldepth.api.grpc.server import GrpcServer
 
 log = logging.getLogger("celldepth.serve")
 # flag -> (type, help); each maps to the Settings field of the same name
@@ -95,7 +95,7 @@ class Service:
     """Both servers over one engine; ``run()`` blocks until shutdown is complete."""
 
     def __init__(self, settings: Settings) -> None:
-        from service.api.rest.app import create_app
+        from celldepth.api.rest.app import create_app
 
         self.settings = settings
         self.engine = Engine(settings)
@@ -103,7 +103,7 @@ class Service:
         self.grpc: GrpcServer | None = None
         self.grpc_port: int | None = None
         if settings.grpc_port >= 0:
-            from service.api.grpc.server import create_server
+            from celldepth.api.grpc.server import create_server
 
             self.grpc, self.grpc_port = create_server(self.engine, settings)
         self.drain = Drain()

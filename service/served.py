@@ -6,7 +6,7 @@ a request takes the snapshot current at its admission and is handed it explicitl
 (``Engine.complete(req, model)``, ``Engine.plan(req, model)``), so it uses one model to its end
 (card, predictor, ensemble, the model reference of its answer), whatever swaps meanwhile. A swap
 loads and warms the new model beside the old one and then replaces the reference
-(service.engine.Engine.swap_model); the old ORT session is freed when its last request is done.
+(celldepth.engine.Engine.swap_model); the old ORT session is freed when its last request is done.
 """
 
 from __future__ import annotations
@@ -18,12 +18,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from service.core.errors import ModelError, SwapInProgress
-from service.engine_inputs import CLASSICAL, METHODS
-from service.metrics import Metrics
-from service.runtime.card import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard
-from service.runtime.predictor import Predictor
-from service.settings import Settings
+from celldepth.core.errors import ModelError, SwapInProgress
+from celldepth.engine_inputs import CLASSICAL, METHODS
+from celldepth.metrics import Metrics
+from celldepth.runtime.card import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard
+from celldepth.runtime.predictor import Predictor
+from celldepth.settings import Settings
 
 log = logging.getLogger("celldepth.engine")
 NO_MODEL = {"name": "none", "version": "none", "sha256": ""}

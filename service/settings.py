@@ -17,7 +17,7 @@ from typing import Literal
 from pydantic import Field, SecretStr, field_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
-from service.core import symmetry
+from celldepth.core import symmetry
 
 BUNDLED_MODEL = Path(__file__).resolve().parent / "models" / "celldepth-default.onnx"
 MIB = 1024 * 1024

@@ -63,13 +63,13 @@ def test_every_folder_package_and_module_is_placed() -> None:
 
 
 def test_the_training_import_rule_names_what_training_imports() -> None:
-    m = re.search(r"`training` imports\s+((?:`service\.\w+`(?:,\s+|\s+and\s+)?)+)\s+only", DOC)
+    m = re.search(r"`training` imports\s+((?:`celldepth\.\w+`(?:,\s+|\s+and\s+)?)+)\s+only", DOC)
     assert m is not None, "docs/architecture.md states which service packages training imports"
-    stated = set(re.findall(r"`(service\.\w+)`", m.group(1)))
+    stated = set(re.findall(r"`(celldepth\.\w+)`", m.group(1)))
     actual = {
         ".".join(name.split(".")[:2])
         for path in sorted((ROOT / "training").rglob("*.py"))
         for name in imported_modules(path)
-        if name.startswith("service.")
+        if name.startswith("celldepth.") and not name.startswith("celldepth.training")
     }
     assert stated == actual, {"stated": sorted(stated), "imported": sorted(actual)}

@@ -2,8 +2,8 @@
 the client SDK installs alone, and no project modules import each other in a cycle.
 
 Static part: every ``import``/``from ... import`` in the source files (ast, so imports
-inside functions and under ``TYPE_CHECKING`` count too). Dynamic part: importing service.core
-modules, or service.client, in a fresh interpreter must not load what they must not need.
+inside functions and under ``TYPE_CHECKING`` count too). Dynamic part: importing celldepth.core
+modules, or celldepth.client, in a fresh interpreter must not load what they must not need.
 """
 
 from __future__ import annotations
@@ -21,7 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SERVICE = ROOT / "service"
 CORE = SERVICE / "core"
 
-FORBIDDEN_IN_SERVICE = {"torch", "torchvision", "training"}
+# module names and their sub-modules (a name matches itself and every NAME.x below it)
+FORBIDDEN_IN_SERVICE = {"torch", "torchvision", "training", "celldepth.training"}
 FORBIDDEN_IN_CORE = FORBIDDEN_IN_SERVICE | {
     "onnxruntime",
     "onnx",
@@ -31,8 +32,13 @@ FORBIDDEN_IN_CORE = FORBIDDEN_IN_SERVICE | {
     "uvicorn",
     "pydantic_settings",
 }
-# service.core must not reach outward into the rest of the service either.
-OUTER_SERVICE_MODULES = ("service.engine", "service.api.rest", "service.api.grpc", "service.client")
+# celldepth.core must not reach outward into the rest of the service either.
+OUTER_SERVICE_MODULES = (
+    "celldepth.engine",
+    "celldepth.api.rest",
+    "celldepth.api.grpc",
+    "celldepth.client",
+)
 # the SDK (`pip install celldepth[client]`): no server, no model runtime, no JIT compiler
 FORBIDDEN_IN_CLIENT = FORBIDDEN_IN_SERVICE | {
     "onnxruntime",
@@ -44,6 +50,8 @@ FORBIDDEN_IN_CLIENT = FORBIDDEN_IN_SERVICE | {
     "pydantic_settings",
 }
 PROJECT_ROOTS = ("service", "training")
+# the installed name of each source folder (setup.py: package_dir)
+INSTALLED = {"service": "celldepth", "training": "celldepth.training"}
 
 
 def _source_files(root: Path) -> list[Path]:
@@ -51,11 +59,34 @@ def _source_files(root: Path) -> list[Path]:
 
 
 def _module_name(path: Path, root: Path = ROOT) -> str:
+    """The installed module name of a source file: service/core/x.py is celldepth.core.x,
+    training/loop/y.py celldepth.training.loop.y (INSTALLED)."""
     rel = path.relative_to(root).with_suffix("")
     parts = list(rel.parts)
     if parts[-1] == "__init__":
         parts = parts[:-1]
+    if parts and parts[0] in INSTALLED:
+        parts = [*INSTALLED[parts[0]].split("."), *parts[1:]]
     return ".".join(parts)
+
+
+def module_path(name: str, root: Path = ROOT) -> Path:
+    """The source file of an installed module name (:func:`_module_name`'s inverse)."""
+    parts = name.split(".")
+    for folder, installed in sorted(INSTALLED.items(), key=lambda kv: -len(kv[1])):
+        head = installed.split(".")
+        if parts[: len(head)] == head:
+            base = root.joinpath(folder, *parts[len(head) :])
+            return (
+                base.with_suffix(".py")
+                if base.with_suffix(".py").is_file()
+                else base / "__init__.py"
+            )
+    raise ValueError(f"{name} is not a module of the project")
+
+
+def _matches(name: str, forbidden: set[str]) -> bool:
+    return any(name == f or name.startswith(f + ".") for f in forbidden)
 
 
 def _import_nodes(path: Path, root: Path) -> Iterator[tuple[ast.Import | ast.ImportFrom, str]]:
@@ -94,7 +125,7 @@ def _violations(
     bad = []
     for path in files:
         for name in sorted(imported_modules(path)):
-            if name.split(".")[0] in forbidden or name.startswith(prefixes):
+            if _matches(name, forbidden) or name.startswith(prefixes):
                 bad.append(f"{path.relative_to(ROOT)} imports {name}")
     return bad
 
@@ -122,8 +153,8 @@ def test_the_checker_catches_violations(tmp_path: Path) -> None:
         encoding="utf-8",
     )
     names = imported_modules(probe, tmp_path)
-    assert {"torch.nn", "service.engine", "service.core.augment", "fastapi"} <= names
-    found = {n for n in names if n.split(".")[0] in FORBIDDEN_IN_CORE}
+    assert {"torch.nn", "celldepth.engine", "celldepth.core.augment", "fastapi"} <= names
+    found = {n for n in names if _matches(n, FORBIDDEN_IN_CORE)}
     assert found == {"torch.nn", "fastapi", "fastapi.X"}
 
 
@@ -133,7 +164,7 @@ def test_importing_core_does_not_load_torch_or_transports() -> None:
     imports = f"import importlib\nfor m in {modules!r}:\n    importlib.import_module(m)\n"
     assert (
         _loaded_in_fresh_interpreter(
-            imports, ["torch", "training", "onnxruntime", "fastapi", "grpc"]
+            imports, ["torch", "celldepth.training", "onnxruntime", "fastapi", "grpc"]
         )
         == []
     )
@@ -198,7 +229,7 @@ def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 def test_no_import_cycles_among_project_modules() -> None:
     graph = project_graph()
-    assert "training.loop.train" in graph and "service.engine" in graph
+    assert "celldepth.training.loop.train" in graph and "celldepth.engine" in graph
     assert cycles(graph) == []
 
 
@@ -207,15 +238,15 @@ def test_import_targets_name_the_deepest_module(tmp_path: Path) -> None:
     pkg.mkdir(parents=True)
     probe = pkg / "probe.py"
     probe.write_text(
-        "from service.core import augment, CONSTANT\nimport service.core.errors.FieldError\n"
+        "from celldepth.core import augment, CONSTANT\nimport celldepth.core.errors.FieldError\n"
         "def f():\n    from . import planner\n",
         encoding="utf-8",
     )
     modules = {
-        "service.core",
-        "service.core.augment",
-        "service.core.errors",
-        "service.core.planner",
+        "celldepth.core",
+        "celldepth.core.augment",
+        "celldepth.core.errors",
+        "celldepth.core.planner",
     }
     assert import_targets(probe, modules, tmp_path) == modules
 
@@ -239,17 +270,16 @@ def test_client_imports_nothing_of_the_server_or_the_model_runtime() -> None:
     """Every project module the SDK can reach (imports inside functions included) imports none
     of onnxruntime, numba, fastapi, starlette, uvicorn, torch, training."""
     graph = project_graph()
-    client = [m for m in graph if m == "service.client" or m.startswith("service.client.")]
+    client = [m for m in graph if m == "celldepth.client" or m.startswith("celldepth.client.")]
     reach = _closure(graph, client)
-    assert "service.core.errors" in reach  # the client's one core module: plain exceptions
-    files = [ROOT / (m.replace(".", "/") + ".py") for m in sorted(reach)]
-    files = [f if f.exists() else f.with_suffix("") / "__init__.py" for f in files]
+    assert "celldepth.core.errors" in reach  # the client's one core module: plain exceptions
+    files = [module_path(m) for m in sorted(reach)]
     assert _violations(files, FORBIDDEN_IN_CLIENT) == []
 
 
 @pytest.mark.timeout(120)
 def test_importing_the_client_loads_no_server_or_model_runtime() -> None:
-    imports = "import service.client, service.client.cli_complete, service.client.cli_plan\n"
+    imports = "import celldepth.client, celldepth.client.cli_complete, celldepth.client.cli_plan\n"
     heavy = ["onnxruntime", "numba", "fastapi", "starlette", "uvicorn", "torch"]
     assert _loaded_in_fresh_interpreter(imports, heavy) == []
 
@@ -265,3 +295,27 @@ def _loaded_in_fresh_interpreter(imports: str, heavy: list[str]) -> list[str]:
     )
     assert result.returncode == 0, result.stderr
     return list(json.loads(result.stdout.strip().splitlines()[-1]))
+
+
+def test_module_names_are_the_installed_ones() -> None:
+    assert _module_name(ROOT / "service/core/contacts.py") == "celldepth.core.contacts"
+    assert _module_name(ROOT / "training/loop/trainer.py") == "celldepth.training.loop.trainer"
+    assert module_path("celldepth.training.loop") == ROOT / "training/loop/__init__.py"
+    assert module_path("celldepth.core.contacts") == ROOT / "service/core/contacts.py"
+
+
+def test_no_module_imports_the_source_folders_by_name() -> None:
+    """Only the installed name exists: `import service` or `from training.x import` would load
+    a second copy of a module beside celldepth's."""
+    roots = [ROOT / r for r in ("service", "training", "benchmarks", "tests", "examples")]
+    bad = []
+    for root in roots:
+        for path in sorted(root.rglob("*.py")):
+            if "_gen" in path.parts:
+                continue
+            for node, name in _import_nodes(path, ROOT):
+                names = [a.name for a in node.names] if isinstance(node, ast.Import) else [name]
+                top = {n.split(".")[0] for n in names if n and node.col_offset >= 0}
+                if not isinstance(node, ast.ImportFrom) or not node.level:
+                    bad += [f"{path.relative_to(ROOT)}: {n}" for n in top & {"service", "training"}]
+    assert bad == []

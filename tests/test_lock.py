@@ -12,6 +12,7 @@ from __future__ import annotations
 import importlib.util
 import re
 import sys
+import sysconfig
 from importlib import metadata
 from pathlib import Path
 from types import ModuleType
@@ -102,8 +103,12 @@ IN_PROJECT_VENV = Path(sys.prefix).resolve() == (ROOT / ".venv").resolve()
 
 
 def _installed() -> dict[str, Version]:
+    """The distributions of the environment's own site-packages (not a path that an imported
+    package adds to sys.path, such as setuptools' vendored copies)."""
+    paths = sorted({sysconfig.get_path("purelib"), sysconfig.get_path("platlib")})
     found = {
-        canonicalize_name(d.metadata["Name"]): Version(d.version) for d in metadata.distributions()
+        canonicalize_name(d.metadata["Name"]): Version(d.version)
+        for d in metadata.distributions(path=paths)
     }
     found.pop("celldepth", None)  # the project itself, installed editable from the checkout
     return found

@@ -62,3 +62,25 @@ def test_the_package_metadata_raises_no_setuptools_warning(tmp_path: Path) -> No
     finally:
         os.chdir(cwd)
     assert not caught, [str(w.message)[:200] for w in caught]
+
+
+def test_the_distribution_installs_celldepth_alone() -> None:
+    """setup.py maps the folders to one import package: every package name starts with
+    celldepth (no generic top-level `service` or `training` in site-packages)."""
+    text = (ROOT / "setup.py").read_text(encoding="utf-8")
+    assert "package_dir=ROOTS" in text
+    namespace: dict[str, object] = {"__file__": str(ROOT / "setup.py")}
+    exec(compile(text.split("\nsetup(", 1)[0], str(ROOT / "setup.py"), "exec"), namespace)
+    packages = namespace["packages"]()  # type: ignore[operator]
+    assert {"celldepth", "celldepth.core", "celldepth.client", "celldepth.training"} <= set(
+        packages
+    )
+    assert all(p == "celldepth" or p.startswith("celldepth.") for p in packages), packages
+    assert "celldepth.api.rest.viewer" in packages  # its files travel as package data
+
+
+def test_the_sdk_is_the_package_s_front_door() -> None:
+    import celldepth
+    from celldepth.client import DepthClient
+
+    assert celldepth.DepthClient is DepthClient

@@ -14,22 +14,49 @@ import importlib
 
 # subcommand -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("training.sim.cli", "generate a synthetic dataset (images, contacts, depth)"),
-    "show": ("training.eval.show", "draw image | true height | contacts for one sample"),
-    "split": ("training.data.split_cli", "write a dataset's train / validation split file"),
-    "train": ("training.loop.train", "train the network from contacts only (weak supervision)"),
-    "adapt": ("training.adapt.cli", "fine-tune a shipped model on a rig's captures, guarded"),
-    "recipe": ("training.recipe", "regenerate data, train, export: the reproducible model"),
-    "export": ("training.export.onnx", "export a checkpoint to ONNX with the NSPN unrolled"),
-    "evaluate": ("training.eval.evaluate_cli", "Table I/II and baseline comparison on a dataset"),
-    "card": ("training.eval.card", "rewrite a model card from an existing evaluation report"),
-    "testset": ("training.eval.testset_cli", "freeze, verify, list and make the named test sets"),
+    "simulate": (
+        "celldepth.training.sim.cli",
+        "generate a synthetic dataset (images, contacts, depth)",
+    ),
+    "show": ("celldepth.training.eval.show", "draw image | true height | contacts for one sample"),
+    "split": (
+        "celldepth.training.data.split_cli",
+        "write a dataset's train / validation split file",
+    ),
+    "train": (
+        "celldepth.training.loop.train",
+        "train the network from contacts only (weak supervision)",
+    ),
+    "adapt": (
+        "celldepth.training.adapt.cli",
+        "fine-tune a shipped model on a rig's captures, guarded",
+    ),
+    "recipe": (
+        "celldepth.training.recipe",
+        "regenerate data, train, export: the reproducible model",
+    ),
+    "export": (
+        "celldepth.training.export.onnx",
+        "export a checkpoint to ONNX with the NSPN unrolled",
+    ),
+    "evaluate": (
+        "celldepth.training.eval.evaluate_cli",
+        "Table I/II and baseline comparison on a dataset",
+    ),
+    "card": (
+        "celldepth.training.eval.card",
+        "rewrite a model card from an existing evaluation report",
+    ),
+    "testset": (
+        "celldepth.training.eval.testset_cli",
+        "freeze, verify, list and make the named test sets",
+    ),
     "retag": (
-        "training.export.retag",
+        "celldepth.training.export.retag",
         "change an exported model's serving metadata, weights untouched",
     ),
     "calibrate": (
-        "training.tuning.calibrate_cli",
+        "celldepth.training.tuning.calibrate_cli",
         "fit the uncertainty calibration on a dev set's held-out contacts",
     ),
 }

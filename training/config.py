@@ -1,7 +1,8 @@
 """Training configuration: one dataclass, loadable from YAML/JSON and overridable by flags.
 
 Precedence: dataclass defaults < config file (``--config FILE``) < command-line flags. The
-flags are derived from the fields (training.fields), so a new field needs no hand-written one.
+flags are derived from the fields (celldepth.training.fields), so a new field needs no hand-written
+one.
 """
 
 from __future__ import annotations
@@ -11,16 +12,16 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from service.core import symmetry
-from training.fields import about, setting
+from celldepth.core import symmetry
+from celldepth.training.fields import about, setting
 
 if TYPE_CHECKING:
-    from service.core.residual import ResidualCorrection
+    from celldepth.core.residual import ResidualCorrection
 
 CONTACT_MODELS = ("point", "tip_max")  # how the loss reads the map at a contact
 ARCH_CELLDEPTH, ARCH_UNET = "celldepth", "unet"
-ARCHS = (ARCH_CELLDEPTH, ARCH_UNET)  # the networks (training.modeling.build)
-SCHEDULES = ("cosine", "onecycle", "constant")  # LR schedules (training.loop.schedule)
+ARCHS = (ARCH_CELLDEPTH, ARCH_UNET)  # the networks (celldepth.training.modeling.build)
+SCHEDULES = ("cosine", "onecycle", "constant")  # LR schedules (celldepth.training.loop.schedule)
 DISTILL_MODES = tuple(symmetry.MODES)  # test-time ensembles a teacher can be run with
 
 
@@ -34,7 +35,7 @@ class TrainConfig:
     into input (1 - ``heldout_fraction``) / held-out, and the input set is subsampled
     to a uniform random count in [``count_min``, ``count_max``] (capped by availability).
     Loss weights: see training/loop/losses.py. Each field's ``help`` is its
-    ``celldepth-train train`` flag's help (training.fields).
+    ``celldepth-train train`` flag's help (celldepth.training.fields).
     """
 
     # model
@@ -72,7 +73,7 @@ class TrainConfig:
     count_min: int = setting(30, "fewest input contacts per sample")
     count_max: int = setting(400, "most input contacts per sample")
     heldout_fraction: float = setting(0.3, "share of a sample's contacts held out for the loss")
-    # validation scenes come from each dataset's split.json (training.data.split_file);
+    # validation scenes come from each dataset's split.json (celldepth.training.data.split_file);
     # val_fraction only splits a folder that has none yet
     val_fraction: float = setting(0.1, "split of a folder without split.json")
     val_counts: list[int] = field(
@@ -113,10 +114,11 @@ class TrainConfig:
     distill_teacher: str | None = setting(None, "frozen teacher: checkpoint or exported NAME.pt")
     w_distill: float = setting(0.5, "weight of the distillation term")
     # how a contact reads the map in the loss: "point" (the map at the contact) or "tip_max"
-    # (the max over the tip disc, as a real tip touches: training.loop.losses module docstring)
+    # (the max over the tip disc, as a real tip touches: celldepth.training.loop.losses module
+    # docstring)
     contact_model: str = setting(
         "point",
-        "how the loss reads the map at a contact (see training.loop.losses)",
+        "how the loss reads the map at a contact (see celldepth.training.loop.losses)",
         choices=CONTACT_MODELS,
     )
     # overrides of the dataset's own metadata (None: take from dataset.json)
@@ -206,7 +208,7 @@ def residual_correction_arg(text: str) -> ResidualCorrection:
     """argparse type of ``--residual-correction JSON`` (export, retag) -> ResidualCorrection."""
     import argparse
 
-    from service.core.residual import from_params
+    from celldepth.core.residual import from_params
 
     try:
         return from_params(json.loads(text))

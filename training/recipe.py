@@ -12,8 +12,9 @@ One command from nothing to a shipped model, driven by ``training/configs/recipe
    package versions.
 
 The stage is :func:`run_recipe` over a :class:`RecipeConfig`; each step calls its stage's
-function (training.sim.stage.simulate, training.loop.trainer.train,
-training.export.onnx.export) with a typed config built from the recipe, never a command line.
+function (celldepth.training.sim.stage.simulate, celldepth.training.loop.trainer.train,
+celldepth.training.export.onnx.export) with a typed config built from the recipe, never a command
+line.
 
 ``--scale smoke`` applies the recipe's ``smoke`` overrides (tiny scenes, a few steps) and runs
 the same code path end to end in seconds. ``--resume`` keeps parts already simulated and
@@ -38,16 +39,16 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 import yaml
 
-from service.core.hashing import sha256_file
-from training import fields
-from training.config import TrainConfig, build_config, check_config_keys
-from training.sim import config as sim_config
-from training.sim.config import SimConfig
+from celldepth.core.hashing import sha256_file
+from celldepth.training import fields
+from celldepth.training.config import TrainConfig, build_config, check_config_keys
+from celldepth.training.sim import config as sim_config
+from celldepth.training.sim.config import SimConfig
 
 if TYPE_CHECKING:
     from _typeshed import DataclassInstance
 
-    from training.loop.trainer import TrainResult
+    from celldepth.training.loop.trainer import TrainResult
 
 T = TypeVar("T")
 
@@ -145,8 +146,8 @@ class Steps:
 
 def make_data(recipe: dict[str, Any], out: Path, cfg: RecipeConfig, steps: Steps) -> list[Path]:
     """Simulate every part into ``OUT/data/PART`` (kept when ``resume`` finds it whole)."""
-    from training.data.split_file import split_path
-    from training.sim.stage import simulate
+    from celldepth.training.data.split_file import split_path
+    from celldepth.training.sim.stage import simulate
 
     roots = []
     for i, part in enumerate(recipe["parts"]):
@@ -162,7 +163,7 @@ def make_data(recipe: dict[str, Any], out: Path, cfg: RecipeConfig, steps: Steps
 
 def train_config(recipe: dict[str, Any], run_dir: Path, cfg: RecipeConfig) -> TrainConfig:
     """The recipe's TrainConfig with seed S (below it, with ``resume``, the checkpoint's)."""
-    from training.loop.trainer import resumed_values
+    from celldepth.training.loop.trainer import resumed_values
 
     base = (resumed_values(run_dir) if cfg.resume else None) or {}
     return build_config({**base, **recipe["train"]}, {"seed": cfg.seed})
@@ -172,9 +173,9 @@ def train_and_export(
     recipe: dict[str, Any], out: Path, roots: list[Path], cfg: RecipeConfig, steps: Steps
 ) -> tuple[Path, TrainResult]:
     """Train on every part, export the best checkpoint; returns the ONNX path and the run."""
-    from training.export import onnx as export
-    from training.loop import train as train_cli
-    from training.loop.trainer import train
+    from celldepth.training.export import onnx as export
+    from celldepth.training.loop import train as train_cli
+    from celldepth.training.loop.trainer import train
 
     run_dir = out / "train"
     tcfg = train_config(recipe, run_dir, cfg)
@@ -257,7 +258,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from training.export.onnx import ExportError
+    from celldepth.training.export.onnx import ExportError
 
     cfg = RecipeConfig(args.seed, args.scale, args.recipe, args.workers, args.resume)
     try:

@@ -1,8 +1,8 @@
-"""Engine results on the wire: the one map of service.engine_types' CompleteResult and
-PlanResult to the REST JSON body (service.api.rest.schemas), the headers of every /v1/complete
+"""Engine results on the wire: the one map of celldepth.engine_types' CompleteResult and
+PlanResult to the REST JSON body (celldepth.api.rest.schemas), the headers of every /v1/complete
 answer and the gRPC messages (celldepth.v1.CompleteResponse, PlanResponse). The REST routes and
 the gRPC servicer only call these; the SDK reads them back in one place too
-(service.client.types.DepthResult.from_rest / from_grpc).
+(celldepth.client.types.DepthResult.from_rest / from_grpc).
 
 Maps travel as little-endian float32, row-major (H, W) µm: raw bytes in gRPC, base64 in JSON.
 """
@@ -16,18 +16,18 @@ from typing import TYPE_CHECKING, Any, Final
 
 import numpy as np
 
-from service.api.rest.schemas import (
+from celldepth.api.rest.schemas import (
     CompleteResponse,
     ModelRef,
     PlanResponse,
     TargetOut,
     WarningOut,
 )
-from service.core.warnings import to_header
-from service.engine_types import CompleteResult, PlanResult
+from celldepth.core.warnings import to_header
+from celldepth.engine_types import CompleteResult, PlanResult
 
 if TYPE_CHECKING:
-    from service.api.grpc._gen import celldepth_pb2
+    from celldepth.api.grpc._gen import celldepth_pb2
 
 UNITS: Final = "um"
 DTYPE: Final = "float32"
@@ -91,7 +91,7 @@ HEADERS: dict[str, Callable[[CompleteResult], str | None]] = {
     "X-Expected-MAE-Um": _mae_header,
 }
 """The headers of every /v1/complete answer (binary and JSON): name -> its value (None: the
-header is left out). CORS exposes them all (service.api.rest.origin)."""
+header is left out). CORS exposes them all (celldepth.api.rest.origin)."""
 
 HEADER_DOCS: dict[str, dict[str, Any]] = {
     "X-Pixel-Size-Um": {
@@ -132,7 +132,7 @@ def complete_headers(r: CompleteResult) -> dict[str, str]:
 
 def complete_to_grpc(r: CompleteResult, pb2: ModuleType) -> celldepth_pb2.CompleteResponse:
     """``r`` as a celldepth.v1.CompleteResponse (``pb2``: the generated module,
-    service.api.grpc.build.load())."""
+    celldepth.api.grpc.build.load())."""
     h, w = r.depth.shape
     return pb2.CompleteResponse(
         width=w,

@@ -18,10 +18,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from service.settings import BUNDLED_MODEL, Settings, available_cores
+from celldepth.settings import BUNDLED_MODEL, Settings, available_cores
 
 if TYPE_CHECKING:
-    from service.bench.common import Frame
+    from celldepth.bench.common import Frame
 
 SECTIONS = ("stages", "flops", "levers", "e2e", "load", "memory")
 
@@ -59,7 +59,7 @@ def _plan(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _timed_section(res: dict[str, Any], name: str, fn: Callable[[], object]) -> None:
-    from service.bench.common import loadavg
+    from celldepth.bench.common import loadavg
 
     before, t0 = loadavg(), time.perf_counter()
     print(f"bench: {name} (load {before}) ...", file=sys.stderr, flush=True)
@@ -81,8 +81,8 @@ def _card_gflops(meta: dict[str, Any]) -> float | None:
 
 
 def _in_process(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[str]) -> None:
-    from service.bench import flops as bench_flops
-    from service.bench import stages as bench_stages
+    from celldepth.bench import flops as bench_flops
+    from celldepth.bench import stages as bench_stages
 
     engine = bench_stages.make_engine(model, cfg["threads"])
     card = engine.model.card
@@ -119,9 +119,9 @@ def _in_process(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: lis
 
 
 def _served(res: dict[str, Any], model: Path, cfg: dict[str, Any], skip: list[str]) -> None:
-    from service.bench import load as bench_load
-    from service.bench import server as bench_server
-    from service.bench.common import synthetic_frame
+    from celldepth.bench import load as bench_load
+    from celldepth.bench import server as bench_server
+    from celldepth.bench.common import synthetic_frame
 
     frame = synthetic_frame(300)
     server = bench_server.ServerProcess(
@@ -159,8 +159,8 @@ def _overload_other_queues(
 ) -> list[dict[str, Any]]:
     """The 4× level again against servers with other admission limits: 2 × workers and the
     default queue_size (what the admission limit does to admitted latency under overload)."""
-    from service.bench import load as bench_load
-    from service.bench import server as bench_server
+    from celldepth.bench import load as bench_load
+    from celldepth.bench import server as bench_server
 
     clients = 4 * res["load"]["saturating_clients"]
     queues = [2 * cfg["workers"], Settings.model_fields["queue_size"].default]
@@ -186,9 +186,9 @@ def _fold_in(res: dict[str, Any], out: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from service.bench.common import loadavg, machine
-    from service.bench.markdown import markdown, readme_section
-    from service.bench.report import targets
+    from celldepth.bench.common import loadavg, machine
+    from celldepth.bench.markdown import markdown, readme_section
+    from celldepth.bench.report import targets
 
     if not args.model.is_file():
         print(

@@ -112,7 +112,7 @@ def _cpu_flags() -> list[str]:
 
 def machine() -> dict[str, Any]:
     """CPU architecture and flags, cores (machine and process affinity), memory, versions, load."""
-    from service.settings import available_cores
+    from celldepth.settings import available_cores
 
     try:
         import onnxruntime as ort

@@ -50,7 +50,7 @@ def node_flops(op: str, inputs: list[list[int]], outputs: list[list[int]]) -> fl
 
 def profile_events(model: Path, feeds: dict[str, np.ndarray], optimized: bool) -> list[Any]:
     """Node events of ORT's profile of one run (after one warm-up run), single-threaded."""
-    from service.runtime.session import open_session
+    from celldepth.runtime.session import open_session
 
     with tempfile.TemporaryDirectory() as tmp:
         level = "all" if optimized else "disabled"

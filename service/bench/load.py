@@ -13,8 +13,8 @@ from typing import Any
 
 import httpx
 
-from service.bench.common import Frame, loadavg, stats
-from service.bench.server import NPY, ServerProcess, rest_call
+from celldepth.bench.common import Frame, loadavg, stats
+from celldepth.bench.server import NPY, ServerProcess, rest_call
 
 
 def _client_loop(

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from service.bench.report import e2e_table, fmt, get, load_table, stage_table, targets_table
+from celldepth.bench.report import e2e_table, fmt, get, load_table, stage_table, targets_table
 
 
 def _header(res: dict[str, Any]) -> list[str]:

@@ -21,7 +21,7 @@ from typing import Any
 import httpx
 import numpy as np
 
-from service.bench.common import Frame, stats
+from celldepth.bench.common import Frame, stats
 
 NPY = "application/x-npy"
 NPZ = "application/x-npz"
@@ -35,7 +35,7 @@ def free_port() -> int:
 
 
 class ServerProcess:
-    """``python -m service.cli serve`` with the given flags; ``with`` starts and stops it."""
+    """``python -m celldepth.cli serve`` with the given flags; ``with`` starts and stops it."""
 
     def __init__(
         self, model: Path, workers: int, threads: int, queue_size: int, max_pixels: int
@@ -57,7 +57,7 @@ class ServerProcess:
         self._log = tempfile.TemporaryFile()  # noqa: SIM115 - open while the server runs
 
     def __enter__(self) -> ServerProcess:
-        cmd = [sys.executable, "-m", "service.cli", "serve"]
+        cmd = [sys.executable, "-m", "celldepth.cli", "serve"]
         for key, value in self.flags.items():
             cmd += ["--" + key.replace("_", "-"), str(value)]
         self.proc = subprocess.Popen(cmd, stdout=self._log, stderr=subprocess.STDOUT)
@@ -183,7 +183,7 @@ def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) 
 
     The variants take turns call by call, so drift in a shared machine's load hits all alike.
     """
-    from service.client.grpc_transport import GrpcTransport
+    from celldepth.client.grpc_transport import GrpcTransport
 
     grpc = GrpcTransport(server.grpc_target, None, 60.0, 64 * 1024 * 1024)
     with httpx.Client(base_url=server.url, timeout=60.0) as client:
@@ -212,7 +212,7 @@ def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) 
 def memory_probe(server: ServerProcess, max_pixels: int, seed: int = 0) -> dict[str, Any]:
     """The image size where the pixel limit starts rejecting: one network request at the
     largest accepted size (side × side with side² ≤ max_pixels) and one a row larger."""
-    from service.bench.common import synthetic_frame
+    from celldepth.bench.common import synthetic_frame
 
     side = int(np.sqrt(max_pixels))
     probes = []

@@ -15,13 +15,13 @@ from typing import Any
 
 import numpy as np
 
-from service.api.wire import depth_b64
-from service.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
-from service.core import augment, contacts, imageio, preprocess
-from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
-from service.engine import CompleteRequest, Engine
-from service.runtime.session import open_session
-from service.settings import Settings
+from celldepth.api.wire import depth_b64
+from celldepth.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
+from celldepth.core import augment, contacts, imageio, preprocess
+from celldepth.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
+from celldepth.engine import CompleteRequest, Engine
+from celldepth.runtime.session import open_session
+from celldepth.settings import Settings
 
 
 def make_engine(model: Path, threads: int, workers: int = 1) -> Engine:

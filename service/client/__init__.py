@@ -5,8 +5,8 @@ Imports neither onnxruntime nor torch (nor the server's engine).
 
 from __future__ import annotations
 
-from service.client.client import DepthClient
-from service.client.exceptions import (
+from celldepth.client.client import DepthClient
+from celldepth.client.exceptions import (
     CellDepthClientError,
     FieldViolation,
     InvalidInput,
@@ -16,7 +16,7 @@ from service.client.exceptions import (
     TransportError,
     Unauthorized,
 )
-from service.client.types import DepthResult, RequestWarning, Target
+from celldepth.client.types import DepthResult, RequestWarning, Target
 
 __all__ = [
     "CellDepthClientError",

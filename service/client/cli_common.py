@@ -6,7 +6,7 @@ import argparse
 import os
 from pathlib import Path
 
-from service.client.client import DepthClient
+from celldepth.client.client import DepthClient
 
 DEFAULT_URL = "http://127.0.0.1:8080"
 

@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from service.client.cli_common import add_connection_arguments, client_from, refuse_overwrite
-from service.client.exceptions import CellDepthClientError
-from service.client.types import DepthResult
-from service.core import depthio, symmetry
+from celldepth.client.cli_common import add_connection_arguments, client_from, refuse_overwrite
+from celldepth.client.exceptions import CellDepthClientError
+from celldepth.client.types import DepthResult
+from celldepth.core import depthio, symmetry
 
 # suffix -> what the file holds (said after writing it)
 FORMATS = {

@@ -13,8 +13,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from service.client.cli_common import add_connection_arguments, client_from, refuse_overwrite
-from service.client.exceptions import CellDepthClientError
+from celldepth.client.cli_common import add_connection_arguments, client_from, refuse_overwrite
+from celldepth.client.exceptions import CellDepthClientError
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -6,9 +6,9 @@ import time
 from collections.abc import Callable
 from typing import Any, Literal, TypeVar
 
-from service.client.exceptions import RETRYABLE, CellDepthClientError, NotReady
-from service.client.transport import SwapsModels, Transport
-from service.client.types import (
+from celldepth.client.exceptions import RETRYABLE, CellDepthClientError, NotReady
+from celldepth.client.transport import SwapsModels, Transport
+from celldepth.client.types import (
     ContactsIn,
     DepthResult,
     ImageIn,
@@ -50,11 +50,11 @@ class DepthClient:
         self._sleep = sleep
         self._transport: Transport
         if transport == "rest":
-            from service.client.rest import RestTransport
+            from celldepth.client.rest import RestTransport
 
             self._transport = RestTransport(url, token, timeout)
         elif transport == "grpc":
-            from service.client.grpc_transport import GrpcTransport
+            from celldepth.client.grpc_transport import GrpcTransport
 
             self._transport = GrpcTransport(url, token, timeout, max_message_bytes)
         else:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from service.core.errors import FieldError
+from celldepth.core.errors import FieldError
 
 # One problem the server found with one input field (``index``: contact / row index): the same
 # type the core raises with, so client and server agree on its fields and its text.

@@ -9,7 +9,7 @@ from typing import Any
 import grpc
 from google.protobuf.message import Message
 
-from service.client.exceptions import (
+from celldepth.client.exceptions import (
     CellDepthClientError,
     FieldViolation,
     InvalidInput,
@@ -19,7 +19,7 @@ from service.client.exceptions import (
     TransportError,
     Unauthorized,
 )
-from service.client.types import DepthResult, Target
+from celldepth.client.types import DepthResult, Target
 
 HEALTH_TIMEOUT_S = 5.0
 VIOLATION = re.compile(r"^(?P<head>[^\[.]+)\[(?P<index>\d+)\](?P<rest>.*)$")
@@ -75,7 +75,7 @@ class GrpcTransport:
     def __init__(
         self, target: str, token: str | None, timeout: float | None, max_bytes: int
     ) -> None:
-        from service.api.grpc.build import load
+        from celldepth.api.grpc.build import load
 
         self.pb2, pb2_grpc = load()
         options = [

@@ -7,14 +7,14 @@ from typing import Any
 
 import httpx
 
-from service.client.exceptions import (
+from celldepth.client.exceptions import (
     CellDepthClientError,
     FieldViolation,
     TransportError,
     for_status,
 )
-from service.client.types import DepthResult, RequestWarning, Target
-from service.core.warnings import from_header
+from celldepth.client.types import DepthResult, RequestWarning, Target
+from celldepth.core.warnings import from_header
 
 
 def _retry_after(response: httpx.Response) -> float | None:

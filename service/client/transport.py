@@ -1,19 +1,19 @@
 """What DepthClient asks of a transport: :class:`Transport`, implemented by
-service.client.rest.RestTransport and service.client.grpc_transport.GrpcTransport.
+celldepth.client.rest.RestTransport and celldepth.client.grpc_transport.GrpcTransport.
 
-One attempt per call (DepthClient retries); failures raise service.client.exceptions.
+One attempt per call (DepthClient retries); failures raise celldepth.client.exceptions.
 """
 
 from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-from service.client.types import DepthResult, Target
+from celldepth.client.types import DepthResult, Target
 
 
 class Transport(Protocol):
     """The calls both transports answer; image and contacts are the encoded bytes the SDK
-    built (service.client.types.image_bytes, contacts_payload)."""
+    built (celldepth.client.types.image_bytes, contacts_payload)."""
 
     def complete(
         self,

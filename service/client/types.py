@@ -16,10 +16,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from service.core.warnings import RequestWarning
+from celldepth.core.warnings import RequestWarning
 
 if TYPE_CHECKING:
-    from service.api.grpc._gen import celldepth_pb2
+    from celldepth.api.grpc._gen import celldepth_pb2
 
 ImageIn = np.ndarray | bytes | str | Path
 ContactsIn = np.ndarray | bytes | str | Path | Iterable[Any]
@@ -31,7 +31,7 @@ class DepthResult:
 
     pixel_size_um: the pixel size the server used (µm per pixel: yours, or the model's default
     when you sent none); warnings: likely mistakes in the request (``code``, ``message``; codes in
-    service.core.warnings), empty when it looks right; uncertainty: float32 (H, W) µm, the
+    celldepth.core.warnings), empty when it looks right; uncertainty: float32 (H, W) µm, the
     per-pixel Laplace scale σ of the error (E|error| = σ; ±0.69σ holds half the errors, ±2.3σ
     nine in ten) or None (classical methods); uncertainty_source: "head", "ensemble-spread" or
     "none"; expected_mae_um: the mean of σ over the frame, the map's expected MAE (None without σ,

@@ -14,7 +14,7 @@ are at integer coordinates, origin top-left. Outputs are float32 (H, W) maps in 
 global_fill rasterizes instead of locating every pixel: the triangles, the hull edges'
 outward strips and the corners' wedges are all convex polygons on which the fill is one
 plane ``z = a·x + b·y + c``; a half-open scanline rule assigns every pixel centre to
-exactly one polygon. :func:`service.core.raster.fill_points` picks the path: a compiled
+exactly one polygon. :func:`celldepth.core.raster.fill_points` picks the path: a compiled
 triangulation and scanline pass (``delaunay_jit``, ``raster_jit``), qhull where the compiled
 triangulation is not certain, and the vectorized prefix-sum rasterizer as the exact last resort.
 """
@@ -26,8 +26,8 @@ import math
 import numpy as np
 from scipy.spatial import QhullError
 
-from service.core.errors import FieldError, InvalidInput
-from service.core.raster import fill_points
+from celldepth.core.errors import FieldError, InvalidInput
+from celldepth.core.raster import fill_points
 
 
 def footprint_radius_px(*, tip_diameter_um: float, pixel_size_um: float) -> float:

@@ -8,7 +8,7 @@ the others work in pixels and ignore it. Definitions:
 - ``nearest``: every pixel takes the height of the Euclidean-nearest contact, contacts taken
   at their rounded pixel (exact distance transform; contacts sharing a pixel are averaged;
   ties between equidistant contacts are broken by scipy's scan order).
-- ``delaunay``: :func:`service.core.augment.global_fill` (the paper's global augmentation).
+- ``delaunay``: :func:`celldepth.core.augment.global_fill` (the paper's global augmentation).
 - ``bilinear``: the paper's "bilinear interpolation of the sparse depth", made precise as a
   least-squares *bilinear spline*: a regular grid of ``nx × ny`` nodes spanning the pixel
   centres (corner nodes on the corner pixels, ``nx·ny ≈ min(N/2, 4096)``, ``nx/ny ≈ W/H``,
@@ -21,7 +21,7 @@ the others work in pixels and ignore it. Definitions:
   and damps noise. A plane is reproduced exactly, from any ≥ 3 non-colinear contacts
   (bilinear elements contain planes and every difference above vanishes on one).
 - ``ellipse``: Liu et al.'s five-point ellipse fitting. Cells are segmented in the image
-  (:func:`service.core.segment.segment_cells`), one ellipse is fitted per cell
+  (:func:`celldepth.core.segment.segment_cells`), one ellipse is fitted per cell
   (``cv2.fitEllipse`` on its contour). The dome height ``h`` of a cell is the median height
   of the contacts within ``max(3 px, 0.15·b)`` of its five points (centre and the four
   semi-axis midpoints; ``b`` = semi-minor axis); if there are none, the median of all contacts
@@ -41,10 +41,10 @@ from scipy import ndimage as ndi
 from scipy import sparse
 from scipy.sparse.linalg import spsolve
 
-from service.core import augment
-from service.core.ellipses import Ellipse, cell_ellipses
-from service.core.errors import FieldError, InvalidInput
-from service.core.segment import segment_cells
+from celldepth.core import augment
+from celldepth.core.ellipses import Ellipse, cell_ellipses
+from celldepth.core.errors import FieldError, InvalidInput
+from celldepth.core.segment import segment_cells
 
 BILINEAR_LAMBDA = 0.05
 BILINEAR_MAX_NODES = 4096  # 64×64-ish; beyond, the fill is no longer a coarse baseline
@@ -239,7 +239,7 @@ def _paint_dome(out: np.ndarray, ell: Ellipse, height: float, z0: float) -> None
     win[inside] = np.maximum(win[inside], dome[inside]) if height >= z0 else dome[inside]
 
 
-# The classical methods, in the order the service lists them (service.engine_inputs.METHODS).
+# The classical methods, in the order the service lists them (celldepth.engine_inputs.METHODS).
 FILLS: dict[str, Fill] = {
     "delaunay": delaunay_fill,
     "nearest": nearest_fill,

@@ -5,7 +5,7 @@ pixels (pixel centres at integers, origin top-left), ``height_um`` the surface h
 above the substrate in µm, ``kind`` one of :data:`KINDS`.
 
 Parsing, of structured values and of the two wire formats (JSON, CSV), is in
-service.core.contacts_text, re-exported here (:func:`parse_contacts`, :func:`parse_json`,
+celldepth.core.contacts_text, re-exported here (:func:`parse_contacts`, :func:`parse_json`,
 :func:`parse_csv`, :func:`from_objects`, :func:`parse_kinds`). :func:`validate` checks values
 against an image shape and merges duplicates. Every error names the field, the contact index
 (0-based position in the list / among the CSV data rows) and the reason.
@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from service.core.contacts_text import (
+from celldepth.core.contacts_text import (
     KINDS,
     MAX_CONTACTS,
     MAX_REPORTED_ERRORS,
@@ -32,8 +32,8 @@ from service.core.contacts_text import (
     raise_errors,
     too_many,
 )
-from service.core.errors import FieldError, InvalidInput
-from service.core.fields import show
+from celldepth.core.errors import FieldError, InvalidInput
+from celldepth.core.fields import show
 
 __all__ = [
     "COLINEAR_TOLERANCE_PX",

@@ -11,22 +11,22 @@ Two wire formats are accepted (see :func:`parse_contacts`):
 * CSV: a header naming the columns ``x,y,height_um`` and optionally ``kind`` (any order,
   case-insensitive, surrounding whitespace, CRLF line ends and a UTF-8 BOM tolerated;
   other columns are ignored; blank lines and lines starting with ``#`` are skipped). Number
-  cells are plain ASCII decimals (:data:`service.core.fields.NUMBER`; no ``nan``/``inf``).
+  cells are plain ASCII decimals (:data:`celldepth.core.fields.NUMBER`; no ``nan``/``inf``).
   Without a header (the first row's first three cells are numbers, as rig software exports
   them) the columns are ``x,y,height_um[,kind]`` in that order, 3 or 4 of them: a 4th column
   holding only numbers (and blanks) is no kind (a rig's index, force or time) and is ignored,
   any other 4th column is ``kind``.
 
 ``kind`` follows one rule in every format and transport (:func:`parse_kinds`, also applied by
-:func:`service.core.contacts.validate`): case and surrounding spaces are ignored,
+:func:`celldepth.core.contacts.validate`): case and surrounding spaces are ignored,
 absent/null/blank means ``"unknown"``, any other value is refused naming ``contacts.kind`` and
 the index.
 
 Parsing checks structure and types only (:class:`MalformedInput` for text that is not JSON/CSV
 of that shape, :class:`InvalidInput` for wrong value types); values are checked against an
-image by service.core.contacts.validate. Every error names the field, the contact index
+image by celldepth.core.contacts.validate. Every error names the field, the contact index
 (0-based position in the list / among the CSV data rows) and the reason; quoted user values
-are cut by :func:`service.core.fields.show`.
+are cut by :func:`celldepth.core.fields.show`.
 """
 
 from __future__ import annotations
@@ -38,8 +38,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from service.core.errors import FieldError, InvalidInput, MalformedInput, PayloadTooLarge
-from service.core.fields import NUMBER, loads, show
+from celldepth.core.errors import FieldError, InvalidInput, MalformedInput, PayloadTooLarge
+from celldepth.core.fields import NUMBER, loads, show
 
 KINDS = ("cell", "substrate", "unknown")
 MAX_CONTACTS = 20000

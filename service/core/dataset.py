@@ -12,7 +12,7 @@ Every field of ``dataset.json`` is optional (defaults: 0.293 µm/px, 0.5 µm tip
 modality and source ``"unknown"``); unknown keys are kept in ``DatasetMeta.extra``.
 A folder with no ``dataset.json`` reads with the defaults.
 
-Images are read by the service's own decoder (service.core.imageio.decode_image: a TIFF's
+Images are read by the service's own decoder (celldepth.core.imageio.decode_image: a TIFF's
 first page, bool as uint8 0/255, other floats as float32), so a sample reads back exactly as
 the engine decodes the same file. Writes are atomic: a hidden temporary ``.NAME.*.tmp`` in
 the same folder (never matched by the reader), fsync, rename, fsync of the folder; a sample's
@@ -37,8 +37,8 @@ import cv2
 import numpy as np
 import tifffile
 
-from service.core import depthio, imageio
-from service.core.errors import CellDepthError, DatasetError
+from celldepth.core import depthio, imageio
+from celldepth.core.errors import CellDepthError, DatasetError
 
 IMAGE_EXTENSIONS = (".png", ".tif", ".tiff", ".jpg", ".jpeg", ".bmp")
 KINDS = ("cell", "substrate", "unknown")
@@ -161,7 +161,7 @@ def format_contacts_csv(points: np.ndarray, kinds: Sequence[str]) -> str:
 
 
 def read_image(path: Path) -> np.ndarray:
-    """The image as the engine decodes the same bytes (service.core.imageio.decode_image, no
+    """The image as the engine decodes the same bytes (celldepth.core.imageio.decode_image, no
     size limits): (H, W) or (H, W, 3|4) uint8/uint16 (float32 for float TIFFs), RGB(A) order."""
     data = path.read_bytes()
     try:

@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from service.core.jit import njit
+from celldepth.core.jit import njit
 
 _STACK = 1024  # pending edges in one legalization (flip chains are short in practice)
 _COCIRCULAR_REL = 1e-9  # incircle below this fraction of its magnitude bound: not certain

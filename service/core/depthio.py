@@ -1,5 +1,5 @@
 """Depth-map files: encoders and decoders of a float32 (H, W) height map in µm (opencv,
-tifffile, numpy). Kept apart from :mod:`service.core.imageio`'s input decoding so that the client
+tifffile, numpy). Kept apart from :mod:`celldepth.core.imageio`'s input decoding so that the client
 SDK, which writes answers to files, needs none of the server's image checks (nor numba)."""
 
 from __future__ import annotations

@@ -133,7 +133,7 @@ class ModelError(Exception):
 
 class DatasetError(ValueError):
     """A dataset folder or one of its files is missing or malformed; the message names the file.
-    Raised by service.core.dataset and training's readers (and in the capture's background
+    Raised by celldepth.core.dataset and training's readers (and in the capture's background
     writes); no transport answers it."""
 
 

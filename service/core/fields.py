@@ -13,7 +13,7 @@ One rule per field, whatever carries it:
   float they round to (``inf`` beyond ~309 digits), outside every range.
 - names (``method``, ``tta``, ``strategy``): at most :data:`MAX_NAME_CHARS` characters; longer
   values are refused without being echoed. Whether a name is known is the engine's check (a
-  contact ``kind`` is :func:`service.core.contacts.parse_kinds`').
+  contact ``kind`` is :func:`celldepth.core.contacts.parse_kinds`').
 - request id: 1-128 characters of ``[A-Za-z0-9._:-]`` (:func:`request_id_ok`). An
   ``X-Request-ID`` header or ``x-request-id`` metadata breaking the rule is replaced by a fresh
   id (the request is still answered), so the id in logs and answers always has this safe shape.
@@ -28,7 +28,7 @@ import re
 from decimal import Decimal, InvalidOperation
 from typing import Any
 
-from service.core.errors import FieldError, InvalidInput
+from celldepth.core.errors import FieldError, InvalidInput
 
 MAX_NAME_CHARS = 64
 """Longest accepted ``method``, ``tta`` or ``strategy`` value (characters)."""

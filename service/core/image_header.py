@@ -1,5 +1,5 @@
 """What an image file's header declares, read before decoding: width, height and the bytes the
-decoder will allocate for it, so that :func:`service.core.imageio.decode_image` can refuse a
+decoder will allocate for it, so that :func:`celldepth.core.imageio.decode_image` can refuse a
 bomb (a small file declaring a huge or many-sampled image) without decoding it.
 
 Decoded bytes are an upper bound of the decoder's output array (and, for JPEG, of libjpeg's
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import tifffile
 
-from service.core.errors import FieldError, MalformedInput
+from celldepth.core.errors import FieldError, MalformedInput
 
 SOF = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 PNG_CHANNELS = {0: 1, 2: 3, 3: 4, 4: 4, 6: 4}  # colour type -> channels OpenCV decodes to

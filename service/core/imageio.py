@@ -1,8 +1,8 @@
 """Image decoding with limits (opencv + tifffile + numpy); the depth-map encoders live in
-:mod:`service.core.depthio` and are re-exported here.
+:mod:`celldepth.core.depthio` and are re-exported here.
 
 ``decode_image`` accepts PNG, TIFF, JPEG and BMP; 8- or 16-bit; grey, RGB or RGBA. It reads
-the header first (:mod:`service.core.image_header`: PNG IHDR, BMP info header, JPEG SOFn, TIFF
+the header first (:mod:`celldepth.core.image_header`: PNG IHDR, BMP info header, JPEG SOFn, TIFF
 first IFD via tifffile) and refuses, *before* decoding, an image over ``max_pixels`` declared
 pixels or whose decoded size (width × height × samples × bytes per sample) is over
 ``max_decoded_bytes`` (default ``max_pixels`` × :data:`DECODED_BYTES_PER_PIXEL`, the size of a
@@ -10,7 +10,7 @@ pixels or whose decoded size (width × height × samples × bytes per sample) is
 pixels of 64 samples, is rejected without allocating. Every error names the field ``image``:
 
 - empty, corrupt or truncated data → MalformedInput (REST 400); a JPEG whose scan data libjpeg
-  would only warn about (:mod:`service.core.jpeg_scan`) counts as corrupt; bytes after a PNG's
+  would only warn about (:mod:`celldepth.core.jpeg_scan`) counts as corrupt; bytes after a PNG's
   IEND chunk are ignored, as most decoders do
 - not one of the four formats, or an unusual sample type → UnsupportedMediaType (415)
 - more than ``max_bytes`` bytes, ``max_pixels`` declared pixels or ``max_decoded_bytes``
@@ -29,8 +29,8 @@ import cv2
 import numpy as np
 import tifffile
 
-from service.core import image_header, jpeg_scan
-from service.core.depthio import (
+from celldepth.core import image_header, jpeg_scan
+from celldepth.core.depthio import (
     decode_npy,
     decode_png16,
     decode_tiff_f32,
@@ -38,7 +38,7 @@ from service.core.depthio import (
     encode_png16,
     encode_tiff_f32,
 )
-from service.core.errors import (
+from celldepth.core.errors import (
     InvalidInput,
     MalformedInput,
     PayloadTooLarge,

@@ -1,4 +1,4 @@
-"""The one place service.core touches numba: a ``njit`` with celldepth's settings.
+"""The one place celldepth.core touches numba: a ``njit`` with celldepth's settings.
 
 Compiled functions use NumPy's error model (a float division by zero gives inf/nan, as in
 the vectorized code, instead of raising) and release the GIL (the service's workers are

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from service.core.jit import njit
+from celldepth.core.jit import njit
 
 EXTRANEOUS_SLACK = 8
 """Bytes tolerated between a scan's last block and its marker (decoders read ahead this far)."""

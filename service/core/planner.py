@@ -5,12 +5,12 @@ targets (x = column, y = row, origin top-left). Strategies:
 
 - ``uniform``: stratified random sampling on a jittered grid.
 - ``regions``: the paper's planner (4×4 sub-regions, ORB similarity groups that share a
-  budget); see :mod:`service.core.planner_regions`.
+  budget); see :mod:`celldepth.core.planner_regions`.
 - ``ellipse5``: five targets per detected cell for the ellipse baseline.
 
 ``next`` (where the next contacts most reduce the expected error) needs the network's
 uncertainty map, so it is not one of :data:`STRATEGIES`: the engine plans it
-(service.core.planner_next) when a network model is loaded.
+(celldepth.core.planner_next) when a network model is loaded.
 
 Spacing rule (all strategies): no two targets closer than ``min_spacing_px`` =
 2 × the tip footprint width, where the footprint width is ``2·ceil(r) + 1`` pixels and
@@ -26,11 +26,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from service.core import sampling
-from service.core.ellipses import cell_ellipses
-from service.core.errors import FieldError, InvalidInput
-from service.core.planner_regions import plan_regions
-from service.core.segment import segment_cells
+from celldepth.core import sampling
+from celldepth.core.ellipses import cell_ellipses
+from celldepth.core.errors import FieldError, InvalidInput
+from celldepth.core.planner_regions import plan_regions
+from celldepth.core.segment import segment_cells
 
 STRATEGIES = ("regions", "uniform", "ellipse5")
 MAX_COUNT = 20000

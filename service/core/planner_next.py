@@ -1,13 +1,13 @@
 """Next-best contacts: where the next ``count`` contacts most reduce the expected error.
 
-Input: the calibrated per-pixel uncertainty σ (µm, E|error| = σ; service.core.uncertainty) of
+Input: the calibrated per-pixel uncertainty σ (µm, E|error| = σ; celldepth.core.uncertainty) of
 the map completed from the contacts taken so far. A contact at p is modelled as removing the
 expected error around it with a Gaussian profile k_p(q) = exp(−|p − q|² / 2ℓ²), so its gain is
 G(p) = Σ_q σ(q)·k_p(q), the σ map blurred with a Gaussian of width ℓ. Greedy batch selection:
 
 0. discount the map around every contact taken so far, σ ← σ·Π_c (1 − k_c);
 1. take the pixel of largest G among the allowed ones (none within the planner's minimum
-   spacing, service.core.planner.min_spacing_px, of a contact taken or a target chosen);
+   spacing, celldepth.core.planner.min_spacing_px, of a contact taken or a target chosen);
 2. discount the map around it, σ ← σ·(1 − k_p), recompute G, repeat.
 
 Step 2 is the batch diversity: after one target, its neighbourhood has little left to gain,
@@ -28,7 +28,7 @@ import math
 import cv2
 import numpy as np
 
-from service.core.errors import FieldError, InvalidInput
+from celldepth.core.errors import FieldError, InvalidInput
 
 STRATEGY = "next"
 

@@ -1,7 +1,7 @@
 """The paper's ``regions`` planner: ORB similarity groups of 4×4 sub-regions share a budget.
 
 1. Image → 8-bit ORB input: illumination flattened and divided by the pixel-noise σ
-   (:func:`service.core.segment.flatten_illumination`), blurred (σ = 1 px), scaled to 4 grey
+   (:func:`celldepth.core.segment.flatten_illumination`), blurred (σ = 1 px), scaled to 4 grey
    levels per σ around 128, so FAST's threshold (20 grey levels) means "5 noise σ" on every
    camera and bare substrate yields almost no keypoints.
 2. The image is cut into 16 equal sub-regions (4×4). ``cv2.ORB`` (≤ 150 keypoints,
@@ -15,7 +15,7 @@
    (≈ 46 differing bits; textured-cell regions of one scene match at 0.14–0.20, different
    textures above 0.2 on our synthetic scenes).
 5. Budget: ``SUBSTRATE_FRACTION`` (20 %) of the count goes to substrate anchors (bare dish
-   per :func:`service.core.segment.foreground_mask`; all of it when < 2 % of the image is
+   per :func:`celldepth.core.segment.foreground_mask`; all of it when < 2 % of the image is
    cells, none when > 98 % is), spread over the whole image. The rest (the cell budget) is
    split: every region with cell pixels keeps a floor of ``FLOOR_SHARE`` (25 %) of the cell
    budget / 16; the remainder goes to groups in proportion to
@@ -24,7 +24,7 @@
    share one budget that grows like √m instead of m, and richer texture gets more. A group's
    share is placed once over the union of its regions' cells, so look-alike regions are not
    each sampled in full.
-6. Placement: farthest-point sampling (:mod:`service.core.sampling`) with the planner's
+6. Placement: farthest-point sampling (:mod:`celldepth.core.sampling`) with the planner's
    minimum spacing, stage after stage (anchors, floors, group shares), each stage repelled by
    all earlier targets; any shortfall (a pool too small) is placed anywhere in the image.
    Farthest-point sampling favours the rims of its pools, i.e. cell edges, which pins the
@@ -40,8 +40,8 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
-from service.core import sampling
-from service.core.segment import flatten_illumination, foreground_mask, to_gray
+from celldepth.core import sampling
+from celldepth.core.segment import flatten_illumination, foreground_mask, to_gray
 
 GRID = 4
 MIN_KEYPOINTS = 10

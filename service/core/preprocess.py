@@ -13,8 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from service.core.augment import global_fill, local_spread
-from service.core.errors import FieldError, InvalidInput
+from celldepth.core.augment import global_fill, local_spread
+from celldepth.core.errors import FieldError, InvalidInput
 
 PAD_MULTIPLE = 32
 CLIP_SIGMA = 8.0

@@ -1,7 +1,7 @@
 """Piecewise-planar fill of a Delaunay triangulation by scanline rasterization.
 
-Used by :func:`service.core.augment.global_fill` through :func:`fill_points`, which tries
-the compiled path (:mod:`service.core.delaunay_jit`, :mod:`service.core.raster_jit`) first;
+Used by :func:`celldepth.core.augment.global_fill` through :func:`fill_points`, which tries
+the compiled path (:mod:`celldepth.core.delaunay_jit`, :mod:`celldepth.core.raster_jit`) first;
 this module's vectorized rasterizer is its exact fallback. The plane is partitioned into convex
 polygons: the Delaunay triangles, one outward strip per hull edge (bounded by the edge's
 outward normals at its two ends) and one wedge per hull vertex (between the normals of
@@ -27,8 +27,8 @@ import cv2
 import numpy as np
 from scipy.spatial import Delaunay
 
-from service.core.delaunay_jit import triangulate
-from service.core.raster_jit import DEGENERATE_AREA, fill_triangulation
+from celldepth.core.delaunay_jit import triangulate
+from celldepth.core.raster_jit import DEGENERATE_AREA, fill_triangulation
 
 _ID_BIAS = float(1 << 24)  # label encoding in the diff map: count * 2**24 + (id + 1)
 _BLOCK_PIXELS = 1 << 15  # pixels per rendered block (per-pixel passes stay in cache)

@@ -1,6 +1,6 @@
 """Compiled scanline fill of a triangulation and its outside strips (the fast global fill).
 
-The same partition and half-open rule as :mod:`service.core.raster` (triangles, one outward
+The same partition and half-open rule as :mod:`celldepth.core.raster` (triangles, one outward
 strip per hull edge, one wedge per hull vertex, each planar in height; rows
 ``ceil(y_min) <= r < ceil(y_max)``, columns ``ceil(x_left) <= c < ceil(x_right)``, every
 edge evaluated from its canonical lower endpoint so that two polygons sharing it see
@@ -16,7 +16,7 @@ import math
 
 import numpy as np
 
-from service.core.jit import njit
+from celldepth.core.jit import njit
 
 DEGENERATE_AREA = 1e-9  # px²: triangles thinner than this get no pixels (exact fallback)
 
@@ -118,7 +118,7 @@ def fill_triangulation(
 ) -> np.ndarray | None:
     """Piecewise-planar fill float32 (H, W) of a triangulation of (N, 2) points ``xy`` with
     heights ``z`` (N,) µm: simplices (T, 3) and hull (M,) vertex ids counter-clockwise (x
-    right, y up; as ``service.core.raster._hull_cycle``). None when a triangle is degenerate
+    right, y up; as ``celldepth.core.raster._hull_cycle``). None when a triangle is degenerate
     or a pixel was left unclaimed (NaN)."""
     h, w = shape
     x = np.ascontiguousarray(xy[:, 0], dtype=np.float64)

@@ -10,7 +10,8 @@ the network's global input, smoothed by a Gaussian, and added; the contacts are 
 re-injected as the NSPN does and the map clamped at 0.
 
 The parameters live in the model's metadata (``postprocess``, written at export and chosen
-on validation contacts with ``training.tuning.residual_sweep``), so the engine and the evaluation
+on validation contacts with ``celldepth.training.tuning.residual_sweep``), so the engine and the
+evaluation
 apply exactly what the model was shipped with; a model without them is used as is.
 """
 
@@ -24,7 +25,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from service.core.augment import global_fill
+from celldepth.core.augment import global_fill
 
 
 @dataclass(frozen=True)

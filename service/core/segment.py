@@ -1,7 +1,7 @@
 """Classical cell segmentation of unstained bright-field / phase-contrast images (opencv + scipy).
 
 Used by the ``ellipse`` baseline and the ``ellipse5`` / ``regions`` planners (ellipse fitting
-per cell: :mod:`service.core.ellipses`). It is a
+per cell: :mod:`celldepth.core.ellipses`). It is a
 texture detector, not a trained model: unstained cells are nearly transparent, but they
 are *textured* (granules, nucleoli, edges, halos) while the dish substrate is flat.
 

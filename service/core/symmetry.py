@@ -17,9 +17,9 @@ Modes (the model's metadata key ``tta``; the service setting ``CELLDEPTH_TTA`` o
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -80,6 +80,30 @@ def from_metadata(meta: dict[str, Any]) -> str:
     return check_mode(meta.get("tta", "none"), "model metadata 'tta'")
 
 
+In = TypeVar("In")  # an input map: numpy.ndarray (the server) or torch.Tensor (distillation)
+Out = TypeVar("Out")  # one pass's answer: a map, or a (depth, σ) pair
+
+
+def passes(
+    run: Callable[[dict[str, In]], Out],
+    inputs: Mapping[str, In],
+    mode: str,
+    forward: Callable[[Symmetry, In], In],
+    inverse: Callable[[Symmetry, Out], Out],
+    where: str = "tta",
+) -> Iterator[Out]:
+    """The ensemble's passes in ``MODES[mode]`` order, the one loop every ensemble runs:
+    ``run`` on each symmetry's transformed inputs (``forward``), its answer mapped back
+    (``inverse``) to the inputs' (..., H, W) grid. ValueError naming ``where`` for an unknown
+    mode."""
+    for sym in MODES[check_mode(mode, where)]:
+        yield inverse(sym, run({k: forward(sym, v) for k, v in inputs.items()}))
+
+
+def _inverse_map(sym: Symmetry, out: np.ndarray) -> np.ndarray:
+    return sym.inverse(np.asarray(out))
+
+
 def ensemble(
     run: Callable[[dict[str, np.ndarray]], np.ndarray],
     inputs: dict[str, np.ndarray],
@@ -95,8 +119,7 @@ def ensemble(
     if len(syms) == 1:  # the identity: no copies, no float64 accumulation on the hot path
         return np.asarray(run(inputs), dtype=np.float32)
     total: np.ndarray | None = None
-    for sym in syms:
-        out = sym.inverse(np.asarray(run({k: sym.forward(v) for k, v in inputs.items()})))
+    for out in passes(run, inputs, mode, Symmetry.forward, _inverse_map):
         total = out.astype(np.float64) if total is None else total + out
     assert total is not None
     return (total / len(syms)).astype(np.float32)

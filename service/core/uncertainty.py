@@ -21,7 +21,8 @@ sources (``SOURCES``; every answer says which one it used):
 Calibration (:class:`Calibration`) comes from the model's ONNX metadata key ``uncertainty``
 (written by ``celldepth-train calibrate``) or else from a sidecar ``NAME.uncertainty.json``
 beside the model that names the model's sha256. It is fitted on held-out contacts of a
-development set only (training.tuning.calibrate): never on test sets, never on dense truth.
+development set only (celldepth.training.tuning.calibrate): never on test sets, never on dense
+truth.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from service.core import symmetry
-from service.core.warnings import RequestWarning
+from celldepth.core import symmetry
+from celldepth.core.warnings import RequestWarning
 
 SOURCES = ("head", "ensemble-spread", "none")
 HEAD_OUTPUT = "uncertainty"  # the ONNX output name of a network's σ head
@@ -125,12 +126,20 @@ def from_json(data: object, where: str = "uncertainty") -> Calibration:
     )
 
 
+def _inverse_pair(
+    sym: symmetry.Symmetry, out: tuple[np.ndarray, np.ndarray | None]
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """A (depth, σ or None) pass mapped back to the input grid."""
+    depth, head = out
+    return sym.inverse(np.asarray(depth)), None if head is None else sym.inverse(np.asarray(head))
+
+
 def ensemble_stats(
     run: Callable[[dict[str, np.ndarray]], tuple[np.ndarray, np.ndarray | None]],
     inputs: dict[str, np.ndarray],
     mode: str,
 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
-    """The test-time ensemble (service.core.symmetry) with its spread.
+    """The test-time ensemble (celldepth.core.symmetry) with its spread.
 
     run: inputs (..., H', W') -> (depth, head σ or None), each (..., H', W') µm.
     Returns float32 (..., H, W): the passes' mean depth (the same numbers as
@@ -142,13 +151,12 @@ def ensemble_stats(
         depth, head = run(inputs)
         return np.asarray(depth, np.float32), None, _f32(head)
     total = squares = head_total = None
-    for sym in syms:
-        depth, head = run({k: sym.forward(v) for k, v in inputs.items()})
-        out = sym.inverse(np.asarray(depth)).astype(np.float64)
+    for depth, head in symmetry.passes(run, inputs, mode, symmetry.Symmetry.forward, _inverse_pair):
+        out = np.asarray(depth).astype(np.float64)
         total = out if total is None else total + out
         squares = out * out if squares is None else squares + out * out
         if head is not None:
-            h = sym.inverse(np.asarray(head)).astype(np.float64)
+            h = np.asarray(head).astype(np.float64)
             head_total = h if head_total is None else head_total + h
     assert total is not None and squares is not None
     n = len(syms)

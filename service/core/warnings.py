@@ -13,7 +13,7 @@ rules, on validated contacts (x = column, y = row in pixels) in an (H, W) frame:
   which already names the cause.
 - ``pixel_size_default``: the request named no ``pixel_size_um``; the model's (or the server's)
   default was used, both for resampling to the network's scale and for the answer's calibration.
-- ``uncertainty_omitted`` (service.core.uncertainty): the answer would be too large with σ.
+- ``uncertainty_omitted`` (celldepth.core.uncertainty): the answer would be too large with σ.
 
 A kind of warning whose ``doubts_input`` is true (:data:`KINDS`: only ``contacts_look_like_um``)
 says the input is probably not what it claims to be. σ is calibrated on valid input and cannot

@@ -3,7 +3,7 @@
 The exporter stores ``metadata_props`` as JSON strings (name, version, pixel_size_um,
 tip_diameter_um, pad_multiple, normalization, nspn_iterations, training_config, metrics and,
 for models shipped with them, postprocess: the contact-consistency correction's parameters, and
-tta: the test-time symmetry ensemble, service.core.symmetry). A
+tta: the test-time symmetry ensemble, celldepth.core.symmetry). A
 sibling ``NAME.json`` model card, when present, adds fields the ONNX file lacks.
 """
 
@@ -14,10 +14,10 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from service.core import residual, symmetry
-from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
-from service.core.errors import ModelError
-from service.core.hashing import sha256_file
+from celldepth.core import residual, symmetry
+from celldepth.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
+from celldepth.core.errors import ModelError
+from celldepth.core.hashing import sha256_file
 
 REQUIRED_INPUTS = ("image", "sparse", "weight", "fill")
 REQUIRED_OUTPUT = "depth"
@@ -38,7 +38,7 @@ class ModelCard:
     use_local: bool = True
     use_global: bool = True
     residual: residual.ResidualCorrection | None = None  # contact-consistency post-step
-    tta: str = "none"  # test-time symmetry ensemble (service.core.symmetry.MODES)
+    tta: str = "none"  # test-time symmetry ensemble (celldepth.core.symmetry.MODES)
     inputs: list[str] = field(default_factory=lambda: list(REQUIRED_INPUTS))
     outputs: list[str] = field(default_factory=lambda: [REQUIRED_OUTPUT])
     metrics: dict[str, Any] = field(default_factory=dict)

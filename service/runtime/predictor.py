@@ -1,18 +1,19 @@
 """The network pipeline: (image, validated contacts, pixel size) -> height map µm.
 
-One definition used by the engine and by evaluation and tuning (training.eval, training.tuning,
+One definition used by the engine and by evaluation and tuning (celldepth.training.eval,
+celldepth.training.tuning,
 benchmarks), so what is scored is what is served:
 
-1. rescale image and contacts to the model's pixel size (service.core.rescale), after checking
+1. rescale image and contacts to the model's pixel size (celldepth.core.rescale), after checking
    the scaled size against ``max_pixels`` without allocating anything;
-2. network inputs (service.core.preprocess.network_inputs: normalized image, local spread,
+2. network inputs (celldepth.core.preprocess.network_inputs: normalized image, local spread,
    global fill), with the model's tip diameter and preprocessing flags;
-3. per pass of the test-time ensemble (service.core.symmetry): pad to the model's multiple,
+3. per pass of the test-time ensemble (celldepth.core.symmetry): pad to the model's multiple,
    one ONNX Runtime run, crop back; the passes' mean;
-4. the contact-consistency correction the model ships with (service.core.residual), if any;
+4. the contact-consistency correction the model ships with (celldepth.core.residual), if any;
 5. resample the map back to the request's (H, W).
 
-:meth:`Predictor.predict_full` also returns the per-pixel uncertainty (service.core.uncertainty:
+:meth:`Predictor.predict_full` also returns the per-pixel uncertainty (celldepth.core.uncertainty:
 the network's ``uncertainty`` output when it has one, else the ensemble-spread fallback), with
 the calibration of the model's metadata key ``uncertainty`` or of its sidecar
 ``NAME.uncertainty.json`` (which must name the model's sha256).
@@ -31,12 +32,12 @@ from typing import Any, TypedDict, Unpack
 
 import numpy as np
 
-from service.core import preprocess, rescale, residual, symmetry, uncertainty
-from service.core.contacts import ContactSet
-from service.core.errors import FieldError, InvalidInput, ModelError
-from service.core.timing import stage
-from service.runtime.card import ModelCard, decode_metadata
-from service.runtime.session import SHRINK_ABOVE_PIXELS, load_model, shrink_run_options
+from celldepth.core import preprocess, rescale, residual, symmetry, uncertainty
+from celldepth.core.contacts import ContactSet
+from celldepth.core.errors import FieldError, InvalidInput, ModelError
+from celldepth.core.timing import stage
+from celldepth.runtime.card import ModelCard, decode_metadata
+from celldepth.runtime.session import SHRINK_ABOVE_PIXELS, load_model, shrink_run_options
 
 log = logging.getLogger("celldepth.engine")
 
@@ -44,7 +45,9 @@ log = logging.getLogger("celldepth.engine")
 class RunOptions(TypedDict, total=False):
     """Keyword options of :meth:`Predictor.predict` and :meth:`Predictor.predict_raw`."""
 
-    tta: str | None  # test-time ensemble mode (service.core.symmetry.MODES); None: the predictor's
+    tta: (
+        str | None
+    )  # test-time ensemble mode (celldepth.core.symmetry.MODES); None: the predictor's
     timings: dict[str, float]  # ms per stage are added here
     max_pixels: int | None  # refuse a model-scale frame over this many pixels (before resampling)
     uncertainty: bool  # also keep the ensemble's spread and the head's σ (predict_full sets it)
@@ -74,7 +77,7 @@ class ModelScaleMap:
 @dataclass
 class Prediction:
     """depth float32 (H, W) µm; uncertainty float32 (H, W) µm (Laplace σ: E|error| = σ) or
-    None; source: where σ came from (service.core.uncertainty.SOURCES)."""
+    None; source: where σ came from (celldepth.core.uncertainty.SOURCES)."""
 
     depth: np.ndarray
     uncertainty: np.ndarray | None
@@ -90,7 +93,7 @@ class Predictor:
     """One ONNX Runtime session and its model card, run as the service runs it.
 
     ``tta`` (the ensemble mode) and ``residual`` (the correction, None: off) start as the
-    model's own and may be set, e.g. by training.tuning.residual_sweep.
+    model's own and may be set, e.g. by celldepth.training.tuning.residual_sweep.
     """
 
     def __init__(self, session: Any, card: ModelCard) -> None:
@@ -104,7 +107,7 @@ class Predictor:
 
     @classmethod
     def open(cls, path: str | Path, threads: int = 0) -> Predictor:
-        """The model at ``path`` (service.runtime.session.load_model; ModelError if unusable)."""
+        """The model at ``path`` (celldepth.runtime.session.load_model; ModelError if unusable)."""
         session, card = load_model(Path(path), threads)
         return cls(session, card)
 
@@ -130,7 +133,7 @@ class Predictor:
         pixel_size_um: float,
         **options: Unpack[RunOptions],
     ) -> np.ndarray:
-        """Image (H, W[, C]) and contacts validated against it (service.core.contacts.validate)
+        """Image (H, W[, C]) and contacts validated against it (celldepth.core.contacts.validate)
         at ``pixel_size_um`` -> float32 (H, W) µm, with the :attr:`residual` correction."""
         t = options.setdefault("timings", {})
         raw = self.predict_raw(image, contacts, pixel_size_um, **options)

@@ -10,8 +10,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from service.core.errors import ModelError
-from service.runtime.card import ModelCard, build_card
+from celldepth.core.errors import ModelError
+from celldepth.runtime.card import ModelCard, build_card
 
 # Inputs larger than this (pixels) run with arena shrinkage: ORT's CPU arena otherwise keeps the
 # peak of the largest request for the life of the process (one 2048×2048 frame: RSS ~950 MB

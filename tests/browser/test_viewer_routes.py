@@ -4,15 +4,15 @@ from __future__ import annotations
 
 import fnmatch
 import re
-import tomllib
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 
-from service.api.rest import errors, routes_viewer
+from celldepth.api.rest import errors, routes_viewer
 
 ROOT = Path(__file__).resolve().parents[2]
 IMPORT = re.compile(r'from "\./([\w.-]+)"')
@@ -58,11 +58,12 @@ def test_every_module_the_page_imports_is_served(client: TestClient) -> None:
 
 
 def test_assets_are_package_data() -> None:
-    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
-    globs = config["tool"]["setuptools"]["package-data"]["service.api.rest"]
+    text = (ROOT / "setup.py").read_text(encoding="utf-8")
+    namespace: dict[str, Any] = {"__file__": str(ROOT / "setup.py")}
+    exec(compile(text.split("\nsetup(", 1)[0], "setup.py", "exec"), namespace)
+    globs = namespace["PACKAGE_DATA"]["celldepth.api.rest.viewer"]
     for path in routes_viewer.ASSETS.iterdir():
-        rel = f"viewer/{path.name}"
-        assert any(fnmatch.fnmatch(rel, g) for g in globs), f"{rel} is not in package-data"
+        assert any(fnmatch.fnmatch(path.name, g) for g in globs), f"{path.name}: not package data"
 
 
 def test_examples_are_listed_and_only_they_are_served(client: TestClient) -> None:

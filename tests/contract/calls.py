@@ -126,7 +126,7 @@ def warning_codes(resp: httpx.Response) -> list[str]:
     """The warning codes of a 200 answer: X-Warnings (every representation), checked against
     X-Warning-Messages (every representation: the same codes, each with its message) and the
     JSON body's ``warnings`` when the answer is JSON."""
-    from service.client.rest import warnings_from_headers
+    from celldepth.client.rest import warnings_from_headers
 
     header = resp.headers.get("x-warnings", "")
     codes = [c.strip() for c in header.split(",") if c.strip()]

@@ -10,8 +10,8 @@ from typing import Any
 import pytest
 import yaml
 
-from service.api.rest.origin import EXEMPT_PATHS
-from service.settings import Settings
+from celldepth.api.rest.origin import EXEMPT_PATHS
+from celldepth.settings import Settings
 
 DOCKER = Path(__file__).resolve().parents[2] / "docker"
 HTTP_PORT, GRPC_PORT = 8080, 50051

@@ -353,7 +353,7 @@ def _png(source: Path | bytes) -> np.ndarray:
 
 def test_configuration_doc_lists_every_setting() -> None:
     """docs/configuration.md names every CELLDEPTH_* setting of celldepth serve."""
-    settings = pytest.importorskip("service.settings")
+    settings = pytest.importorskip("celldepth.settings")
     text = (ROOT / "docs" / "configuration.md").read_text(encoding="utf-8")
     documented = set(re.findall(r"CELLDEPTH_[A-Z_]+", text))
     missing = [name for name, _, _ in settings.settings_table() if name not in documented]
@@ -367,7 +367,7 @@ def test_simulate_runs_without_the_train_extra(tmp_path: Path) -> None:
         "import sys\n"
         f"for name in {blocked!r}:\n"
         "    sys.modules[name] = None  # importing it raises ImportError\n"
-        "from training.cli import main\n"
+        "from celldepth.training.cli import main\n"
         "sys.exit(main(sys.argv[1:]))\n"
     )
     args = ["simulate", "--out", str(tmp_path / "demo"), "--count", "1", "--seed", "7"]

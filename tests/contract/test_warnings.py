@@ -1,6 +1,6 @@
 """Warnings of POST /v1/complete: likely rig-user mistakes answered with the map and a warning
 (JSON ``warnings``, header ``X-Warnings`` in every representation), and the pixel size used in
-``X-Pixel-Size-Um``. The rules are service.core.warnings'."""
+``X-Pixel-Size-Um``. The rules are celldepth.core.warnings'."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import httpx
 import numpy as np
 import pytest
 
-from service.client.rest import warnings_from_headers
+from celldepth.client.rest import warnings_from_headers
 from tests.contract import payloads as P
 from tests.contract.calls import complete_ok, depth_of, post_complete, warning_codes
 

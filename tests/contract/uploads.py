@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from service.settings import BUNDLED_MODEL
+from celldepth.settings import BUNDLED_MODEL
 from tests.contract import payloads as P
 
 FORMATS = [

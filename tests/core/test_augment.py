@@ -9,10 +9,10 @@ import pytest
 from scipy.interpolate import LinearNDInterpolator
 from scipy.spatial import Delaunay
 
-from service.core import raster
-from service.core.augment import footprint, footprint_radius_px, global_fill, local_spread
-from service.core.delaunay_jit import triangulate
-from service.core.errors import InvalidInput
+from celldepth.core import raster
+from celldepth.core.augment import footprint, footprint_radius_px, global_fill, local_spread
+from celldepth.core.delaunay_jit import triangulate
+from celldepth.core.errors import InvalidInput
 
 RIG = {"tip_diameter_um": 0.5, "pixel_size_um": 0.293}  # the paper's tip on a 20× objective
 E1 = math.exp(-1 / (2 * (0.25 / 0.293) ** 2))  # edge-neighbour weight on RIG

@@ -1,15 +1,15 @@
-"""Tests for service.core.baselines: the classical fills and their registry."""
+"""Tests for celldepth.core.baselines: the classical fills and their registry."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from service.core import augment, baselines
-from service.core.ellipses import cell_ellipses
-from service.core.errors import InvalidInput
-from service.core.planner import plan
-from service.core.segment import segment_cells
+from celldepth.core import augment, baselines
+from celldepth.core.ellipses import cell_ellipses
+from celldepth.core.errors import InvalidInput
+from celldepth.core.planner import plan
+from celldepth.core.segment import segment_cells
 from tests.core.scenes import Scene, make_scene
 
 SHAPE = (60, 80)

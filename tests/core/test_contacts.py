@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.core.contacts import (
+from celldepth.core.contacts import (
     HEIGHT_MAX_UM,
     HEIGHT_MIN_UM,
     KINDS,
@@ -25,7 +25,7 @@ from service.core.contacts import (
     to_array,
     validate,
 )
-from service.core.errors import CellDepthError, InvalidInput, MalformedInput, PayloadTooLarge
+from celldepth.core.errors import CellDepthError, InvalidInput, MalformedInput, PayloadTooLarge
 
 SHAPE = (480, 640)
 OUTSIDE = "outside the image: allowed range"

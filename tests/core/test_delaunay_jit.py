@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial import Delaunay
 
-from service.core import raster
-from service.core.augment import global_fill
-from service.core.delaunay_jit import exact_predicates, triangulate
-from service.core.raster_jit import fill_triangulation
+from celldepth.core import raster
+from celldepth.core.augment import global_fill
+from celldepth.core.delaunay_jit import exact_predicates, triangulate
+from celldepth.core.raster_jit import fill_triangulation
 
 
 def _triangles(simplices: np.ndarray) -> set[tuple[int, ...]]:
@@ -145,7 +145,7 @@ def test_scanline_declines_when_a_wedge_cannot_cover_the_frame() -> None:
 
 
 def test_certainty_check_rejects_a_non_delaunay_diagonal() -> None:
-    from service.core.delaunay_jit import _certain
+    from celldepth.core.delaunay_jit import _certain
 
     xy = np.array([[0.0, 0.0], [0.0, 9.0], [11.0, 10.0], [10.0, 0.0]])  # a, b, c, d
     x, y = xy[:, 0].copy(), xy[:, 1].copy()
@@ -161,7 +161,7 @@ def test_certainty_check_rejects_a_non_delaunay_diagonal() -> None:
 
 
 def test_tied_triangles_marks_cocircular_pairs_only() -> None:
-    from service.core.delaunay_jit import tied_triangles
+    from celldepth.core.delaunay_jit import tied_triangles
 
     square = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0], [0.0, 10.0], [5.0, 30.0]])
     found = triangulate(square)

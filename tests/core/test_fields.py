@@ -1,12 +1,12 @@
-"""Tests for service.core.fields: one type/range/length rule per scalar field, for every
+"""Tests for celldepth.core.fields: one type/range/length rule per scalar field, for every
 transport; user values are never echoed whole."""
 
 from __future__ import annotations
 
 import pytest
 
-from service.core import fields
-from service.core.errors import InvalidInput
+from celldepth.core import fields
+from celldepth.core.errors import InvalidInput
 
 
 def _reason(exc: pytest.ExceptionInfo[InvalidInput]) -> tuple[str, str]:

@@ -1,4 +1,4 @@
-"""Tests for service.core.imageio: every format and depth, limits, bombs, corrupt data."""
+"""Tests for celldepth.core.imageio: every format and depth, limits, bombs, corrupt data."""
 
 from __future__ import annotations
 
@@ -11,8 +11,13 @@ import numpy as np
 import pytest
 import tifffile
 
-from service.core import imageio
-from service.core.errors import InvalidInput, MalformedInput, PayloadTooLarge, UnsupportedMediaType
+from celldepth.core import imageio
+from celldepth.core.errors import (
+    InvalidInput,
+    MalformedInput,
+    PayloadTooLarge,
+    UnsupportedMediaType,
+)
 
 
 def _rgb(h: int = 24, w: int = 32, dtype: type = np.uint8, channels: int = 3) -> np.ndarray:

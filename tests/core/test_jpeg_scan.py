@@ -1,4 +1,4 @@
-"""Tests for service.core.jpeg_scan: sound JPEGs of every common layout pass, corrupt scans are
+"""Tests for celldepth.core.jpeg_scan: sound JPEGs of every common layout pass, corrupt scans are
 named (the cases where libjpeg itself only warns and decodes garbage)."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from service.core import imageio
-from service.core.errors import CellDepthError
-from service.core.jpeg_scan import scan_error
+from celldepth.core import imageio
+from celldepth.core.errors import CellDepthError
+from celldepth.core.jpeg_scan import scan_error
 
 LAYOUTS = {
     "default": [],

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from service.core.metrics import (
+from celldepth.core.metrics import (
     INVERSE_FLOOR_UM,
     depth_metrics,
     heldout_metrics,

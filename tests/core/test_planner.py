@@ -1,4 +1,4 @@
-"""Tests for service.core.planner (synthetic fixtures only)."""
+"""Tests for celldepth.core.planner (synthetic fixtures only)."""
 
 from __future__ import annotations
 
@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from service.core.ellipses import cell_ellipses
-from service.core.errors import InvalidInput
-from service.core.planner import STRATEGIES, Target, min_spacing_px, plan, region_index
-from service.core.planner_regions import (
+from celldepth.core.ellipses import cell_ellipses
+from celldepth.core.errors import InvalidInput
+from celldepth.core.planner import STRATEGIES, Target, min_spacing_px, plan, region_index
+from celldepth.core.planner_regions import (
     MIN_KEYPOINTS,
     allocate,
     dissimilarity,
@@ -19,7 +19,7 @@ from service.core.planner_regions import (
     orb_input,
     region_features,
 )
-from service.core.segment import foreground_mask, segment_cells
+from celldepth.core.segment import foreground_mask, segment_cells
 from tests.core.scenes import Scene, make_scene
 
 PX = 0.293  # µm per pixel of a 20× objective

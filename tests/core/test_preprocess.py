@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.core.errors import InvalidInput
-from service.core.preprocess import (
+from celldepth.core.errors import InvalidInput
+from celldepth.core.preprocess import (
     CLIP_SIGMA,
     INPUT_NAMES,
     PAD_MULTIPLE,

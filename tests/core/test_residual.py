@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from service.core import preprocess
-from service.core.residual import (
+from celldepth.core import preprocess
+from celldepth.core.residual import (
     ResidualCorrection,
     correct,
     from_metadata,
@@ -98,8 +98,8 @@ def test_metadata_round_trip_and_errors() -> None:
 def test_coarse_grid_blur_matches_the_full_resolution_blur() -> None:
     import cv2
 
-    from service.core.augment import global_fill
-    from service.core.residual import smooth
+    from celldepth.core.augment import global_fill
+    from celldepth.core.residual import smooth
 
     rng = np.random.default_rng(3)
     pts = np.column_stack(

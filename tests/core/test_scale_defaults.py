@@ -1,7 +1,7 @@
-"""No function in service.core hides the rig's scale in a default.
+"""No function in celldepth.core hides the rig's scale in a default.
 
 A pixel size (µm/px) or tip diameter (µm) always comes from the caller (the request, the model
-card, the dataset), which may name service.core.dataset's DEFAULT_* constant; a forgotten
+card, the dataset), which may name celldepth.core.dataset's DEFAULT_* constant; a forgotten
 argument is then a TypeError, not an image silently segmented at 0.293 µm/px. Records
 (dataclass fields) may default to the named constant only.
 """
@@ -18,17 +18,17 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-import service.core
-from service.core import dataset
+import celldepth.core
+from celldepth.core import dataset
 
 SCALE = re.compile(r"^(?:\w+_)?pixel(?:_size)?(?:_um)?$|^px(?:_um)?$|^tip(?:_diameter)?(?:_um)?$")
 NAMED = (dataset.DEFAULT_PIXEL_SIZE_UM, dataset.DEFAULT_TIP_DIAMETER_UM)
-CORE = Path(service.core.__file__).parent
+CORE = Path(celldepth.core.__file__).parent
 
 
 def _functions() -> Iterator[tuple[str, Callable[..., Any], type | None]]:
-    """(qualified name, function, owning class or None) of everything service.core defines."""
-    for info in pkgutil.walk_packages(service.core.__path__, "service.core."):
+    """(qualified name, function, owning class or None) of everything celldepth.core defines."""
+    for info in pkgutil.walk_packages(celldepth.core.__path__, "celldepth.core."):
         module = importlib.import_module(info.name)
         for obj in vars(module).values():
             if getattr(obj, "__module__", None) != module.__name__:
@@ -59,7 +59,7 @@ def test_no_scale_parameter_of_a_core_function_has_a_default() -> None:
                     offenders.append(f"{qualname}({param.name}={param.default!r})")
     assert offenders == [], "pass the scale in, or name the DEFAULT_* constant at the call"
     must_see = ("segment.segment_cells", "baselines.fill", "planner.plan", "augment.local_spread")
-    assert {f"service.core.{name}" for name in must_see} <= seen  # the scan is not empty
+    assert {f"celldepth.core.{name}" for name in must_see} <= seen  # the scan is not empty
 
 
 def _literal(node: ast.expr | None) -> bool:

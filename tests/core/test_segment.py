@@ -1,4 +1,4 @@
-"""Tests for service.core.segment: texture segmentation and ellipse geometry."""
+"""Tests for celldepth.core.segment: texture segmentation and ellipse geometry."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from service.core import ellipses, segment
+from celldepth.core import ellipses, segment
 from tests.core.scenes import make_scene
 
 PX = 0.293  # µm per pixel of a 20× objective, the scale the scenes are drawn at

@@ -1,11 +1,11 @@
-"""service.core.symmetry: the dihedral transforms invert, and the ensemble averages them."""
+"""celldepth.core.symmetry: the dihedral transforms invert, and the ensemble averages them."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from service.core import symmetry
+from celldepth.core import symmetry
 
 
 @pytest.mark.parametrize("mode", list(symmetry.MODES))

@@ -1,5 +1,5 @@
-"""Per-pixel uncertainty (service.core.uncertainty) and next-best contacts
-(service.core.planner_next): ensemble spread, the fallback's shape, calibration objects, the
+"""Per-pixel uncertainty (celldepth.core.uncertainty) and next-best contacts
+(celldepth.core.planner_next): ensemble spread, the fallback's shape, calibration objects, the
 greedy planner's spacing, diversity and refusal without contacts."""
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ import pytest
 from scipy import ndimage
 from scipy.spatial.distance import cdist, pdist
 
-from service.core import planner, planner_next, symmetry, uncertainty
-from service.core.errors import InvalidInput
+from celldepth.core import planner, planner_next, symmetry, uncertainty
+from celldepth.core.errors import InvalidInput
 
 
 def _inputs(shape: tuple[int, int] = (24, 32), seed: int = 0) -> dict[str, np.ndarray]:

@@ -1,12 +1,12 @@
-"""Request warnings (service.core.warnings): µm sent as pixels, clustered contacts, no px size."""
+"""Request warnings (celldepth.core.warnings): µm sent as pixels, clustered contacts, no px size."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from service.core import uncertainty
-from service.core.warnings import (
+from celldepth.core import uncertainty
+from celldepth.core.warnings import (
     KINDS,
     RequestWarning,
     box_fraction,

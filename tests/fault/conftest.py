@@ -79,7 +79,7 @@ def serve(tmp_path: Path) -> Iterator[Callable[..., Running]]:
             env,
             grpc=False,
             inherit=False,
-            command=(sys.executable, "-m", "service.cli", "serve"),
+            command=(sys.executable, "-m", "celldepth.cli", "serve"),
             preexec_fn=_open_files_limit(nofile),
             ready_timeout_s=READY_TIMEOUT_S,
             poll_s=0.1,

@@ -14,7 +14,7 @@ from typing import Any
 
 import grpc
 
-from service.api.grpc.build import load
+from celldepth.api.grpc.build import load
 from tests.hostile import docs, media
 
 pb2, _ = load()

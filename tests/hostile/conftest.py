@@ -13,7 +13,7 @@ import grpc
 import httpx
 import pytest
 
-from service.api.grpc.build import load
+from celldepth.api.grpc.build import load
 from tests.support.server import Launch
 
 MIB = 1024 * 1024

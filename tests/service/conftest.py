@@ -21,11 +21,11 @@ import uvicorn
 from fastapi.testclient import TestClient
 from grpc_health.v1 import health_pb2_grpc
 
-from service.api.grpc.build import load
-from service.api.grpc.server import GrpcServer, create_server
-from service.api.rest.app import create_app
-from service.engine import Engine
-from service.settings import Settings
+from celldepth.api.grpc.build import load
+from celldepth.api.grpc.server import GrpcServer, create_server
+from celldepth.api.rest.app import create_app
+from celldepth.engine import Engine
+from celldepth.settings import Settings
 from tests.core.scenes import make_scene
 
 pb2, pb2_grpc = load()
@@ -222,7 +222,7 @@ class LiveServer:
     """uvicorn (thread) + gRPC over one engine on free loopback ports; the real transports."""
 
     def __init__(self, **overrides: Any) -> None:
-        from service.serve import _Server
+        from celldepth.serve import _Server
 
         self.engine = make_engine(**overrides)
         self.grpc, grpc_port = create_server(self.engine, self.engine.settings)

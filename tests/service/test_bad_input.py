@@ -17,7 +17,7 @@ from fastapi.testclient import TestClient
 from google.rpc import error_details_pb2
 from grpc_status import rpc_status
 
-from service.api.grpc.build import load
+from celldepth.api.grpc.build import load
 from tests.service.badinput import ACCEPTED, CASES, GOOD, GOOD_CONTACTS
 from tests.service.conftest import CONTACTS, Live, make_image
 
@@ -27,7 +27,7 @@ GRPC_CODES = {400: grpc.StatusCode.INVALID_ARGUMENT, 413: grpc.StatusCode.INVALI
 
 @pytest.fixture(scope="module")
 def client() -> Iterator[TestClient]:
-    from service.api.rest.app import create_app
+    from celldepth.api.rest.app import create_app
     from tests.service.conftest import make_engine
 
     engine = make_engine(max_body_bytes=4 * 1024 * 1024)
@@ -306,7 +306,7 @@ def test_png_with_trailing_bytes_and_jpeg_with_corrupt_scan(client: TestClient) 
 
 
 def test_pydantic_locations_map_to_core_field_names() -> None:
-    from service.api.rest.errors import field_of
+    from celldepth.api.rest.errors import field_of
 
     assert field_of(("body", "contacts", "list[ContactIn]", 3, "kind")) == ("contacts.kind", 3)
     assert field_of(("contacts", "str")) == ("contacts", None)

@@ -16,7 +16,7 @@ from google.protobuf import json_format
 from google.rpc import error_details_pb2
 from grpc_status import rpc_status
 
-from service.api.grpc.build import load
+from celldepth.api.grpc.build import load
 from tests.service.conftest import CONTACTS, make_image, png
 
 pb2, pb2_grpc = load()
@@ -33,7 +33,7 @@ MARKER = "@@"  # replaced by a raw literal in a JSON text
 
 @pytest.fixture(scope="module")
 def client() -> Iterator[TestClient]:
-    from service.api.rest.app import create_app
+    from celldepth.api.rest.app import create_app
     from tests.service.conftest import make_engine
 
     engine = make_engine()

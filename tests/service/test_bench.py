@@ -13,9 +13,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.bench import cli as bench
-from service.bench.flops import node_flops
-from service.core.preprocess import INPUT_NAMES
+from celldepth.bench import cli as bench
+from celldepth.bench.flops import node_flops
+from celldepth.core.preprocess import INPUT_NAMES
 
 STAGES = (
     "decode_png",
@@ -110,8 +110,8 @@ def shape_inference_gflops(model: Path, size: tuple[int, int]) -> dict[str, floa
 
 
 def test_bundled_model_flops_match_an_independent_count() -> None:
-    from service.bench.flops import count_flops
-    from service.settings import BUNDLED_MODEL
+    from celldepth.bench.flops import count_flops
+    from celldepth.settings import BUNDLED_MODEL
 
     rng = np.random.default_rng(0)
     feeds = {k: rng.random((1, 1, 480, 640), dtype=np.float32) for k in INPUT_NAMES}
@@ -136,7 +136,7 @@ def test_conv_flops_count_multiply_adds() -> None:
 
 
 def test_targets_compare_measured_with_limits() -> None:
-    from service.bench.report import targets
+    from celldepth.bench.report import targets
 
     level = {"throughput_per_s": 18.0, "latency_ok_ms": {"p99": 200.0}}
     res = {

@@ -21,13 +21,13 @@ import numpy as np
 import pytest
 import tifffile
 
-from service.capture import Capture
-from service.core import imageio
-from service.engine import CompleteRequest, Engine
-from service.metrics import Metrics
+from celldepth.capture import Capture
+from celldepth.core import imageio
+from celldepth.engine import CompleteRequest, Engine
+from celldepth.metrics import Metrics
 from tests.service.conftest import CONTACTS, contacts_json, make_image, png
 
-dataset = pytest.importorskip("service.core.dataset")
+dataset = pytest.importorskip("celldepth.core.dataset")
 
 
 def complete_samples(root: Path) -> list[str]:
@@ -148,7 +148,7 @@ def test_full_disk_is_logged_and_does_not_fail_the_request(
     def no_space(path: Path, data: bytes) -> None:
         raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
-    monkeypatch.setattr("service.core.dataset.atomic_write", no_space)
+    monkeypatch.setattr("celldepth.core.dataset.atomic_write", no_space)
     engine = engine_factory(capture_dir=tmp_path / "cap")
     result = engine.complete(
         CompleteRequest(png(make_image()), contacts_json(), method="delaunay"), engine.model
@@ -171,7 +171,7 @@ def test_recover_removes_temp_files_and_orphan_contacts(tmp_path: Path) -> None:
 
 
 def _start_server(capture: Path) -> tuple[subprocess.Popen[str], str]:
-    cmd = [sys.executable, "-m", "service.cli", "serve", "--http-port", "0", "--grpc-port", "-1"]
+    cmd = [sys.executable, "-m", "celldepth.cli", "serve", "--http-port", "0", "--grpc-port", "-1"]
     cmd += ["--capture-dir", str(capture), "--threads", "1", "--workers", "2", "--queue-size", "64"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "CELLDEPTH_MODEL": "/nonexistent.onnx"}
     proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True, env=env)

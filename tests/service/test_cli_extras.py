@@ -6,7 +6,7 @@ import importlib
 
 import pytest
 
-from service import cli
+from celldepth import cli
 
 
 def test_missing_server_package_names_the_extra(
@@ -15,7 +15,7 @@ def test_missing_server_package_names_the_extra(
     real = importlib.import_module
 
     def fake(name: str, package: str | None = None) -> object:
-        if name == "service.serve":
+        if name == "celldepth.serve":
             raise ModuleNotFoundError("No module named 'fastapi'", name="fastapi")
         return real(name, package)
 

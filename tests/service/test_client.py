@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import tifffile
 
-from service.client import (
+from celldepth.client import (
     DepthClient,
     InvalidInput,
     NotReady,
@@ -23,9 +23,9 @@ from service.client import (
     RequestWarning,
     Unauthorized,
 )
-from service.client.cli_complete import add_arguments as complete_args
-from service.client.cli_complete import run as complete_run
-from service.client.exceptions import TransportError
+from celldepth.client.cli_complete import add_arguments as complete_args
+from celldepth.client.cli_complete import run as complete_run
+from celldepth.client.exceptions import TransportError
 from tests.service.conftest import CONTACTS, Live, make_image, png
 
 Factory = Callable[..., Live]
@@ -204,7 +204,7 @@ def test_cli_plan_keeps_an_existing_output_without_force(
     image, out = tmp_path / "a.png", tmp_path / "targets.csv"
     image.write_bytes(png(make_image(96, 128)))
     out.write_text("keep me")
-    cmd = [sys.executable, "-m", "service.cli", "plan", str(image), "--count", "5"]
+    cmd = [sys.executable, "-m", "celldepth.cli", "plan", str(image), "--count", "5"]
     cmd += ["--strategy", "uniform", "--url", live.http_url, "-o", str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "--force" in done.stderr
@@ -242,7 +242,7 @@ def test_cli_plan_prints_csv(live_factory: Factory, tmp_path: Path) -> None:
     live = live_factory()
     image = tmp_path / "a.png"
     image.write_bytes(png(make_image(96, 128)))
-    cmd = [sys.executable, "-m", "service.cli", "plan", str(image), "--count", "5"]
+    cmd = [sys.executable, "-m", "celldepth.cli", "plan", str(image), "--count", "5"]
     cmd += ["--strategy", "uniform", "--url", live.http_url]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=True).stdout
     lines = out.strip().splitlines()
@@ -254,11 +254,11 @@ def test_sdk_imports_without_onnxruntime_or_torch() -> None:
         "import sys\n"
         "for name in ('onnxruntime', 'torch'):\n"
         "    sys.modules[name] = None  # any import of them would now fail\n"
-        "import service.client as c\n"
+        "import celldepth.client as c\n"
         "c.DepthClient('http://127.0.0.1:1')\n"
         "c.DepthClient('127.0.0.1:1', transport='grpc')\n"
-        "import service.client.cli_complete, service.client.cli_plan\n"
-        "server = ('service.engine', 'service.api.rest', 'fastapi')\n"
+        "import celldepth.client.cli_complete, celldepth.client.cli_plan\n"
+        "server = ('celldepth.engine', 'celldepth.api.rest', 'fastapi')\n"
         "bad = [m for m in sys.modules if m.startswith(server)]\n"
         "assert not bad, bad\n"
         "print('ok')\n"

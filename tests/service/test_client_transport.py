@@ -1,4 +1,4 @@
-"""Both SDK transports implement service.client.transport.Transport: mypy checks it where
+"""Both SDK transports implement celldepth.client.transport.Transport: mypy checks it where
 DepthClient assigns them to its ``_transport: Transport``; here the same at run time, method by
 method (parameter names, kinds, defaults and annotations), plus the REST-only admin call."""
 
@@ -9,10 +9,10 @@ from collections.abc import Callable
 
 import pytest
 
-from service.client import DepthClient
-from service.client.grpc_transport import GrpcTransport
-from service.client.rest import RestTransport
-from service.client.transport import SwapsModels, Transport
+from celldepth.client import DepthClient
+from celldepth.client.grpc_transport import GrpcTransport
+from celldepth.client.rest import RestTransport
+from celldepth.client.transport import SwapsModels, Transport
 
 TRANSPORTS = [RestTransport, GrpcTransport]
 

@@ -9,9 +9,9 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from service.api.rest.app import create_app
-from service.api.rest.origin import allowed_hosts, normal_origin, same_origin, split_host
-from service.engine import Engine
+from celldepth.api.rest.app import create_app
+from celldepth.api.rest.origin import allowed_hosts, normal_origin, same_origin, split_host
+from celldepth.engine import Engine
 from tests.service.conftest import contacts_json, make_image, png
 
 LOCAL = "http://127.0.0.1:8080"

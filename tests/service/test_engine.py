@@ -10,11 +10,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.admission import Admission
-from service.core import baselines, preprocess, rescale, residual
-from service.core.dataset import DEFAULT_PIXEL_SIZE_UM
-from service.core.errors import InvalidInput, ModelError, NotReady, Overloaded
-from service.engine import CompleteRequest, Engine, PlanRequest
+from celldepth.admission import Admission
+from celldepth.core import baselines, preprocess, rescale, residual
+from celldepth.core.dataset import DEFAULT_PIXEL_SIZE_UM
+from celldepth.core.errors import InvalidInput, ModelError, NotReady, Overloaded
+from celldepth.engine import CompleteRequest, Engine, PlanRequest
 from tests.service.conftest import (
     CONTACTS,
     cell_scene,
@@ -293,7 +293,7 @@ def test_the_served_model_is_passed_explicitly() -> None:
     decides which model a request uses."""
     import inspect
 
-    from service import served
+    from celldepth import served
 
     for fn in (Engine.complete, Engine.plan):
         params = list(inspect.signature(fn).parameters)

@@ -14,9 +14,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.core import preprocess
-from service.core.errors import ModelError
-from service.engine import CompleteRequest, Engine
+from celldepth.core import preprocess
+from celldepth.core.errors import ModelError
+from celldepth.engine import CompleteRequest, Engine
 from tests.service.conftest import CONTACTS, contacts_json, make_image, make_settings, png
 
 H, W = 64, 96  # multiples of 32: no padding, so the expected maps need no pad rule
@@ -133,7 +133,7 @@ def test_unknown_tta_setting_is_refused() -> None:
 def test_request_chooses_the_ensemble_over_both_transports(
     live_factory: Callable[..., Any], tmp_path: Path
 ) -> None:
-    from service.client import DepthClient, InvalidInput
+    from celldepth.client import DepthClient, InvalidInput
 
     live = live_factory(model=write_shift_model(tmp_path / "m.onnx", "flip4"))
     image = make_image(H, W)

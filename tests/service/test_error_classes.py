@@ -12,9 +12,9 @@ from pathlib import Path
 import grpc
 import pytest
 
-from service.api.grpc import errors as grpc_errors
-from service.api.rest import errors as rest_errors
-from service.core import errors
+from celldepth.api.grpc import errors as grpc_errors
+from celldepth.api.rest import errors as rest_errors
+from celldepth.core import errors
 
 ROOT = Path(__file__).resolve().parents[2]
 SERVICE = ROOT / "service"

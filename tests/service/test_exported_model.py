@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.engine import CompleteRequest, Engine
+from celldepth.engine import CompleteRequest, Engine
 from tests.service.conftest import contacts_json, make_image, make_settings, png
 
 pytestmark = pytest.mark.slow
@@ -16,8 +16,8 @@ pytestmark = pytest.mark.slow
 
 def test_engine_runs_an_exported_random_model(tmp_path: Path) -> None:
     torch = pytest.importorskip("torch")
-    export = pytest.importorskip("training.export.onnx")
-    from training.modeling.model import ModelConfig, build_model
+    export = pytest.importorskip("celldepth.training.export.onnx")
+    from celldepth.training.modeling.model import ModelConfig, build_model
 
     torch.manual_seed(0)
     cfg = ModelConfig(width=8, nspn_iterations=1, deform_impl="onnx")

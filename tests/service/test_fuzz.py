@@ -12,8 +12,8 @@ from fastapi.testclient import TestClient
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from service.api.rest.representations import OFFERED, choose
-from service.core.errors import NotAcceptable
+from celldepth.api.rest.representations import OFFERED, choose
+from celldepth.core.errors import NotAcceptable
 from tests.service.badinput import GOOD, GOOD_CONTACTS
 
 FUZZ = settings(
@@ -23,7 +23,7 @@ FUZZ = settings(
 
 @pytest.fixture(scope="module")
 def client(tiny_model: Path) -> Iterator[TestClient]:
-    from service.api.rest.app import create_app
+    from celldepth.api.rest.app import create_app
     from tests.service.conftest import make_engine
 
     engine = make_engine(max_body_bytes=1024 * 1024, model=tiny_model)

@@ -17,7 +17,7 @@ import pytest
 from grpc_health.v1 import health_pb2
 from grpc_reflection.v1alpha import reflection_pb2, reflection_pb2_grpc
 
-from service.engine import CompleteRequest, Engine
+from celldepth.engine import CompleteRequest, Engine
 from tests.service.conftest import complete_request, contacts_json, make_image, pb2, png
 
 T = TypeVar("T")
@@ -186,7 +186,7 @@ def test_calls_without_a_deadline_are_answered(running: Any) -> None:
 
 def test_sdk_without_a_deadline(live_factory: Any) -> None:
     """DepthClient(timeout=None, transport="grpc"): every call waits without a deadline."""
-    from service.client import DepthClient
+    from celldepth.client import DepthClient
 
     live = live_factory(workers=1)
     with DepthClient(live.grpc_target, transport="grpc", timeout=None, retries=0) as client:

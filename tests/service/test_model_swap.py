@@ -20,11 +20,11 @@ import httpx
 import numpy as np
 import pytest
 
-from service.api.grpc.build import load
-from service.client import DepthClient
-from service.client.exceptions import Unauthorized
-from service.engine import CompleteRequest
-from service.served import ServedModel
+from celldepth.api.grpc.build import load
+from celldepth.client import DepthClient
+from celldepth.client.exceptions import Unauthorized
+from celldepth.engine import CompleteRequest
+from celldepth.served import ServedModel
 from tests.service.conftest import (
     CONTACTS,
     Live,

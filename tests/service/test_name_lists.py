@@ -1,10 +1,11 @@
 """Every name list a request or an answer uses has one home, where its names are implemented:
 
-- methods: service.engine_inputs.METHODS (``network`` and service.core.baselines.FILLS),
-- test-time ensembles: service.core.symmetry.MODES,
-- plan strategies: service.engine_inputs.STRATEGIES (service.core.planner.STRATEGIES and
+- methods: celldepth.engine_inputs.METHODS (``network`` and celldepth.core.baselines.FILLS),
+- test-time ensembles: celldepth.core.symmetry.MODES,
+- plan strategies: celldepth.engine_inputs.STRATEGIES (celldepth.core.planner.STRATEGIES and
   planner_next.STRATEGY),
-- uncertainty sources: service.core.uncertainty.SOURCES; warning codes: service.core.warnings.KINDS.
+- uncertainty sources: celldepth.core.uncertainty.SOURCES; warning codes:
+celldepth.core.warnings.KINDS.
 
 The OpenAPI schema, the settings and the SDK's ``--tta`` choices derive from these. Prose that
 spells a list out (the proto's comments, docs/api.md, README.md, the SDK's help texts, which
@@ -22,11 +23,11 @@ from typing import Any
 import pytest
 from pydantic import ValidationError
 
-from service.api.rest.app import create_app
-from service.core import baselines, planner, planner_next, symmetry, uncertainty, warnings
-from service.engine import Engine
-from service.engine_inputs import CLASSICAL, METHODS, STRATEGIES
-from service.settings import TTA_CHOICES, Settings
+from celldepth.api.rest.app import create_app
+from celldepth.core import baselines, planner, planner_next, symmetry, uncertainty, warnings
+from celldepth.engine import Engine
+from celldepth.engine_inputs import CLASSICAL, METHODS, STRATEGIES
+from celldepth.settings import TTA_CHOICES, Settings
 from tests.service.conftest import make_settings
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -111,7 +112,7 @@ def _action(parser: argparse.ArgumentParser, dest: str) -> argparse.Action:
 
 
 def test_the_sdk_cli_lists_the_registries() -> None:
-    from service.client import cli_complete, cli_plan
+    from celldepth.client import cli_complete, cli_plan
 
     complete = _parser(cli_complete.add_arguments)
     assert list(_action(complete, "tta").choices or []) == MODES

@@ -1,4 +1,4 @@
-"""The network pipeline (service.runtime.predictor): stages, size check, raw/finish split."""
+"""The network pipeline (celldepth.runtime.predictor): stages, size check, raw/finish split."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.core import contacts, rescale, residual
-from service.core.errors import InvalidInput
-from service.engine import CompleteRequest, Engine
-from service.runtime.predictor import Predictor
+from celldepth.core import contacts, rescale, residual
+from celldepth.core.errors import InvalidInput
+from celldepth.engine import CompleteRequest, Engine
+from celldepth.runtime.predictor import Predictor
 from tests.service.conftest import CONTACTS, contacts_json, make_image, png, write_tiny_model
 
 POINTS = np.array([[c["x"], c["y"], c["height_um"]] for c in CONTACTS])

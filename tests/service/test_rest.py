@@ -14,7 +14,7 @@ import pytest
 import tifffile
 from fastapi.testclient import TestClient
 
-from service.core import baselines, imageio
+from celldepth.core import baselines, imageio
 from tests.service.conftest import cell_scene, contacts_json, make_image, png
 
 Rest = Callable[..., TestClient]
@@ -87,7 +87,7 @@ def test_accept_wildcards_and_406(rest: Rest) -> None:
 
 @pytest.mark.parametrize("q", ["nan", "inf", "-inf", "1e400", "1" * 5000])
 def test_accept_q_that_is_no_finite_number_counts_as_zero(rest: Rest, q: str) -> None:
-    from service.api.rest.representations import choose
+    from celldepth.api.rest.representations import choose
 
     assert choose(f"image/tiff;q={q}, application/x-npy;q=0.5") == "application/x-npy"
     r = post(rest(), headers={"Accept": f"image/png;q={q}"})

@@ -13,10 +13,10 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
-from service.api.rest.middleware import Drain, RequestContextMiddleware
-from service.core.errors import RequestTimeout
-from service.logs import RateLimitFilter
-from service.metrics import Metrics
+from celldepth.api.rest.middleware import Drain, RequestContextMiddleware
+from celldepth.core.errors import RequestTimeout
+from celldepth.logs import RateLimitFilter
+from celldepth.metrics import Metrics
 
 Message = MutableMapping[str, Any]
 

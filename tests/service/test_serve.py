@@ -22,8 +22,8 @@ import httpx
 import pytest
 from grpc_health.v1 import health_pb2, health_pb2_grpc
 
-from service.serve import add_arguments, settings_from
-from service.settings import BUNDLED_MODEL, Settings, available_cores
+from celldepth.serve import add_arguments, settings_from
+from celldepth.settings import BUNDLED_MODEL, Settings, available_cores
 from tests.service.conftest import CONTACTS, make_image, png
 
 
@@ -52,7 +52,7 @@ def test_defaults() -> None:
 
 
 def test_invalid_setting_exits_2(monkeypatch: pytest.MonkeyPatch) -> None:
-    from service.serve import run
+    from celldepth.serve import run
 
     monkeypatch.setenv("CELLDEPTH_QUEUE_SIZE", "0")
     assert run(parse([])) == 2
@@ -61,7 +61,7 @@ def test_invalid_setting_exits_2(monkeypatch: pytest.MonkeyPatch) -> None:
 def test_broken_model_exits_2(tmp_path: Path) -> None:
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"junk")
-    cmd = [sys.executable, "-m", "service.cli", "serve", "--model", str(bad), "--http-port", "0"]
+    cmd = [sys.executable, "-m", "celldepth.cli", "serve", "--model", str(bad), "--http-port", "0"]
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2 and "cannot load ONNX model" in done.stderr
 
@@ -69,7 +69,7 @@ def test_broken_model_exits_2(tmp_path: Path) -> None:
 def _start(
     extra: list[str], env_extra: dict[str, str] | None = None
 ) -> tuple[subprocess.Popen[str], str, str, list[str]]:
-    cmd = [sys.executable, "-m", "service.cli", "serve", "--http-port", "0", "--grpc-port", "0"]
+    cmd = [sys.executable, "-m", "celldepth.cli", "serve", "--http-port", "0", "--grpc-port", "0"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "CELLDEPTH_MODEL": "/nonexistent.onnx"}
     env.update(env_extra or {})
     proc = subprocess.Popen([*cmd, *extra], stderr=subprocess.PIPE, text=True, env=env)
@@ -157,7 +157,7 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 def _retag(source: Path, out: Path, version: str, tta: str) -> Path:
     """`celldepth-train retag`: the same weights under another version and ensemble."""
     pytest.importorskip("onnx")
-    cmd = [sys.executable, "-m", "training.cli", "retag", str(source), "--out", str(out)]
+    cmd = [sys.executable, "-m", "celldepth.training.cli", "retag", str(source), "--out", str(out)]
     done = subprocess.run(
         [*cmd, "--version", version, "--tta", tta], capture_output=True, text=True, timeout=120
     )
@@ -179,7 +179,7 @@ def _log_line(log: list[str], msg: str, since: int = 0) -> tuple[int, dict[str, 
 
 def _load(url: str, target: str, n: int, out: list[tuple[str, str, str]]) -> None:
     """n REST and n gRPC completions: (version named beside the body, body version, tta)."""
-    from service.api.grpc.build import load
+    from celldepth.api.grpc.build import load
 
     pb2, pb2_grpc = load()
     files: dict[str, tuple[str, bytes | str]] = {

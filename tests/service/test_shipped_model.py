@@ -2,12 +2,12 @@
 
 - the sha256 of service/models/celldepth-default.onnx is its card's (NAME.json) and the
   engine's;
-- its metadata has the keys and values service.runtime.card and training/export/onnx.py
+- its metadata has the keys and values celldepth.runtime.card and training/export/onnx.py
   document, consistent with the card;
 - its graph has the NSPN unrolled: no Loop/Scan/If, and ``nspn_iterations + 1``
   GatherElements (training/modeling/nspn.py: ``NSPN.coefficients`` samples the confidence
   once, ``propagate`` gathers once per step, the last re-injection gathers nothing);
-- the Predictor (service.runtime.predictor: the engine's pipeline with the model's test-time
+- the Predictor (celldepth.runtime.predictor: the engine's pipeline with the model's test-time
   ensemble and correction) reproduces committed numbers on a fixed seeded scene, at the
   model's pixel size and resampled, within GOLDEN_TOL_UM.
 
@@ -31,10 +31,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.core import contacts, residual, symmetry
-from service.runtime.card import decode_metadata
-from service.runtime.predictor import Predictor
-from service.settings import BUNDLED_MODEL
+from celldepth.core import contacts, preprocess, residual, symmetry
+from celldepth.runtime.card import decode_metadata
+from celldepth.runtime.predictor import Predictor
+from celldepth.settings import BUNDLED_MODEL
 
 GOLDEN = Path(__file__).parent / "golden" / "celldepth-default.json"
 GOLDEN_TOL_UM = 1e-4
@@ -115,7 +115,7 @@ def meta(onnx_model: Any) -> dict[str, Any]:
 
 
 def test_the_files_sha256_is_the_cards_and_the_engines() -> None:
-    from service.engine import Engine
+    from celldepth.engine import Engine
     from tests.service.conftest import make_settings
 
     digest = hashlib.sha256(BUNDLED_MODEL.read_bytes()).hexdigest()
@@ -139,7 +139,10 @@ def test_metadata_is_as_documented(meta: dict[str, Any]) -> None:
     assert meta["pixel_size_um"] == pytest.approx(0.293) and meta["tip_diameter_um"] == 0.5
     assert meta["pad_multiple"] == 32 and meta["opset"] >= 19
     assert meta["inputs"] == ["image", "sparse", "weight", "fill"] and meta["output"] == "depth"
-    assert meta["normalization"]["function"] == "service.core.preprocess.normalize_image"
+    # the function by its module path at export (the package was named service then): the
+    # version string is what must match the code that serves it
+    assert meta["normalization"]["function"].endswith("core.preprocess.normalize_image")
+    assert meta["normalization"]["version"] == preprocess.NORMALIZATION
     assert meta["nspn_iterations"] == meta["model_config"]["nspn_iterations"] > 0
     assert meta["model_config"] == card["model_config"]
     assert meta["use_local"] is True and meta["use_global"] is True
@@ -157,8 +160,8 @@ def test_the_weights_ship_beside_the_graph_and_load(meta: dict[str, Any]) -> Non
     """NAME.pt (weights only, ≤ 5 MB) is the file whose sha256 the ONNX metadata names; it
     loads with ``weights_only=True`` into the network its model_config describes."""
     pytest.importorskip("torch")
-    from training.export.weights import load_weights
-    from training.modeling.build import build_from_config
+    from celldepth.training.export.weights import load_weights
+    from celldepth.training.modeling.build import build_from_config
 
     weights = BUNDLED_MODEL.with_suffix(".pt")
     assert weights.stat().st_size <= 5 * 1024 * 1024

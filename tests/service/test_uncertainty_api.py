@@ -17,12 +17,12 @@ import tifffile
 from fastapi.testclient import TestClient
 from scipy.spatial.distance import cdist, pdist
 
-from service.client import DepthClient
-from service.client.cli_complete import add_arguments as complete_args
-from service.client.cli_complete import run as complete_run
-from service.client.cli_plan import add_arguments as plan_args
-from service.client.cli_plan import run as plan_run
-from service.core import planner
+from celldepth.client import DepthClient
+from celldepth.client.cli_complete import add_arguments as complete_args
+from celldepth.client.cli_complete import run as complete_run
+from celldepth.client.cli_plan import add_arguments as plan_args
+from celldepth.client.cli_plan import run as plan_run
+from celldepth.core import planner
 from tests.service.conftest import CONTACTS, Live, complete_request, make_image, pb2, png
 
 Rest = Callable[..., TestClient]

@@ -13,8 +13,8 @@ import httpx
 import pytest
 from fastapi.testclient import TestClient
 
-from service.client import DepthClient, RequestWarning
-from service.client.rest import warnings_from_headers
+from celldepth.client import DepthClient, RequestWarning
+from celldepth.client.rest import warnings_from_headers
 from tests.service.conftest import CONTACTS, Live, make_image, pb2, png
 
 Rest = Callable[..., TestClient]

@@ -1,5 +1,5 @@
-"""Every field of an engine result reaches each wire (service.api.wire: the REST JSON, the
-answers' headers, the gRPC message) and comes back in the SDK (service.client.types.DepthResult).
+"""Every field of an engine result reaches each wire (celldepth.api.wire: the REST JSON, the
+answers' headers, the gRPC message) and comes back in the SDK (celldepth.client.types.DepthResult).
 The checks run over ``dataclasses.fields``, so a field added to CompleteResult or PlanResult
 without its mapping fails here (first in the sample tables, then on the wire)."""
 
@@ -12,15 +12,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.api import wire
-from service.api.grpc.build import load
-from service.api.rest.origin import EXPOSED
-from service.api.rest.schemas import CompleteResponse, PlanResponse
-from service.client.rest import warnings_from_headers
-from service.client.types import DepthResult
-from service.core.planner import Target
-from service.core.warnings import RequestWarning
-from service.engine_types import CompleteResult, PlanResult
+from celldepth.api import wire
+from celldepth.api.grpc.build import load
+from celldepth.api.rest.origin import EXPOSED
+from celldepth.api.rest.schemas import CompleteResponse, PlanResponse
+from celldepth.client.rest import warnings_from_headers
+from celldepth.client.types import DepthResult
+from celldepth.core.planner import Target
+from celldepth.core.warnings import RequestWarning
+from celldepth.engine_types import CompleteResult, PlanResult
 
 pb2, _ = load()
 DEPTH = (np.arange(12, dtype=np.float32).reshape(3, 4) - 2.5) / 8

@@ -45,7 +45,7 @@ def serve_command() -> list[str]:
     if script.exists():
         return [str(script), "serve"]
     found = shutil.which("celldepth")
-    return [found, "serve"] if found else [sys.executable, "-m", "service.cli", "serve"]
+    return [found, "serve"] if found else [sys.executable, "-m", "celldepth.cli", "serve"]
 
 
 def wait_ready(

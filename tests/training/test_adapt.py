@@ -11,14 +11,14 @@ from pathlib import Path
 import pytest
 import torch
 
-from service.core.dataset import DatasetMeta, write_meta
-from service.core.hashing import sha256_file
+from celldepth.core.dataset import DatasetMeta, write_meta
+from celldepth.core.hashing import sha256_file
+from celldepth.training.adapt import cli as adapt
+from celldepth.training.adapt import score
+from celldepth.training.data.fingerprint import content_sha256
+from celldepth.training.export import onnx as export
+from celldepth.training.modeling.model import ModelConfig, build_model
 from tests.training.tiny_scenes import write_dataset
-from training.adapt import cli as adapt
-from training.adapt import score
-from training.data.fingerprint import content_sha256
-from training.export import onnx as export
-from training.modeling.model import ModelConfig, build_model
 
 torch.set_num_threads(1)
 

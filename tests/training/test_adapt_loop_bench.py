@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 
 from benchmarks import adapt_loop
-from service.core.dataset import Dataset
-from training import cli
+from celldepth.core.dataset import Dataset
+from celldepth.training import cli
 
 pytestmark = pytest.mark.slow
 

@@ -1,11 +1,12 @@
-"""Paired bootstrap intervals over scenes (training.eval.bootstrap) and their use in summaries."""
+"""Paired bootstrap intervals over scenes (celldepth.training.eval.bootstrap) and their use in
+summaries."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from training.eval import bootstrap, report
+from celldepth.training.eval import bootstrap, report
 
 
 def test_mean_interval_matches_the_normal_approximation_and_is_seeded() -> None:

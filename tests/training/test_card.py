@@ -5,8 +5,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from celldepth.training.eval.card import build_card, card_md
 from tests.training.tiny_scenes import write_dataset
-from training.eval.card import build_card, card_md
 
 
 def test_card_lists_every_training_folder_and_the_post_processing(tmp_path: Path) -> None:
@@ -42,8 +42,8 @@ def test_card_command_rebuilds_from_a_report_of_the_same_file_only(tmp_path: Pat
     import hashlib
     import json
 
+    from celldepth.training.eval import card
     from tests.service.conftest import write_tiny_model
-    from training.eval import card
 
     model = write_tiny_model(tmp_path / "m.onnx", extra_meta={"tta": "flip4"})
     sha = hashlib.sha256(model.read_bytes()).hexdigest()

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from training.sim.contacts_sim import (
+from celldepth.training.sim.contacts_sim import (
     FALSE_EARLY,
     MISSED,
     OK,
@@ -109,7 +109,7 @@ def test_targets_outside_raise() -> None:
 
 
 def test_contact_models_bracket_the_height_under_the_tip() -> None:
-    from training.sim.contacts_sim import CONTACT_MODELS, tip_height_map
+    from celldepth.training.sim.contacts_sim import CONTACT_MODELS, tip_height_map
 
     rng = np.random.default_rng(4)
     height = np.abs(rng.normal(0, 2.0, (40, 50))).astype(np.float32)
@@ -135,8 +135,8 @@ def test_contact_model_changes_readings_on_a_peak() -> None:
 
 
 def test_sim_strategies_keep_spacing_and_budget() -> None:
-    from service.core.planner import min_spacing_px
-    from training.sim.contact_plans import CONTACT_STRATEGIES, plan_contacts
+    from celldepth.core.planner import min_spacing_px
+    from celldepth.training.sim.contact_plans import CONTACT_STRATEGIES, plan_contacts
 
     rng = np.random.default_rng(5)
     labels = np.zeros((120, 160), np.int32)
@@ -164,8 +164,8 @@ def test_sim_strategies_keep_spacing_and_budget() -> None:
 
 
 def test_planner_fingerprint_is_stable_and_sensitive(monkeypatch: pytest.MonkeyPatch) -> None:
-    from service.core import planner
-    from training.sim import contact_plans
+    from celldepth.core import planner
+    from celldepth.training.sim import contact_plans
 
     first = contact_plans.planner_fingerprint()
     assert first == contact_plans.planner_fingerprint() and len(first) == 64

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from training.data.samples import ContactSamples, SampleSpec, rescale_frame
+from celldepth.training.data.samples import ContactSamples, SampleSpec, rescale_frame
 
 
 def _spot_frame() -> tuple[np.ndarray, np.ndarray]:
@@ -73,7 +73,7 @@ def test_scale_range_changes_samples_and_stays_seeded() -> None:
 
 
 def test_blur_jitter_is_seeded_and_smooths() -> None:
-    from training.data.samples import jitter_image
+    from celldepth.training.data.samples import jitter_image
 
     rng = np.random.default_rng(5)
     gray = rng.random((64, 64)).astype(np.float32)

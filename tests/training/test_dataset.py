@@ -10,14 +10,14 @@ import numpy as np
 import pytest
 import tifffile
 
-from service.core.dataset import (
+from celldepth.core.dataset import (
     Dataset,
     DatasetMeta,
     parse_contacts_csv,
     write_meta,
     write_sample,
 )
-from service.core.errors import DatasetError
+from celldepth.core.errors import DatasetError
 
 
 def _sample(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, list[str], np.ndarray]:

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.core.dataset import Dataset
-from service.core.errors import DatasetError
+from celldepth.core.dataset import Dataset
+from celldepth.core.errors import DatasetError
+from celldepth.training.data.union import DatasetUnion, open_datasets
 from tests.training.tiny_scenes import write_dataset
-from training.data.union import DatasetUnion, open_datasets
 
 
 @pytest.fixture(scope="module")
@@ -67,7 +67,7 @@ def test_needs_a_folder() -> None:
 def test_training_reads_two_folders(two: tuple[Path, Path], tmp_path: Path) -> None:
     import argparse
 
-    from training.loop import train
+    from celldepth.training.loop import train
 
     parser = argparse.ArgumentParser()
     train.add_arguments(parser)
@@ -84,7 +84,7 @@ def test_training_reads_two_folders(two: tuple[Path, Path], tmp_path: Path) -> N
     assert record["data"] == [str(two[0]), str(two[1])]
     assert len(record["val_names"]) == 2
     assert all(n.split(":")[0] in {"a", "b"} for n in record["val_names"])
-    from training.data import split_file
+    from celldepth.training.data import split_file
 
     stored = [f"{p.name}:{n}" for p in two for n in split_file.read_split(p)["val"]]
     assert record["val_names"] == sorted(stored)  # each folder's own split.json

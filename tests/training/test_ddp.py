@@ -31,7 +31,7 @@ def _worker(rank: int, world: int, port: int, data: str, out: str) -> None:
         }
     )
     torch.set_num_threads(1)
-    from training.loop import train
+    from celldepth.training.loop import train
 
     parser = argparse.ArgumentParser()
     train.add_arguments(parser)

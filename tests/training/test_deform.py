@@ -11,7 +11,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from training.modeling.deform import DeformConv2d, deform_conv2d, deform_conv2d_torch
+from celldepth.training.modeling.deform import DeformConv2d, deform_conv2d, deform_conv2d_torch
 
 torch.set_num_threads(1)
 

@@ -1,6 +1,7 @@
-"""The distillation teacher's torch ensemble (training.loop.distill) is the engine's: the same
-transforms as service.core.symmetry and the same mean as the served ONNX pipeline
-(service.runtime.predictor) on a tiny exported network."""
+"""The distillation teacher's torch ensemble (celldepth.training.loop.distill) is the engine's:
+the same
+transforms as celldepth.core.symmetry and the same mean as the served ONNX pipeline
+(celldepth.runtime.predictor) on a tiny exported network."""
 
 from __future__ import annotations
 
@@ -8,10 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from service.core import contacts, preprocess, symmetry
-from service.runtime.predictor import Predictor
-from training.export import onnx as export
-from training.loop import distill
+from celldepth.core import contacts, preprocess, symmetry
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.export import onnx as export
+from celldepth.training.loop import distill
 
 SHAPE = (32, 64)  # multiples of the pad multiple, transposed too: the served run pads nothing
 

@@ -12,10 +12,10 @@ import onnx
 import pytest
 import torch
 
-from service.core import rescale
+from celldepth.core import rescale
+from celldepth.training.eval import evaluate, evaluate_cli, manifest
+from celldepth.training.modeling.unet import UNetConfig, build_unet
 from tests.training.tiny_scenes import write_dataset
-from training.eval import evaluate, evaluate_cli, manifest
-from training.modeling.unet import UNetConfig, build_unet
 
 
 class _DepthOnly(torch.nn.Module):
@@ -178,7 +178,7 @@ def test_rescale_round_trip_and_points() -> None:
 
 def test_ablation_models_are_fed_as_they_were_trained(tmp_path: Path) -> None:
     """The Predictor reads the preprocessing flags from the metadata as the engine does."""
-    from service.runtime.predictor import Predictor
+    from celldepth.runtime.predictor import Predictor
     from tests.service.conftest import write_tiny_model
 
     metas: dict[str, dict[str, Any]] = {
@@ -198,9 +198,9 @@ def test_evaluation_scores_exactly_what_the_engine_serves(tmp_path: Path) -> Non
     evaluation scores is the engine's answer, for the network and for a classical fill."""
     import cv2
 
-    from service.core.dataset import DatasetMeta, write_meta, write_sample
-    from service.engine import CompleteRequest, Engine
-    from service.runtime.predictor import Predictor
+    from celldepth.core.dataset import DatasetMeta, write_meta, write_sample
+    from celldepth.engine import CompleteRequest, Engine
+    from celldepth.runtime.predictor import Predictor
     from tests.service.conftest import make_settings, write_tiny_model
     from tests.training.tiny_scenes import make_scene
 
@@ -230,7 +230,7 @@ def test_evaluation_scores_exactly_what_the_engine_serves(tmp_path: Path) -> Non
 
 
 def test_interval_coverage_is_nominal_for_calibrated_errors_only() -> None:
-    from training.eval.uncertainty import coverage, half_width_factor
+    from celldepth.training.eval.uncertainty import coverage, half_width_factor
 
     rng = np.random.default_rng(0)
     assert half_width_factor(0.5, "laplace") == pytest.approx(np.log(2.0))
@@ -255,18 +255,18 @@ class _ConstantSigma:
     def predict_full(self, image: np.ndarray, cset: Any, px: float, **_: Any) -> Any:
         from types import SimpleNamespace
 
-        from service.core import baselines
+        from celldepth.core import baselines
 
         depth = baselines.fill("delaunay", cset.points, image.shape[:2], image, pixel_size_um=px)
         return SimpleNamespace(depth=depth, uncertainty=np.full(image.shape[:2], self.sigma))
 
 
 def test_evaluation_reports_the_coverage_of_predicted_intervals(tmp_path: Path) -> None:
-    from service.core import baselines, contacts
-    from service.core.dataset import Dataset
-    from service.core.metrics import sample_bilinear
-    from training.data.split import choose_inputs
-    from training.eval import plots, report
+    from celldepth.core import baselines, contacts
+    from celldepth.core.dataset import Dataset
+    from celldepth.core.metrics import sample_bilinear
+    from celldepth.training.data.split import choose_inputs
+    from celldepth.training.eval import plots, report
 
     data = write_dataset(tmp_path / "data", count=3, seed=4, shape=(48, 56), contacts=60)
     res = evaluate.evaluate_dataset({"net": _ConstantSigma(0.4)}, str(data), [25], [], 0, None)
@@ -301,7 +301,7 @@ def test_progress_bars_show_on_a_terminal_only_and_never_when_quiet(
     import io
     import sys
 
-    from training.eval.progress import bar
+    from celldepth.training.eval.progress import bar
 
     class Terminal(io.StringIO):
         def isatty(self) -> bool:
@@ -324,7 +324,7 @@ def test_progress_bars_show_on_a_terminal_only_and_never_when_quiet(
 def test_the_recorded_command_parses_back_to_the_same_arguments(extra: list[str]) -> None:
     """The command in the report and the ledger reproduces the run: every option that changes
     what is scored (baselines, σ, scene limit) is in it."""
-    from training.eval.config import argv_of
+    from celldepth.training.eval.config import argv_of
 
     parser = argparse.ArgumentParser()
     evaluate_cli.add_arguments(parser)
@@ -338,8 +338,8 @@ def test_classical_fills_get_the_dataset_pixel_size(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The ellipse baseline segments cells at the dataset's scale (dataset.json), not 0.293."""
-    from service.core import baselines
-    from service.core.dataset import DatasetMeta, write_meta
+    from celldepth.core import baselines
+    from celldepth.core.dataset import DatasetMeta, write_meta
 
     data = write_dataset(tmp_path / "data", count=1, seed=2, shape=(48, 56), contacts=40)
     write_meta(data, DatasetMeta(pixel_size_um=0.6, tip_diameter_um=0.5))

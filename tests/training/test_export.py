@@ -12,12 +12,12 @@ import onnx
 import pytest
 import torch
 
-from service.runtime.predictor import Predictor
-from service.runtime.session import open_session
-from training.export import onnx as export
-from training.export.perf import inputs_for
-from training.modeling.build import build_from_checkpoint
-from training.modeling.model import ModelConfig, build_model
+from celldepth.runtime.predictor import Predictor
+from celldepth.runtime.session import open_session
+from celldepth.training.export import onnx as export
+from celldepth.training.export.perf import inputs_for
+from celldepth.training.modeling.build import build_from_checkpoint
+from celldepth.training.modeling.model import ModelConfig, build_model
 
 torch.set_num_threads(1)
 
@@ -89,7 +89,7 @@ def test_export_writes_checked_model_with_metadata(checkpoint: Path, tmp_path: P
     assert props["pad_multiple"] == 32
     assert props["nspn_iterations"] == 2
     assert props["metrics"] == {"val_mae": 0.25}
-    assert props["normalization"]["function"] == "service.core.preprocess.normalize_image"
+    assert props["normalization"]["function"] == "celldepth.core.preprocess.normalize_image"
     ops = [n.op_type for n in model.graph.node]
     assert ops.count("DeformConv") == 2 and not {"Loop", "Scan", "If"} & set(ops)
     # NSPN unrolled: one gather per step and one for the confidence (training/modeling/nspn.py)
@@ -99,7 +99,7 @@ def test_export_writes_checked_model_with_metadata(checkpoint: Path, tmp_path: P
 
 
 def test_export_ships_the_residual_correction_when_asked(checkpoint: Path, tmp_path: Path) -> None:
-    from service.core.residual import ResidualCorrection
+    from celldepth.core.residual import ResidualCorrection
 
     plain, post = tmp_path / "plain.onnx", tmp_path / "post.onnx"
     spec = '{"ring_inner_px": 2, "ring_outer_px": 4, "sigma_px": 16, "clip_um": 0.3}'
@@ -188,7 +188,7 @@ def test_parity_failure_deletes_output(
 
 
 def test_unet_baseline_exports(tmp_path: Path) -> None:
-    from training.modeling.unet import UNetConfig, build_unet
+    from celldepth.training.modeling.unet import UNetConfig, build_unet
 
     cfg = UNetConfig(width=4)
     path = tmp_path / "unet.pt"
@@ -210,8 +210,8 @@ def test_old_opset_rejected(checkpoint: Path, tmp_path: Path) -> None:
 
 
 def test_tta_is_shipped_and_retag_changes_only_metadata(checkpoint: Path, tmp_path: Path) -> None:
-    from service.core import contacts, preprocess
-    from training.export import retag
+    from celldepth.core import contacts, preprocess
+    from celldepth.training.export import retag
 
     src, out = tmp_path / "src.onnx", tmp_path / "retagged.onnx"
     assert export.run(_args(checkpoint, src, "--iterations", "1", "--tta", "hflip")) == 0
@@ -257,9 +257,9 @@ def test_export_ships_weights_only_checkpoint_and_init_fine_tunes_from_it(
     weights as the ONNX graph; ``train --init NAME.pt`` starts from them."""
     import hashlib
 
+    from celldepth.training.export import retag, weights
+    from celldepth.training.loop import train
     from tests.training.tiny_scenes import write_dataset
-    from training.export import retag, weights
-    from training.loop import train
 
     ckpt = torch.load(checkpoint, weights_only=False)
     ckpt["training_data"] = [{"path": "d", "content_sha256": "ab" * 32, "split_sha256": "cd"}]

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 import torch
 
-from training.config import TrainConfig
-from training.data.samples import crop_points, dihedral, dihedral_points, split_contacts
-from training.loop.losses import (
+from celldepth.training.config import TrainConfig
+from celldepth.training.data.samples import crop_points, dihedral, dihedral_points, split_contacts
+from celldepth.training.loop.losses import (
     LossWeights,
     contact_l1,
     edge_aware_smoothness,
     sample_at,
     weak_supervision_loss,
 )
-from training.loop.runner import loss_weights
+from celldepth.training.loop.runner import loss_weights
 
 
 def test_sample_at_integer_pixels_and_midpoints() -> None:
@@ -104,8 +104,8 @@ def test_crop_points_keeps_inside_and_shifts() -> None:
 def test_tip_disc_matches_the_simulators_contact_model() -> None:
     import numpy as np
 
-    from training.loop.losses import tip_disc_offsets, tip_max
-    from training.sim.contacts_sim import tip_max_map
+    from celldepth.training.loop.losses import tip_disc_offsets, tip_max
+    from celldepth.training.sim.contacts_sim import tip_max_map
 
     for px in (0.293, 0.1465, 0.6):
         offsets = tip_disc_offsets(0.5, px)
@@ -116,7 +116,7 @@ def test_tip_disc_matches_the_simulators_contact_model() -> None:
 
 
 def test_tip_max_contact_model_reads_the_rim_on_a_slope() -> None:
-    from training.loop.losses import tip_disc_offsets
+    from celldepth.training.loop.losses import tip_disc_offsets
 
     ramp = torch.arange(16, dtype=torch.float32).repeat(16, 1)[None, None]  # height = x (µm)
     pts = torch.tensor([[[5.0, 8.0, 6.0]]])  # a tip at x = 5 reads 6 on a slope of 1 µm/px

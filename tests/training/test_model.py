@@ -7,7 +7,7 @@ from dataclasses import asdict
 import pytest
 import torch
 
-from training.modeling.model import ModelConfig, build_model
+from celldepth.training.modeling.model import ModelConfig, build_model
 
 torch.set_num_threads(1)
 
@@ -64,8 +64,8 @@ def test_no_global_means_residual_only() -> None:
 
 def test_no_local_ablation_is_preprocessing_and_the_net_still_reads_contacts() -> None:
     """Table II's no-local run feeds single-pixel contacts; its network keeps its sparse input."""
-    from training.config import TrainConfig
-    from training.modeling.build import build_for_training
+    from celldepth.training.config import TrainConfig
+    from celldepth.training.modeling.build import build_for_training
 
     torch.manual_seed(0)
     model, mcfg = build_for_training(TrainConfig(model_width=8, use_local=False))

@@ -8,8 +8,10 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+from tests.test_layering import module_path
+
 ROOT = Path(__file__).resolve().parents[2]
-PROJECT = ("service", "training")
+PROJECT = ("celldepth",)
 SCANNED = ("training", "benchmarks")
 IMPORT_ERRORS = {"ImportError", "ModuleNotFoundError"}
 
@@ -19,9 +21,11 @@ def _is_project(module: str | None) -> bool:
 
 
 def _is_module(dotted: str) -> bool:
-    """Whether ``dotted`` (e.g. service.core.preprocess) names a package or module file."""
-    path = ROOT.joinpath(*dotted.split("."))
-    return path.with_suffix(".py").is_file() or (path / "__init__.py").is_file()
+    """Whether ``dotted`` (e.g. celldepth.core.preprocess) names a package or module file."""
+    try:
+        return module_path(dotted).is_file()
+    except ValueError:
+        return False
 
 
 def _catches_import_error(handler: ast.ExceptHandler) -> bool:
@@ -40,7 +44,7 @@ def _imports_project(body: list[ast.stmt]) -> bool:
 
 def _module_names(tree: ast.Module) -> set[str]:
     """Local names bound to a project module anywhere in the file (``import service.x as y``,
-    ``from service.core import preprocess``, ``import training``)."""
+    ``from celldepth.core import preprocess``, ``import training``)."""
     names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
@@ -85,16 +89,17 @@ def probes(source: str) -> list[str]:
 
 def test_the_scan_finds_both_kinds_of_probe() -> None:
     bad = (
-        "from service.core import preprocess, uncertainty\n"
-        "import training.sim as sim\n"
-        "try:\n    from service.core import symmetry\nexcept (ValueError, ImportError):\n    pass\n"
+        "from celldepth.core import preprocess, uncertainty\n"
+        "import celldepth.training.sim as sim\n"
+        "try:\n    from celldepth.core import symmetry\n"
+        "except (ValueError, ImportError):\n    pass\n"
         "v = getattr(preprocess, 'NORMALIZATION_VERSION', None)\n"
         "h = hasattr(sim.render, 'RenderConfig')\n"
     )
     assert [p.split(":")[0] for p in probes(bad)] == ["line 3", "line 7", "line 8"]
     fine = (
         "try:\n    from tqdm import tqdm\nexcept ImportError:\n    tqdm = None\n"
-        "from service.core.dataset import DatasetMeta\n"
+        "from celldepth.core.dataset import DatasetMeta\n"
         "def f(cfg, meta: DatasetMeta):\n    return getattr(cfg, 'x'), getattr(meta, 'y')\n"
     )
     assert probes(fine) == []

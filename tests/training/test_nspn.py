@@ -10,8 +10,8 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from training.modeling.deform import deform_conv2d_torch
-from training.modeling.nspn import NSPN, propagate, ring_footprint, sample_ring
+from celldepth.training.modeling.deform import deform_conv2d_torch
+from celldepth.training.modeling.nspn import NSPN, propagate, ring_footprint, sample_ring
 
 torch.set_num_threads(1)
 
@@ -136,9 +136,9 @@ def test_onnx_export_matches_torch() -> None:
 def test_iteration_sweep_scores_every_setting_from_contacts(tmp_path: Path) -> None:
     from dataclasses import asdict
 
+    from celldepth.training.modeling.model import ModelConfig, build_model
+    from celldepth.training.tuning.nspn_sweep import sweep
     from tests.training.tiny_scenes import write_dataset
-    from training.modeling.model import ModelConfig, build_model
-    from training.tuning.nspn_sweep import sweep
 
     data = write_dataset(tmp_path / "data", count=2, seed=5)
     cfg = ModelConfig(width=8)
@@ -152,10 +152,10 @@ def test_iteration_sweep_scores_every_setting_from_contacts(tmp_path: Path) -> N
 def test_sweep_takes_given_scenes_and_resamples_other_pixel_sizes(tmp_path: Path) -> None:
     from dataclasses import asdict
 
-    from service.core.dataset import Dataset
+    from celldepth.core.dataset import Dataset
+    from celldepth.training.modeling.model import ModelConfig, build_model
+    from celldepth.training.tuning.nspn_sweep import sweep
     from tests.training.tiny_scenes import write_dataset
-    from training.modeling.model import ModelConfig, build_model
-    from training.tuning.nspn_sweep import sweep
 
     data = write_dataset(tmp_path / "data", count=3, seed=6)
     names = list(Dataset(data).names)
@@ -171,10 +171,10 @@ def test_sweep_takes_given_scenes_and_resamples_other_pixel_sizes(tmp_path: Path
 
 
 def test_residual_sweep_scores_no_correction_and_the_grid(tmp_path: Path) -> None:
-    from service.runtime.predictor import Predictor
+    from celldepth.runtime.predictor import Predictor
+    from celldepth.training.tuning.residual_sweep import grid, sweep
     from tests.service.conftest import write_tiny_model
     from tests.training.tiny_scenes import write_dataset
-    from training.tuning.residual_sweep import grid, sweep
 
     data = write_dataset(tmp_path / "data", count=2, seed=5)
     model = Predictor.open(write_tiny_model(tmp_path / "tiny.onnx"), threads=1)

@@ -13,10 +13,10 @@ import pytest
 import torch
 import yaml
 
-from training import recipe
-from training.config import build_config
-from training.data.fingerprint import content_sha256
-from training.data.split_file import read_split
+from celldepth.training import recipe
+from celldepth.training.config import build_config
+from celldepth.training.data.fingerprint import content_sha256
+from celldepth.training.data.split_file import read_split
 
 torch.set_num_threads(1)
 
@@ -122,8 +122,8 @@ def test_provenance_records_every_steps_config(smoke: tuple[Path, Path]) -> None
     (as a dict) and an equivalent command line that parses back to it."""
     import shlex
 
-    from training.config import TrainConfig
-    from training.loop import train as train_cli
+    from celldepth.training.config import TrainConfig
+    from celldepth.training.loop import train as train_cli
 
     run = smoke[0]
     prov = json.loads((run / "provenance.json").read_text())

@@ -1,5 +1,5 @@
-"""training.eval.seeds: the seed table from evaluate reports, and its refusal of reports scored
-on different test-set content."""
+"""celldepth.training.eval.seeds: the seed table from evaluate reports, and its refusal of reports
+scored on different test-set content."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from training.eval import seeds
+from celldepth.training.eval import seeds
 
 
 def _report(folder: Path, mae: float, sha: str = "abc") -> Path:

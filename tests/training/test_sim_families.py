@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from training.sim.families import FAMILIES
-from training.sim.simulate import Scene, SceneConfig, simulate_scene
+from celldepth.training.sim.families import FAMILIES
+from celldepth.training.sim.simulate import Scene, SceneConfig, simulate_scene
 
 # 320×240 at 0.586 µm/px: the rig's 20× field (187.5 × 140.6 µm) at a quarter of the cost.
 FIELD: dict[str, Any] = {"width": 320, "height": 240, "pixel_size_um": 0.586}

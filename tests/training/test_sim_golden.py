@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from service.core.dataset import format_contacts_csv
-from training.sim import GENERATOR_VERSION, contact_plans, contacts_sim, sample, simulate
-from training.sim.camera import BIT_DEPTHS
+from celldepth.core.dataset import format_contacts_csv
+from celldepth.training.sim import GENERATOR_VERSION, contact_plans, contacts_sim, sample, simulate
+from celldepth.training.sim.camera import BIT_DEPTHS
 
 GOLDEN = Path(__file__).with_name("sim_golden.json")
 PIXEL_SIZES = (0.6, 0.293, 0.15)

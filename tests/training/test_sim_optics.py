@@ -9,10 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from training.sim import camera
-from training.sim.render import objective
-from training.sim.render_config import RenderConfig
-from training.sim.simulate import CONTRASTS, Scene, SceneConfig, simulate_scene
+from celldepth.training.sim import camera
+from celldepth.training.sim.render import objective
+from celldepth.training.sim.render_config import RenderConfig
+from celldepth.training.sim.simulate import CONTRASTS, Scene, SceneConfig, simulate_scene
 
 CLEAN = RenderConfig(max_debris=0, max_dust=0)  # no debris: the OPL is the cells'
 

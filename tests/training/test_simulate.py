@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from training.sim.simulate import Scene, SceneConfig, simulate_scene
+from celldepth.training.sim.simulate import Scene, SceneConfig, simulate_scene
 
 # A 320×240 frame at 0.586 µm/px covers the same 187.5 × 140.6 µm field as 640×480 at
 # 0.293 µm/px (so cell counts match the rig's) at a quarter of the cost.
@@ -119,7 +119,7 @@ def test_bad_config() -> None:
 
 
 def _cli_args(out: object, workers: int) -> argparse.Namespace:
-    from training.sim import cli as simulate_cli
+    from celldepth.training.sim import cli as simulate_cli
 
     parser = argparse.ArgumentParser()
     simulate_cli.add_arguments(parser)
@@ -150,9 +150,9 @@ def _cli_args(out: object, workers: int) -> argparse.Namespace:
 def test_cli_writes_readable_dataset_independent_of_workers(tmp_path: object) -> None:
     from pathlib import Path
 
-    from service.core.dataset import Dataset
-    from training.eval import show
-    from training.sim import cli as simulate_cli
+    from celldepth.core.dataset import Dataset
+    from celldepth.training.eval import show
+    from celldepth.training.sim import cli as simulate_cli
 
     root = Path(str(tmp_path))
     assert simulate_cli.run(_cli_args(root / "a", 1)) == 0
@@ -173,7 +173,7 @@ def test_cli_writes_readable_dataset_independent_of_workers(tmp_path: object) ->
 
 
 def _parse(argv: list[str]) -> argparse.Namespace:
-    from training.sim import cli as simulate_cli
+    from celldepth.training.sim import cli as simulate_cli
 
     parser = argparse.ArgumentParser()
     simulate_cli.add_arguments(parser)
@@ -196,9 +196,9 @@ def test_cli_broad_settings_recorded_and_independent_of_workers(tmp_path: object
     import json
     from pathlib import Path
 
-    from service.core.dataset import Dataset
-    from training.sim import GENERATOR_VERSION, contact_plans
-    from training.sim import cli as simulate_cli
+    from celldepth.core.dataset import Dataset
+    from celldepth.training.sim import GENERATOR_VERSION, contact_plans
+    from celldepth.training.sim import cli as simulate_cli
 
     root = Path(str(tmp_path))
     assert simulate_cli.run(_broad_args(root / "a", 1)) == 0
@@ -227,8 +227,8 @@ def test_cli_broad_settings_recorded_and_independent_of_workers(tmp_path: object
 
 
 def test_cli_legacy_flags_map_onto_the_new_ones() -> None:
-    from training.sim import cli as simulate_cli
-    from training.sim.config import settings
+    from celldepth.training.sim import cli as simulate_cli
+    from celldepth.training.sim.config import settings
 
     base = ["--out", "x", "--count", "1", "--seed", "0"]
 

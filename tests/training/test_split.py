@@ -1,4 +1,4 @@
-"""The one held-out contact splitter and the one scene splitter (training.data.split)."""
+"""The one held-out contact splitter and the one scene splitter (celldepth.training.data.split)."""
 
 from __future__ import annotations
 
@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from service.core.dataset import Dataset
+from celldepth.core.dataset import Dataset
+from celldepth.training.data import split
+from celldepth.training.data.samples import SampleSpec, split_contacts, validation_items
 from tests.training.tiny_scenes import write_dataset
-from training.data import split
-from training.data.samples import SampleSpec, split_contacts, validation_items
 
 
 def _points(n: int, seed: int = 0) -> np.ndarray:
@@ -114,8 +114,8 @@ def test_heldout_scenes_seeds_scene_j_with_j(tmp_path: Path) -> None:
 
 
 def test_split_file_is_written_once_and_read_back(tmp_path: Path) -> None:
-    from service.core.errors import DatasetError
-    from training.data import split_file
+    from celldepth.core.errors import DatasetError
+    from celldepth.training.data import split_file
 
     root = write_dataset(tmp_path / "d", count=10, seed=1)
     stored, created = split_file.ensure_split(root, 0.3)
@@ -134,8 +134,8 @@ def test_split_file_is_written_once_and_read_back(tmp_path: Path) -> None:
 
 
 def test_extend_keeps_every_listed_scene_on_its_side(tmp_path: Path) -> None:
-    from service.core.errors import DatasetError
-    from training.data import split_file
+    from celldepth.core.errors import DatasetError
+    from celldepth.training.data import split_file
 
     root = write_dataset(tmp_path / "d", count=8, seed=1)
     first = split_file.write_split(root, seed=4, fraction=0.25)
@@ -163,7 +163,7 @@ def test_extend_keeps_every_listed_scene_on_its_side(tmp_path: Path) -> None:
 def test_content_hash_covers_images_and_contacts_not_depth(tmp_path: Path) -> None:
     import shutil
 
-    from training.data.fingerprint import content_sha256
+    from celldepth.training.data.fingerprint import content_sha256
 
     a = write_dataset(tmp_path / "a", count=3, seed=1)
     b = tmp_path / "elsewhere" / "b"
@@ -182,8 +182,8 @@ def test_content_hash_covers_images_and_contacts_not_depth(tmp_path: Path) -> No
 
 
 def test_split_command_writes_keeps_and_redraws(tmp_path: Path) -> None:
-    from training.cli import main
-    from training.data import split_file
+    from celldepth.training.cli import main
+    from celldepth.training.data import split_file
 
     root = write_dataset(tmp_path / "d", count=10, seed=1)
     assert main(["split", str(root), "--seed", "3", "--fraction", "0.2"]) == 0

@@ -19,16 +19,16 @@ from typing import Any
 import pytest
 import torch
 
+from celldepth.training.config import TrainConfig
+from celldepth.training.fields import as_dict
+from celldepth.training.loop import train as train_cli
+from celldepth.training.loop.hooks import Hook, StepInfo
+from celldepth.training.loop.runner import Runner
+from celldepth.training.loop.trainer import TrainResult, train
+from celldepth.training.sim import cli as sim_cli
+from celldepth.training.sim.config import SimConfig, from_values
+from celldepth.training.sim.stage import simulate
 from tests.training.tiny_scenes import write_dataset
-from training.config import TrainConfig
-from training.fields import as_dict
-from training.loop import train as train_cli
-from training.loop.hooks import Hook, StepInfo
-from training.loop.runner import Runner
-from training.loop.trainer import TrainResult, train
-from training.sim import cli as sim_cli
-from training.sim.config import SimConfig, from_values
-from training.sim.stage import simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -199,7 +199,7 @@ def _sim_args(out: Path) -> argparse.Namespace:
 
 
 def test_simulate_function_and_command_line_write_the_same_dataset(tmp_path: Path) -> None:
-    from training.data.fingerprint import content_sha256
+    from celldepth.training.data.fingerprint import content_sha256
 
     assert sim_cli.run(_sim_args(tmp_path / "cli")) == 0
     values = {"count": 2, "seed": 9, "contacts": 40, "width": 96, "height": 64}

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import pytest
 
+from celldepth.training import cli
+from celldepth.training.eval import manifest, testset_cli, testsets
+from celldepth.training.eval.ledger import Ledger
+from celldepth.training.eval.manifest import TestSetError
 from tests.training.tiny_scenes import write_dataset
-from training import cli
-from training.eval import manifest, testset_cli, testsets
-from training.eval.ledger import Ledger
-from training.eval.manifest import TestSetError
 
 
 def test_content_hash_is_what_coreutils_print(tmp_path: Path) -> None:
@@ -125,8 +125,8 @@ def test_testset_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]
 def test_the_held_out_set_is_held_out_of_the_training_recipe() -> None:
     import yaml
 
-    from training.sim.families import FAMILIES
-    from training.sim.optics import CONTRASTS
+    from celldepth.training.sim.families import FAMILIES
+    from celldepth.training.sim.optics import CONTRASTS
 
     fam, con, source = testsets.heldout_choice()
     assert source == "recipe.yaml", "training/configs/recipe.yaml names no held-out pair"

@@ -13,15 +13,15 @@ from typing import Any
 import pytest
 import torch
 
-from service.core.dataset import Dataset
+from celldepth.core.dataset import Dataset
+from celldepth.training.config import TrainConfig, build_config, load_config_file
+from celldepth.training.data.samples import ContactSamples, SampleSpec, collate
+from celldepth.training.loop import train, trainer
+from celldepth.training.loop.hooks import Hook
+from celldepth.training.loop.losses import LossWeights, weak_supervision_loss
+from celldepth.training.loop.runner import Runner
+from celldepth.training.modeling.build import build_for_training
 from tests.training.tiny_scenes import write_dataset
-from training.config import TrainConfig, build_config, load_config_file
-from training.data.samples import ContactSamples, SampleSpec, collate
-from training.loop import train, trainer
-from training.loop.hooks import Hook
-from training.loop.losses import LossWeights, weak_supervision_loss
-from training.loop.runner import Runner
-from training.modeling.build import build_for_training
 
 torch.set_num_threads(1)
 
@@ -159,7 +159,7 @@ def test_no_local_aug_keeps_the_sparse_input_and_tells_the_engine() -> None:
     """Table II's row: single-pixel contacts in, and the exported model says so."""
     from dataclasses import asdict
 
-    from training.export import onnx as export
+    from celldepth.training.export import onnx as export
 
     cfg = train.config_from_args(_args("--data", "d", "--out", "o", "--no-local-aug"))
     _, mcfg = build_for_training(cfg)
@@ -237,7 +237,7 @@ def test_step_schedule_is_reproducible_and_resumes_mid_epoch(
 
 
 def test_lr_follows_steps_not_time() -> None:
-    from training.loop.schedule import lr_factor, make_plan
+    from celldepth.training.loop.schedule import lr_factor, make_plan
 
     cfg = TrainConfig(steps=100, warmup_steps=10, batch_size=8, samples_per_epoch=64)
     plan = make_plan(cfg, n_train=50)
@@ -263,8 +263,8 @@ def test_time_budget_is_a_recorded_safety_cap(tiny: Path, tmp_path: Path) -> Non
 
 def test_validation_scenes_come_from_the_stored_split(tiny: Path, tmp_path: Path) -> None:
     """Stages with other seeds validate on the same scenes, never trained on."""
-    from training.data import split_file
-    from training.data.fingerprint import content_sha256
+    from celldepth.training.data import split_file
+    from celldepth.training.data.fingerprint import content_sha256
 
     data = tmp_path / "data"
     shutil.copytree(tiny, data)
@@ -310,8 +310,8 @@ class _Mix(torch.nn.Module):
 def test_distillation_target_is_the_engines_symmetry_ensemble() -> None:
     import numpy as np
 
-    from service.core import symmetry
-    from training.loop import distill
+    from celldepth.core import symmetry
+    from celldepth.training.loop import distill
 
     torch.manual_seed(0)
     batch = {k: torch.rand(2, 1, 16, 16) for k in distill.MAP_KEYS}
@@ -345,18 +345,18 @@ def test_distill_tta_trains_with_a_frozen_teacher(tiny: Path, tmp_path: Path) ->
     assert record["train"]["loss"] > record["train"]["heldout_l1"]
     cfg = json.loads((student / "config.json").read_text())["train_config"]
     assert (cfg["distill_tta"], cfg["distill_teacher"]) == ("d4", str(teacher / "last.pt"))
-    from training.loop.distill import load_teacher
+    from celldepth.training.loop.distill import load_teacher
 
     frozen = load_teacher(str(teacher / "last.pt"), torch.device("cpu"))
     assert not frozen.training and not any(p.requires_grad for p in frozen.parameters())
 
 
 def test_every_schedule_name_gives_its_own_curve_and_others_are_refused() -> None:
-    """training.config.SCHEDULES is the one list: each name has its own LR curve."""
+    """celldepth.training.config.SCHEDULES is the one list: each name has its own LR curve."""
     from dataclasses import replace
 
-    from training.config import SCHEDULES, TrainConfig
-    from training.loop.schedule import lr_factor, make_plan
+    from celldepth.training.config import SCHEDULES, TrainConfig
+    from celldepth.training.loop.schedule import lr_factor, make_plan
 
     base = TrainConfig(steps=100)
     curves = set()

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 import torch
 
-from service.core.dataset import Dataset
-from service.runtime.predictor import Predictor
+from celldepth.core.dataset import Dataset
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.eval import manifest
+from celldepth.training.eval.manifest import TestSetError
+from celldepth.training.modeling.model import ModelConfig, build_model
+from celldepth.training.tuning import dcn_ablation, nspn_sweep, residual_sweep, tta_sweep
 from tests.service.conftest import write_tiny_model
 from tests.training.test_evaluate import _tiny_onnx
 from tests.training.tiny_scenes import write_dataset
-from training.eval import manifest
-from training.eval.manifest import TestSetError
-from training.modeling.model import ModelConfig, build_model
-from training.tuning import dcn_ablation, nspn_sweep, residual_sweep, tta_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
 

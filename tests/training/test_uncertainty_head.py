@@ -14,15 +14,20 @@ import onnx
 import pytest
 import torch
 
-from service.core import contacts, uncertainty
-from service.runtime.predictor import Predictor, sidecar_path
+from celldepth.core import contacts, uncertainty
+from celldepth.runtime.predictor import Predictor, sidecar_path
+from celldepth.training.config import build_config
+from celldepth.training.export import onnx as export
+from celldepth.training.loop.losses import LossWeights, contact_laplace_nll, weak_supervision_loss
+from celldepth.training.modeling.build import build_from_checkpoint, model_config_for
+from celldepth.training.modeling.model import (
+    SIGMA_FLOOR_UM,
+    SIGMA_INIT_UM,
+    ModelConfig,
+    build_model,
+)
+from celldepth.training.tuning import calibrate, calibrate_cli
 from tests.training.tiny_scenes import write_dataset
-from training.config import build_config
-from training.export import onnx as export
-from training.loop.losses import LossWeights, contact_laplace_nll, weak_supervision_loss
-from training.modeling.build import build_from_checkpoint, model_config_for
-from training.modeling.model import SIGMA_FLOOR_UM, SIGMA_INIT_UM, ModelConfig, build_model
-from training.tuning import calibrate, calibrate_cli
 
 torch.set_num_threads(1)
 
@@ -199,7 +204,7 @@ def test_calibrate_command_writes_a_sidecar_the_predictor_reads(
 def test_training_with_the_flag_logs_the_nll_and_exports_both_outputs(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from training.loop import train
+    from celldepth.training.loop import train
 
     data = write_dataset(tmp_path / "train", 4, seed=4)
     config = tmp_path / "cfg.json"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core.dataset import DatasetMeta, write_meta, write_sample
+from celldepth.core.dataset import DatasetMeta, write_meta, write_sample
 
 
 def make_scene(

@@ -1,7 +1,8 @@
 """`celldepth-train adapt --data CAPTURE_DIR… --out DIR`: fine-tune on a rig's own captures.
 
-The command line of :func:`training.adapt.stage.adapt` (one flag per
-:class:`~training.adapt.stage.AdaptConfig` field, training.fields). Exits 3 when the guard
+The command line of :func:`celldepth.training.adapt.stage.adapt` (one flag per
+:class:`~celldepth.training.adapt.stage.AdaptConfig` field, celldepth.training.fields). Exits 3 when
+the guard
 refuses the adapted network (no model written), 2 for a bad input.
 """
 
@@ -12,10 +13,10 @@ import sys
 from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
-from service.core.errors import DatasetError
-from training import fields
-from training.adapt.score import AdaptError
-from training.adapt.stage import DEFAULT_STEPS, AdaptConfig, adapt
+from celldepth.core.errors import DatasetError
+from celldepth.training import fields
+from celldepth.training.adapt.score import AdaptError
+from celldepth.training.adapt.stage import DEFAULT_STEPS, AdaptConfig, adapt
 
 __all__ = ["DEFAULT_STEPS", "REFUSED", "add_arguments", "config_from_args", "run"]
 

@@ -1,12 +1,13 @@
 """The rig data ``celldepth-train adapt`` reads: capture folders, their dataset folders, splits.
 
 ``celldepth serve --capture-dir DIR`` writes one dataset folder per pixel size (``DIR`` and
-``DIR/px{SIZE}um/``, service.capture), so each ``--data`` root is searched for every folder
-holding ``images/``. A capture folder may still be written to: service.core.dataset lists a
+``DIR/px{SIZE}um/``, celldepth.capture), so each ``--data`` root is searched for every folder
+holding ``images/``. A capture folder may still be written to: celldepth.core.dataset lists a
 sample by its image, which is renamed into place last, and skips hidden temporary files, so
 a partial sample is never read. Each folder keeps its stored ``split.json``
-(training.data.split_file): written once (seeded) when absent; scenes captured after it was
-written are assigned by :func:`training.data.split_file.extend_split`, which keeps every
+(celldepth.training.data.split_file): written once (seeded) when absent; scenes captured after it
+was
+written are assigned by :func:`celldepth.training.data.split_file.extend_split`, which keeps every
 listed scene on its side. A folder is never re-split.
 """
 
@@ -16,9 +17,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from service.core.dataset import Dataset
-from service.core.errors import DatasetError
-from training.data import split_file
+from celldepth.core.dataset import Dataset
+from celldepth.core.errors import DatasetError
+from celldepth.training.data import split_file
 
 MIN_SCENES = 2  # a split needs one training and one validation scene
 

@@ -1,9 +1,9 @@
 """The base model of an adaptation and the held-out-contact score used to judge it.
 
-Both models are scored the same way: the engine's pipeline (service.runtime.predictor) on the
-rig's validation scenes, each scene's contacts split by training.data.split.heldout_scenes
+Both models are scored the same way: the engine's pipeline (celldepth.runtime.predictor) on the
+rig's validation scenes, each scene's contacts split by celldepth.training.data.split.heldout_scenes
 (30 % held out), the model given each of ``counts`` of the rest, through the correction sweep
-of training.tuning.residual_sweep. Dense depth is never read.
+of celldepth.training.tuning.residual_sweep. Dense depth is never read.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ from typing import Any
 
 import numpy as np
 
-import service.models
-from service.core.hashing import sha256_file
-from service.core.residual import ResidualCorrection
-from service.runtime.predictor import Predictor
-from training.tuning import residual_sweep
+import celldepth.models
+from celldepth.core.hashing import sha256_file
+from celldepth.core.residual import ResidualCorrection
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.tuning import residual_sweep
 
-BUNDLED_BASE = Path(service.models.__file__).parent / "celldepth-default.pt"
+BUNDLED_BASE = Path(celldepth.models.__file__).parent / "celldepth-default.pt"
 
 
 class AdaptError(ValueError):
@@ -63,7 +63,7 @@ def open_base(path: str | Path | None) -> Base:
 def train_values(predictor: Predictor) -> dict[str, Any]:
     """The base's training config (TrainConfig fields only) with the run-specific keys
     dropped: length, schedule position, time cap, distillation, data scale."""
-    from training.config import config_fields
+    from celldepth.training.config import config_fields
 
     stored = predictor.card.metadata.get("training_config") or {}
     drop = {"steps", "epochs", "eval_every", "samples_per_epoch", "time_budget_min", "seed"}

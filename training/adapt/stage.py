@@ -1,15 +1,17 @@
 """The adapt stage: ``adapt(cfg, data, out)`` fine-tunes on a rig's own captures, guarded.
 
 Starts from the base's weights-only ``NAME.pt`` (default: the bundled model's) and trains with
-the weak loss alone (contacts; training.loop.trainer, the base's training config) on the
-captured folders (training.adapt.data), validating on each folder's stored split. Then the
+the weak loss alone (contacts; celldepth.training.loop.trainer, the base's training config) on the
+captured folders (celldepth.training.adapt.data), validating on each folder's stored split. Then the
 base and the adapted network are scored alike on the validation scenes' held-out contacts
-(training.adapt.score) with the base's post-processing, and the correction is re-chosen for
-the adapted network from the grid of training.tuning.residual_sweep.
+(celldepth.training.adapt.score) with the base's post-processing, and the correction is re-chosen
+for
+the adapted network from the grid of celldepth.training.tuning.residual_sweep.
 
 Guard: unless the adapted MAE (base's post-processing) is below ``(1 − margin) ×`` the base's,
 it prints both and writes no model (``accepted`` False). Otherwise it exports ``OUT/NAME.onnx``
-+ ``NAME.pt`` (training.export.onnx) and the card ``OUT/NAME.json`` with the provenance (base
++ ``NAME.pt`` (celldepth.training.export.onnx) and the card ``OUT/NAME.json`` with the provenance
+(base
 sha256, data content and split hashes, the config and its equivalent command, MAE before /
 after, steps, seed).
 
@@ -30,16 +32,23 @@ from typing import Any
 
 import torch
 
-from service.core.residual import ResidualCorrection
-from service.runtime.predictor import Predictor
-from training import fields
-from training.adapt import data as rig
-from training.adapt.score import AdaptError, Base, candidates, open_base, score, train_values
-from training.config import TrainConfig, build_config
-from training.data.run_data import open_run_data, spread
-from training.export import onnx as export
-from training.fields import about, setting
-from training.loop.trainer import train
+from celldepth.core.residual import ResidualCorrection
+from celldepth.runtime.predictor import Predictor
+from celldepth.training import fields
+from celldepth.training.adapt import data as rig
+from celldepth.training.adapt.score import (
+    AdaptError,
+    Base,
+    candidates,
+    open_base,
+    score,
+    train_values,
+)
+from celldepth.training.config import TrainConfig, build_config
+from celldepth.training.data.run_data import open_run_data, spread
+from celldepth.training.export import onnx as export
+from celldepth.training.fields import about, setting
+from celldepth.training.loop.trainer import train
 
 DEFAULT_STEPS = 600
 PostJson = str | dict[str, float]  # the card's postprocess: "none" or the correction's JSON
@@ -93,7 +102,8 @@ def train_config(cfg: AdaptConfig, base: Base) -> TrainConfig:
 
 
 def fine_tune(cfg: AdaptConfig, base: Base, folders: list[Path], run: Path) -> Path:
-    """Train from the base's weights (training.loop.trainer); returns the checkpoint to export."""
+    """Train from the base's weights (celldepth.training.loop.trainer); returns the checkpoint to
+    export."""
     if cfg.steps <= 0:  # nothing to train: the candidate is the base itself
         state = torch.load(base.pt, map_location="cpu", weights_only=True)
         run.mkdir(parents=True, exist_ok=True)
@@ -112,7 +122,8 @@ def _scale(base: Base) -> dict[str, float]:
 def export_model(
     ckpt: Path, out: Path, cfg: AdaptConfig, base: Base, post: ResidualCorrection | None
 ) -> None:
-    """training.export.onnx on ``ckpt`` -> ``out`` (+ .pt), with the base's tta and ``post``."""
+    """celldepth.training.export.onnx on ``ckpt`` -> ``out`` (+ .pt), with the base's tta and
+    ``post``."""
     version = cfg.version or f"{base.predictor.card.version}+rig"
     ecfg = export.ExportConfig(
         name=cfg.name,
@@ -223,7 +234,7 @@ def write_card(
     post: PostJson | None,
 ) -> None:
     """OUT/NAME.json: the card beside the model, with the adaptation's provenance."""
-    from service.core.hashing import sha256_file
+    from celldepth.core.hashing import sha256_file
 
     cfg, base = prov.cfg, prov.base
     card = {

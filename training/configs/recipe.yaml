@@ -1,7 +1,7 @@
 # The reproducible model's recipe: `celldepth-train recipe --out runs/NAME --seed S` (training/recipe.py)
 # regenerates this training data with the simulator, writes each folder's split.json, trains
 # with the step schedule below (no wall-time stop), exports NAME.onnx + NAME.pt and writes
-# RUN/provenance.json. Every data seed is derived from S (training.recipe.derived_seed), so
+# RUN/provenance.json. Every data seed is derived from S (celldepth.training.recipe.derived_seed), so
 # (this file, S, the code) fixes the model up to floating-point non-determinism.
 # `--scale smoke` runs the same code path on tiny data in seconds (tests/training/test_recipe.py).
 #

@@ -15,7 +15,7 @@ import hashlib
 from pathlib import Path
 from typing import Any
 
-from service.core.dataset import IMAGE_EXTENSIONS
+from celldepth.core.dataset import IMAGE_EXTENSIONS
 
 CHUNK = 1 << 20
 

@@ -1,11 +1,13 @@
 """What one training run reads: the dataset(s), their stored splits and their content hashes.
 
 Each folder's train / validation split comes from its own ``split.json``
-(:mod:`training.data.split_file`; written once when absent), never from the run's seed. With
+(:mod:`celldepth.training.data.split_file`; written once when absent), never from the run's seed.
+With
 several folders the lists are joined with the ``LABEL:NAME`` names of
-:class:`training.data.union.DatasetUnion`. Each folder's record (for the run's config.json,
+:class:`celldepth.training.data.union.DatasetUnion`. Each folder's record (for the run's
+config.json,
 the checkpoints and the exported model's ``training_data`` metadata) holds its content hash
-(:mod:`training.data.fingerprint`) and the hash of its split file.
+(:mod:`celldepth.training.data.fingerprint`) and the hash of its split file.
 """
 
 from __future__ import annotations
@@ -18,10 +20,10 @@ from typing import Any
 
 import numpy as np
 
-from service.core.dataset import Dataset
-from training.data import split_file
-from training.data.fingerprint import dataset_record
-from training.data.union import SEPARATOR, DatasetUnion, open_datasets
+from celldepth.core.dataset import Dataset
+from celldepth.training.data import split_file
+from celldepth.training.data.fingerprint import dataset_record
+from celldepth.training.data.union import SEPARATOR, DatasetUnion, open_datasets
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Training samples from a contacts-only dataset (weak supervision).
 
-:class:`ContactSamples` wraps a :class:`service.core.dataset.Dataset` and calls only its
+:class:`ContactSamples` wraps a :class:`celldepth.core.dataset.Dataset` and calls only its
 ``image()`` and ``contacts()``: dense ``depth/`` is never read here. Per sample:
 
 1. photometric jitter of the raw grey image (gain, gamma, noise; image in [0, 1]) and, when
@@ -9,7 +9,7 @@
    another objective or other cells; heights in µm are unchanged);
 2. random split of the contacts into input (70 %) and held-out (30 %), then the input set
    subsampled to a uniform random count in [count_min, count_max] (capped by availability);
-3. network inputs from the *input* set by ``service.core.preprocess.network_inputs`` on the
+3. network inputs from the *input* set by ``celldepth.core.preprocess.network_inputs`` on the
    full frame (the one preprocessing definition shared with serving);
 4. a random crop and one of the 8 flips/rotations, applied to maps and contact coordinates.
 """
@@ -24,9 +24,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset as TorchDataset
 
-from service.core import preprocess, rescale
-from training.data import split
-from training.data.union import SceneSource
+from celldepth.core import preprocess, rescale
+from celldepth.training.data import split
+from celldepth.training.data.union import SceneSource
 
 MAP_KEYS = ("image", "sparse", "weight", "fill")
 
@@ -59,7 +59,8 @@ def split_contacts(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Random input / held-out split of ``points`` (N, 3) -> (input (n, 3), held (m, 3)).
 
-    The held-out set is round(N·fraction) points (training.data.split.holdout); the input set
+    The held-out set is round(N·fraction) points (celldepth.training.data.split.holdout); the input
+    set
     is the rest subsampled to a uniform random count in ``count_range`` (capped by
     availability, at least 3).
     """
@@ -92,7 +93,7 @@ def rescale_frame(
     """Resize a grey frame (H, W) float32 by ``scale`` (at least to ``min_side`` pixels on its
     short side) and map contact points (N, 3) x, y (px), h (µm) onto the new grid.
 
-    Points move as in :func:`service.core.rescale.scale_points` (pixel centres at integers),
+    Points move as in :func:`celldepth.core.rescale.scale_points` (pixel centres at integers),
     with area averaging when shrinking, bilinear when enlarging. Heights are not changed.
     """
     h, w = gray.shape
@@ -138,7 +139,7 @@ def crop_points(points: np.ndarray, y0: int, x0: int, h: int, w: int) -> np.ndar
 class ContactSamples(TorchDataset[dict[str, torch.Tensor]]):
     """Random training samples; deterministic given (seed, epoch, index).
 
-    ``dataset``: a service.core.dataset.Dataset (only ``image()``/``contacts()`` are called);
+    ``dataset``: a celldepth.core.dataset.Dataset (only ``image()``/``contacts()`` are called);
     ``names``: the scenes to draw from; ``length``: samples per epoch (default len(names)).
     Each item: "image", "sparse", "weight", "fill" float32 (1, c, c) and "input_points" /
     "held_points" float32 (K, 3) in crop pixels and µm; padded and masked by :func:`collate`.
@@ -226,7 +227,7 @@ def validation_items(
     dataset: SceneSource, names: list[str], counts: list[int], spec: SampleSpec, seed: int
 ) -> list[dict[str, Any]]:
     """Fixed full-frame validation items: per scene one seeded held-out split
-    (training.data.split.holdout), per count the input set's first ``count`` points. Maps
+    (celldepth.training.data.split.holdout), per count the input set's first ``count`` points. Maps
     padded to multiples of 32 (preprocess.pad_inputs).
 
     Each item: "name", "count", "inputs" (padded dict of (1, 1, H', W')), "shape" (H, W),

@@ -21,9 +21,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from training.data.union import SceneSource
+    from celldepth.training.data.union import SceneSource
 
-MIN_INPUTS = 3  # the engine refuses fewer (service.core.contacts.validate)
+MIN_INPUTS = 3  # the engine refuses fewer (celldepth.core.contacts.validate)
 VALIDATION_SALT = 104729  # seeds the scene split apart from every other use of the run's seed
 
 

@@ -1,6 +1,6 @@
 """`celldepth-train split DATASET --seed S`: write the dataset's train / validation split.
 
-Writes ``DATASET/split.json`` (training.data.split_file). A folder that has one keeps it
+Writes ``DATASET/split.json`` (celldepth.training.data.split_file). A folder that has one keeps it
 unless ``--force`` (re-draws every scene: validation scenes may become training scenes of
 runs made before, so do it only for a new folder) or ``--extend`` (assigns only the scenes
 the file does not list, e.g. new captures; listed scenes keep their side).
@@ -12,8 +12,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from service.core.errors import DatasetError
-from training.data import split_file
+from celldepth.core.errors import DatasetError
+from celldepth.training.data import split_file
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

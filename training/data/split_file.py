@@ -7,7 +7,8 @@
 Written by ``celldepth-train simulate`` (seeded by the dataset's seed), by
 ``celldepth-train split DATASET --seed S``, or, for a folder without one (a rig's capture
 folder), once on the first training run that reads it (seed :data:`DEFAULT_SEED`). The split
-itself is :func:`training.data.split.split_scenes`. Training never re-splits: every run on a
+itself is :func:`celldepth.training.data.split.split_scenes`. Training never re-splits: every run on
+a
 folder validates on the same scenes, whatever the run's own seed, so a validation scene is
 never a training scene of an earlier stage. Scenes added to a folder after its split was
 written are in neither list: :func:`extend_split` assigns them (existing ones keep their side).
@@ -20,14 +21,14 @@ import json
 from pathlib import Path
 from typing import Any
 
-from service.core.dataset import Dataset, atomic_write
-from service.core.errors import DatasetError
-from training.data.split import split_scenes
+from celldepth.core.dataset import Dataset, atomic_write
+from celldepth.core.errors import DatasetError
+from celldepth.training.data.split import split_scenes
 
 SPLIT_FILE = "split.json"
 DEFAULT_SEED = 0
 DEFAULT_FRACTION = 0.1
-METHOD = "training.data.split.split_scenes"
+METHOD = "celldepth.training.data.split.split_scenes"
 
 
 def split_path(root: str | Path) -> Path:

@@ -1,6 +1,6 @@
 """Several dataset folders read as one, for training on more than one simulated or real set.
 
-``open_datasets([ROOT])`` is the plain :class:`service.core.dataset.Dataset` (names unchanged, so
+``open_datasets([ROOT])`` is the plain :class:`celldepth.core.dataset.Dataset` (names unchanged, so
 runs on one folder keep their validation names). With several folders the names become
 ``LABEL:NAME``, LABEL being the folder's own name (``train``, ``train-v2``) or, where two
 folders share a name, its position in the list (``0``, ``1``…). The folders must agree on pixel
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core.dataset import Dataset, DatasetMeta, SampleContacts
-from service.core.errors import DatasetError
+from celldepth.core.dataset import Dataset, DatasetMeta, SampleContacts
+from celldepth.core.errors import DatasetError
 
 SEPARATOR = ":"
 

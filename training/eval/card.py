@@ -13,7 +13,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from service.core import symmetry
+from celldepth.core import symmetry
 
 INPUTS = {
     "image": "normalized grey image, float32 (1, 1, H, W) (preprocess.normalize_image)",
@@ -40,7 +40,8 @@ def _training_data(value: str | Sequence[str] | None) -> list[dict[str, Any]]:
 
 def headline(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """{count: {method: {mae, rmse, imae, irmse, mae_vs_delaunay, heldout_mae,
-    heldout_vs_delaunay, ci}}} (ci: the 95 % bootstrap intervals, training.eval.report)."""
+    heldout_vs_delaunay, ci}}} (ci: the 95 % bootstrap intervals,
+    celldepth.training.eval.report)."""
     out: dict[str, Any] = {}
     keys = ("mae", "rmse", "imae", "irmse", "mae_vs_delaunay", "heldout_mae")
     for r in rows:
@@ -96,7 +97,7 @@ def card_md(card: dict[str, Any], evaluation_md: str, notes: str = "") -> str:
         "",
         f"- file `{card['file']}`, sha256 `{card['sha256']}`",
         f"- pixel size {card['pixel_size_um']} µm/px (other sizes are resampled by "
-        f"service.core.rescale), tip {card['tip_diameter_um']} µm, pad multiple "
+        f"celldepth.core.rescale), tip {card['tip_diameter_um']} µm, pad multiple "
         f"{card['pad_multiple']}",
         f"- architecture {cfg.get('arch')} width {cfg.get('model_width')}, NSPN iterations "
         f"{cfg.get('nspn_iterations')} (refine {cfg.get('refine')})",
@@ -141,14 +142,14 @@ def _tta_md(tta: object) -> str:
     passes = len(symmetry.MODES.get(str(tta or "none"), ()))
     if passes == 1:
         return "none (one pass)"
-    return f"{tta} ({passes or '?'} mirrored/transposed passes averaged; service.core.symmetry)"
+    return f"{tta} ({passes or '?'} mirrored/transposed passes averaged; celldepth.core.symmetry)"
 
 
 def _post_md(post: object) -> str:
     if not isinstance(post, dict) or not post.get("residual_correction"):
         return "none (the network's map is served as is)"
     params = ", ".join(f"{k} {v}" for k, v in post["residual_correction"].items())
-    return f"contact-consistency correction (service.core.residual): {params}"
+    return f"contact-consistency correction (celldepth.core.residual): {params}"
 
 
 def write_card(
@@ -201,8 +202,8 @@ def run(args: argparse.Namespace) -> int:
     this very file (same sha256)."""
     import sys
 
-    from service.runtime.predictor import Predictor
-    from training.config import name_value_pairs
+    from celldepth.runtime.predictor import Predictor
+    from celldepth.training.config import name_value_pairs
 
     report = json.loads((args.report / "evaluation.json").read_text())
     model = Predictor.open(args.model)

@@ -1,4 +1,5 @@
-"""What one evaluation is: :class:`EvaluateConfig` (training.eval.evaluate) and its command."""
+"""What one evaluation is: :class:`EvaluateConfig` (celldepth.training.eval.evaluate) and its
+command."""
 
 from __future__ import annotations
 
@@ -6,8 +7,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from service.core import baselines
-from training.eval import bootstrap, ledger
+from celldepth.core import baselines
+from celldepth.training.eval import bootstrap, ledger
 
 BASELINES = tuple(baselines.FILLS)  # evaluate's default methods: every classical fill
 

@@ -1,24 +1,26 @@
 """The evaluate stage: Table I / II and the classical baselines on frozen test sets.
 
-:func:`evaluate` over an :class:`~training.eval.config.EvaluateConfig`; its command line,
-``celldepth-train evaluate``, is training.eval.evaluate_cli.
+:func:`evaluate` over an :class:`~celldepth.training.eval.config.EvaluateConfig`; its command line,
+``celldepth-train evaluate``, is celldepth.training.eval.evaluate_cli.
 
 For every scene and every count in ``--counts`` a seeded random subset of the scene's contacts
-is the input (training.data.split.choose_inputs, capped by availability) and the rest are held
-out. The input is validated as the engine validates a request (service.core.contacts.validate:
+is the input (celldepth.training.data.split.choose_inputs, capped by availability) and the rest are
+held
+out. The input is validated as the engine validates a request (celldepth.core.contacts.validate:
 duplicates merged). Each method — the ONNX network (run by the engine's own pipeline,
-service.runtime.predictor.Predictor: rescale, network inputs, test-time ensemble, correction,
+celldepth.runtime.predictor.Predictor: rescale, network inputs, test-time ensemble, correction,
 resample back), any ``--ablation`` models and the classical fills — is scored (a) against
 dense ``depth/`` where present (metrics.depth_metrics, averaged over images) and (b) at the
 held-out contacts (metrics.heldout_metrics, averaged over images that have any), with 95 %
-paired bootstrap intervals over scenes (training.eval.report). A model whose predictions
+paired bootstrap intervals over scenes (celldepth.training.eval.report). A model whose predictions
 carry an uncertainty σ also gets the coverage of its nominal intervals
-(training.eval.uncertainty) and a reliability diagram.
+(celldepth.training.eval.uncertainty) and a reliability diagram.
 
 Every folder must be a frozen test set whose content matches its manifest
-(training.eval.manifest; ``--allow-unfrozen`` scores other folders, marked unfrozen and kept
+(celldepth.training.eval.manifest; ``--allow-unfrozen`` scores other folders, marked unfrozen and
+kept
 out of the ledger and the model card). Each model is scored on each frozen set once
-(training.eval.ledger: ``--rescore-reason`` to score again). Writes evaluation.md,
+(celldepth.training.eval.ledger: ``--rescore-reason`` to score again). Writes evaluation.md,
 evaluation.json, evaluation.png (and reliability.png) into ``--out``.
 """
 
@@ -33,14 +35,14 @@ from typing import Any
 
 import numpy as np
 
-from service.core import baselines, contacts, metrics
-from service.core.uncertainty import DISTRIBUTION
-from service.runtime.predictor import Predictor
-from training.data.split import choose_inputs
-from training.eval import ledger, manifest, progress, uncertainty
-from training.eval.config import EvaluateConfig
-from training.eval.manifest import TestSetError, TestSetId
-from training.eval.report import report_head, report_md, summarize
+from celldepth.core import baselines, contacts, metrics
+from celldepth.core.uncertainty import DISTRIBUTION
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.data.split import choose_inputs
+from celldepth.training.eval import ledger, manifest, progress, uncertainty
+from celldepth.training.eval.config import EvaluateConfig
+from celldepth.training.eval.manifest import TestSetError, TestSetId
+from celldepth.training.eval.report import report_head, report_md, summarize
 
 
 def score_scene(
@@ -101,7 +103,7 @@ def evaluate_dataset(
 ) -> dict[str, Any]:
     """Per-scene scores of every method at every count on one dataset ({count: {method:
     [row per scene, in scene order]}}), example maps for the figure, network times."""
-    from service.core.dataset import Dataset
+    from celldepth.core.dataset import Dataset
 
     ds = Dataset(data)
     names = ds.names[:max_scenes] if max_scenes else ds.names
@@ -158,7 +160,7 @@ def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
     """Score, write evaluation.md / .json / .png (and reliability.png) into ``cfg.out``, record
     the scores in the ledger and (``cfg.card``) write the card. TestSetError when the release
     gate refuses a set (module docstring)."""
-    from training.eval import plots
+    from celldepth.training.eval import plots
 
     models = {"network": Predictor.open(cfg.model, cfg.threads)}
     models.update({n: Predictor.open(p, cfg.threads) for n, p in cfg.ablation})
@@ -177,7 +179,7 @@ def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
     plots.plot_comparison(examples, ["network", *cfg.methods], out / "evaluation.png")
     book.append(ledger.score_entries(pairs, report["command"], cfg.rescore_reason, str(out)))
     if cfg.card:
-        from training.eval.card import write_from_report
+        from celldepth.training.eval.card import write_from_report
 
         meta = models["network"].metadata()
         notes, commands = cfg.card_notes, dict(cfg.card_commands)

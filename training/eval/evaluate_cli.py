@@ -1,6 +1,8 @@
-"""`celldepth-train evaluate`: the command line of :func:`training.eval.evaluate.evaluate`.
+"""`celldepth-train evaluate`: the command line of
+:func:`celldepth.training.eval.evaluate.evaluate`.
 
-It parses into an :class:`~training.eval.config.EvaluateConfig` (``NAME=VALUE`` items split
+It parses into an :class:`~celldepth.training.eval.config.EvaluateConfig` (``NAME=VALUE`` items
+split
 here), runs the stage and prints its markdown; exit 2 when the release gate refuses a set.
 """
 
@@ -10,11 +12,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from training.config import name_value_pairs
-from training.eval import bootstrap, ledger
-from training.eval.config import BASELINES, EvaluateConfig
-from training.eval.evaluate import evaluate
-from training.eval.manifest import TestSetError
+from celldepth.training.config import name_value_pairs
+from celldepth.training.eval import bootstrap, ledger
+from celldepth.training.eval.config import BASELINES, EvaluateConfig
+from celldepth.training.eval.evaluate import evaluate
+from celldepth.training.eval.manifest import TestSetError
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -21,7 +21,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from training.eval.manifest import TestSetError, TestSetId
+from celldepth.training.eval.manifest import TestSetError, TestSetId
 
 DEFAULT_LEDGER = Path("reports/test-ledger.jsonl")
 

@@ -2,9 +2,9 @@
 
 Per (count, method) every metric is the mean over the scenes that have it; MAE, held-out MAE
 and both ratios to Delaunay carry a 95 % paired bootstrap interval over scenes
-(training.eval.bootstrap), written ``0.192 [0.181, 0.204]`` in the tables and as
+(celldepth.training.eval.bootstrap), written ``0.192 [0.181, 0.204]`` in the tables and as
 ``row["ci"][key] = [lo, hi]`` in the JSON. Rows of a model that returns an uncertainty also
-carry the mean coverage of its nominal intervals (training.eval.uncertainty; keys
+carry the mean coverage of its nominal intervals (celldepth.training.eval.uncertainty; keys
 ``coverage_pixels_P``, ``coverage_heldout_P``) and its mean σ (``sigma_mean``, µm).
 """
 
@@ -16,13 +16,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from training.eval import bootstrap
-from training.eval.config import BASELINES, EvaluateConfig, argv_of
-from training.eval.uncertainty import NOMINAL
-from training.fields import as_dict
+from celldepth.training.eval import bootstrap
+from celldepth.training.eval.config import BASELINES, EvaluateConfig, argv_of
+from celldepth.training.eval.uncertainty import NOMINAL
+from celldepth.training.fields import as_dict
 
 if TYPE_CHECKING:
-    from service.runtime.predictor import Predictor
+    from celldepth.runtime.predictor import Predictor
 
 __all__ = ["BASELINES", "argv_of", "report_head", "report_md", "summarize"]
 

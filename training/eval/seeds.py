@@ -1,7 +1,8 @@
 """The spread over seeds: one table from several ``celldepth-train evaluate`` reports of one
 recipe's seeds on the same frozen test sets.
 
-``python -m training.eval.seeds NAME=REPORT_DIR [NAME=REPORT_DIR …] [--out FILE.md]`` reads each
+``python -m celldepth.training.eval.seeds NAME=REPORT_DIR [NAME=REPORT_DIR …] [--out FILE.md]``
+reads each
 ``REPORT_DIR/evaluation.json`` and prints, per test set and contact count, each seed's dense MAE
 (µm) with its ratio to Delaunay, the mean ± sample standard deviation over the seeds, and
 Delaunay's MAE (the same for every seed: it does not depend on the model). The sets' content

@@ -12,7 +12,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from service.core.dataset import Dataset
+from celldepth.core.dataset import Dataset
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes

@@ -1,9 +1,10 @@
 """`celldepth-train testset`: freeze, verify, list and make the named test sets.
 
-- ``freeze DATASET --name NAME``: write ``DATASET/testset.json`` (training.eval.manifest) and
+- ``freeze DATASET --name NAME``: write ``DATASET/testset.json`` (celldepth.training.eval.manifest)
+and
   a freeze line in the ledger; refuses a name the ledger binds to other content.
 - ``verify DATASET…``: check each folder against its manifest (exit 1 on any mismatch).
-- ``list``: the standard sets (training.eval.testsets) and their simulate commands.
+- ``list``: the standard sets (celldepth.training.eval.testsets) and their simulate commands.
 - ``make (--all | --only NAME…) --root data/test``: simulate each standard set into
   ROOT/NAME (``celldepth-train simulate`` in a child process, so its dataset.json records
   its own command) and freeze it; a set already frozen there is verified, not remade.
@@ -17,9 +18,9 @@ import subprocess
 import sys
 from pathlib import Path
 
-from training.eval import manifest, testsets
-from training.eval.ledger import DEFAULT_LEDGER, Ledger
-from training.eval.manifest import TestSetError, TestSetId
+from celldepth.training.eval import manifest, testsets
+from celldepth.training.eval.ledger import DEFAULT_LEDGER, Ledger
+from celldepth.training.eval.manifest import TestSetError, TestSetId
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -81,7 +82,9 @@ def make_sets(
             status = 2
             continue
         print(f"{name}: {line}", flush=True)
-        subprocess.run([sys.executable, "-m", "training.cli", "simulate", *argv], check=True)
+        subprocess.run(
+            [sys.executable, "-m", "celldepth.training.cli", "simulate", *argv], check=True
+        )
         data = freeze_folder(out, name, ledger, f"celldepth-train testset make --only {name}")
         print(f"{name}: frozen, sha256 {data['sha256']}")
     return status

@@ -2,7 +2,7 @@
 
 Every set is ``celldepth-train simulate --out ROOT/NAME --count N --seed S`` with the flags
 below (all: 300 planned contacts, the service planner's ``regions`` strategy) and is frozen
-under NAME (training.eval.manifest). NAME = BASE-TAG, TAG from the simulator's
+under NAME (celldepth.training.eval.manifest). NAME = BASE-TAG, TAG from the simulator's
 GENERATOR_VERSION (``celldepth-sim 2`` -> ``sim2``): a changed simulator makes new sets under
 new names; a frozen set is never regenerated in place. ``celldepth-train testset make --all
 --root data/test`` makes and freezes them all.
@@ -18,7 +18,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from training.sim import GENERATOR_VERSION
+from celldepth.training.sim import GENERATOR_VERSION
 
 COMMON = ("--contacts", "300", "--contact-strategy", "regions")
 RECIPE = Path(__file__).resolve().parents[1] / "configs" / "recipe.yaml"

@@ -9,7 +9,7 @@ distribution centred on the predicted height) claims that the central interval
 
 Coverage = the fraction of truths inside; calibrated means coverage ≈ p for every p. Over
 pixels the truth is the dense ``depth/`` map; over held-out contacts the map and σ are
-sampled bilinearly at each contact (service.core.metrics.sample_bilinear). Per image the
+sampled bilinearly at each contact (celldepth.core.metrics.sample_bilinear). Per image the
 fraction is taken, then averaged over images (as every other metric of the evaluation).
 """
 
@@ -20,7 +20,7 @@ from statistics import NormalDist
 
 import numpy as np
 
-from service.core.metrics import sample_bilinear
+from celldepth.core.metrics import sample_bilinear
 
 DISTRIBUTIONS = ("laplace", "gaussian")
 NOMINAL = (0.5, 0.9)  # the two intervals the tables report

@@ -1,5 +1,5 @@
 """The metadata of an exported model: ``metadata_props`` (every value a JSON string) and the
-names of the graph's inputs and outputs (training.export.onnx module docstring)."""
+names of the graph's inputs and outputs (celldepth.training.export.onnx module docstring)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ import onnx
 import onnxruntime as ort
 import torch
 
-from service.core import preprocess, symmetry
-from service.core.residual import ResidualCorrection
+from celldepth.core import preprocess, symmetry
+from celldepth.core.residual import ResidualCorrection
 
 INPUT_NAMES = list(preprocess.INPUT_NAMES)
 OUTPUT_NAME = "depth"
@@ -29,11 +29,11 @@ def metadata(
     tta: str = "none",
 ) -> dict[str, str]:
     """metadata_props: every value a JSON string. ``post``: the contact-consistency
-    correction the engine applies after the network (service.core.residual), if any;
-    ``tta``: the test-time symmetry ensemble it runs with (service.core.symmetry)."""
+    correction the engine applies after the network (celldepth.core.residual), if any;
+    ``tta``: the test-time symmetry ensemble it runs with (celldepth.core.symmetry)."""
     train_cfg = ckpt.get("train_config", {}) or {}
     normalization = {
-        "function": "service.core.preprocess.normalize_image",
+        "function": "celldepth.core.preprocess.normalize_image",
         "version": preprocess.NORMALIZATION,
         "description": preprocess.NORMALIZATION,
     }
@@ -53,7 +53,7 @@ def metadata(
         "metrics": ckpt.get("metrics", {}),
         "epoch": ckpt.get("epoch"),
         "step": ckpt.get("step"),
-        # per training folder: content and split hashes (training.data.run_data)
+        # per training folder: content and split hashes (celldepth.training.data.run_data)
         "training_data": ckpt.get("training_data", []),
         "created": datetime.now(UTC).isoformat(timespec="seconds"),
         "torch_version": torch.__version__,

@@ -1,19 +1,19 @@
 """`celldepth-train export RUN/best.pt --out model.onnx`: checkpoint -> ONNX, verified.
 
 The stage is :func:`export` over an :class:`ExportConfig`; the command line (one flag per
-field, training.fields) only parses.
+field, celldepth.training.fields) only parses.
 
 The graph has inputs ``image, sparse, weight, fill`` and output ``depth`` (plus ``uncertainty``,
 the σ head's per-pixel Laplace scale in µm, for a model trained with ``uncertainty: true``), all
 float32 (1, 1, H, W) with H and W dynamic (multiples of 32: the engine pads, see
-``service.core.preprocess.pad_inputs``). Deformable convs become the native ONNX ``DeformConv``
+``celldepth.core.preprocess.pad_inputs``). Deformable convs become the native ONNX ``DeformConv``
 op (opset 19, run by onnxruntime ≥ 1.25 on CPU) and the NSPN loop is unrolled to its fixed
 iteration count. Metadata (JSON strings in ``metadata_props``): name, version, model_config,
 training_config, pixel_size_um, tip_diameter_um, pad_multiple, normalization,
 nspn_iterations, metrics, created, torch/onnxruntime versions, opset, tta, (optional)
 postprocess, training_data (content and split hashes of the training folders) and
 weights_sha256: the sha256 of ``NAME.pt``, the weights-only checkpoint written beside
-``NAME.onnx`` once the export passed (training.export.weights; ``train --init NAME.pt``).
+``NAME.onnx`` once the export passed (celldepth.training.export.weights; ``train --init NAME.pt``).
 
 After export the model must pass ``onnx.checker`` and match the PyTorch model (torch deform
 impl) on fresh realistic inputs at two sizes to ≤ 1e-3 µm (max abs); otherwise the output
@@ -38,23 +38,23 @@ import onnxruntime as ort
 import torch
 from torch import nn
 
-from service.core import symmetry
-from service.core.residual import ResidualCorrection
-from service.runtime.session import open_session
-from training import fields
-from training.config import residual_correction_arg
-from training.export.metadata import (
+from celldepth.core import symmetry
+from celldepth.core.residual import ResidualCorrection
+from celldepth.runtime.session import open_session
+from celldepth.training import fields
+from celldepth.training.config import residual_correction_arg
+from celldepth.training.export.metadata import (
     INPUT_NAMES,
     OUTPUT_NAME,
     UNCERTAINTY_NAME,
     attach_metadata,
     metadata,
 )
-from training.export.perf import gflops, inputs_for, median_p95, run_times_ms
-from training.export.weights import sha256_hex, weights_bytes, write_weights
-from training.fields import setting
-from training.modeling.build import build_from_checkpoint
-from training.modeling.model import CellDepthNet
+from celldepth.training.export.perf import gflops, inputs_for, median_p95, run_times_ms
+from celldepth.training.export.weights import sha256_hex, weights_bytes, write_weights
+from celldepth.training.fields import setting
+from celldepth.training.modeling.build import build_from_checkpoint
+from celldepth.training.modeling.model import CellDepthNet
 
 __all__ = ["ExportConfig", "ExportError", "ExportResult", "add_arguments", "attach_metadata"]
 __all__ += ["command_line", "config_from_args", "export", "metadata", "parity", "run"]
@@ -255,7 +255,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="JSON",
         help="ship the contact-consistency correction with these parameters, e.g. "
         '\'{"ring_inner_px": 3, "ring_outer_px": 5, "sigma_px": 8, "clip_um": 1}\' '
-        "(choose them with python -m training.tuning.residual_sweep)",
+        "(choose them with python -m celldepth.training.tuning.residual_sweep)",
     )
 
 

@@ -12,9 +12,9 @@ import torch
 from torch import nn
 from torch.utils.flop_counter import FlopCounterMode
 
-from service.core import preprocess
-from service.runtime.session import open_session
-from training.sim.simulate import SceneConfig, simulate_scene
+from celldepth.core import preprocess
+from celldepth.runtime.session import open_session
+from celldepth.training.sim.simulate import SceneConfig, simulate_scene
 
 CONTACTS_PER_PIXEL = 300 / (480 * 640)  # the paper's density: ~300 contacts per frame
 
@@ -63,7 +63,7 @@ def run_times_ms(
     seed: int = 0,
 ) -> list[float]:
     """``runs`` wall times (ms) of one ORT run on realistic inputs of ``size`` after
-    ``warmup`` runs, the ORT session opened as the service opens it (service.runtime.session)."""
+    ``warmup`` runs, the ORT session opened as the service opens it (celldepth.runtime.session)."""
     session = open_session(model, threads)
     feeds = inputs_for(size, np.random.default_rng(seed))
     for _ in range(warmup):

@@ -20,8 +20,8 @@ from pathlib import Path
 
 import onnx
 
-from service.core import symmetry
-from training.config import residual_correction_arg
+from celldepth.core import symmetry
+from celldepth.training.config import residual_correction_arg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

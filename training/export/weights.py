@@ -4,7 +4,7 @@
 The file is ``torch.save({"state_dict": {name: tensor}, "model_config": {...}})``: tensors,
 and a model config of plain JSON values, so ``torch.load(path, weights_only=True)`` reads it
 without unpickling code. Its sha256 goes into the ONNX metadata (``weights_sha256``) and the
-model card, so the network can be rebuilt (training.modeling.build.build_from_config) and
+model card, so the network can be rebuilt (celldepth.training.modeling.build.build_from_config) and
 fine-tuned from exactly the shipped weights.
 """
 

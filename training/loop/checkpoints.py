@@ -1,6 +1,7 @@
 """Evaluation points of a run (rank 0, every ``eval_every`` steps and at the last step):
-validation, a metrics.jsonl line and the plots (:func:`log_point`, training.loop.hooks.EvalHook),
-``last.pt`` / ``best.pt`` (:func:`save_point`, training.loop.hooks.CheckpointHook).
+validation, a metrics.jsonl line and the plots (:func:`log_point`,
+celldepth.training.loop.hooks.EvalHook),
+``last.pt`` / ``best.pt`` (:func:`save_point`, celldepth.training.loop.hooks.CheckpointHook).
 
 Validation = held-out-contact MAE (µm) on full frames of the validation scenes of each
 dataset's stored split (contacts only), per input count, for the network and for the Delaunay
@@ -20,12 +21,12 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
-from training.config import TrainConfig
-from training.eval import plots
+from celldepth.training.config import TrainConfig
+from celldepth.training.eval import plots
 
 
 class RunState(Protocol):
-    """What an evaluation point reads of a run (training.loop.runner.Runner); it sets
+    """What an evaluation point reads of a run (celldepth.training.loop.runner.Runner); it sets
     ``best`` and ``best_step``."""
 
     best: float
@@ -62,8 +63,8 @@ class RunState(Protocol):
 @torch.no_grad()
 def validate(model: nn.Module, items: list[dict[str, Any]], device: torch.device) -> dict[str, Any]:
     """Held-out-contact MAE (µm) per count for the network and for the Delaunay fill input."""
-    from service.core import preprocess
-    from training.loop.losses import sample_at
+    from celldepth.core import preprocess
+    from celldepth.training.loop.losses import sample_at
 
     model.eval()
     net: dict[str, list[float]] = {}

@@ -1,6 +1,6 @@
 """Distillation of the test-time ensemble into one pass (``--distill-tta MODE``).
 
-The engine can average a model over the symmetries of ``service.core.symmetry`` (``tta``); that
+The engine can average a model over the symmetries of ``celldepth.core.symmetry`` (``tta``); that
 costs 2-8 passes. With ``distill_tta`` set, training adds
 
     w_distill · mean |depth_student − ensemble_MODE(teacher)|
@@ -13,7 +13,7 @@ contacts only, and the contact terms of the loss are unchanged.
 The torch transforms are not written again: :func:`forward` and :func:`inverse` move each pixel
 where ``Symmetry.forward`` / ``.inverse`` move it (the numpy transform applied once to an index
 grid, cached per shape), and :func:`ensemble` sums the passes in MODES order in float64 as
-service.core.symmetry.ensemble does, so the teacher's target is the served ensemble.
+celldepth.core.symmetry.ensemble does, so the teacher's target is the served ensemble.
 """
 
 from __future__ import annotations
@@ -25,9 +25,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from service.core.symmetry import MODES, Symmetry, check_mode
-from training.export.weights import load_weights
-from training.modeling.build import build_from_config
+from celldepth.core import symmetry
+from celldepth.core.symmetry import Symmetry
+from celldepth.training.export.weights import load_weights
+from celldepth.training.modeling.build import build_from_config
 
 MAP_KEYS = ("image", "sparse", "weight", "fill")
 
@@ -64,17 +65,16 @@ def passes(
     inputs: Mapping[str, torch.Tensor],
     mode: str,
 ) -> Iterator[torch.Tensor]:
-    """The ensemble's passes in ``MODES[mode]`` order, as service.core.symmetry.ensemble runs
+    """The ensemble's passes in ``MODES[mode]`` order, as celldepth.core.symmetry.ensemble runs
     them: ``run`` on each symmetry's transformed inputs, its answer mapped back (..., H, W)."""
-    for sym in MODES[check_mode(mode, "distill_tta")]:
-        yield inverse(sym, run({k: forward(sym, v) for k, v in inputs.items()}))
+    yield from symmetry.passes(run, inputs, mode, forward, inverse, where="distill_tta")
 
 
 @torch.no_grad()
 def ensemble(net: nn.Module, batch: Mapping[str, torch.Tensor], mode: str) -> torch.Tensor:
     """Mean over MODES[mode] of ``net``'s depth (B, 1, H, W) µm on the transformed maps, mapped
     back: the passes summed in float64 in MODES order, as the engine averages them
-    (service.core.symmetry.ensemble); float32 out."""
+    (celldepth.core.symmetry.ensemble); float32 out."""
 
     def run(maps: dict[str, torch.Tensor]) -> torch.Tensor:
         depth: torch.Tensor = net(*(maps[k] for k in MAP_KEYS))["depth"]

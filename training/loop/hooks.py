@@ -1,5 +1,5 @@
 """Hooks of the training loop (after Detectron2's ``HookBase``): evaluation, checkpointing and
-distillation are hooks; the loop (training.loop.trainer) only steps.
+distillation are hooks; the loop (celldepth.training.loop.trainer) only steps.
 
 The loop calls, on every rank: ``before_train(r)`` once, before the run is restored from
 ``last.pt`` (so a hook's own setup draws from the seeded RNG the same way on a fresh and on a
@@ -15,12 +15,12 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from training.config import TrainConfig
-from training.data.run_data import spread
-from training.data.samples import validation_items
-from training.loop.checkpoints import log_point, save_point
-from training.loop.distill import distill_term, load_teacher
-from training.loop.runner import Runner
+from celldepth.training.config import TrainConfig
+from celldepth.training.data.run_data import spread
+from celldepth.training.data.samples import validation_items
+from celldepth.training.loop.checkpoints import log_point, save_point
+from celldepth.training.loop.distill import distill_term, load_teacher
+from celldepth.training.loop.runner import Runner
 
 Term = tuple[torch.Tensor, dict[str, float]]
 
@@ -75,7 +75,7 @@ class Interval:
 class EvalHook(Hook):
     """Validation on the stored split's scenes at every evaluation point (rank 0): a
     metrics.jsonl line with the interval's mean loss parts, the best, the plots
-    (training.loop.checkpoints.log_point). A fresh run starts a fresh metrics.jsonl."""
+    (celldepth.training.loop.checkpoints.log_point). A fresh run starts a fresh metrics.jsonl."""
 
     def __init__(self) -> None:
         self.items: list[dict[str, object]] = []
@@ -108,7 +108,7 @@ class CheckpointHook(Hook):
 
 class DistillHook(Hook):
     """The one-pass distillation term ``w_distill · |depth − ensemble(teacher)|``
-    (training.loop.distill); the frozen teacher is ``cfg.distill_teacher``."""
+    (celldepth.training.loop.distill); the frozen teacher is ``cfg.distill_teacher``."""
 
     def __init__(self) -> None:
         self.teacher: nn.Module | None = None

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import torch
 import torch.nn.functional as F
 
-from training.config import TrainConfig
+from celldepth.training.config import TrainConfig
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ class LossWeights:
 def tip_disc_offsets(tip_diameter_um: float, pixel_size_um: float) -> tuple[tuple[int, int], ...]:
     """(dy, dx) pixel offsets of the tip disc: pixel centres within r + 0.5 px of the tip
     centre, r = tip_diameter / pixel_size / 2 — the simulator's contact model
-    (training.sim.contacts_sim.tip_max_map). 0.5 µm at 0.293 µm/px: the centre and its 4
+    (celldepth.training.sim.contacts_sim.tip_max_map). 0.5 µm at 0.293 µm/px: the centre and its 4
     neighbours."""
     r = tip_diameter_um / pixel_size_um / 2.0 + 0.5
     k = int(r)

@@ -1,5 +1,5 @@
 """State of one training run (rank-local): config, data and split, network, optimizer, step
-counters; rank 0 writes everything. Built by training.loop.trainer."""
+counters; rank 0 writes everything. Built by celldepth.training.loop.trainer."""
 
 from __future__ import annotations
 
@@ -16,13 +16,13 @@ import torch.distributed as dist
 from torch import nn
 from torch.utils.data import DataLoader
 
-from training.config import CONTACT_MODELS, TrainConfig, validate_config
-from training.data.run_data import open_run_data
-from training.data.samples import ContactSamples, SampleSpec, collate
-from training.export.weights import load_into
-from training.loop.losses import LossWeights, tip_disc_offsets
-from training.loop.schedule import EpochSampler, Plan, make_plan, samples_per_rank
-from training.modeling.build import build_for_training
+from celldepth.training.config import CONTACT_MODELS, TrainConfig, validate_config
+from celldepth.training.data.run_data import open_run_data
+from celldepth.training.data.samples import ContactSamples, SampleSpec, collate
+from celldepth.training.export.weights import load_into
+from celldepth.training.loop.losses import LossWeights, tip_disc_offsets
+from celldepth.training.loop.schedule import EpochSampler, Plan, make_plan, samples_per_rank
+from celldepth.training.modeling.build import build_for_training
 
 
 def sample_spec(cfg: TrainConfig) -> SampleSpec:
@@ -165,7 +165,8 @@ class Runner:
             self.epoch, self.batch_in_epoch = self.epoch + 1, 0
 
     def loader(self) -> DataLoader[dict[str, torch.Tensor]]:
-        """The current epoch's batches from ``batch_in_epoch`` on (training.loop.schedule)."""
+        """The current epoch's batches from ``batch_in_epoch`` on
+        (celldepth.training.loop.schedule)."""
         cfg = self.cfg
         samples = cfg.samples_per_epoch or len(self.train_names)
         ds = ContactSamples(self.data.dataset, self.train_names, self.spec, cfg.seed, samples)

@@ -6,7 +6,7 @@ unset). An epoch is one pass over ``samples_per_epoch`` samples (default: one pe
 scene) in an order drawn from ``seed + epoch``; a run stopped mid-epoch resumes at the next
 batch of that order (:class:`EpochSampler`), so an interrupted and resumed run makes the
 same steps on the same samples as an uninterrupted one. Wall time plays no part:
-``time_budget_min`` is only a safety cap that ends a run early (training.loop.trainer).
+``time_budget_min`` is only a safety cap that ends a run early (celldepth.training.loop.trainer).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import torch
 from torch.utils.data import Sampler
 
-from training.config import SCHEDULES, TrainConfig
+from celldepth.training.config import SCHEDULES, TrainConfig
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ def lr_factor(cfg: TrainConfig, step: int, plan: Plan) -> float:
 
     Linear warmup over ``plan.warmup`` steps ((step + 1) / warmup), then ``cosine`` from 1 to
     0.01 or ``onecycle`` linearly to 0.01 over the remaining steps; ``constant``: 1.
-    Raises ValueError for a schedule not in training.config.SCHEDULES.
+    Raises ValueError for a schedule not in celldepth.training.config.SCHEDULES.
     """
     if cfg.schedule not in SCHEDULES:
         raise ValueError(f"schedule must be one of {', '.join(SCHEDULES)}, got {cfg.schedule!r}")

@@ -1,11 +1,12 @@
 """`celldepth-train train`: weakly-supervised training from contacts only, step by step.
 
-The command line of :func:`training.loop.trainer.train`: DATA folders, the run folder, an
+The command line of :func:`celldepth.training.loop.trainer.train`: DATA folders, the run folder, an
 optional ``--config FILE`` of TrainConfig fields and one flag per TrainConfig field (derived
-from the dataclass, training.fields; ``--no-local-aug`` / ``--no-global-aug`` are the older
+from the dataclass, celldepth.training.fields; ``--no-local-aug`` / ``--no-global-aug`` are the
+older
 spellings of ``--no-use-local`` / ``--no-use-global``). Precedence: defaults < the resumed
 checkpoint's config (``--resume``) < the config file < flags. ``--distill-tta MODE
---distill-teacher CKPT`` adds the one-pass distillation term (training.loop.distill).
+--distill-teacher CKPT`` adds the one-pass distillation term (celldepth.training.loop.distill).
 """
 
 from __future__ import annotations
@@ -16,10 +17,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from training import fields
-from training.config import TrainConfig, build_config, load_config_file
-from training.loop.runner import contact_offsets
-from training.loop.trainer import resumed_values, train
+from celldepth.training import fields
+from celldepth.training.config import TrainConfig, build_config, load_config_file
+from celldepth.training.loop.runner import contact_offsets
+from celldepth.training.loop.trainer import resumed_values, train
 
 __all__ = ["add_arguments", "command_line", "config_from_args", "contact_offsets", "run"]
 

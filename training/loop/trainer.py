@@ -2,8 +2,9 @@
 
 Reads DATA (the on-disk dataset format; ``depth/`` is never read) with each folder's stored
 ``split.json`` and makes ``cfg.steps`` optimizer steps on a schedule that counts steps
-(training.loop.schedule); evaluation, checkpointing and distillation are hooks
-(training.loop.hooks, :func:`~training.loop.hooks.default_hooks` unless given). Writes into
+(celldepth.training.loop.schedule); evaluation, checkpointing and distillation are hooks
+(celldepth.training.loop.hooks, :func:`~celldepth.training.loop.hooks.default_hooks` unless given).
+Writes into
 OUT at the start ``config.json`` (config, model config, data folders with their content and
 split hashes, validation names) and at the end ``summary.json`` (steps made, ``stopped_by``);
 the hooks write ``last.pt``, ``best.pt``, ``metrics.jsonl`` and the plots. Under ``torchrun``
@@ -24,11 +25,11 @@ import torch.distributed as dist
 from torch import nn
 from tqdm import tqdm
 
-from training.config import TrainConfig
-from training.loop.hooks import Hook, StepInfo, default_hooks
-from training.loop.losses import weak_supervision_loss
-from training.loop.runner import Runner, load_last
-from training.loop.schedule import lr_factor
+from celldepth.training.config import TrainConfig
+from celldepth.training.loop.hooks import Hook, StepInfo, default_hooks
+from celldepth.training.loop.losses import weak_supervision_loss
+from celldepth.training.loop.runner import Runner, load_last
+from celldepth.training.loop.schedule import lr_factor
 
 
 @dataclass(frozen=True)

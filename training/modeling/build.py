@@ -14,9 +14,9 @@ from typing import Any
 
 from torch import nn
 
-from training.config import ARCH_UNET, TrainConfig
-from training.modeling.model import ModelConfig, build_model
-from training.modeling.unet import UNetConfig, build_unet
+from celldepth.training.config import ARCH_UNET, TrainConfig
+from celldepth.training.modeling.model import ModelConfig, build_model
+from celldepth.training.modeling.unet import UNetConfig, build_unet
 
 
 def network_config(cfg: TrainConfig) -> ModelConfig | UNetConfig:
@@ -24,7 +24,7 @@ def network_config(cfg: TrainConfig) -> ModelConfig | UNetConfig:
     UNetConfig (``arch: unet``).
 
     Table II's "no local augmentation" (``use_local=False``) is a preprocessing flag: contacts
-    enter as single pixels (service.core.preprocess.network_inputs), and the export records it
+    enter as single pixels (celldepth.core.preprocess.network_inputs), and the export records it
     in the metadata; CellDepthNet still reads its sparse and weight inputs.
     """
     if cfg.arch == ARCH_UNET:

@@ -1,6 +1,6 @@
 """CellDepthNet: two-branch encoder, transposed-conv decoder, NSPN refinement.
 
-After Yang et al. (ICRA 2024). Inputs are the four maps of ``service.core.preprocess.
+After Yang et al. (ICRA 2024). Inputs are the four maps of ``celldepth.core.preprocess.
 network_inputs`` — image (normalized grey), sparse (local-spread contact heights, µm), weight
 (local-spread weight in [0, 1]) and fill (global Delaunay fill, µm) — each (B, 1, H, W) float32
 with H, W multiples of 32 (the engine pads and crops; the model does not pad).
@@ -23,7 +23,7 @@ with H, W multiples of 32 (the engine pads and crops; the model does not pad).
 - optional (``uncertainty``): a second 3×3 head on the 1/2-scale decoder features predicts a
   per-pixel Laplace scale σ (µm) of the height's error, upsampled, softplus + SIGMA_FLOOR_UM;
   trained by the Laplace NLL at held-out contacts (training/loop/losses.py), exported as the
-  ONNX output ``uncertainty`` (service.core.uncertainty).
+  ONNX output ``uncertainty`` (celldepth.core.uncertainty).
 
 Deformable convs run only at 1/16 and the decoder stops at 1/2: on two CPU cores the
 full-resolution and 1/8 deformable work dominated ONNX Runtime latency.
@@ -39,9 +39,9 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from training.modeling.blocks import ResBlock, SPPBlock, conv_bn_relu, up_bn_relu
-from training.modeling.deform import IMPLS
-from training.modeling.nspn import NSPN, reinject
+from celldepth.training.modeling.blocks import ResBlock, SPPBlock, conv_bn_relu, up_bn_relu
+from celldepth.training.modeling.deform import IMPLS
+from celldepth.training.modeling.nspn import NSPN, reinject
 
 
 @dataclass
@@ -52,7 +52,7 @@ class ModelConfig:
     nspn_iterations: int = 6
     refine: bool = True
     # Table II's "no local augmentation" is a preprocessing flag (contacts as single pixels,
-    # service.core.preprocess.network_inputs), not a network option: the net always reads them
+    # celldepth.core.preprocess.network_inputs), not a network option: the net always reads them
     use_global: bool = True  # False: fill zeroed and the output is the residual alone
     deform_impl: str = "torch"  # "torch" (bilinear sampling) | "onnx" (export path)
     nspn_scale: int = 4  # NSPN runs at 1/nspn_scale resolution (1, 2 or 4)

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim.render_config import RenderConfig
 
 FULL_WELL_E = 32000.0
 READ_NOISE_E = 7.0

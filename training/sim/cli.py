@@ -1,7 +1,8 @@
 """`celldepth-train simulate`: write a synthetic dataset (images, contacts, dense depth).
 
-The command line of :func:`training.sim.stage.simulate`: one flag per
-:class:`~training.sim.config.SimConfig` field (derived from the dataclass, training.fields;
+The command line of :func:`celldepth.training.sim.stage.simulate`: one flag per
+:class:`~celldepth.training.sim.config.SimConfig` field (derived from the dataclass,
+celldepth.training.fields;
 ``--strategy`` is the older spelling of ``--contact-strategy``), plus where to write and how
 many processes. Flags that take several values choose one per scene; ``mixed`` means all.
 """
@@ -14,9 +15,9 @@ import sys
 from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
-from training import fields
-from training.sim.config import SimConfig, settings
-from training.sim.stage import simulate
+from celldepth.training import fields
+from celldepth.training.sim.config import SimConfig, settings
+from celldepth.training.sim.stage import simulate
 
 __all__ = ["add_arguments", "config_from_args", "run"]
 

@@ -3,8 +3,8 @@
 Fields that take several values choose one per scene; ``mixed`` means all. ``modality`` is
 the older spelling of ``contrast`` (its ``mixed`` = bright field or phase contrast; used
 without ``contrast``). Each field's metadata is its ``celldepth-train simulate`` flag
-(training.fields); :func:`settings` validates and resolves the choices into the
-``generator_settings`` every scene is drawn from (:mod:`training.sim.sample`).
+(celldepth.training.fields); :func:`settings` validates and resolves the choices into the
+``generator_settings`` every scene is drawn from (:mod:`celldepth.training.sim.sample`).
 """
 
 from __future__ import annotations
@@ -14,11 +14,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from training import fields
-from training.fields import about, required, setting
-from training.sim import camera, contact_plans, contacts_sim
-from training.sim.families import FAMILIES
-from training.sim.optics import CONTRASTS
+from celldepth.training import fields
+from celldepth.training.fields import about, required, setting
+from celldepth.training.sim import camera, contact_plans, contacts_sim
+from celldepth.training.sim.families import FAMILIES
+from celldepth.training.sim.optics import CONTRASTS
 
 CHOICES: dict[str, tuple[str, ...]] = {
     "family": tuple(FAMILIES),
@@ -40,7 +40,8 @@ class SimConfig:
     count: int = required("number of scenes")
     seed: int = required("scene i uses rng([seed, i]); also the split's seed")
     val_fraction: float = setting(
-        0.1, "validation share of split.json (drawn with --seed; training.data.split_file)"
+        0.1,
+        "validation share of split.json (drawn with --seed; celldepth.training.data.split_file)",
     )
     family: list[str] = field(
         default_factory=lambda: ["hela"], metadata=about(_many("family"), metavar="NAME")

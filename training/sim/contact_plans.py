@@ -1,6 +1,6 @@
 """Where the simulated rig touches: the service planner's strategies and two of its own.
 
-- ``regions``, ``uniform``, ``ellipse5``: :func:`service.core.planner.plan` on the image
+- ``regions``, ``uniform``, ``ellipse5``: :func:`celldepth.core.planner.plan` on the image
   (what the deployed service would plan). Training data must not change silently when the
   planner does: :func:`planner_fingerprint` hashes the planner's output on a fixed image;
   ``celldepth-train simulate`` records it in ``dataset.json`` and the golden test pins it
@@ -20,8 +20,8 @@ import hashlib
 
 import numpy as np
 
-from service.core import planner
-from service.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
+from celldepth.core import planner
+from celldepth.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
 
 PLANNER_STRATEGIES = tuple(planner.STRATEGIES)
 SIM_STRATEGIES = ("random", "clusters")

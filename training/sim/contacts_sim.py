@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from service.core.metrics import sample_bilinear
+from celldepth.core.metrics import sample_bilinear
 
 SUBSTRATE_MAX_UM = 0.05
 STEEP_SLOPE = 0.5

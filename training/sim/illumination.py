@@ -13,8 +13,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from training.sim.cell_layout import smooth_noise
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim.cell_layout import smooth_noise
+from celldepth.training.sim.render_config import RenderConfig
 
 
 def _drift(

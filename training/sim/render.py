@@ -2,14 +2,14 @@
 
 1. Debris on the substrate (1–10 µm; absorption and a little phase, no height) is added
    to the cells' optical path excess (OPL, µm) and absorbance.
-2. A contrast mode of :mod:`training.sim.optics` images them on the padded canvas through
+2. A contrast mode of :mod:`celldepth.training.sim.optics` images them on the padded canvas through
    the objective of the pixel size's class (10× ≈ 0.6 µm/px NA 0.25–0.30, 20× ≈ 0.3 NA
    0.40–0.50, 40× ≈ 0.15 NA 0.55–0.75; *typical*). Focus: bright field at its drawn
    defocus, the other modes at a focus error of ±1 µm (drift between frames); across the
    frame the focus changes linearly by 0–1 µm (a tilted dish, drift during acquisition).
-3. Illumination (:mod:`training.sim.illumination`): vignetting, gradient, dust discs,
+3. Illumination (:mod:`celldepth.training.sim.illumination`): vignetting, gradient, dust discs,
    low-frequency drift and row flicker.
-4. Camera (:mod:`training.sim.camera`): PRNU, shot and read noise, gain, offset, ADC,
+4. Camera (:mod:`celldepth.training.sim.camera`): PRNU, shot and read noise, gain, offset, ADC,
    8/12/16-bit output.
 """
 
@@ -20,11 +20,11 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.camera import camera
-from training.sim.families.optical import blobs
-from training.sim.illumination import illumination
-from training.sim.optics import CONTRASTS
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim.camera import camera
+from celldepth.training.sim.families.optical import blobs
+from celldepth.training.sim.illumination import illumination
+from celldepth.training.sim.optics import CONTRASTS
+from celldepth.training.sim.render_config import RenderConfig
 
 REFERENCE_FIELD_UM2 = 640 * 480 * 0.293**2  # the rig's 20× field
 
@@ -130,7 +130,7 @@ def render_scene(
     """Image of the ``crop`` window of a padded canvas and the drawn render parameters.
 
     ``opl``, ``absorb`` float32 (H, W) canvas (µm, absorbance) of the cells; ``modality`` a
-    contrast mode of :data:`training.sim.optics.CONTRASTS`; ``bit_depth`` 8, 12 or 16.
+    contrast mode of :data:`celldepth.training.sim.optics.CONTRASTS`; ``bit_depth`` 8, 12 or 16.
     """
     params: dict[str, Any] = {"contrast": modality}
     d_opl, d_abs, k = debris(opl.shape, px, cfg, rng)

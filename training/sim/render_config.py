@@ -1,4 +1,4 @@
-"""The renderer's ranges (training.sim.render): one dataclass that the contrast modes, the
+"""The renderer's ranges (celldepth.training.sim.render): one dataclass that the contrast modes, the
 illumination and the camera read, kept apart from the renderer so that they can name it."""
 
 from __future__ import annotations
@@ -11,7 +11,8 @@ class RenderConfig:
     """Ranges the renderer draws from (µm, rad, fractions); ``defocus_sign`` +1, -1, 0 = mixed.
 
     ``na`` None = drawn from the objective class of the pixel size
-    (:data:`training.sim.render.OBJECTIVES`). ``focus_offset_um``: bound of the focus error of
+    (:data:`celldepth.training.sim.render.OBJECTIVES`). ``focus_offset_um``: bound of the focus
+    error of
     the in-focus modes (phase, Hoffman, DIC), drawn per frame (drift between frames, ±1 µm over
     minutes); ``focus_tilt_um``: focus change across the frame (tilted dish, drift during
     acquisition).

@@ -14,9 +14,9 @@ from typing import Any, TypeVar
 import cv2
 import numpy as np
 
-from service.core import dataset
-from training.sim import contact_plans, contacts_sim, simulate
-from training.sim.render_config import RenderConfig
+from celldepth.core import dataset
+from celldepth.training.sim import contact_plans, contacts_sim, simulate
+from celldepth.training.sim.render_config import RenderConfig
 
 T = TypeVar("T")
 

@@ -1,8 +1,9 @@
 """Synthetic rig: one frame from a scene family, a contrast mode and a camera.
 
-A family (:mod:`training.sim.families`) draws the cells on a canvas with a margin around the
+A family (:mod:`celldepth.training.sim.families`) draws the cells on a canvas with a margin around
+the
 frame (cells cross the frame edge, optics see no wrap-around): true height (µm, substrate
-exactly 0), labels and optical path. :mod:`training.sim.render` images it; the result is
+exactly 0), labels and optical path. :mod:`celldepth.training.sim.render` images it; the result is
 cropped to the frame. ``confluence`` is the cell density relative to a confluent monolayer
 of the family (HeLa: ≈ 750 µm² per cell, so ``n ≈ confluence · frame area / 750 µm²``, i.e.
 10–35 cells for 30–100 % at 640×480 and 0.293 µm/px); the covered area fraction is an
@@ -16,10 +17,10 @@ from typing import Any
 
 import numpy as np
 
-from training.sim import camera, render
-from training.sim.families import FAMILIES, Canvas, Geometry
-from training.sim.optics import CONTRASTS
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim import camera, render
+from celldepth.training.sim.families import FAMILIES, Canvas, Geometry
+from celldepth.training.sim.optics import CONTRASTS
+from celldepth.training.sim.render_config import RenderConfig
 
 __all__ = [
     "CONTRASTS",

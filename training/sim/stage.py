@@ -1,13 +1,13 @@
 """The simulate stage: ``simulate(cfg, out)`` writes a synthetic dataset, -> :class:`SimResult`.
 
 Scene ``i`` is drawn from ``numpy.random.default_rng([seed, i])`` alone, so a dataset is
-identical whatever ``workers`` is (:mod:`training.sim.sample`). Contacts are placed by a
-strategy of :mod:`training.sim.contact_plans` (the service planner's or the simulator's)
-and measured by :mod:`training.sim.contacts_sim`. Per-scene parameters go to
+identical whatever ``workers`` is (:mod:`celldepth.training.sim.sample`). Contacts are placed by a
+strategy of :mod:`celldepth.training.sim.contact_plans` (the service planner's or the simulator's)
+and measured by :mod:`celldepth.training.sim.contacts_sim`. Per-scene parameters go to
 ``scenes.jsonl``; ``dataset.json`` records the generator version and settings, the config
 (``simulate_config``, and the equivalent ``command``), the ranges drawn from, the planner's
 fingerprint and a summary; ``split.json`` the train / validation split
-(training.data.split_file, seeded by ``seed``).
+(celldepth.training.data.split_file, seeded by ``seed``).
 """
 
 from __future__ import annotations
@@ -22,13 +22,13 @@ from typing import Any
 import cv2
 import numpy as np
 
-from service.core import dataset
-from training import fields
-from training.data import split_file
-from training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim
-from training.sim.config import SimConfig, command_line, settings
-from training.sim.render_config import RenderConfig
-from training.sim.sample import make_sample
+from celldepth.core import dataset
+from celldepth.training import fields
+from celldepth.training.data import split_file
+from celldepth.training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim
+from celldepth.training.sim.config import SimConfig, command_line, settings
+from celldepth.training.sim.render_config import RenderConfig
+from celldepth.training.sim.sample import make_sample
 
 
 @dataclass(frozen=True)
@@ -95,7 +95,7 @@ def _meta(
         "contact_failure_rates": asdict(contacts_sim.FailureRates()),
         "planner_strategy": " ".join(resolved["contact_strategy"]),
         "planner": {
-            "module": "service.core.planner",
+            "module": "celldepth.core.planner",
             "strategies": list(contact_plans.PLANNER_STRATEGIES),
             "fingerprint": contact_plans.planner_fingerprint(),
         },

@@ -1,13 +1,14 @@
 """The calibrate stage: :func:`calibrate` over a :class:`CalibrateConfig` (its command line,
 `celldepth-train calibrate MODEL.onnx --data DIR (--out NEW.onnx | --sidecar FILE)`, is
-training.tuning.calibrate_cli).
+celldepth.training.tuning.calibrate_cli).
 
-Calibrates the per-pixel uncertainty σ (service.core.uncertainty: Laplace errors, E|e| = σ)
+Calibrates the per-pixel uncertainty σ (celldepth.core.uncertainty: Laplace errors, E|e| = σ)
 from contacts alone. On each development scene 30 % of the contacts are held out
-(training.data.split.heldout_scenes) and the model is given ``--counts`` of the rest, as the
-engine would be (service.runtime.predictor, with the model's correction); the errors of the
+(celldepth.training.data.split.heldout_scenes) and the model is given ``--counts`` of the rest, as
+the
+engine would be (celldepth.runtime.predictor, with the model's correction); the errors of the
 served map at the held-out contacts are the calibration data. Dense depth is never read, and a
-frozen test set is refused (training.tuning.scenes.open_dev).
+frozen test set is refused (celldepth.training.tuning.scenes.open_dev).
 
 One ``d4`` ensemble (8 passes) per scene and count gives every ensemble mode at once (modes are
 prefixes of ``d4``: none = 1 pass, hflip = 2, flip4 = 4). Then:
@@ -39,14 +40,14 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import spearmanr
 
-from service.core import contacts, rescale, symmetry, uncertainty
-from service.core.hashing import sha256_file
-from service.core.metrics import sample_bilinear
-from service.runtime.predictor import ModelScaleMap, Predictor
-from training import fields
-from training.data.split import heldout_scenes
-from training.fields import about, setting
-from training.tuning.scenes import open_dev
+from celldepth.core import contacts, rescale, symmetry, uncertainty
+from celldepth.core.hashing import sha256_file
+from celldepth.core.metrics import sample_bilinear
+from celldepth.runtime.predictor import ModelScaleMap, Predictor
+from celldepth.training import fields
+from celldepth.training.data.split import heldout_scenes
+from celldepth.training.fields import about, setting
+from celldepth.training.tuning.scenes import open_dev
 
 MODES = tuple(symmetry.MODES)  # none, hflip, flip4, d4: prefixes of d4's passes
 FEATURES = ("abs_err", "spread", "distance_um", "head")
@@ -296,8 +297,9 @@ def write_sidecar(
 
 
 def write_retagged(model: Path, out: Path, body: dict[str, Any]) -> CalibrateResult:
-    """Write the model with metadata ``uncertainty`` (training.export.retag: graph unchanged)."""
-    from training.export import retag
+    """Write the model with metadata ``uncertainty`` (celldepth.training.export.retag: graph
+    unchanged)."""
+    from celldepth.training.export import retag
 
     changes: dict[str, object | None] = {"uncertainty": body}
     summary = "metadata 'uncertainty', graph unchanged"

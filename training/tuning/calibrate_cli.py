@@ -1,7 +1,8 @@
 """`celldepth-train calibrate MODEL.onnx --data DIR (--out NEW.onnx | --sidecar FILE)`.
 
-The command line of :func:`training.tuning.calibrate.calibrate`: one flag per
-:class:`~training.tuning.calibrate.CalibrateConfig` field (training.fields). Exit 2 for a test
+The command line of :func:`celldepth.training.tuning.calibrate.calibrate`: one flag per
+:class:`~celldepth.training.tuning.calibrate.CalibrateConfig` field (celldepth.training.fields).
+Exit 2 for a test
 set or a dataset problem, 1 when retagging fails.
 """
 
@@ -12,8 +13,8 @@ import sys
 from dataclasses import fields as dataclass_fields
 from pathlib import Path
 
-from training import fields
-from training.tuning.calibrate import CalibrateConfig, CalibrateError, calibrate
+from celldepth.training import fields
+from celldepth.training.tuning.calibrate import CalibrateConfig, CalibrateError, calibrate
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -1,10 +1,11 @@
 """DCN ablation: a checkpoint with its deformable offsets forced to zero, on held-out contacts.
 
-``python -m training.tuning.dcn_ablation RUN/best.pt --data DIR [DIR…] [--counts 50 150 300]
+``python -m celldepth.training.tuning.dcn_ablation RUN/best.pt --data DIR [DIR…] [--counts 50 150
+300]
 [--scenes 12] [--iterations N] [--val-names-from RUN/config.json | dataset]`` runs the
-checkpoint's torch network (training.tuning.nspn_sweep.checkpoint_predictor: the engine's
+checkpoint's torch network (celldepth.training.tuning.nspn_sweep.checkpoint_predictor: the engine's
 pipeline, one pass, no correction) three ways on development scenes with the
-held-out-contact protocol (training.tuning.scenes; dense depth never read, test sets
+held-out-contact protocol (celldepth.training.tuning.scenes; dense depth never read, test sets
 refused):
 
 - ``deformable``: as trained;
@@ -29,12 +30,12 @@ import numpy as np
 import torch
 from torch import nn
 
-from service.core import contacts
-from service.core.metrics import heldout_metrics
-from training.data.split import input_subset
-from training.modeling.deform import DeformConv2d
-from training.tuning.nspn_sweep import checkpoint_predictor, names_from
-from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
+from celldepth.core import contacts
+from celldepth.core.metrics import heldout_metrics
+from celldepth.training.data.split import input_subset
+from celldepth.training.modeling.deform import DeformConv2d
+from celldepth.training.tuning.nspn_sweep import checkpoint_predictor, names_from
+from celldepth.training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 VARIANTS = ("deformable", "zero-offsets", "plain-conv")
 

@@ -1,15 +1,18 @@
 """Choose the NSPN iteration count to unroll at export, from contacts alone.
 
-``python -m training.tuning.nspn_sweep RUN/best.pt --data DIR [DIR…] [--iterations 0 6 12 18]``
+``python -m celldepth.training.tuning.nspn_sweep RUN/best.pt --data DIR [DIR…] [--iterations 0 6 12
+18]``
 scores the checkpoint on the validation scenes it records (``val_names``; else the last 12 of the
 dataset; ``--val-names-from RUN/config.json`` takes another run's, ``--val-names-from
 dataset`` the dataset's first ``--scenes``) with the held-out-contact protocol
-(training.data.split.heldout_scenes): per scene 30 % of the contacts are held out, the network
+(celldepth.training.data.split.heldout_scenes): per scene 30 % of the contacts are held out, the
+network
 gets ``--counts`` of the rest, and the MAE is taken at the held-out contacts (bilinear sample
-of the map). The checkpoint runs through the engine's pipeline (service.runtime.predictor:
+of the map). The checkpoint runs through the engine's pipeline (celldepth.runtime.predictor:
 contacts validated, resampled to the model's pixel size and back, one pass, no correction),
 with the pixel size, tip and preprocessing flags of its train_config. Dense depth is
-never read and frozen test sets are refused (training.tuning.scenes), so this is safe on real
+never read and frozen test sets are refused (celldepth.training.tuning.scenes), so this is safe on
+real
 rig data and never touches a test set. Prints one line per
 (count, iterations). Also how the bundled model was chosen (see its card).
 """
@@ -23,20 +26,20 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from service.core import contacts, preprocess
-from service.core.dataset import DatasetMeta
-from service.core.metrics import heldout_metrics
-from service.runtime.card import ModelCard
-from service.runtime.predictor import Predictor
-from training.data.split import input_subset
-from training.data.union import open_datasets
-from training.modeling.build import build_from_checkpoint
-from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
+from celldepth.core import contacts, preprocess
+from celldepth.core.dataset import DatasetMeta
+from celldepth.core.metrics import heldout_metrics
+from celldepth.runtime.card import ModelCard
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.data.split import input_subset
+from celldepth.training.data.union import open_datasets
+from celldepth.training.modeling.build import build_from_checkpoint
+from celldepth.training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 
 class TorchSession:
     """A torch network behind ONNX Runtime's ``run`` interface, for
-    service.runtime.predictor.Predictor: feeds of float32 (1, 1, H, W) -> [depth (1, 1, H, W)]."""
+    celldepth.runtime.predictor.Predictor: feeds of float32 (1, 1, H, W) -> [depth (1, 1, H, W)]."""
 
     def __init__(self, net: torch.nn.Module) -> None:
         self.net = net

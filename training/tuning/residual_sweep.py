@@ -1,13 +1,14 @@
 """Choose the contact-consistency correction's parameters from contacts alone.
 
-``python -m training.tuning.residual_sweep MODEL.onnx --data DIR [DIR…] [--val-names-from
+``python -m celldepth.training.tuning.residual_sweep MODEL.onnx --data DIR [DIR…] [--val-names-from
 RUN/config.json | dataset] [--counts 50 150 205]`` runs an exported model (the engine's
-pipeline, service.runtime.predictor) on validation scenes with the held-out-contact protocol
-of training.data.split.heldout_scenes (per scene 30 % of the contacts held out, the model
+pipeline, celldepth.runtime.predictor) on validation scenes with the held-out-contact protocol
+of celldepth.training.data.split.heldout_scenes (per scene 30 % of the contacts held out, the model
 given ``--counts`` of the rest, validated as the engine validates them) and prints, for no
 correction and for each parameter set of a small grid (ring radii, Gaussian sigma, residual
 clip), the mean held-out-contact MAE per count and over all counts. Dense depth is never
-read and frozen test sets are refused (training.tuning.scenes), so this is safe on real rig
+read and frozen test sets are refused (celldepth.training.tuning.scenes), so this is safe on real
+rig
 data and never touches a test set. The chosen set is
 written into the model at export (``celldepth-train export … --residual-correction JSON``).
 ``--tta MODE`` scores with a test-time symmetry ensemble; ``--shipped-only`` scores just none
@@ -23,12 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core import contacts, symmetry
-from service.core.metrics import heldout_metrics
-from service.core.residual import ResidualCorrection
-from service.runtime.predictor import Predictor
-from training.tuning.nspn_sweep import names_from
-from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
+from celldepth.core import contacts, symmetry
+from celldepth.core.metrics import heldout_metrics
+from celldepth.core.residual import ResidualCorrection
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.tuning.nspn_sweep import names_from
+from celldepth.training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 RINGS = ((2.0, 4.0), (3.0, 5.0), (4.0, 7.0), (5.0, 9.0))
 SIGMAS = (0.0, 8.0, 16.0, 32.0)

@@ -1,8 +1,9 @@
 """Development scenes for the tuning sweeps: held-out contacts only, never a test set.
 
 Every sweep reads its scenes through :func:`dev_scenes`: the folders are refused if any is
-a frozen test set (training.eval.manifest.refuse_test_sets), and each scene yields only its
-image and its contacts split into input and held-out (training.data.split.heldout_scenes),
+a frozen test set (celldepth.training.eval.manifest.refuse_test_sets), and each scene yields only
+its
+image and its contacts split into input and held-out (celldepth.training.data.split.heldout_scenes),
 so dense ``depth/`` is never read: a choice made here is safe on real rig data and leaks
 nothing from a test set.
 """
@@ -15,14 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from training.data.split import heldout_scenes
-from training.data.union import SceneSource, open_datasets
-from training.eval.manifest import refuse_test_sets
-from training.eval.progress import bar
+from celldepth.training.data.split import heldout_scenes
+from celldepth.training.data.union import SceneSource, open_datasets
+from celldepth.training.eval.manifest import refuse_test_sets
+from celldepth.training.eval.progress import bar
 
 
 def open_dev(data: Path | list[Path], who: str) -> SceneSource:
-    """The folder(s) as one dataset (training.data.union); TestSetError for a test set."""
+    """The folder(s) as one dataset (celldepth.training.data.union); TestSetError for a test set."""
     refuse_test_sets(data, who)
     return open_datasets(data)
 
@@ -31,7 +32,7 @@ def dev_scenes(
     ds: SceneSource, names: list[str] | None, scenes: int, desc: str, quiet: bool = False
 ) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """heldout_scenes(ds, names, scenes): (image, held (M, 3), rest (N, 3)) per scene, with a
-    progress bar (training.eval.progress) over them."""
+    progress bar (celldepth.training.eval.progress) over them."""
     pool = names if names is not None else ds.names[-scenes:]
     total = min(scenes, sum(1 for n in pool if n in ds.names))
     yield from bar(heldout_scenes(ds, names, scenes), desc, quiet, total)

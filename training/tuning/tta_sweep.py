@@ -1,11 +1,11 @@
 """Choose the test-time ensemble (and a model ensemble) from held-out contacts.
 
-``python -m training.tuning.tta_sweep M.onnx [M2.onnx …] --data DIR [DIR…] [--modes none
+``python -m celldepth.training.tuning.tta_sweep M.onnx [M2.onnx …] --data DIR [DIR…] [--modes none
 hflip flip4 d4] [--counts 50 150 300] [--scenes 12] [--val-names-from RUN/config.json |
 dataset]`` runs each exported model through the engine's pipeline
-(service.runtime.predictor, with the model's own correction) once per symmetry mode
-(service.core.symmetry.MODES) on development scenes with the held-out-contact protocol
-(training.tuning.scenes: 30 % of each scene's contacts held out, the model given
+(celldepth.runtime.predictor, with the model's own correction) once per symmetry mode
+(celldepth.core.symmetry.MODES) on development scenes with the held-out-contact protocol
+(celldepth.training.tuning.scenes: 30 % of each scene's contacts held out, the model given
 ``--counts`` of the rest) and prints the mean held-out-contact MAE (µm) per model, mode and
 count. With two models or more it also scores their ensemble: the per-pixel mean of the
 models' corrected maps, row ``ensemble``. Dense depth is never read and frozen test sets are
@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from service.core import contacts, symmetry
-from service.core.metrics import heldout_metrics
-from service.runtime.predictor import Predictor
-from training.data.split import input_subset
-from training.tuning.nspn_sweep import names_from
-from training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
+from celldepth.core import contacts, symmetry
+from celldepth.core.metrics import heldout_metrics
+from celldepth.runtime.predictor import Predictor
+from celldepth.training.data.split import input_subset
+from celldepth.training.tuning.nspn_sweep import names_from
+from celldepth.training.tuning.scenes import add_dev_arguments, dev_scenes, open_dev
 
 ENSEMBLE = "ensemble"
 

@@ -1,6 +1,6 @@
 """Generate the gRPC code of proto/celldepth/v1/celldepth.proto into service/api/grpc/_gen/.
 
-Run at install (``make`` runs ``python -m service.api.grpc.build``); ``load()`` imports the
+Run at install (``make`` runs ``python -m celldepth.api.grpc.build``); ``load()`` imports the
 generated modules and regenerates them on the fly when missing (needs grpcio-tools). The
 generated ``celldepth_pb2_grpc`` is rewritten to import its sibling relatively, so the folder
 is a plain package; the descriptor keeps the file name ``celldepth/v1/celldepth.proto``.
@@ -18,7 +18,7 @@ from types import ModuleType
 HERE = Path(__file__).resolve().parent
 GEN = HERE / "_gen"
 PROTO_NAME = "celldepth/v1/celldepth.proto"
-PACKAGE = "service.api.grpc._gen"
+PACKAGE = "celldepth.api.grpc._gen"
 
 
 def proto_root() -> Path:
@@ -72,7 +72,7 @@ def load() -> tuple[ModuleType, ModuleType]:
         tmp = Path(tempfile.mkdtemp(prefix="celldepth-grpc-"))
         build(tmp / "_gen")
         sys.modules.pop(PACKAGE, None)
-        importlib.import_module("service.api.grpc").__path__.append(str(tmp))
+        importlib.import_module("celldepth.api.grpc").__path__.append(str(tmp))
     importlib.invalidate_caches()
     return (
         importlib.import_module(f"{PACKAGE}.celldepth_pb2"),

@@ -20,7 +20,7 @@ import grpc
 from google.protobuf import any_pb2
 from google.rpc import code_pb2, error_details_pb2, status_pb2
 
-from service.core.errors import (
+from celldepth.core.errors import (
     CellDepthError,
     FieldError,
     InvalidInput,
@@ -32,7 +32,7 @@ from service.core.errors import (
     Unauthorized,
     UnsupportedMediaType,
 )
-from service.core.fields import cut
+from celldepth.core.fields import cut
 
 DETAILS_KEY = "grpc-status-details-bin"
 MESSAGE_MAX_CHARS = 500

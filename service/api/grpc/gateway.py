@@ -11,7 +11,7 @@ Per call, in order:
    service's RESOURCE_EXHAUSTED + ``retry-after`` without parsing the message;
 4. a message that does not parse (corrupt wire format, invalid UTF-8 in a string field)
    -> INVALID_ARGUMENT naming ``body`` (grpc itself would answer INTERNAL);
-5. the handler; its errors mapped by :mod:`service.api.grpc.errors`;
+5. the handler; its errors mapped by :mod:`celldepth.api.grpc.errors`;
 6. one metrics sample and one JSON log line.
 
 Health and reflection calls pass untouched.
@@ -29,10 +29,10 @@ from typing import NamedTuple
 import grpc
 from google.protobuf.message import Message
 
-from service.api.grpc.errors import HTTP_EQUIVALENT, Metadata, check_token, to_status
-from service.core import fields
-from service.core.errors import CellDepthError, FieldError, InvalidInput, MalformedInput
-from service.metrics import Metrics
+from celldepth.api.grpc.errors import HTTP_EQUIVALENT, Metadata, check_token, to_status
+from celldepth.core import fields
+from celldepth.core.errors import CellDepthError, FieldError, InvalidInput, MalformedInput
+from celldepth.metrics import Metrics
 
 log = logging.getLogger("celldepth.grpc")
 SERVICE_PREFIX = "/celldepth.v1.DepthCompletion/"

@@ -1,9 +1,9 @@
 """celldepth.v1 request messages -> engine requests, checked by the rules REST applies too.
 
-Names (method, tta, strategy) go through :func:`service.core.fields.name` (bounded length),
+Names (method, tta, strategy) go through :func:`celldepth.core.fields.name` (bounded length),
 numbers (count, seed, pixel_size_um, tip_diameter_um) through
-:func:`service.core.fields.check_range`, the kinds of structured contacts through
-:func:`service.core.contacts.parse_kinds` (the reading JSON and CSV contacts get). The engine
+:func:`celldepth.core.fields.check_range`, the kinds of structured contacts through
+:func:`celldepth.core.contacts.parse_kinds` (the reading JSON and CSV contacts get). The engine
 checks the rest (image, contact values, whether a name is known). Errors name the proto field
 as REST names its field: ``contacts.kind`` with the contact's index (BadRequest field
 ``contacts[3].kind``).
@@ -15,13 +15,13 @@ from typing import TYPE_CHECKING
 
 from google.protobuf.message import Message
 
-from service.core import contacts, fields
-from service.core.errors import FieldError, InvalidInput, PayloadTooLarge
-from service.engine import CompleteRequest, PlanRequest
-from service.engine_types import ContactsIn
+from celldepth.core import contacts, fields
+from celldepth.core.errors import FieldError, InvalidInput, PayloadTooLarge
+from celldepth.engine import CompleteRequest, PlanRequest
+from celldepth.engine_types import ContactsIn
 
 if TYPE_CHECKING:
-    from service.api.grpc._gen import celldepth_pb2
+    from celldepth.api.grpc._gen import celldepth_pb2
 
 DEFAULT_COUNT = 300
 DEFAULT_STRATEGY = "regions"

@@ -9,11 +9,11 @@ import grpc
 from grpc_health.v1 import health, health_pb2, health_pb2_grpc
 from grpc_reflection.v1alpha import reflection
 
-from service.api.grpc.build import load
-from service.api.grpc.gateway import GatewayInterceptor
-from service.api.grpc.servicer import DepthCompletionServicer
-from service.engine import Engine
-from service.settings import Settings
+from celldepth.api.grpc.build import load
+from celldepth.api.grpc.gateway import GatewayInterceptor
+from celldepth.api.grpc.servicer import DepthCompletionServicer
+from celldepth.engine import Engine
+from celldepth.settings import Settings
 
 SERVICE_NAME = "celldepth.v1.DepthCompletion"
 HEADROOM_THREADS = 16

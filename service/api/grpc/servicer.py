@@ -1,5 +1,5 @@
 """celldepth.v1.DepthCompletion: translate messages to engine requests and back (results via
-service.api.wire); nothing else."""
+celldepth.api.wire); nothing else."""
 
 from __future__ import annotations
 
@@ -12,15 +12,15 @@ from typing import TYPE_CHECKING, TypeVar
 
 import grpc
 
-from service.api import wire
-from service.api.grpc.gateway import REQUEST_ID
-from service.api.grpc.requests import complete_request, plan_request
-from service.engine import CompleteRequest, Engine, PlanRequest
-from service.runtime.card import DEFAULT_PAD_MULTIPLE
-from service.served import ServedModel
+from celldepth.api import wire
+from celldepth.api.grpc.gateway import REQUEST_ID
+from celldepth.api.grpc.requests import complete_request, plan_request
+from celldepth.engine import CompleteRequest, Engine, PlanRequest
+from celldepth.runtime.card import DEFAULT_PAD_MULTIPLE
+from celldepth.served import ServedModel
 
 if TYPE_CHECKING:
-    from service.api.grpc._gen import celldepth_pb2
+    from celldepth.api.grpc._gen import celldepth_pb2
 
 T = TypeVar("T")
 R = TypeVar("R", CompleteRequest, PlanRequest)

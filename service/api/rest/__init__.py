@@ -1,1 +1,1 @@
-"""REST adapter (FastAPI): ``service.api.rest.app.create_app(engine, settings)``."""
+"""REST adapter (FastAPI): ``celldepth.api.rest.app.create_app(engine, settings)``."""

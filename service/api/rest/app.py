@@ -7,16 +7,16 @@ from collections.abc import Collection
 
 from fastapi import Depends, FastAPI
 
-from service.api.rest import errors, openapi
-from service.api.rest.deps import require_token
-from service.api.rest.middleware import Drain, RequestContextMiddleware
-from service.api.rest.origin import CrossSiteMiddleware, allowed_origins
-from service.api.rest.routes_admin import router as admin_router
-from service.api.rest.routes_depth import router as depth_router
-from service.api.rest.routes_meta import router as meta_router
-from service.api.rest.routes_viewer import router as viewer_router
-from service.engine import Engine
-from service.settings import Settings
+from celldepth.api.rest import errors, openapi
+from celldepth.api.rest.deps import require_token
+from celldepth.api.rest.middleware import Drain, RequestContextMiddleware
+from celldepth.api.rest.origin import CrossSiteMiddleware, allowed_origins
+from celldepth.api.rest.routes_admin import router as admin_router
+from celldepth.api.rest.routes_depth import router as depth_router
+from celldepth.api.rest.routes_meta import router as meta_router
+from celldepth.api.rest.routes_viewer import router as viewer_router
+from celldepth.engine import Engine
+from celldepth.settings import Settings
 
 DESCRIPTION = """Dense height maps (µm) of cell dishes from a microscope image and sparse
 micropipette contacts. Errors are RFC 9457 `application/problem+json`."""

@@ -38,9 +38,9 @@ from typing import ClassVar
 
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
-from service.api.rest.errors import PROBLEM_JSON, problem_body
-from service.core.errors import FieldError
-from service.metrics import CONNECTION_EVENTS, Metrics
+from celldepth.api.rest.errors import PROBLEM_JSON, problem_body
+from celldepth.core.errors import FieldError
+from celldepth.metrics import CONNECTION_EVENTS, Metrics
 
 log = logging.getLogger("celldepth.connections")
 RESERVED_FILES = 256  # model, logs, gRPC sockets, capture files, ...

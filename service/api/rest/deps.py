@@ -8,8 +8,8 @@ from typing import Annotated
 from fastapi import Depends, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
-from service.core.errors import FieldError, Unauthorized
-from service.engine import Engine
+from celldepth.core.errors import FieldError, Unauthorized
+from celldepth.engine import Engine
 
 bearer = HTTPBearer(auto_error=False, description="the server's CELLDEPTH_API_TOKEN")
 

@@ -19,8 +19,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from service.core import fields
-from service.core.errors import (
+from celldepth.core import fields
+from celldepth.core.errors import (
     CellDepthError,
     FieldError,
     Forbidden,
@@ -177,7 +177,7 @@ def install(app: FastAPI) -> None:
 
 
 CROSS_SITE_READ = (421,)
-"""What service.api.rest.origin refuses on every route but /healthz, /readyz and /metrics:
+"""What celldepth.api.rest.origin refuses on every route but /healthz, /readyz and /metrics:
 421 for a ``Host`` it does not accept."""
 CROSS_SITE_WRITE = (403, 421)
 """... and on a state-changing route also 403 for a foreign ``Origin``."""
@@ -189,7 +189,7 @@ DESCRIPTIONS = {
 
 def problem_responses(*statuses: int) -> dict[int | str, dict[str, Any]]:
     """OpenAPI ``responses=`` entries for the given error statuses (problem+json schema)."""
-    from service.api.rest.schemas import Problem
+    from celldepth.api.rest.schemas import Problem
 
     out: dict[int | str, dict[str, Any]] = {}
     for status in sorted(set(statuses)):

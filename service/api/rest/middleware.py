@@ -24,9 +24,9 @@ from typing import Any
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api.rest.errors import PROBLEM_JSON, problem_body
-from service.core.errors import FieldError, PayloadTooLarge, RequestTimeout
-from service.metrics import Metrics
+from celldepth.api.rest.errors import PROBLEM_JSON, problem_body
+from celldepth.core.errors import FieldError, PayloadTooLarge, RequestTimeout
+from celldepth.metrics import Metrics
 
 log = logging.getLogger("celldepth.access")
 REQUEST_ID = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")

@@ -13,8 +13,8 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from service.api.rest.errors import problem_responses
-from service.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
+from celldepth.api.rest.errors import problem_responses
+from celldepth.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
 
 ADMIN = "/v1/admin/model"
 ADMIN_OFF_STATUSES = (403, 413, 421)

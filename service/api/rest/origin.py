@@ -23,11 +23,11 @@ from urllib.parse import urlsplit
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from service.api import wire
-from service.api.rest.errors import PROBLEM_JSON, problem_body
-from service.core import fields
-from service.core.errors import FieldError
-from service.settings import Settings
+from celldepth.api import wire
+from celldepth.api.rest.errors import PROBLEM_JSON, problem_body
+from celldepth.core import fields
+from celldepth.core.errors import FieldError
+from celldepth.settings import Settings
 
 EXEMPT_PATHS = frozenset({"/healthz", "/readyz", "/metrics"})
 SAFE_METHODS = frozenset({"GET", "HEAD", "OPTIONS"})

@@ -1,11 +1,11 @@
 """Turn an HTTP request (multipart or JSON) into an engine request. Translation only: the type,
-range and length rules of the scalar fields are :mod:`service.core.fields`' (shared with gRPC),
-the contacts' are :mod:`service.core.contacts`', and every semantic check (image, method, tta,
+range and length rules of the scalar fields are :mod:`celldepth.core.fields`' (shared with gRPC),
+the contacts' are :mod:`celldepth.core.contacts`', and every semantic check (image, method, tta,
 strategy, pixel size against the image) is the engine's and the core's.
 
 Bodies: a multipart body must end with its closing ``--boundary--`` delimiter (else 400, it was
 cut off); a JSON body must be valid JSON nested less than Python's recursion limit (~1000
-levels; else 400; integers of any length are read, see :func:`service.core.fields.loads`);
+levels; else 400; integers of any length are read, see :func:`celldepth.core.fields.loads`);
 ``image_b64`` is RFC 4648 base64 where spaces, tabs and line breaks (RFC 2045
 MIME line wrapping) are ignored and any other non-alphabet character is refused.
 """
@@ -25,11 +25,11 @@ from starlette.datastructures import FormData, UploadFile
 from starlette.exceptions import HTTPException
 from starlette.requests import ClientDisconnect
 
-from service.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
-from service.core import contacts, fields
-from service.core.errors import FieldError, InvalidInput, MalformedInput, UnsupportedMediaType
-from service.engine import CompleteRequest, PlanRequest
-from service.engine_types import ContactsIn
+from celldepth.api.rest.schemas import CompleteJSONRequest, PlanJSONRequest
+from celldepth.core import contacts, fields
+from celldepth.core.errors import FieldError, InvalidInput, MalformedInput, UnsupportedMediaType
+from celldepth.engine import CompleteRequest, PlanRequest
+from celldepth.engine_types import ContactsIn
 
 ACCEPTED_BODIES = "multipart/form-data or application/json"
 B64_IGNORED = str.maketrans("", "", " \t\r\n")

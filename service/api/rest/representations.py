@@ -13,8 +13,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from service.core import imageio
-from service.core.errors import FieldError, NotAcceptable
+from celldepth.core import imageio
+from celldepth.core.errors import FieldError, NotAcceptable
 
 JSON = "application/json"
 NPY = "application/x-npy"

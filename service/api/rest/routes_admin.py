@@ -17,11 +17,11 @@ from fastapi.security import HTTPAuthorizationCredentials
 from pydantic import BaseModel, ConfigDict, Field
 from starlette.concurrency import run_in_threadpool
 
-from service.api.rest.deps import EngineDep, bearer, get_engine, require_token
-from service.api.rest.errors import CROSS_SITE_WRITE, problem_responses
-from service.api.rest.schemas import ModelRef
-from service.core import fields
-from service.core.errors import FieldError, Forbidden, InvalidInput, MalformedInput, ModelError
+from celldepth.api.rest.deps import EngineDep, bearer, get_engine, require_token
+from celldepth.api.rest.errors import CROSS_SITE_WRITE, problem_responses
+from celldepth.api.rest.schemas import ModelRef
+from celldepth.core import fields
+from celldepth.core.errors import FieldError, Forbidden, InvalidInput, MalformedInput, ModelError
 
 router = APIRouter()
 REASON_MAX_CHARS = 300  # ONNX Runtime's messages can run to pages

@@ -1,4 +1,4 @@
-"""POST /v1/complete and POST /v1/plan: parse, hand to the engine, encode (service.api.wire).
+"""POST /v1/complete and POST /v1/plan: parse, hand to the engine, encode (celldepth.api.wire).
 No computing here."""
 
 from __future__ import annotations
@@ -10,19 +10,28 @@ from fastapi import APIRouter, Request, Response
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse
 
-from service.api import wire
-from service.api.rest import parsing
-from service.api.rest.deps import EngineDep
-from service.api.rest.errors import CROSS_SITE_WRITE, problem_responses
-from service.api.rest.representations import ENCODERS, JSON, NPY, NPZ, PNG, TIFF, choose, encode_npz
-from service.api.rest.schemas import (
+from celldepth.api import wire
+from celldepth.api.rest import parsing
+from celldepth.api.rest.deps import EngineDep
+from celldepth.api.rest.errors import CROSS_SITE_WRITE, problem_responses
+from celldepth.api.rest.representations import (
+    ENCODERS,
+    JSON,
+    NPY,
+    NPZ,
+    PNG,
+    TIFF,
+    choose,
+    encode_npz,
+)
+from celldepth.api.rest.schemas import (
     NEXT_NEEDS_CONTACTS,
     CompleteResponse,
     PlanResponse,
     integer_bounds,
 )
-from service.core import symmetry
-from service.engine import METHODS, STRATEGIES
+from celldepth.core import symmetry
+from celldepth.engine import METHODS, STRATEGIES
 
 router = APIRouter(prefix="/v1", tags=["depth"])
 PIXEL_SIZE = {"type": "number", "minimum": 0.01, "maximum": 10.0, "description": "µm per pixel"}

@@ -7,12 +7,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Query, Request, Response
 
-from service.api.rest.deps import EngineDep, require_token
-from service.api.rest.errors import CROSS_SITE_READ, problem_responses
-from service.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
-from service.core.errors import FieldError, InvalidInput, NotReady
-from service.runtime.card import DEFAULT_PAD_MULTIPLE, ModelCard
-from service.served import ServedModel
+from celldepth.api.rest.deps import EngineDep, require_token
+from celldepth.api.rest.errors import CROSS_SITE_READ, problem_responses
+from celldepth.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
+from celldepth.core.errors import FieldError, InvalidInput, NotReady
+from celldepth.runtime.card import DEFAULT_PAD_MULTIPLE, ModelCard
+from celldepth.served import ServedModel
 
 router = APIRouter()
 

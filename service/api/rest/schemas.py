@@ -14,9 +14,9 @@ from pydantic import (
     WithJsonSchema,
 )
 
-from service.core import symmetry, uncertainty
-from service.core.fields import RANGES, integral
-from service.engine_inputs import METHODS, STRATEGIES
+from celldepth.core import symmetry, uncertainty
+from celldepth.core.fields import RANGES, integral
+from celldepth.engine_inputs import METHODS, STRATEGIES
 
 
 def one_of(names: Iterable[str]) -> WithJsonSchema:
@@ -77,7 +77,7 @@ def integer_bounds(name: str) -> dict[str, int]:
 
 
 def _ranged(name: str, default: float | None, **kwargs: Any) -> Any:
-    """Field() of a number field bounded by the one table service.core.fields.RANGES."""
+    """Field() of a number field bounded by the one table celldepth.core.fields.RANGES."""
     low, high, exclusive, integer = RANGES[name]
     top = {"le": high} if _exact_top(high, integer) else {"lt": high + 1}
     kwargs.update({**top, ("gt" if exclusive else "ge"): low})
@@ -98,10 +98,10 @@ class ContactIn(BaseModel):
 
 
 # The JSON request models check types and ranges strictly (numbers must be JSON numbers, not
-# true or "12": the rule of multipart and gRPC, service.core.fields). Fields marked
+# true or "12": the rule of multipart and gRPC, celldepth.core.fields). Fields marked
 # SkipValidation keep their documented schema but are checked by the core and the engine, as
-# for the other transports: contacts (service.core.contacts.from_objects), method, tta and
-# strategy (the engine; service.core.fields.name bounds their length first).
+# for the other transports: contacts (celldepth.core.contacts.from_objects), method, tta and
+# strategy (the engine; celldepth.core.fields.name bounds their length first).
 class CompleteJSONRequest(BaseModel):
     """application/json form of POST /v1/complete."""
 
@@ -126,7 +126,7 @@ class CompleteJSONRequest(BaseModel):
 
 
 class WarningOut(BaseModel):
-    """A likely mistake in a valid request (the map is still sent): service.core.warnings."""
+    """A likely mistake in a valid request (the map is still sent): celldepth.core.warnings."""
 
     code: str = Field(examples=["contacts_look_like_um", "contacts_clustered"])
     message: str

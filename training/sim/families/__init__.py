@@ -2,7 +2,7 @@
 
 Each family is an independently designed model of one kind of culture (layout, outlines,
 nucleus placement, height and refractive-index model); see each module's docstring for its
-sources and ranges. :mod:`training.sim.families.base` defines the interface.
+sources and ranges. :mod:`celldepth.training.sim.families.base` defines the interface.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from training.sim.families import epithelial, fibroblast, hela, neuron, rounded
-from training.sim.families.base import Canvas, Geometry
+from celldepth.training.sim.families import epithelial, fibroblast, hela, neuron, rounded
+from celldepth.training.sim.families.base import Canvas, Geometry
 
 Family = Callable[[Canvas, np.random.Generator], Geometry]
 

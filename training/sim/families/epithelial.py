@@ -18,8 +18,8 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from training.sim.cell_layout import smooth_noise
-from training.sim.families.base import (
+from celldepth.training.sim.cell_layout import smooth_noise
+from celldepth.training.sim.families.base import (
     Canvas,
     Geometry,
     cap_profile,
@@ -29,7 +29,7 @@ from training.sim.families.base import (
     per_cell,
     window,
 )
-from training.sim.families.optical import cell_opl
+from celldepth.training.sim.families.optical import cell_opl
 
 
 def islands(canvas: Canvas, rng: np.random.Generator) -> tuple[np.ndarray, float]:

@@ -20,8 +20,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from training.sim.cell_layout import place_seeds, smooth_noise
-from training.sim.families.base import (
+from celldepth.training.sim.cell_layout import place_seeds, smooth_noise
+from celldepth.training.sim.families.base import (
     Canvas,
     Geometry,
     cap_patch,
@@ -30,8 +30,8 @@ from training.sim.families.base import (
     ellipse_q,
     window,
 )
-from training.sim.families.layers import Layers
-from training.sim.families.shapes import (
+from celldepth.training.sim.families.layers import Layers
+from celldepth.training.sim.families.shapes import (
     bbox_window,
     centreline,
     fill_polygon,

@@ -1,6 +1,7 @@
 """HeLa-like monolayer (``rig-facts.md``, "Cells"): the rig's reference family.
 
-Layout (:mod:`training.sim.cell_layout`): jittered, clustered seeds compete for space through
+Layout (:mod:`celldepth.training.sim.cell_layout`): jittered, clustered seeds compete for space
+through
 a weighted distance with a noise-perturbed radial profile, so outlines are irregular and
 neighbours abut in confluent areas while gaps of substrate remain in sparse ones;
 ``n ≈ confluence · frame area / 750 µm²``. Each cell gets an off-centre nucleus (an ellipse
@@ -15,7 +16,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from training.sim.cell_layout import (
+from celldepth.training.sim.cell_layout import (
     Cell,
     draw_cells,
     label_cells,
@@ -23,8 +24,14 @@ from training.sim.cell_layout import (
     seed_layout,
     smooth_noise,
 )
-from training.sim.families.base import Canvas, Geometry, count_rounded, edge_distances, per_cell
-from training.sim.families.optical import cell_opl
+from celldepth.training.sim.families.base import (
+    Canvas,
+    Geometry,
+    count_rounded,
+    edge_distances,
+    per_cell,
+)
+from celldepth.training.sim.families.optical import cell_opl
 
 SPREAD_AREA_UM2 = (1000.0, 3000.0)
 

@@ -13,8 +13,8 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.families.base import Geometry
-from training.sim.families.optical import finish_opl
+from celldepth.training.sim.families.base import Geometry
+from celldepth.training.sim.families.optical import finish_opl
 
 LAYERING = ("max", "sum")
 

@@ -17,10 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from training.sim.cell_layout import place_seeds
-from training.sim.families.base import Canvas, Geometry, cap_patch, count_rounded, ellipse_q, window
-from training.sim.families.layers import Layers
-from training.sim.families.shapes import centreline, tube_profile
+from celldepth.training.sim.cell_layout import place_seeds
+from celldepth.training.sim.families.base import (
+    Canvas,
+    Geometry,
+    cap_patch,
+    count_rounded,
+    ellipse_q,
+    window,
+)
+from celldepth.training.sim.families.layers import Layers
+from celldepth.training.sim.families.shapes import centreline, tube_profile
 
 AREA_PER_NEURON_UM2 = 1500.0
 EXTEND_UM = 100.0  # somas this far outside the canvas still send neurites into it

@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from training.sim.cell_layout import smooth_noise
+from celldepth.training.sim.cell_layout import smooth_noise
 
 
 def blobs(

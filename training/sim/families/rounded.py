@@ -18,9 +18,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from training.sim.families import hela
-from training.sim.families.base import Canvas, Geometry, cap_profile, ellipse_q, window
-from training.sim.families.layers import Layers
+from celldepth.training.sim.families import hela
+from celldepth.training.sim.families.base import Canvas, Geometry, cap_profile, ellipse_q, window
+from celldepth.training.sim.families.layers import Layers
 
 AREA_PER_CELL_UM2 = 400.0
 

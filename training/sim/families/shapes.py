@@ -8,7 +8,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from training.sim.families.base import window
+from celldepth.training.sim.families.base import window
 
 SUBPIXEL_BITS = 4  # cv2 fixed-point drawing: 1/16 px
 

@@ -14,8 +14,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from training.sim.optics import brightfield, dic, hoffman, phase
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim.optics import brightfield, dic, hoffman, phase
+from celldepth.training.sim.render_config import RenderConfig
 
 
 class ContrastMode(NamedTuple):

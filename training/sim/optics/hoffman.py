@@ -18,8 +18,14 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.optics.common import absorbed, blurred_otf, directional_filter, freq_grid, phase
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim.optics.common import (
+    absorbed,
+    blurred_otf,
+    directional_filter,
+    freq_grid,
+    phase,
+)
+from celldepth.training.sim.render_config import RenderConfig
 
 
 def draw(cfg: RenderConfig, rng: np.random.Generator) -> dict[str, Any]:

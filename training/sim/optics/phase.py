@@ -14,8 +14,14 @@ from typing import Any
 
 import numpy as np
 
-from training.sim.optics.common import absorbed, defocus_mtf, freq_grid, objective_otf, phase
-from training.sim.render_config import RenderConfig
+from celldepth.training.sim.optics.common import (
+    absorbed,
+    defocus_mtf,
+    freq_grid,
+    objective_otf,
+    phase,
+)
+from celldepth.training.sim.render_config import RenderConfig
 
 
 def draw(cfg: RenderConfig, rng: np.random.Generator) -> dict[str, Any]:
