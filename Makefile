@@ -3,10 +3,10 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 TYPECHECK := build/typecheck
-# .venv holds exactly one lock of requirements/ (requirements/venv.sh makes it anew when the
+# .venv holds exactly one lock, requirements*.txt (install/venv.sh makes it anew when the
 # lock changes): dev for the targets below, serve for `make serve` alone.
-VENV_DEV := PY=$(PY) bash requirements/venv.sh dev
-VENV_SERVE := PY=$(PY) bash requirements/venv.sh serve
+VENV_DEV := PY=$(PY) bash install/venv.sh dev
+VENV_SERVE := PY=$(PY) bash install/venv.sh serve
 
 .PHONY: serve test test-slow test-container lint lock bench bench-fill proto clean venv
 
@@ -15,15 +15,15 @@ venv:
 
 # Re-resolve every lock from pyproject.toml (pip-tools); commit the locks with the change.
 lock:
-	bash requirements/lock.sh
+	bash install/lock.sh
 
 serve:
 	$(VENV_SERVE)
 	$(BIN)/celldepth serve
 
 lint: venv
-	$(BIN)/ruff check service training tests benchmarks setup.py requirements
-	$(BIN)/ruff format --check service training tests benchmarks setup.py requirements
+	$(BIN)/ruff check service training tests benchmarks setup.py install
+	$(BIN)/ruff format --check service training tests benchmarks setup.py install
 	@# mypy cannot follow setuptools' editable import hook from `celldepth` to service/ and
 	@# training/ (setup.py): a tree of links gives it the installed layout, made anew each run.
 	rm -rf $(TYPECHECK) && mkdir -p $(TYPECHECK)/celldepth

@@ -24,15 +24,15 @@ ENV PIP_NO_CACHE_DIR=1 \
 RUN python3 -m venv /opt/venv
 WORKDIR /src
 
-# Runtime dependencies first, exactly as locked (requirements/serve.txt: the SDK, the
+# Runtime dependencies first, exactly as locked (requirements.txt: the SDK, the
 # `serve` extra and the build requirements, every file checked against its sha256): this
 # layer stays cached until the lock changes. grpcio-tools and setuptools build the package
 # below and are removed.
-COPY requirements/serve.txt /src/requirements/serve.txt
-RUN /opt/venv/bin/pip install --no-deps --require-hashes -r /src/requirements/serve.txt
+COPY requirements.txt /src/requirements.txt
+RUN /opt/venv/bin/pip install --no-deps --require-hashes -r /src/requirements.txt
 
 # The context is a whitelist (.dockerignore): pyproject.toml, setup.py, README.md,
-# requirements/, proto/, service/, training/ -- no tests, no data, no host venv, no
+# requirements.txt, proto/, service/, training/ -- no tests, no data, no host venv, no
 # generated code.
 COPY . /src/
 

@@ -1,4 +1,4 @@
-"""The locks of requirements/ agree with pyproject.toml, with each other and with .venv.
+"""The locks (requirements*.txt) agree with pyproject.toml, with each other and with .venv.
 
 pyproject.toml keeps ranges (for people who install the SDK into their own environment); the
 project's own commands install the locks. These tests fail when a dependency is changed in
@@ -30,7 +30,7 @@ HASH = re.compile(r"--hash=sha256:[0-9a-f]{64}")
 
 
 def _inputs() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("lock_inputs", ROOT / "requirements/inputs.py")
+    spec = importlib.util.spec_from_file_location("lock_inputs", ROOT / "install/inputs.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -56,7 +56,7 @@ def read_lock(text: str) -> dict[str, tuple[Version, int]]:
     return pins
 
 
-PINS = {name: read_lock((ROOT / f"requirements/{name}.txt").read_text()) for name in LOCKS}
+PINS = {name: read_lock((ROOT / INPUTS.FILES[name]).read_text()) for name in LOCKS}
 
 
 def test_read_lock_takes_pins_and_refuses_ranges() -> None:
@@ -72,17 +72,17 @@ def test_every_requirement_of_pyproject_is_pinned_within_its_range(lock: str) ->
     for line in INPUTS.requirements(lock):
         req = Requirement(line)
         name = canonicalize_name(req.name)
-        assert name in pins, f"requirements/{lock}.txt lacks {line} (run make lock)"
+        assert name in pins, f"{INPUTS.FILES[lock]} lacks {line} (run make lock)"
         version = pins[name][0]
         assert req.specifier.contains(version, prereleases=True), (
-            f"requirements/{lock}.txt pins {name}=={version}, outside {line} (run make lock)"
+            f"{INPUTS.FILES[lock]} pins {name}=={version}, outside {line} (run make lock)"
         )
 
 
 @pytest.mark.parametrize("lock", LOCKS)
 def test_every_pin_has_a_hash(lock: str) -> None:
     missing = [name for name, (_, hashes) in PINS[lock].items() if hashes == 0]
-    assert not missing, f"requirements/{lock}.txt: no sha256 for {missing}"
+    assert not missing, f"{INPUTS.FILES[lock]}: no sha256 for {missing}"
 
 
 def test_a_package_has_one_version_in_every_lock() -> None:
@@ -90,7 +90,7 @@ def test_a_package_has_one_version_in_every_lock() -> None:
     for lock in ("serve", "client"):
         assert PINS[lock].keys() <= dev.keys(), f"{lock} pins what dev does not"
         moved = {n: (v, dev[n][0]) for n, (v, _) in PINS[lock].items() if dev[n][0] != v}
-        assert not moved, f"requirements/{lock}.txt differs from dev.txt: {moved}"
+        assert not moved, f"{INPUTS.FILES[lock]} differs from requirements-dev.txt: {moved}"
 
 
 def test_dev_tools_are_pinned_exactly_in_pyproject() -> None:

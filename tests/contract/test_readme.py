@@ -297,7 +297,7 @@ def test_readme_block_runs(block: Block, server: Server, tmp_path: Path) -> None
         "grpcurl" in block.code
         and shutil.which("grpcurl", path=str(Path(sys.prefix) / "bin")) is None
     ):
-        pytest.fail("grpcurl is not in .venv/bin (the tools extra: requirements/venv.sh)")
+        pytest.fail("grpcurl is not in .venv/bin (the tools extra: install/venv.sh)")
     cwd = _workdir(tmp_path)
     done = run_block(block, server, cwd)
     assert done.returncode == 0, (

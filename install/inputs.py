@@ -1,10 +1,12 @@
-"""What each lock in requirements/ must satisfy, read from pyproject.toml alone.
+"""The project's locks: where each lives and what it must satisfy, read from pyproject.toml.
 
-``python requirements/inputs.py NAME`` prints the top-level requirements of lock NAME (one per
+``python install/inputs.py NAME`` prints the top-level requirements of lock NAME (one per
 line, pip's requirements format): the base dependencies, the lock's extras with the project's
 references to its own extras expanded, the build-system requirements for the locks that build
-the package, and pip itself for the locks that make a virtual environment. ``requirements/lock.sh``
-compiles them; ``tests/test_lock.py`` checks each lock against them.
+the package, and pip itself for the locks that make a virtual environment.
+``python install/inputs.py --file NAME`` prints the lock's file (relative to the repository).
+``install/lock.sh`` compiles them, ``install/venv.sh`` installs one, ``tests/test_lock.py``
+checks each against them.
 """
 
 from __future__ import annotations
@@ -20,6 +22,13 @@ LOCKS: dict[str, tuple[tuple[str, ...], bool]] = {
     "dev": (("serve", "train", "dev", "tools"), True),
     "serve": (("serve", "tools"), True),
     "client": ((), False),
+}
+# lock name -> its file, relative to the repository (pip-tools' naming: requirements.txt is
+# what the service runs on)
+FILES: dict[str, str] = {
+    "dev": "requirements-dev.txt",
+    "serve": "requirements.txt",
+    "client": "requirements-client.txt",
 }
 _SELF = re.compile(r"^celldepth\[(?P<extras>[^\]]+)\]\s*$")
 
@@ -60,4 +69,7 @@ def requirements(name: str, pyproject: Path = ROOT / "pyproject.toml") -> list[s
 
 
 if __name__ == "__main__":
-    print("\n".join(requirements(sys.argv[1])))
+    if sys.argv[1] == "--file":
+        print(FILES[sys.argv[2]])
+    else:
+        print("\n".join(requirements(sys.argv[1])))
