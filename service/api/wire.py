@@ -9,12 +9,9 @@ Maps travel as little-endian float32, row-major (H, W) µm: raw bytes in gRPC, b
 
 from __future__ import annotations
 
-import base64
 from collections.abc import Callable
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, Final
-
-import numpy as np
 
 from celldepth.api.rest.schemas import (
     CompleteResponse,
@@ -23,6 +20,7 @@ from celldepth.api.rest.schemas import (
     TargetOut,
     WarningOut,
 )
+from celldepth.core.depthio import encode_f32, encode_f32_b64
 from celldepth.core.warnings import to_header
 from celldepth.engine_types import CompleteResult, PlanResult
 
@@ -31,16 +29,6 @@ if TYPE_CHECKING:
 
 UNITS: Final = "um"
 DTYPE: Final = "float32"
-
-
-def f32_bytes(arr: np.ndarray) -> bytes:
-    """A float32 (H, W) µm map as little-endian, row-major bytes (gRPC's ``depth``)."""
-    return np.ascontiguousarray(arr, dtype="<f4").tobytes()
-
-
-def depth_b64(arr: np.ndarray) -> str:
-    """Base64 of :func:`f32_bytes` (the JSON answer's ``depth_b64``, ``uncertainty_b64``)."""
-    return base64.b64encode(f32_bytes(arr)).decode("ascii")
 
 
 def _rounded(timings_ms: dict[str, float]) -> dict[str, float]:
@@ -57,7 +45,7 @@ def complete_to_rest(r: CompleteResult) -> dict[str, Any]:
         height=h,
         units=UNITS,
         dtype=DTYPE,
-        depth_b64=depth_b64(r.depth),
+        depth_b64=encode_f32_b64(r.depth),
         model=ModelRef(**r.model),
         method=r.method,
         pixel_size_um=r.pixel_size_um,
@@ -67,7 +55,7 @@ def complete_to_rest(r: CompleteResult) -> dict[str, Any]:
         timings_ms=_rounded(r.timings_ms),
         tta=r.tta,
         warnings=[WarningOut(code=w.code, message=w.message) for w in r.warnings],
-        uncertainty_b64=None if r.uncertainty is None else depth_b64(r.uncertainty),
+        uncertainty_b64=None if r.uncertainty is None else encode_f32_b64(r.uncertainty),
         uncertainty_source=r.uncertainty_source,
         expected_mae_um=r.expected_mae_um,
     ).model_dump()
@@ -139,7 +127,7 @@ def complete_to_grpc(r: CompleteResult, pb2: ModuleType) -> celldepth_pb2.Comple
         height=h,
         units=UNITS,
         dtype=DTYPE,
-        depth=f32_bytes(r.depth),
+        depth=encode_f32(r.depth),
         model=pb2.ModelRef(**r.model),
         method=r.method,
         pixel_size_um=r.pixel_size_um,
@@ -149,7 +137,7 @@ def complete_to_grpc(r: CompleteResult, pb2: ModuleType) -> celldepth_pb2.Comple
         timings_ms=r.timings_ms,
         tta=r.tta,
         warnings=[pb2.Warning(code=w.code, message=w.message) for w in r.warnings],
-        uncertainty=b"" if r.uncertainty is None else f32_bytes(r.uncertainty),
+        uncertainty=b"" if r.uncertainty is None else encode_f32(r.uncertainty),
         uncertainty_source=r.uncertainty_source,
         expected_mae_um=r.expected_mae_um,
     )

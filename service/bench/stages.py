@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from celldepth.api.wire import depth_b64
 from celldepth.bench.common import CONTACT_COUNTS, Frame, synthetic_frame, time_ms
 from celldepth.core import augment, contacts, imageio, preprocess
 from celldepth.core.dataset import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM
+from celldepth.core.depthio import encode_f32_b64
 from celldepth.engine import CompleteRequest, Engine
 from celldepth.runtime.session import open_session
 from celldepth.settings import Settings
@@ -55,7 +55,7 @@ def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
         "global_fill": lambda: augment.global_fill(pts, shape),
         "onnx_inference": lambda: session.run(["depth"], feeds),
         "encode_npy": lambda: imageio.encode_npy(depth),
-        "encode_json_b64": lambda: depth_b64(depth),
+        "encode_json_b64": lambda: encode_f32_b64(depth),
         "encode_png16": lambda: imageio.encode_png16(depth),
         "encode_tiff_f32": lambda: imageio.encode_tiff_f32(depth),
     }

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from celldepth.core.depthio import decode_f32, encode_f32_b64
 from celldepth.core.warnings import RequestWarning
 
 if TYPE_CHECKING:
@@ -59,7 +60,7 @@ class DepthResult:
         unc = body.get("uncertainty_b64")
         mae = body.get("expected_mae_um")
         return cls(
-            depth=f32_map(base64.b64decode(body["depth_b64"]), *shape),
+            depth=decode_f32(base64.b64decode(body["depth_b64"]), *shape),
             model=dict(body["model"]),
             request_id=body["request_id"],
             method=body["method"],
@@ -73,7 +74,7 @@ class DepthResult:
                 for w in body.get("warnings") or []
                 if isinstance(w, dict)
             ],
-            uncertainty=f32_map(base64.b64decode(unc), *shape) if unc else None,
+            uncertainty=decode_f32(base64.b64decode(unc), *shape) if unc else None,
             uncertainty_source=str(body.get("uncertainty_source", "none")),
             expected_mae_um=None if mae is None else float(mae),
         )
@@ -82,7 +83,7 @@ class DepthResult:
     def from_grpc(cls, r: celldepth_pb2.CompleteResponse) -> DepthResult:
         """A celldepth.v1.CompleteResponse message (empty strings read as the defaults)."""
         return cls(
-            depth=f32_map(r.depth, r.height, r.width),
+            depth=decode_f32(r.depth, r.height, r.width),
             model={"name": r.model.name, "version": r.model.version, "sha256": r.model.sha256},
             request_id=r.request_id,
             method=r.method,
@@ -92,7 +93,7 @@ class DepthResult:
             timings_ms=dict(r.timings_ms),
             tta=r.tta or "none",
             warnings=[RequestWarning(w.code, w.message) for w in r.warnings],
-            uncertainty=f32_map(r.uncertainty, r.height, r.width) if r.uncertainty else None,
+            uncertainty=decode_f32(r.uncertainty, r.height, r.width) if r.uncertainty else None,
             uncertainty_source=r.uncertainty_source or "none",
             expected_mae_um=r.expected_mae_um if r.HasField("expected_mae_um") else None,
         )
@@ -105,7 +106,7 @@ class DepthResult:
             "height": h,
             "units": "um",
             "dtype": "float32",
-            "depth_b64": f32_b64(self.depth),
+            "depth_b64": encode_f32_b64(self.depth),
             "model": dict(self.model),
             "method": self.method,
             "pixel_size_um": self.pixel_size_um,
@@ -115,7 +116,9 @@ class DepthResult:
             "timings_ms": dict(self.timings_ms),
             "tta": self.tta,
             "warnings": [{"code": w.code, "message": w.message} for w in self.warnings],
-            "uncertainty_b64": None if self.uncertainty is None else f32_b64(self.uncertainty),
+            "uncertainty_b64": (
+                None if self.uncertainty is None else encode_f32_b64(self.uncertainty)
+            ),
             "uncertainty_source": self.uncertainty_source,
             "expected_mae_um": self.expected_mae_um,
         }
@@ -128,18 +131,6 @@ class Target:
     x: int
     y: int
     region: int
-
-
-def f32_map(raw: bytes, height: int, width: int) -> np.ndarray:
-    """Little-endian float32 row-major bytes (both transports' wire layout) as a writable
-    float32 (height, width) array."""
-    return np.frombuffer(raw, dtype="<f4").reshape(height, width).astype(np.float32)
-
-
-def f32_b64(arr: np.ndarray) -> str:
-    """A float32 (H, W) map as base64 of its little-endian row-major bytes (:func:`f32_map`'s
-    inverse after decoding)."""
-    return base64.b64encode(np.ascontiguousarray(arr, dtype="<f4").tobytes()).decode("ascii")
 
 
 def image_bytes(image: ImageIn) -> bytes:

@@ -4,6 +4,7 @@ SDK, which writes answers to files, needs none of the server's image checks (nor
 
 from __future__ import annotations
 
+import base64
 import io
 
 import cv2
@@ -72,3 +73,20 @@ def decode_tiff_f32(data: bytes) -> np.ndarray:
 def decode_npy(data: bytes) -> np.ndarray:
     """Inverse of :func:`encode_npy` (no pickles)."""
     return np.asarray(np.load(io.BytesIO(data), allow_pickle=False))
+
+
+def encode_f32(arr: np.ndarray) -> bytes:
+    """A float32 (H, W) µm map as raw little-endian, row-major bytes: the layout of both
+    transports' maps (gRPC ``depth``, ``uncertainty``; base64 of it in JSON)."""
+    return np.ascontiguousarray(arr, dtype="<f4").tobytes()
+
+
+def encode_f32_b64(arr: np.ndarray) -> str:
+    """Base64 of :func:`encode_f32` (the JSON answer's ``depth_b64``, ``uncertainty_b64``)."""
+    return base64.b64encode(encode_f32(arr)).decode("ascii")
+
+
+def decode_f32(raw: bytes, height: int, width: int) -> np.ndarray:
+    """Inverse of :func:`encode_f32`: a writable float32 (height, width) array; ValueError if
+    ``raw`` does not hold height × width values."""
+    return np.frombuffer(raw, dtype="<f4").reshape(height, width).astype(np.float32)

@@ -21,5 +21,5 @@ def test_a_short_soak_answers_no_5xx_and_refuses_every_invalid_request(tmp_path:
     assert res["server_alive_at_end"] and len(res["windows"]) == 2
     for window in res["windows"]:
         assert window["rest_p50_ms"] is not None and window["grpc_p50_ms"] is not None, window
-    assert code in (0, 1)  # 1 only when RSS grew past the bound in so short a run
+    assert code == (0 if res["passed"] else 1)  # the exit status says whether it passed
     assert "| window (min) |" in out.with_suffix(".md").read_text()
