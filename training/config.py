@@ -45,6 +45,9 @@ class TrainConfig:
     refine: bool = setting(True, "NSPN refinement (--no-refine: Table II ablation)")
     use_local: bool = setting(True, "local spread input (--no-local-aug: ablation)")
     use_global: bool = setting(True, "global fill input (--no-global-aug: ablation)")
+    # per-image ridge calibration (training/modeling/ridge.py): K image features, 0 = off
+    calibration: int = setting(0, "per-image ridge calibration: image features fitted (0: off)")
+    calibration_scale: int = setting(4, "resolution of the calibration fit: 1/4 or 1/8")
     # optimisation: the schedule counts optimizer steps (training/loop/schedule.py)
     steps: int | None = setting(
         None, "optimizer steps of the run (the schedule's length; none: epochs × steps/epoch)"
@@ -59,6 +62,12 @@ class TrainConfig:
     seed: int = setting(0, "training seed (weights, sample order, augmentation)")
     eval_every: int | None = setting(
         None, "validate and keep the best every K steps (none: every epoch)"
+    )
+    # early stop: after this many evaluation points without a better validation MAE (dev
+    # held-out contacts of the stored split), the run stops (recorded as "patience"); the rule
+    # is part of the config, fixed before the run
+    patience: int | None = setting(
+        None, "stop after this many evaluations without a better validation MAE (none: off)"
     )
     # safety cap only: a run it stops is cut short by wall time, so NOT reproducible; the
     # run's summary.json and last metrics line record that it triggered
@@ -88,6 +97,12 @@ class TrainConfig:
     jitter_noise: float = setting(0.01, "Gaussian noise sigma up to this (image in [0, 1])")
     jitter_invert: float = setting(0.5, "probability of inverting the grey image (polarity)")
     jitter_blur: float = setting(0.0, "Gaussian blur sigma up to this (px), on half the samples")
+    # appearance randomization that keeps the geometry (celldepth.training.data.appearance):
+    # each is the probability of its transform per sample (0: off)
+    jitter_tone: float = setting(0.0, "probability of a random monotone tone curve")
+    jitter_relief: float = setting(0.0, "probability of mixing in a directional relief (DIC-like)")
+    jitter_bandpass: float = setting(0.0, "probability of a random band-pass / halo filter")
+    jitter_illum: float = setting(0.0, "probability of a random illumination field")
     # frame rescale factor drawn log-uniformly from this range before cropping (apparent cell
     # size and contact density per pixel vary with it); [1, 1] = off
     scale_range: list[float] = field(
@@ -100,6 +115,7 @@ class TrainConfig:
     w_aux: float = setting(0.25, "loss weight: the deep-supervision outputs")
     w_input: float = setting(0.1, "loss weight: input contacts")
     w_smooth: float = setting(0.02, "loss weight: edge-aware smoothness")
+    w_calib: float = setting(0.25, "loss weight: the per-image ridge map at held-out contacts")
     edge_alpha: float = setting(10.0, "edge-aware smoothness: image-gradient sharpness")
     # σ head (per-pixel Laplace uncertainty, training/modeling/model.py) and its NLL weight
     uncertainty: bool = setting(False, "σ head: per-pixel Laplace scale of the error")
@@ -196,7 +212,11 @@ def validate_config(cfg: TrainConfig) -> None:
         )
     if cfg.distill_tta != "none" and not cfg.distill_teacher:
         raise ValueError("distill_teacher: required with distill_tta (a checkpoint or NAME.pt)")
-    for key in ("steps", "eval_every"):
+    if cfg.calibration < 0 or cfg.calibration_scale not in (4, 8):
+        raise ValueError("calibration must be >= 0 and calibration_scale 4 or 8")
+    if cfg.calibration and cfg.arch != ARCH_CELLDEPTH:
+        raise ValueError("calibration: the ridge calibration exists for arch celldepth only")
+    for key in ("steps", "eval_every", "patience"):
         value = getattr(cfg, key)
         if value is not None and (not isinstance(value, int) or value < 1):
             raise ValueError(f"{key} must be a positive integer or null, got {value!r}")

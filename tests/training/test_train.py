@@ -136,10 +136,10 @@ def test_config_file_then_flags(tmp_path: Path) -> None:
         build_config({}, {"crop": 100})
 
 
-CONFIGS = [  # recipe.yaml is the recipe's file (tests/training/test_recipe.py)
+CONFIGS = [  # recipe*.yaml are recipe files (tests/training/test_recipe.py)
     p
     for p in sorted((Path(__file__).resolve().parents[2] / "training" / "configs").glob("*.yaml"))
-    if p.name != "recipe.yaml"
+    if not p.name.startswith("recipe")
 ]
 
 
@@ -259,6 +259,21 @@ def test_time_budget_is_a_recorded_safety_cap(tiny: Path, tmp_path: Path) -> Non
     assert (summary["steps_done"], summary["steps_planned"]) == (1, 50)
     assert (summary["stopped_by"], summary["reproducible"]) == ("time_budget", False)
     assert _metrics(run)[-1]["stopped_by"] == "time_budget"
+
+
+def test_patience_stops_a_run_that_stopped_improving(tiny: Path, tmp_path: Path) -> None:
+    """With lr 0 the validation never improves after its first point: patience 2 stops the
+    run two evaluation points later, recorded and reproducible; without patience it runs on."""
+    common = ("--steps", "40", "--eval-every", "2", "--lr", "0", "--warmup-steps", "0")
+    run = tmp_path / "patient"
+    assert train.run(_tiny_run(tiny, run, *common, "--patience", "2")) == 0
+    summary = json.loads((run / "summary.json").read_text())
+    assert (summary["stopped_by"], summary["reproducible"]) == ("patience", True)
+    assert (summary["steps_done"], summary["best_step"]) == (6, 2)
+    assert [r["step"] for r in _metrics(run)] == [2, 4, 6]
+    full = tmp_path / "full"
+    assert train.run(_tiny_run(tiny, full, "--steps", "6", "--eval-every", "2")) == 0
+    assert json.loads((full / "summary.json").read_text())["stopped_by"] == "steps"
 
 
 def test_validation_scenes_come_from_the_stored_split(tiny: Path, tmp_path: Path) -> None:

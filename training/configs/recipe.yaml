@@ -1,4 +1,4 @@
-# The reproducible model's recipe: `celldepth-train recipe --out runs/NAME --seed S` (training/recipe.py)
+# The reproducible model's recipe (4.x; the 3.0.0 recipe is recipe-3.yaml): `celldepth-train recipe --out runs/NAME --seed S` (training/recipe.py)
 # regenerates this training data with the simulator, writes each folder's split.json, trains
 # with the step schedule below (no wall-time stop), exports NAME.onnx + NAME.pt and writes
 # RUN/provenance.json. Every data seed is derived from S (celldepth.training.recipe.derived_seed), so
@@ -45,31 +45,49 @@ train:
   arch: celldepth
   model_width: 24
   nspn_iterations: 6
+  # per-image ridge calibration (training/modeling/ridge.py): 16 image features fitted to each
+  # sample's input contacts in closed form, trained through its held-out loss
+  calibration: 16
+  calibration_scale: 4
+  w_calib: 0.25
   batch_size: 8
   crop: 256
   lr: 0.002
   weight_decay: 0.0001
   schedule: cosine
-  # three seeds side by side on 2 CPU cores: measured s/step and the arithmetic in docs/training.md
-  steps: 2400
-  warmup_steps: 100
-  eval_every: 300
+  # one run on both cores; the step count and the patience rule are fixed before the run
+  # (docs/training.md#the-reproducible-recipe): stop after 6 evaluation points (1500 steps)
+  # without a better validation MAE on the dev split's held-out contacts
+  steps: 5000
+  warmup_steps: 150
+  eval_every: 250
+  patience: 6
   samples_per_epoch: 1024
   val_counts: [50, 300]
   val_max_scenes: 24
   val_seed: 0
   contact_model: tip_max
   pixel_size_um: 0.293
-  jitter_blur: 1.0
+  # appearance randomization that keeps the geometry (celldepth.training.data.appearance)
+  # and photometric jitter: other optics, cameras, focus and illumination than the renderer's
+  jitter_gain: 0.2
+  jitter_gamma: 0.3
+  jitter_noise: 0.02
+  jitter_invert: 0.5
+  jitter_blur: 1.5
+  jitter_tone: 0.5
+  jitter_relief: 0.3
+  jitter_bandpass: 0.3
+  jitter_illum: 0.5
   num_workers: 1
-  threads: 1
+  threads: 2
   # the σ head (per-pixel Laplace scale, docs/uncertainty.md), trained with the depth
   uncertainty: true
   w_uncertainty: 0.1
 
 export:
   name: celldepth-recipe
-  version: 3.0.0
+  version: 4.0.0
   tta: none
   bench: true
 
@@ -85,6 +103,8 @@ smoke:
     steps: 3
     warmup_steps: 1
     eval_every: 2
+    patience: null
+    calibration: 4
     samples_per_epoch: 4
     val_counts: [20]
     val_max_scenes: 2

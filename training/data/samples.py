@@ -3,7 +3,9 @@
 :class:`ContactSamples` wraps a :class:`celldepth.core.dataset.Dataset` and calls only its
 ``image()`` and ``contacts()``: dense ``depth/`` is never read here. Per sample:
 
-1. photometric jitter of the raw grey image (gain, gamma, noise; image in [0, 1]) and, when
+1. appearance randomization and photometric jitter of the raw grey image (tone, relief,
+   band-pass, illumination: celldepth.training.data.appearance; gain, gamma, noise, polarity,
+   blur; image in [0, 1]) and, when
    ``scale_range`` is not (1, 1), a random rescale of the frame and its contact coordinates
    (cells look larger or smaller and contacts denser or sparser per pixel, as on a rig with
    another objective or other cells; heights in µm are unchanged);
@@ -25,7 +27,7 @@ import torch
 from torch.utils.data import Dataset as TorchDataset
 
 from celldepth.core import preprocess, rescale
-from celldepth.training.data import split
+from celldepth.training.data import appearance, split
 from celldepth.training.data.union import SceneSource
 
 MAP_KEYS = ("image", "sparse", "weight", "fill")
@@ -46,6 +48,10 @@ class SampleSpec:
     jitter_noise: float = 0.01
     jitter_invert: float = 0.5
     jitter_blur: float = 0.0
+    jitter_tone: float = 0.0
+    jitter_relief: float = 0.0
+    jitter_bandpass: float = 0.0
+    jitter_illum: float = 0.0
     scale_range: tuple[float, float] = (1.0, 1.0)
     pixel_size_um: float = 0.293
     tip_diameter_um: float = 0.5
@@ -73,7 +79,14 @@ def jitter_image(gray: np.ndarray, spec: SampleSpec, rng: np.random.Generator) -
     """Photometric jitter of a grey image (H, W) float32 in [0, 1]: gain, gamma, noise, and
     (with probability ``jitter_invert``) inverted polarity, since the contrast sign depends on
     the focus side in bright field and differs again in phase contrast; with probability 1/2
-    a Gaussian blur of sigma up to ``jitter_blur`` px (other optics, focus and objectives)."""
+    a Gaussian blur of sigma up to ``jitter_blur`` px (other optics, focus and objectives);
+    before them, the appearance randomization of celldepth.training.data.appearance (tone,
+    relief, band-pass, illumination; ``jitter_tone`` … ``jitter_illum``)."""
+    look = appearance.AppearanceSpec(
+        spec.jitter_tone, spec.jitter_relief, spec.jitter_bandpass, spec.jitter_illum
+    )
+    if look.active:
+        gray = appearance.randomize(np.clip(gray, 0.0, 1.0).astype(np.float32), look, rng)
     if spec.jitter_blur > 0 and rng.random() < 0.5:
         sigma_px = float(rng.uniform(0.3, max(spec.jitter_blur, 0.3)))
         gray = cv2.GaussianBlur(gray, (0, 0), sigma_px)

@@ -11,6 +11,7 @@ Total loss (weights from TrainConfig)::
   + w_input   * (L1(init @ input) + L1(depth @ input))     # the paper's 70 % term
   + w_smooth  * edge-aware smoothness of depth
   + w_uncertainty * Laplace NLL(depth, sigma @ held-out)    # only for a model with a σ head
+  + w_calib   * L1(calibrated @ held-out)                  # only with the ridge calibration
 
 The NLL, mean of log(2σ) + |depth − height|/σ at the held-out contacts, trains the σ head
 (training/modeling/model.py, ``uncertainty``); with ``detach_nll_depth`` (the default) the depth
@@ -49,6 +50,7 @@ class LossWeights:
     # weight of the Laplace NLL (used when the model outputs "sigma")
     uncertainty: float = TrainConfig.w_uncertainty
     detach_nll_depth: bool = True  # the NLL does not move the depth (module docstring)
+    calib: float = TrainConfig.w_calib  # the per-image ridge map (used when it is output)
 
 
 def tip_disc_offsets(tip_diameter_um: float, pixel_size_um: float) -> tuple[tuple[int, int], ...]:
@@ -167,6 +169,13 @@ def weak_supervision_loss(
         target = depth.detach() if weights.detach_nll_depth else depth
         nll = contact_laplace_nll(target, sigma, hp, hm)
         total = total + weights.uncertainty * nll
+    calibrated = outputs.get("calibrated")
+    calib = None
+    if isinstance(calibrated, torch.Tensor):
+        if weights.tip_offsets is not None:
+            calibrated = tip_max(calibrated, weights.tip_offsets)
+        calib = contact_l1(calibrated, hp, hm)
+        total = total + weights.calib * calib
     parts = {
         "loss": float(total.detach()),
         "heldout_l1": float(held.detach()),
@@ -177,4 +186,6 @@ def weak_supervision_loss(
     }
     if nll is not None:
         parts["heldout_nll"] = float(nll.detach())
+    if calib is not None:
+        parts["heldout_calib_l1"] = float(calib.detach())
     return total, parts

@@ -40,6 +40,10 @@ def sample_spec(cfg: TrainConfig) -> SampleSpec:
         jitter_noise=cfg.jitter_noise,
         jitter_invert=cfg.jitter_invert,
         jitter_blur=cfg.jitter_blur,
+        jitter_tone=cfg.jitter_tone,
+        jitter_relief=cfg.jitter_relief,
+        jitter_bandpass=cfg.jitter_bandpass,
+        jitter_illum=cfg.jitter_illum,
         scale_range=(float(cfg.scale_range[0]), float(cfg.scale_range[1])),
         pixel_size_um=cfg.pixel_size_um,
         tip_diameter_um=cfg.tip_diameter_um,
@@ -66,6 +70,7 @@ def loss_weights(cfg: TrainConfig) -> LossWeights:
         cfg.edge_alpha,
         contact_offsets(cfg),
         uncertainty=cfg.w_uncertainty,
+        calib=cfg.w_calib,
     )
 
 

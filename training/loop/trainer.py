@@ -55,12 +55,13 @@ class TrainResult:
         return self.out / "last.pt"
 
     def summary(self) -> dict[str, Any]:
-        """``summary.json``: a run stopped by the wall-time cap is not reproducible."""
+        """``summary.json``: a run stopped by the wall-time cap is not reproducible (one
+        stopped by patience is: the rule counts evaluation points, not time)."""
         return {
             "steps_planned": self.steps_planned,
             "steps_done": self.steps_done,
             "stopped_by": self.stopped_by,
-            "reproducible": self.stopped_by == "steps",
+            "reproducible": self.stopped_by in ("steps", "patience"),
             "best_val_mae": self.best_val_mae,
             "best_step": self.best_step,
             "elapsed_s": self.elapsed_s,
@@ -155,8 +156,23 @@ def train_step(
     return parts
 
 
+def out_of_patience(r: Runner) -> bool:
+    """Whether ``cfg.patience`` evaluation points have passed without a better validation
+    MAE (rank 0 decides, every rank agrees under DDP)."""
+    if not r.cfg.patience:
+        return False
+    waited = (r.step - r.best_step) // max(r.plan.eval_every, 1)
+    stop = r.best_step >= 0 and waited >= r.cfg.patience
+    if r.world > 1:
+        flag = torch.tensor([1.0 if stop and r.rank == 0 else 0.0], device=r.device)
+        dist.all_reduce(flag, op=dist.ReduceOp.MAX)
+        stop = bool(flag.item() > 0)
+    return stop
+
+
 def train_loop(r: Runner, hooks: Sequence[Hook]) -> str:
-    """Steps until the plan's total or the wall-time cap; returns what stopped the run."""
+    """Steps until the plan's total, the patience rule or the wall-time cap; returns what
+    stopped the run."""
     stopped_by = "steps"
     while r.step < r.plan.total:
         bar = tqdm(r.loader(), desc=f"epoch {r.epoch}", disable=r.rank != 0, leave=False)
@@ -172,9 +188,12 @@ def train_loop(r: Runner, hooks: Sequence[Hook]) -> str:
                 h.after_step(r, info)
             if evaluate and r.world > 1:
                 dist.barrier()
+            if evaluate and not last and out_of_patience(r):
+                stopped_by = "patience"
+                break
             if r.step >= r.plan.total or over:
                 break
-        if stopped_by == "time_budget":
+        if stopped_by in ("time_budget", "patience"):
             break
         if r.batch_in_epoch >= r.plan.per_epoch:
             r.epoch, r.batch_in_epoch = r.epoch + 1, 0

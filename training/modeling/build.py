@@ -35,6 +35,8 @@ def network_config(cfg: TrainConfig) -> ModelConfig | UNetConfig:
         refine=cfg.refine,
         use_global=cfg.use_global,
         uncertainty=cfg.uncertainty,
+        calibration=cfg.calibration,
+        calibration_scale=cfg.calibration_scale,
     )
 
 

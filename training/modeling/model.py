@@ -23,7 +23,12 @@ with H, W multiples of 32 (the engine pads and crops; the model does not pad).
 - optional (``uncertainty``): a second 3×3 head on the 1/2-scale decoder features predicts a
   per-pixel Laplace scale σ (µm) of the height's error, upsampled, softplus + SIGMA_FLOOR_UM;
   trained by the Laplace NLL at held-out contacts (training/loop/losses.py), exported as the
-  ONNX output ``uncertainty`` (celldepth.core.uncertainty).
+  ONNX output ``uncertainty`` (celldepth.core.uncertainty);
+- optional (``calibration`` = K > 0): per-image ridge calibration (training/modeling/ridge.py):
+  K features of the image encoder alone are fitted in closed form to the request's contacts,
+  and the resulting map (µm) enters the depth encoder as a fourth channel; trained with its
+  own held-out loss term (``w_calib``), so the image features become worth calibrating. It is
+  part of the exported graph: serving needs nothing but the ONNX file.
 
 Deformable convs run only at 1/16 and the decoder stops at 1/2: on two CPU cores the
 full-resolution and 1/8 deformable work dominated ONNX Runtime latency.
@@ -42,6 +47,7 @@ from torch import Tensor, nn
 from celldepth.training.modeling.blocks import ResBlock, SPPBlock, conv_bn_relu, up_bn_relu
 from celldepth.training.modeling.deform import IMPLS
 from celldepth.training.modeling.nspn import NSPN, reinject
+from celldepth.training.modeling.ridge import RidgeCalibration
 
 
 @dataclass
@@ -57,6 +63,10 @@ class ModelConfig:
     deform_impl: str = "torch"  # "torch" (bilinear sampling) | "onnx" (export path)
     nspn_scale: int = 4  # NSPN runs at 1/nspn_scale resolution (1, 2 or 4)
     uncertainty: bool = False  # second head: per-pixel Laplace scale σ (µm) of the error
+    # per-image ridge calibration (training/modeling/ridge.py): K image features fitted to the
+    # contacts in closed form; the map enters the depth encoder as a fourth channel (0: off)
+    calibration: int = 0
+    calibration_scale: int = 4  # the fit's resolution, 1/4 or 1/8 of the frame
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
@@ -110,16 +120,17 @@ class ImageEncoder(nn.Module):
 
 
 class DepthEncoder(nn.Module):
-    """(B, 3, H, W) sparse/weight/fill -> features at 1/2, 1/4, 1/8, 1/16 (c1, c2, c3, c4).
+    """(B, n, H, W) sparse/weight/fill[/calibrated] -> features at 1/2, 1/4, 1/8, 1/16 (c1, c2,
+    c3, c4); ``n`` is 3, or 4 with the calibrated map.
 
     Large-kernel convs 7×7, 5×5, 5×5 (stride 2 each), a stride-2 3×3 conv, a deformable
     residual block and SPP at 1/16.
     """
 
-    def __init__(self, ch: tuple[int, ...], impl: str) -> None:
+    def __init__(self, ch: tuple[int, ...], impl: str, inputs: int = 3) -> None:
         super().__init__()
         c1, c2, c3, c4 = ch
-        self.s1 = conv_bn_relu(3, c1, kernel=7, stride=2)
+        self.s1 = conv_bn_relu(inputs, c1, kernel=7, stride=2)
         self.s2 = conv_bn_relu(c1, c2, kernel=5, stride=2)
         self.s3 = conv_bn_relu(c2, c3, kernel=5, stride=2)
         self.s4 = nn.Sequential(
@@ -187,7 +198,8 @@ class CellDepthNet(nn.Module):
     """forward(image, sparse, weight, fill), each (B, 1, H, W) float32, H, W % 32 == 0 ->
     {"depth": (B,1,H,W) µm ≥ 0, "init": (B,1,H,W) µm ≥ 0 before NSPN,
      "aux": [(B,1,H,W)] deep-supervision maps from 1/8 and 1/4 (µm ≥ 0)}, plus
-     "sigma": (B,1,H,W) µm ≥ SIGMA_FLOOR_UM with ``cfg.uncertainty``."""
+     "sigma": (B,1,H,W) µm ≥ SIGMA_FLOOR_UM with ``cfg.uncertainty`` and "calibrated":
+     (B,1,H,W) µm, the per-image ridge map, with ``cfg.calibration``."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -198,7 +210,12 @@ class CellDepthNet(nn.Module):
         self.cfg = cfg
         ch = channels(cfg.width)
         self.image_encoder = ImageEncoder(ch, cfg.deform_impl)
-        self.depth_encoder = DepthEncoder(ch, cfg.deform_impl)
+        self.depth_encoder = DepthEncoder(ch, cfg.deform_impl, 4 if cfg.calibration else 3)
+        self.calibration = (
+            RidgeCalibration(ch, cfg.calibration, cfg.calibration_scale)
+            if cfg.calibration
+            else None
+        )
         self.decoder = Decoder(ch)
         guide_ch = ch[2 - _GUIDE_LEVEL[cfg.nspn_scale]]
         self.nspn = NSPN(guide_ch, cfg.nspn_iterations) if cfg.refine else None
@@ -209,9 +226,13 @@ class CellDepthNet(nn.Module):
     ) -> dict[str, Any]:
         if not self.cfg.use_global:
             fill = torch.zeros_like(fill)
-        residuals, guides = self.decoder(
-            self.image_encoder(image), self.depth_encoder(torch.cat((sparse, weight, fill), 1))
-        )
+        img = self.image_encoder(image)
+        maps_in = [sparse, weight, fill]
+        calibrated = None
+        if self.calibration is not None:
+            calibrated = self.calibration(img, sparse, weight)
+            maps_in.append(calibrated)
+        residuals, guides = self.decoder(img, self.depth_encoder(torch.cat(maps_in, 1)))
         size = image.shape[-2:]
         maps = [
             nonneg(
@@ -226,6 +247,8 @@ class CellDepthNet(nn.Module):
             guide = guides[_GUIDE_LEVEL[self.cfg.nspn_scale]]
             depth = self._refine(init, guide, sparse, weight)
         out: dict[str, Any] = {"depth": depth, "init": init, "aux": maps[:-1]}
+        if calibrated is not None:
+            out["calibrated"] = calibrated
         if self.sigma_head is not None:
             raw = F.interpolate(
                 self.sigma_head(guides[-1]), size=size, mode="bilinear", align_corners=False
