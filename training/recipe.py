@@ -3,7 +3,8 @@
 One command from nothing to a shipped model, driven by ``training/configs/recipe.yaml``:
 
 1. simulate every training part into ``RUN/data/PART`` (each with its ``split.json``), seed
-   :func:`derived_seed` (S, part index); no part may use the held-out family or contrast;
+   :func:`derived_seed` (S, part index); no part may use the held-out family or contrast, nor
+   the held-out image model;
 2. train on all parts at once (``RUN/train``, the step schedule, ``--seed S``);
 3. export ``RUN/train/best.pt`` to ``RUN/model/NAME.onnx`` + ``NAME.pt``;
 4. write ``RUN/provenance.json``: the recipe's sha256, scale, seeds, every step's config (as a
@@ -43,6 +44,7 @@ from celldepth.core.hashing import sha256_file
 from celldepth.training import fields
 from celldepth.training.config import TrainConfig, build_config, check_config_keys
 from celldepth.training.sim import config as sim_config
+from celldepth.training.sim import heldout_optics
 from celldepth.training.sim.config import SimConfig
 
 if TYPE_CHECKING:
@@ -83,10 +85,19 @@ def load_recipe(path: Path, scale: str) -> dict[str, Any]:
 
 
 def check_held_out(recipe: dict[str, Any]) -> None:
-    """ValueError naming the part that uses the held-out family or contrast (or ``mixed``)."""
+    """ValueError naming the part that uses the held-out family or contrast (or ``mixed``), or
+    an image model other than the simulator's renderer (the held-out image model,
+    celldepth.training.sim.heldout_optics, images test sets only)."""
     held = recipe["held_out"]
     for part in recipe["parts"]:
         flags = part["flags"]
+        model = {**(recipe.get("simulate") or {}), **flags}.get("image_model")
+        if model is not None and str(model) != sim_config.DEFAULT_IMAGE_MODEL:
+            raise ValueError(
+                f"parts[{part['name']}]: image_model {model!r} is held out of training (the "
+                f"default {sim_config.DEFAULT_IMAGE_MODEL!r} only; {heldout_optics.IMAGE_MODEL!r} "
+                "images test sets only)"
+            )
         for key in ("family", "contrast"):
             values = [str(v) for v in flags.get(key, [])]
             if held[key] in values or "mixed" in values or not values:

@@ -20,13 +20,12 @@ import pytest
 import torch
 
 from celldepth.training.config import TrainConfig
-from celldepth.training.fields import as_dict
 from celldepth.training.loop import train as train_cli
 from celldepth.training.loop.hooks import Hook, StepInfo
 from celldepth.training.loop.runner import Runner
 from celldepth.training.loop.trainer import TrainResult, train
 from celldepth.training.sim import cli as sim_cli
-from celldepth.training.sim.config import SimConfig, from_values
+from celldepth.training.sim.config import SimConfig, config_record, from_values
 from celldepth.training.sim.stage import simulate
 from tests.training.tiny_scenes import write_dataset
 
@@ -212,7 +211,8 @@ def test_simulate_function_and_command_line_write_the_same_dataset(tmp_path: Pat
     assert (a / "scenes.jsonl").read_bytes() == (b / "scenes.jsonl").read_bytes()
     assert (a / "split.json").read_bytes() == (b / "split.json").read_bytes()
     meta = json.loads((b / "dataset.json").read_text())
-    assert meta["simulate_config"] == as_dict(cfg) and SimConfig(**meta["simulate_config"]) == cfg
+    assert meta["simulate_config"] == config_record(cfg)  # as_dict(cfg) less a default image model
+    assert SimConfig(**meta["simulate_config"]) == cfg
     words = shlex.split(meta["command"])
     assert words[:4] == ["celldepth-train", "simulate", "--out", str(b)]
     assert sim_cli.config_from_args(_sim_parse(words[2:])) == cfg

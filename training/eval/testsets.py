@@ -2,14 +2,17 @@
 
 Every set is ``celldepth-train simulate --out ROOT/NAME --count N --seed S`` with the flags
 below (all: 300 planned contacts, the service planner's ``regions`` strategy) and is frozen
-under NAME (celldepth.training.eval.manifest). NAME = BASE-TAG, TAG from the simulator's
-GENERATOR_VERSION (``celldepth-sim 2`` -> ``sim2``): a changed simulator makes new sets under
-new names; a frozen set is never regenerated in place. ``celldepth-train testset make --all
---root data/test`` makes and freezes them all.
+under NAME (celldepth.training.eval.manifest). NAME = BASE-TAG, TAG from the generator string
+its dataset.json records (``celldepth-sim 2`` -> ``sim2``; a set imaged by the held-out image
+model, ``celldepth-sim 2 + heldout-optics 1`` -> ``ho1-sim2``): a changed simulator or image
+model makes new sets under new names; a frozen set is never regenerated in place.
+``celldepth-train testset make --all --root data/test`` makes and freezes them all.
 
 The held-out set is a scene family and a contrast mode the training recipe never sees:
 ``heldout_family`` / ``heldout_contrast`` under a ``held_out`` (or ``heldout``) key of
-``training/configs/recipe.yaml``; without one, family ``neuron`` + contrast ``dic``.
+``training/configs/recipe.yaml``; without one, family ``neuron`` + contrast ``dic``. The
+``heldout-optics`` set images the simulator's own scenes by the held-out image model
+(celldepth.training.sim.heldout_optics), which no training part may use.
 """
 
 from __future__ import annotations
@@ -18,7 +21,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from celldepth.training.sim import GENERATOR_VERSION
+from celldepth.training.sim import GENERATOR_VERSION, heldout_optics
+from celldepth.training.sim.config import DEFAULT_IMAGE_MODEL, generator_version
 
 COMMON = ("--contacts", "300", "--contact-strategy", "regions")
 RECIPE = Path(__file__).resolve().parents[1] / "configs" / "recipe.yaml"
@@ -37,8 +41,17 @@ class TestSetSpec:
     seed: int
     flags: tuple[str, ...] = ()
 
+    def generator(self, simulator: str = GENERATOR_VERSION) -> str:
+        """The generator string the set's dataset.json records for the simulator version
+        ``simulator`` (joined by the image model's version when the flags pick one)."""
+        model = DEFAULT_IMAGE_MODEL
+        for flag, value in zip(self.flags, self.flags[1:], strict=False):
+            model = value if flag == "--image-model" else model  # the last one wins
+        return generator_version(model, simulator)
+
     def name(self, generator: str = GENERATOR_VERSION) -> str:
-        return f"{self.base}-{generator_tag(generator)}"
+        """BASE-TAG for the simulator version ``generator`` (module docstring)."""
+        return f"{self.base}-{generator_tag(self.generator(generator))}"
 
     def simulate_args(self, out: str | Path) -> list[str]:
         """Arguments of ``celldepth-train simulate`` (after the subcommand) for this set (its
@@ -48,10 +61,19 @@ class TestSetSpec:
 
 
 def generator_tag(version: str) -> str:
-    """``celldepth-sim 2`` -> ``sim2``; other strings: their alphanumerics."""
-    m = re.fullmatch(r"celldepth-sim\s+(\S+)", version.strip())
-    body = f"sim{m.group(1)}" if m else version
-    return re.sub(r"[^A-Za-z0-9.]+", "", body)
+    """``celldepth-sim 2`` -> ``sim2``; other strings: their alphanumerics. Parts joined by
+    ``+``: each added part ``NAME V`` as NAME's initials and V, before the first part's tag,
+    so a name still ends in the simulator's (``celldepth-sim 2 + heldout-optics 1`` ->
+    ``ho1-sim2``)."""
+    first, *added = (part.strip() for part in version.split("+"))
+    m = re.fullmatch(r"celldepth-sim\s+(\S+)", first)
+    body = f"sim{m.group(1)}" if m else first
+    tags = []
+    for part in added:
+        words, _, v = part.rpartition(" ")
+        initials = "".join(w[0] for w in re.split(r"[^A-Za-z0-9]+", words) if w)
+        tags.append(re.sub(r"[^A-Za-z0-9.]+", "", initials + v if words else part))
+    return "-".join([*tags, re.sub(r"[^A-Za-z0-9.]+", "", body)])
 
 
 def heldout_choice(path: Path = RECIPE) -> tuple[str, str, str]:
@@ -105,6 +127,22 @@ def standard(recipe: Path = RECIPE) -> list[TestSetSpec]:
         TestSetSpec("40x", "40x objective (0.1465 µm/px)", 30, 6, ("--pixel-size", "0.1465")),
         TestSetSpec("hoffman", "Hoffman modulation contrast", 30, 7, ("--contrast", "hoffman")),
         TestSetSpec("dic", "DIC (Nomarski)", 30, 8, ("--contrast", "dic")),
+        TestSetSpec(
+            heldout_optics.IMAGE_MODEL,
+            "held-out image model: HeLa and fibroblast scenes imaged by an independently "
+            "written optics model (bright field, phase contrast, DIC)",
+            30,
+            10,
+            (
+                "--image-model",
+                heldout_optics.IMAGE_MODEL,
+                "--contrast",
+                "mixed",
+                "--family",
+                "hela",
+                "fibroblast",
+            ),
+        ),
         TestSetSpec(
             f"heldout-{fam}-{con}",
             f"held out: family {fam} and contrast {con}, never in the training recipe",

@@ -16,9 +16,18 @@ from typing import Any
 
 from celldepth.training import fields
 from celldepth.training.fields import about, required, setting
-from celldepth.training.sim import camera, contact_plans, contacts_sim
+from celldepth.training.sim import (
+    GENERATOR_VERSION,
+    camera,
+    contact_plans,
+    contacts_sim,
+    heldout_optics,
+)
 from celldepth.training.sim.families import FAMILIES
 from celldepth.training.sim.optics import CONTRASTS
+from celldepth.training.sim.simulate import IMAGE_MODELS
+
+DEFAULT_IMAGE_MODEL = IMAGE_MODELS[0]
 
 CHOICES: dict[str, tuple[str, ...]] = {
     "family": tuple(FAMILIES),
@@ -54,6 +63,12 @@ class SimConfig:
         "older --contrast; mixed = brightfield|phase (used without --contrast)",
         choices=("brightfield", "phase", "mixed"),
     )
+    image_model: str = setting(
+        DEFAULT_IMAGE_MODEL,
+        "image formation: sim (the renderer) or heldout-optics (the held-out model: test sets "
+        "only, never training; contrast brightfield|phase|dic)",
+        choices=IMAGE_MODELS,
+    )
     bit_depth: list[str] = field(
         default_factory=lambda: ["8"],
         metadata=about("camera output: 8|12|16|mixed", metavar="NAME"),
@@ -88,13 +103,17 @@ class SimConfig:
     z_step: float = setting(0.1, "contact z step, µm")
 
 
-def _names(flag: str, key: str, values: list[str]) -> list[str]:
-    """Validated choice list: ``mixed`` expands to all; ValueError naming the flag if unknown."""
+def _names(
+    flag: str, key: str, values: list[str], valid: tuple[str, ...] | None = None
+) -> list[str]:
+    """Validated choice list: ``mixed`` expands to all ``valid`` (default ``CHOICES[key]``);
+    ValueError naming the flag if unknown."""
+    valid = CHOICES[key] if valid is None else valid
     if "mixed" in values:
-        return list(CHOICES[key])
-    bad = [v for v in values if v not in CHOICES[key]]
+        return list(valid)
+    bad = [v for v in values if v not in valid]
     if bad:
-        raise ValueError(f"{flag}: unknown {bad}; valid: {', '.join(CHOICES[key])}, mixed")
+        raise ValueError(f"{flag}: unknown {bad}; valid: {', '.join(valid)}, mixed")
     return list(dict.fromkeys(values))
 
 
@@ -110,14 +129,23 @@ def check(cfg: SimConfig) -> None:
         raise ValueError(f"--pixel-size: one value or LO HI, all > 0, got {cfg.pixel_size}")
     if not 0.0 <= cfg.val_fraction < 1.0:
         raise ValueError(f"--val-fraction: must be in [0, 1), got {cfg.val_fraction}")
+    if cfg.image_model not in IMAGE_MODELS:
+        raise ValueError(f"--image-model: one of {', '.join(IMAGE_MODELS)}, got {cfg.image_model}")
+
+
+def _contrasts(cfg: SimConfig) -> list[str]:
+    """The contrast list of ``cfg``, validated against its image model's modes."""
+    legacy = ["brightfield", "phase"] if cfg.modality == "mixed" else [cfg.modality]
+    valid = None if cfg.image_model == DEFAULT_IMAGE_MODEL else heldout_optics.MODES
+    return _names("--contrast", "contrast", cfg.contrast or legacy, valid)
 
 
 def settings(cfg: SimConfig) -> dict[str, Any]:
     """The ``generator_settings`` of ``cfg`` (choices resolved); ValueError naming the flag."""
     check(cfg)
-    legacy = ["brightfield", "phase"] if cfg.modality == "mixed" else [cfg.modality]
-    contrast = _names("--contrast", "contrast", cfg.contrast or legacy)
+    contrast = _contrasts(cfg)
     px = sorted(cfg.pixel_size)
+    model = {} if cfg.image_model == DEFAULT_IMAGE_MODEL else {"image_model": cfg.image_model}
     return {
         "seed": cfg.seed,
         "count": cfg.count,
@@ -136,7 +164,38 @@ def settings(cfg: SimConfig) -> dict[str, Any]:
         "tip_diameter": cfg.tip_diameter,
         "z_step": cfg.z_step,
         "mitotic_fraction": cfg.mitotic_fraction,
+        **model,
     }
+
+
+def image_model(resolved: dict[str, Any]) -> str:
+    """The image model of resolved settings (:func:`settings`; absent: the default)."""
+    return str(resolved.get("image_model", DEFAULT_IMAGE_MODEL))
+
+
+def generator_version(model: str = DEFAULT_IMAGE_MODEL, base: str = GENERATOR_VERSION) -> str:
+    """The generator string a data set of image model ``model`` records: the simulator's
+    version ``base``, joined by the held-out model's (``celldepth-sim 2 + heldout-optics 1``)."""
+    if model == DEFAULT_IMAGE_MODEL:
+        return base
+    if model != heldout_optics.IMAGE_MODEL:
+        raise ValueError(f"--image-model: one of {', '.join(IMAGE_MODELS)}, got {model}")
+    return f"{base} + {heldout_optics.VERSION}"
+
+
+def config_record(cfg: SimConfig) -> dict[str, Any]:
+    """``cfg`` as the JSON dict dataset.json keeps (``image_model`` only when not the default)."""
+    record = fields.as_dict(cfg)
+    if cfg.image_model == DEFAULT_IMAGE_MODEL:
+        del record["image_model"]
+    return record
+
+
+def image_model_meta(resolved: dict[str, Any]) -> dict[str, Any]:
+    """dataset.json's extra keys for the held-out model (its ranges); none for the default."""
+    if image_model(resolved) == DEFAULT_IMAGE_MODEL:
+        return {}
+    return {"image_model": image_model(resolved), "image_model_ranges": heldout_optics.ranges()}
 
 
 def from_values(values: dict[str, Any]) -> SimConfig:

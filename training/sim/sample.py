@@ -49,6 +49,7 @@ def scene_config(settings: dict[str, Any], rng: np.random.Generator) -> simulate
         confluence=float(rng.uniform(*settings["confluence"])),
         mitotic_fraction=settings["mitotic_fraction"],
         render=replace(RenderConfig(), defocus_sign=sign),
+        image_model=settings.get("image_model", "sim"),  # absent: the renderer
     )
 
 

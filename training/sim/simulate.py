@@ -3,8 +3,10 @@
 A family (:mod:`celldepth.training.sim.families`) draws the cells on a canvas with a margin around
 the
 frame (cells cross the frame edge, optics see no wrap-around): true height (µm, substrate
-exactly 0), labels and optical path. :mod:`celldepth.training.sim.render` images it; the result is
-cropped to the frame. ``confluence`` is the cell density relative to a confluent monolayer
+exactly 0), labels and optical path. :mod:`celldepth.training.sim.render` images it (or, with
+``image_model="heldout-optics"``, the independently written
+:mod:`celldepth.training.sim.heldout_optics`, for test sets only); the result is cropped to the
+frame. ``confluence`` is the cell density relative to a confluent monolayer
 of the family (HeLa: ≈ 750 µm² per cell, so ``n ≈ confluence · frame area / 750 µm²``, i.e.
 10–35 cells for 30–100 % at 640×480 and 0.293 µm/px); the covered area fraction is an
 outcome (``params["coverage"]``).
@@ -17,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from celldepth.training.sim import camera, render
+from celldepth.training.sim import camera, heldout_optics, render
 from celldepth.training.sim.families import FAMILIES, Canvas, Geometry
 from celldepth.training.sim.optics import CONTRASTS
 from celldepth.training.sim.render_config import RenderConfig
@@ -25,6 +27,7 @@ from celldepth.training.sim.render_config import RenderConfig
 __all__ = [
     "CONTRASTS",
     "FAMILIES",
+    "IMAGE_MODELS",
     "MODALITIES",
     "Scene",
     "SceneConfig",
@@ -32,6 +35,7 @@ __all__ = [
 ]
 
 MODALITIES = tuple(CONTRASTS)
+IMAGE_MODELS = ("sim", heldout_optics.IMAGE_MODEL)  # the renderer; the held-out model (tests only)
 
 
 @dataclass
@@ -40,7 +44,9 @@ class SceneConfig:
 
     ``modality`` is the contrast mode (:data:`MODALITIES`), ``family`` the scene family
     (:data:`FAMILIES`); ``spread_area_um2`` None = the family's own range; ``bit_depth``
-    the camera's output depth (8, 12 or 16).
+    the camera's output depth (8, 12 or 16); ``image_model`` one of :data:`IMAGE_MODELS`
+    (``heldout-optics`` images in its own modes, ``heldout_optics.MODES``, and ignores
+    ``render`` but for the cells' Δn range).
     """
 
     height: int = 480
@@ -54,10 +60,18 @@ class SceneConfig:
     family: str = "hela"
     bit_depth: int = 8
     render: RenderConfig = field(default_factory=RenderConfig)
+    image_model: str = "sim"
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITIES:
             raise ValueError(f"modality: must be one of {MODALITIES}, got {self.modality!r}")
+        if self.image_model not in IMAGE_MODELS:
+            raise ValueError(f"image_model: one of {IMAGE_MODELS}, got {self.image_model!r}")
+        if self.image_model != "sim" and self.modality not in heldout_optics.MODES:
+            raise ValueError(
+                f"modality: the {self.image_model} model images {heldout_optics.MODES}, "
+                f"got {self.modality!r}"
+            )
         if self.family not in FAMILIES:
             raise ValueError(f"family: must be one of {tuple(FAMILIES)}, got {self.family!r}")
         if self.bit_depth not in camera.BIT_DEPTHS:
@@ -125,15 +139,26 @@ def _count_inside(geo: Geometry, canvas: Canvas, crop: tuple[slice, slice]) -> i
     return int(np.count_nonzero(inside & present[1:]))
 
 
+def _image(
+    cfg: SceneConfig, geo: Geometry, crop: tuple[slice, slice], rng: np.random.Generator
+) -> render.Rendered | heldout_optics.Imaged:
+    """The frame of ``geo`` through ``cfg.image_model``: the renderer or the held-out model."""
+    if cfg.image_model == heldout_optics.IMAGE_MODEL:
+        return heldout_optics.render_scene(
+            geo.opl, geo.absorb, cfg.modality, cfg.pixel_size_um, crop, rng, cfg.bit_depth
+        )
+    return render.render_scene(
+        geo.opl, geo.absorb, cfg.modality, cfg.pixel_size_um, crop, cfg.render, rng, cfg.bit_depth
+    )
+
+
 def simulate_scene(cfg: SceneConfig, rng: np.random.Generator) -> Scene:
     """Simulate one frame: geometry on a padded canvas, optics and camera, crop to H × W."""
     canvas = _canvas(cfg)
     geo = FAMILIES[cfg.family](canvas, rng)
     m = canvas.margin
     crop = (slice(m, m + cfg.height), slice(m, m + cfg.width))
-    out = render.render_scene(
-        geo.opl, geo.absorb, cfg.modality, cfg.pixel_size_um, crop, cfg.render, rng, cfg.bit_depth
-    )
+    out = _image(cfg, geo, crop, rng)
     lab, old = _relabel(geo.labels[crop])
     h = np.ascontiguousarray(geo.height[crop])
     params: dict[str, Any] = {

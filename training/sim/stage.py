@@ -23,10 +23,17 @@ import cv2
 import numpy as np
 
 from celldepth.core import dataset
-from celldepth.training import fields
 from celldepth.training.data import split_file
-from celldepth.training.sim import GENERATOR_VERSION, camera, contact_plans, contacts_sim
-from celldepth.training.sim.config import SimConfig, command_line, settings
+from celldepth.training.sim import camera, contact_plans, contacts_sim
+from celldepth.training.sim.config import (
+    SimConfig,
+    command_line,
+    config_record,
+    generator_version,
+    image_model,
+    image_model_meta,
+    settings,
+)
 from celldepth.training.sim.render_config import RenderConfig
 from celldepth.training.sim.sample import make_sample
 
@@ -54,7 +61,7 @@ def simulate(cfg: SimConfig, out: Path, *, workers: int = 2, overwrite: bool = F
     if (root / "dataset.json").exists() and not overwrite:
         raise FileExistsError(f"{root}: already a dataset (use --overwrite)")
     root.mkdir(parents=True, exist_ok=True)
-    record = {"simulate_config": fields.as_dict(cfg), "command": command_line(cfg, root)}
+    record = {"simulate_config": config_record(cfg), "command": command_line(cfg, root)}
     dataset.write_meta(root, _meta(resolved, record, None))
     rows = _scenes(root, resolved, cfg.count, workers)
     lines = "".join(json.dumps(r, sort_keys=True) + "\n" for r in rows)
@@ -88,7 +95,7 @@ def _meta(
 ) -> dataset.DatasetMeta:
     lo, hi = resolved["pixel_size"]
     extra: dict[str, Any] = {
-        "generator": GENERATOR_VERSION,
+        "generator": generator_version(image_model(resolved)),
         "generator_settings": resolved,
         "render_ranges": asdict(RenderConfig()),
         "cameras": {str(k): asdict(v) for k, v in camera.CAMERAS.items()},
@@ -100,6 +107,7 @@ def _meta(
             "fingerprint": contact_plans.planner_fingerprint(),
         },
         "scenes_file": "scenes.jsonl",
+        **image_model_meta(resolved),
         **record,
     }
     if lo != hi:  # one pixel size per dataset in the format: the geometric mean; per scene
