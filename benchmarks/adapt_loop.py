@@ -71,7 +71,7 @@ from celldepth.core.hashing import sha256_file
 from celldepth.training.data.split import choose_inputs
 from celldepth.training.eval import bootstrap, report, testsets
 from celldepth.training.eval.evaluate import score_scene
-from celldepth.training.eval.manifest import refuse_test_sets
+from celldepth.training.eval.guard import refuse_test_scenes
 from celldepth.training.fields import options_argv
 
 SALT = 770011  # keeps this benchmark's scene seeds apart from every other use of --seed
@@ -539,7 +539,7 @@ def parse(argv: list[str] | None) -> argparse.Namespace:
     if args.bf_data is None and Path("data/bench-bf").is_dir():
         args.bf_data = Path("data/bench-bf")
     if args.bf_data is not None:
-        refuse_test_sets(args.bf_data, "adapt_loop --bf-data")
+        refuse_test_scenes(args.bf_data, "adapt_loop --bf-data")
     args.command = command
     return args
 

@@ -13,10 +13,13 @@ failures) measures the contacts wherever a strategy says.
   celldepth.core.planner_next (no discount around the contacts taken so far), on the same
   measurement noise as ``next``.
 
-Every map is the service's (celldepth.runtime.predictor with ``--tta``; its residual correction),
-scored by dense MAE against depth/. Also the expected MAE the answer claims (mean σ) against the
-true MAE: per scene the Spearman rank correlation over the steps of ``next``, across scenes per
-count, and the mean ratio. Writes OUT.json, OUT.md (table at 50/100/150/200/300) and OUT.png.
+Test scenes are refused (celldepth.training.eval.guard.refuse_test_scenes: a frozen test set, or
+a folder holding one of its scenes, recognised by content): the benchmark reads dense truth and
+steers the planner's design. Every map is the service's (celldepth.runtime.predictor with
+``--tta``; its residual correction), scored by dense MAE against depth/. Also the expected MAE
+the answer claims (mean σ) against the true MAE: per scene the Spearman rank correlation over
+the steps of ``next``, across scenes per count, and the mean ratio. Writes OUT.json, OUT.md
+(table at 50/100/150/200/300) and OUT.png.
 
     python benchmarks/closed_loop.py --set bright-field=data/bench-bf \
         --set neuron-dic=data/bench-neuron-dic --scenes 6 --tta flip4 \
@@ -37,6 +40,8 @@ from scipy.stats import spearmanr
 from celldepth.core import contacts, metrics, planner, planner_next
 from celldepth.core.dataset import Dataset
 from celldepth.runtime.predictor import Prediction, Predictor
+from celldepth.training.eval.guard import refuse_test_scenes
+from celldepth.training.eval.manifest import TestSetError
 from celldepth.training.sim.contacts_sim import simulate_contacts
 
 STRATEGIES = ("next", "regions", "uniform")
@@ -262,11 +267,15 @@ def main(argv: list[str] | None = None) -> int:
         "--ablation", action="store_true", help=f"also run {ABLATION} (planner_next step 0 off)"
     )
     args = p.parse_args(argv)
+    roots = {name: root for name, _, root in (item.partition("=") for item in args.set)}
+    try:
+        refuse_test_scenes(list(roots.values()), "closed_loop --set")
+    except TestSetError as exc:
+        p.error(str(exc))
     model = Predictor.open(args.model, args.threads)
     model.tta = args.tta
     sets = {}
-    for item in args.set:
-        name, _, root = item.partition("=")
+    for name, root in roots.items():
         sets[name] = run_set(model, root, args)
         sets[name]["summary"] = summarize(sets[name])
     out = {

@@ -29,7 +29,8 @@ from celldepth.core.baselines import delaunay_fill
 from celldepth.core.dataset import Dataset
 from celldepth.runtime.predictor import Predictor
 from celldepth.training.data.split import choose_inputs
-from celldepth.training.eval.manifest import TestSetError, refuse_test_sets
+from celldepth.training.eval.guard import refuse_test_scenes
+from celldepth.training.eval.manifest import TestSetError
 
 
 def scene_meta(data: Path) -> dict[str, dict[str, object]]:
@@ -48,7 +49,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--count", type=int, default=300)
     args = p.parse_args(argv)
     try:
-        refuse_test_sets(str(args.data), "dense_dev_by_family")
+        refuse_test_scenes(str(args.data), "dense_dev_by_family")
     except TestSetError as exc:
         raise SystemExit(str(exc)) from None
     ds, meta = Dataset(str(args.data)), scene_meta(args.data)

@@ -33,7 +33,8 @@ from celldepth.core.dataset import Dataset
 from celldepth.core.residual import ResidualCorrection
 from celldepth.runtime.predictor import Predictor
 from celldepth.training.data.split import choose_inputs
-from celldepth.training.eval.manifest import TestSetError, refuse_test_sets
+from celldepth.training.eval.guard import refuse_test_scenes
+from celldepth.training.eval.manifest import TestSetError
 
 
 def parse(argv: list[str] | None) -> argparse.Namespace:
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> int:
     data, model_path = args.data, args.model
     counts = [int(c) for c in args.counts.split(",")]
     try:
-        refuse_test_sets(data, "dense_dev_check")
+        refuse_test_scenes(data, "dense_dev_check")
     except TestSetError as exc:
         raise SystemExit(str(exc)) from None
     ds, model = Dataset(data), Predictor.open(model_path)

@@ -2,8 +2,9 @@
 
 Every fill takes ``points`` (N,3) float (x px, y px, height µm), ``shape`` (H, W), an
 optional ``image`` and the image's ``pixel_size_um`` (µm/px, keyword) and returns float32
-(H, W) µm. Only ``ellipse`` reads the pixel size (it segments cells, whose size is in µm);
-the others work in pixels and ignore it. Definitions:
+(H, W) µm. ``ellipse`` and ``edge-aware`` need the image. Only ``ellipse`` reads the pixel
+size (it segments cells, whose size is in µm); the others work in pixels and ignore it.
+Definitions:
 
 - ``nearest``: every pixel takes the height of the Euclidean-nearest contact, contacts taken
   at their rounded pixel (exact distance transform; contacts sharing a pixel are averaged;
@@ -30,6 +31,9 @@ the others work in pixels and ignore it. Definitions:
   field is ``z0 + (h − z0)·max(0, 1 − r⁸)`` with ``r`` the normalized elliptical radius (1 on
   the ellipse): a flat-topped dome, nearly constant per cell as the paper shows; where
   ellipses overlap the higher dome wins; outside all ellipses ``z0``. Needs the image.
+- ``edge-aware``: :func:`celldepth.core.edge_fill.fill`, a weighted least-squares fill on a
+  node grid whose smoothness links are cut by the image's edges (first- and second-order
+  terms; the contacts exact). Needs the image.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ from scipy import ndimage as ndi
 from scipy import sparse
 from scipy.sparse.linalg import spsolve
 
-from celldepth.core import augment
+from celldepth.core import augment, edge_fill
 from celldepth.core.ellipses import Ellipse, cell_ellipses
 from celldepth.core.errors import FieldError, InvalidInput
 from celldepth.core.segment import segment_cells
@@ -70,6 +74,18 @@ def _points(points: np.ndarray) -> np.ndarray:
         reason = f"need an (N,3) array of x, y, height_um with N ≥ 1, got shape {pts.shape}"
         raise InvalidInput(f"contacts: {reason}", [FieldError("contacts", reason)])
     return pts[np.isfinite(pts).all(axis=1)]
+
+
+def _image(image: np.ndarray | None, shape: tuple[int, int], why: str) -> np.ndarray:
+    """``image`` of a fill that needs one (``why`` says what for); InvalidInput naming the
+    image when it is absent or its (H, W) is not ``shape``."""
+    if image is None:
+        reason = f"{why}; none was given"
+        raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
+    if tuple(image.shape[:2]) != tuple(shape):
+        reason = f"image is {image.shape[:2]}, depth grid is {tuple(shape)}"
+        raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
+    return image
 
 
 def nearest_fill(
@@ -204,12 +220,7 @@ def ellipse_fill(
 ) -> np.ndarray:
     """Five-point ellipse fitting (module doc); float32 (H,W) µm. Needs ``image``, whose cells
     are segmented at ``pixel_size_um`` (µm/px)."""
-    if image is None:
-        reason = "the ellipse method segments cells in the image; none was given"
-        raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
-    if tuple(image.shape[:2]) != tuple(shape):
-        reason = f"image is {image.shape[:2]}, depth grid is {tuple(shape)}"
-        raise InvalidInput(f"image: {reason}", [FieldError("image", reason)])
+    image = _image(image, shape, "the ellipse method segments cells in the image")
     pts = _points(points)
     ellipses = cell_ellipses(segment_cells(image, pixel_size_um=pixel_size_um))
     radii = [ell.radius(pts[:, 0], pts[:, 1]) for ell in ellipses]
@@ -239,12 +250,26 @@ def _paint_dome(out: np.ndarray, ell: Ellipse, height: float, z0: float) -> None
     win[inside] = np.maximum(win[inside], dome[inside]) if height >= z0 else dome[inside]
 
 
+def edge_aware_fill(
+    points: np.ndarray,
+    shape: tuple[int, int],
+    image: np.ndarray | None = None,
+    *,
+    pixel_size_um: float | None = None,
+) -> np.ndarray:
+    """The edge-aware fill (:mod:`celldepth.core.edge_fill`); float32 (H,W) µm. Needs
+    ``image``, whose edges it follows (in pixels: the pixel size is not read)."""
+    image = _image(image, shape, "the edge-aware method follows the image's edges")
+    return edge_fill.fill(_points(points), shape, image)
+
+
 # The classical methods, in the order the service lists them (celldepth.engine_inputs.METHODS).
 FILLS: dict[str, Fill] = {
     "delaunay": delaunay_fill,
     "nearest": nearest_fill,
     "bilinear": bilinear_fill,
     "ellipse": ellipse_fill,
+    "edge-aware": edge_aware_fill,
 }
 
 

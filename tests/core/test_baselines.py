@@ -33,7 +33,7 @@ def scene() -> Scene:
 
 
 def test_registry_and_unknown_method() -> None:
-    assert set(baselines.FILLS) == {"nearest", "delaunay", "bilinear", "ellipse"}
+    assert set(baselines.FILLS) == {"nearest", "delaunay", "bilinear", "ellipse", "edge-aware"}
     with pytest.raises(InvalidInput) as err:
         baselines.fill("kriging", _random_points(5, SHAPE), SHAPE, pixel_size_um=PX)
     assert err.value.errors[0].field == "method"

@@ -40,15 +40,18 @@ def test_summary_rows_carry_intervals_around_their_means() -> None:
     rng = np.random.default_rng(3)
     base = rng.uniform(0.5, 1.0, 12)
     net = base * rng.uniform(0.3, 0.6, 12)
+    edge = base * rng.uniform(0.6, 0.9, 12)
     scores = {
         50: {
             "network": [{"mae": float(v), "heldout_mae": float(v)} for v in net],
             "delaunay": [{"mae": float(v), "heldout_mae": float(v)} for v in base],
+            "edge-aware": [{"mae": float(v), "heldout_mae": float(v)} for v in edge],
         }
     }
     rows = {r["method"]: r for r in report.summarize(scores, 1000, 0)}
     net_row = rows["network"]
     assert net_row["mae_vs_delaunay"] == pytest.approx(net.mean() / base.mean())
+    assert net_row["heldout_vs_edge_aware"] == pytest.approx(net.mean() / edge.mean())
     for key in report.CI_KEYS:
         lo, hi = net_row["ci"][key]
         assert lo < net_row[key] < hi, key

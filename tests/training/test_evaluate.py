@@ -14,6 +14,7 @@ import torch
 
 from celldepth.core import rescale
 from celldepth.training.eval import evaluate, evaluate_cli, manifest
+from celldepth.training.eval.report import RATIO_KEYS, REFERENCES
 from celldepth.training.modeling.unet import UNetConfig, build_unet
 from tests.training.tiny_scenes import write_dataset
 
@@ -76,7 +77,7 @@ def test_two_scene_evaluation_has_every_row(tmp_path: Path) -> None:
     argv += ["--out", str(out), "--threads", "1", "--ledger", str(tmp_path / "ledger.jsonl")]
     assert evaluate_cli.run(_evaluate_args([*argv, "--bootstrap", "300"])) == 0
     report = json.loads((out / "evaluation.json").read_text())
-    methods = {"network", "no-refine", "nearest", "bilinear", "delaunay", "ellipse"}
+    methods = {"network", "no-refine", "nearest", "bilinear", "delaunay", "ellipse", "edge-aware"}
     rows = report["datasets"]["main"]["rows"]
     assert {(r["count"], r["method"]) for r in rows} == {(c, m) for c in (20, 50) for m in methods}
     for r in rows:
@@ -84,13 +85,15 @@ def test_two_scene_evaluation_has_every_row(tmp_path: Path) -> None:
         for key in ("mae", "rmse", "heldout_mae", "heldout_rmse", "mae_vs_delaunay"):
             assert r[key] is not None and np.isfinite(r[key]), (r["method"], key)
         assert r["rmse"] >= r["mae"] - 1e-9
-        for key in ("mae", "heldout_mae", "mae_vs_delaunay", "heldout_vs_delaunay"):
+        for key in ("mae", "heldout_mae", *RATIO_KEYS):
             lo, hi = r["ci"][key]
             assert lo <= r[key] + 1e-9 and r[key] <= hi + 1e-9, (r["method"], key)
-    assert all(
-        r["mae_vs_delaunay"] == pytest.approx(1.0) for r in rows if r["method"] == "delaunay"
-    )
-    assert {r["method"] for r in report["ablation_rows"]} == {"network", "no-refine", "delaunay"}
+    for ref, suffix in REFERENCES.items():
+        own = [r for r in rows if r["method"] == ref]
+        assert own and all(r[f"mae_vs_{suffix}"] == pytest.approx(1.0) for r in own)
+        assert all(r[f"heldout_vs_{suffix}"] == pytest.approx(1.0) for r in own)
+    kept = {r["method"] for r in report["ablation_rows"]}
+    assert kept == {"network", "no-refine", "delaunay", "edge-aware"}
     assert {r["method"] for r in report["datasets"]["copy"]["rows"]} == methods - {"no-refine"}
     assert report["datasets"]["main"]["testset"] == {
         "name": "tiny-sim0",

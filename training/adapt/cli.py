@@ -17,6 +17,7 @@ from celldepth.core.errors import DatasetError
 from celldepth.training import fields
 from celldepth.training.adapt.score import AdaptError
 from celldepth.training.adapt.stage import DEFAULT_STEPS, AdaptConfig, adapt
+from celldepth.training.eval.manifest import TestSetError
 
 __all__ = ["DEFAULT_STEPS", "REFUSED", "add_arguments", "config_from_args", "run"]
 
@@ -41,7 +42,7 @@ def config_from_args(args: argparse.Namespace) -> AdaptConfig:
 def run(args: argparse.Namespace) -> int:
     try:
         result = adapt(config_from_args(args), args.data, args.out, base=args.base)
-    except (AdaptError, DatasetError) as exc:
+    except (AdaptError, DatasetError, TestSetError) as exc:
         print(f"adapt: {exc}", file=sys.stderr)
         return 2
     return 0 if result.accepted else REFUSED

@@ -9,6 +9,10 @@ a partial sample is never read. Each folder keeps its stored ``split.json``
 was
 written are assigned by :func:`celldepth.training.data.split_file.extend_split`, which keeps every
 listed scene on its side. A folder is never re-split.
+
+The folders chosen are refused when they hold test scenes or held-out scenes
+(celldepth.training.eval.guard, as for every training run): captured rig data carry no family
+and pass the held-out rule; a copy of a frozen test set among the captures does not.
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from pathlib import Path
 from celldepth.core.dataset import Dataset
 from celldepth.core.errors import DatasetError
 from celldepth.training.data import split_file
+from celldepth.training.eval.guard import refuse_heldout_scenes, refuse_test_scenes
 
 MIN_SCENES = 2  # a split needs one training and one validation scene
 
@@ -43,7 +48,15 @@ def dataset_folders(roots: Sequence[str | Path]) -> list[Path]:
 
 def select_folders(folders: list[Path], pixel_size_um: float | None) -> list[Path]:
     """The folders with at least MIN_SCENES scenes at one pixel size (µm/px): ``pixel_size_um``
-    or the only one there is; DatasetError naming ``--pixel-size-um`` when several are found."""
+    or the only one there is; DatasetError naming ``--pixel-size-um`` when several are found,
+    TestSetError when one holds test or held-out scenes (module docstring)."""
+    chosen = _one_pixel_size(folders, pixel_size_um)
+    refuse_test_scenes(chosen, "adapt --data")
+    refuse_heldout_scenes(chosen, "adapt --data")
+    return chosen
+
+
+def _one_pixel_size(folders: list[Path], pixel_size_um: float | None) -> list[Path]:
     groups: dict[float, list[Path]] = {}
     for folder in folders:
         ds = Dataset(folder)

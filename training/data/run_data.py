@@ -8,6 +8,10 @@ several folders the lists are joined with the ``LABEL:NAME`` names of
 config.json,
 the checkpoints and the exported model's ``training_data`` metadata) holds its content hash
 (:mod:`celldepth.training.data.fingerprint`) and the hash of its split file.
+
+Every run (``celldepth-train train``, ``recipe``, ``adapt``) opens its data here, so here the
+test scenes are refused (celldepth.training.eval.guard): a folder that is or holds a frozen test
+set's scene, recognised by content, and one holding a scene of the held-out family and contrast.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ from celldepth.core.dataset import Dataset
 from celldepth.training.data import split_file
 from celldepth.training.data.fingerprint import dataset_record
 from celldepth.training.data.union import SEPARATOR, DatasetUnion, open_datasets
+from celldepth.training.eval.guard import refuse_heldout_scenes, refuse_test_scenes
 
 
 @dataclass
@@ -70,8 +75,11 @@ def folder_split(part: Dataset, fraction: float) -> tuple[list[str], list[str], 
 
 def open_run_data(roots: Sequence[str | Path], fraction: float) -> RunData:
     """Open ``roots`` as one dataset and read each folder's stored split (see module doc);
-    ``fraction`` is used only for a folder that has no split yet."""
+    ``fraction`` is used only for a folder that has no split yet. TestSetError for a folder
+    holding test scenes or held-out scenes."""
     ds = open_datasets(list(roots))
+    refuse_test_scenes(ds, "training data")
+    refuse_heldout_scenes(ds, "training data")
     train: list[str] = []
     val: list[str] = []
     records = []

@@ -40,13 +40,14 @@ def _training_data(value: str | Sequence[str] | None) -> list[dict[str, Any]]:
 
 def headline(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """{count: {method: {mae, rmse, imae, irmse, mae_vs_delaunay, heldout_mae,
-    heldout_vs_delaunay, ci}}} (ci: the 95 % bootstrap intervals,
-    celldepth.training.eval.report)."""
+    heldout_vs_delaunay, mae_vs_edge_aware, heldout_vs_edge_aware, ci}}} (ci: the 95 %
+    bootstrap intervals, celldepth.training.eval.report)."""
     out: dict[str, Any] = {}
     keys = ("mae", "rmse", "imae", "irmse", "mae_vs_delaunay", "heldout_mae")
+    later = ("heldout_vs_delaunay", "mae_vs_edge_aware", "heldout_vs_edge_aware", "ci")
     for r in rows:
         entry = {k: r.get(k) for k in keys}
-        entry.update({k: r[k] for k in ("heldout_vs_delaunay", "ci") if k in r})
+        entry.update({k: r[k] for k in later if k in r})
         out.setdefault(str(r["count"]), {})[r["method"]] = entry
     return out
 

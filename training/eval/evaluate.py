@@ -14,12 +14,17 @@ dense ``depth/`` where present (metrics.depth_metrics, averaged over images) and
 held-out contacts (metrics.heldout_metrics, averaged over images that have any), with 95 %
 paired bootstrap intervals over scenes (celldepth.training.eval.report). A model whose predictions
 carry an uncertainty σ also gets the coverage of its nominal intervals
-(celldepth.training.eval.uncertainty) and a reliability diagram.
+(celldepth.training.eval.uncertainty) and a reliability diagram. The classical fills are every
+method of celldepth.core.baselines.FILLS by default; two of them, ``delaunay`` and
+``edge-aware`` (celldepth.core.edge_fill), are the references that every method's MAE and
+held-out MAE are also given as ratios to (celldepth.training.eval.report.REFERENCES), and both
+stay in Table II beside the ablations.
 
 Every folder must be a frozen test set whose content matches its manifest
 (celldepth.training.eval.manifest; ``--allow-unfrozen`` scores other folders, marked unfrozen and
-kept
-out of the ledger and the model card). Each model is scored on each frozen set once
+kept out of the ledger and the model card). Sets are recognised by content too
+(celldepth.training.eval.guard.identify_set): a copy of a registered frozen set is scored as
+that set. Each model is scored on each frozen set once
 (celldepth.training.eval.ledger: ``--rescore-reason`` to score again). Writes evaluation.md,
 evaluation.json, evaluation.png (and reliability.png) into ``--out``.
 """
@@ -39,10 +44,10 @@ from celldepth.core import baselines, contacts, metrics
 from celldepth.core.uncertainty import DISTRIBUTION
 from celldepth.runtime.predictor import Predictor
 from celldepth.training.data.split import choose_inputs
-from celldepth.training.eval import ledger, manifest, progress, uncertainty
+from celldepth.training.eval import guard, ledger, progress, uncertainty
 from celldepth.training.eval.config import EvaluateConfig
 from celldepth.training.eval.manifest import TestSetError, TestSetId
-from celldepth.training.eval.report import report_head, report_md, summarize
+from celldepth.training.eval.report import REFERENCES, report_head, report_md, summarize
 
 
 def score_scene(
@@ -187,21 +192,24 @@ def evaluate(cfg: EvaluateConfig) -> EvaluateResult:
     return EvaluateResult(report, markdown, out)
 
 
-Pair = tuple[str, str, TestSetId]
+Pair = ledger.Pair
 
 
 def _release_gate(
     cfg: EvaluateConfig, models: dict[str, Predictor], datasets: list[tuple[str, Path]]
 ) -> tuple[dict[str, TestSetId], list[Pair], ledger.Ledger]:
-    """Before any scoring: every set frozen and intact (or allowed unfrozen), and no model
-    scored on a set twice without a reason. Returns the sets' ids, the (model file, model
-    sha256, set) pairs to record and the ledger; TestSetError otherwise."""
-    sets = {name: manifest.identify(path, cfg.allow_unfrozen) for name, path in datasets}
+    """Before any scoring: every set frozen and intact (or allowed unfrozen), known by its
+    scenes (celldepth.training.eval.guard.identify_set: a copy or a regeneration of a
+    registered set is that set, under its name), and no model scored on a set twice without a
+    reason (celldepth.training.eval.ledger.check_release: the set's name or any of its hashes,
+    historical ones included). Returns the sets' ids, the (model file, model key, set) pairs
+    to record and the ledger; TestSetError otherwise."""
+    sets = {name: guard.identify_set(path, cfg.allow_unfrozen) for name, path in datasets}
     if cfg.card and not all(ts.frozen for ts in sets.values()):
         raise TestSetError("--card: every set must be a frozen test set (no --allow-unfrozen)")
     files = {n: Path(p).name for n, p in [("network", cfg.model), *cfg.ablation]}
     pairs = [
-        (files[label], models[label].card.sha256, sets[name])
+        (files[label], ledger.ModelKey.of(models[label]), sets[name])
         for name, _ in datasets
         for label in (models if name == "main" else ["network"])
     ]
@@ -236,7 +244,7 @@ def _score_sets(
             "seconds_per_image": res["seconds_per_image"],
         }
         if name == "main":
-            keep = {"network", "delaunay", *(n for n, _ in cfg.ablation)}
+            keep = {"network", *REFERENCES, *(n for n, _ in cfg.ablation)}
             ablated = bool(cfg.ablation)
             report["ablation_rows"] = [r for r in rows if r["method"] in keep] if ablated else []
             examples = res["examples"]

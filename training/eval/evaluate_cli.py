@@ -45,12 +45,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--max-scenes", type=int, help="use only the first N scenes of each set")
     p.add_argument("--threads", type=int, default=0, help="ONNX Runtime intra-op threads")
     p.add_argument("--bootstrap", type=int, default=bootstrap.RESAMPLES, help="resamples")
-    p.add_argument("--ledger", type=Path, default=ledger.DEFAULT_LEDGER, help="the test ledger")
+    p.add_argument(
+        "--ledger",
+        type=Path,
+        default=ledger.DEFAULT_LEDGER,
+        help="the test ledger (default: the repository's; another file is a private ledger)",
+    )
     p.add_argument("--rescore-reason", help="why a model is scored again on a set (recorded)")
     p.add_argument(
         "--allow-unfrozen",
         action="store_true",
-        help="also score folders that are not frozen test sets (not in the ledger or a card)",
+        help="also score folders that are no frozen test set and hold no test scene (not in "
+        "the ledger or a card)",
     )
     p.add_argument("--no-uncertainty", action="store_true", help="skip σ and its coverage")
     p.add_argument("--quiet", action="store_true", help="no progress bars")

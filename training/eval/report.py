@@ -1,11 +1,14 @@
 """Evaluation summaries: means over scenes with bootstrap intervals, and the markdown report.
 
 Per (count, method) every metric is the mean over the scenes that have it; MAE, held-out MAE
-and both ratios to Delaunay carry a 95 % paired bootstrap interval over scenes
-(celldepth.training.eval.bootstrap), written ``0.192 [0.181, 0.204]`` in the tables and as
-``row["ci"][key] = [lo, hi]`` in the JSON. Rows of a model that returns an uncertainty also
-carry the mean coverage of its nominal intervals (celldepth.training.eval.uncertainty; keys
-``coverage_pixels_P``, ``coverage_heldout_P``) and its mean σ (``sigma_mean``, µm).
+and their ratios to each reference fill (:data:`REFERENCES`: Delaunay, keys ``mae_vs_delaunay``
+and ``heldout_vs_delaunay``, and the edge-aware fill, ``mae_vs_edge_aware`` and
+``heldout_vs_edge_aware``; None when the reference was not scored) carry a 95 % paired
+bootstrap interval over scenes (celldepth.training.eval.bootstrap), written
+``0.192 [0.181, 0.204]`` in the tables and as ``row["ci"][key] = [lo, hi]`` in the JSON.
+Rows of a model that returns an uncertainty also carry the mean coverage of its nominal
+intervals (celldepth.training.eval.uncertainty; keys ``coverage_pixels_P``,
+``coverage_heldout_P``) and its mean σ (``sigma_mean``, µm).
 """
 
 from __future__ import annotations
@@ -27,7 +30,10 @@ if TYPE_CHECKING:
 __all__ = ["BASELINES", "argv_of", "report_head", "report_md", "summarize"]
 
 DEPTH_KEYS = ("mae", "rmse", "imae", "irmse")
-CI_KEYS = ("mae", "heldout_mae", "mae_vs_delaunay", "heldout_vs_delaunay")
+# The fills every method is also reported against: method -> the suffix of its ratio keys.
+REFERENCES = {"delaunay": "delaunay", "edge-aware": "edge_aware"}
+RATIO_KEYS = tuple(f"{k}_vs_{s}" for s in REFERENCES.values() for k in ("mae", "heldout"))
+CI_KEYS = ("mae", "heldout_mae", *RATIO_KEYS)
 
 Scores = dict[int, dict[str, list[dict[str, float]]]]
 
@@ -35,40 +41,52 @@ Scores = dict[int, dict[str, list[dict[str, float]]]]
 def summarize(
     scores: Scores, resamples: int = bootstrap.RESAMPLES, seed: int = 0
 ) -> list[dict[str, Any]]:
-    """One row per (count, method): means over scenes, ratios of MAE to Delaunay's, and
-    ``ci`` {key: [lo, hi] | None} for CI_KEYS. Per-scene rows of a count are in scene order,
-    the same for every method (the pairing of the ratio intervals relies on it)."""
+    """One row per (count, method): means over scenes, ratios of MAE and held-out MAE to each
+    of :data:`REFERENCES`, and ``ci`` {key: [lo, hi] | None} for CI_KEYS. Per-scene rows of a
+    count are in scene order, the same for every method (the pairing of the ratio intervals
+    relies on it)."""
     rows: list[dict[str, Any]] = []
     for count, by_method in scores.items():
-        base = by_method.get("delaunay", [])
         for method, per_image in by_method.items():
             row: dict[str, Any] = {"count": count, "method": method, "images": len(per_image)}
             keys = [*DEPTH_KEYS, "heldout_mae", "heldout_rmse"]
             keys += sorted({k for r in per_image for k in r if k not in keys})
             for key in keys:
                 row[key] = _mean([r.get(key) for r in per_image])
-            row["mae_vs_delaunay"] = _ratio(row["mae"], _mean([r.get("mae") for r in base]))
-            row["heldout_vs_delaunay"] = _ratio(
-                row["heldout_mae"], _mean([r.get("heldout_mae") for r in base])
-            )
-            row["ci"] = _intervals(per_image, base, resamples, seed)
+            ci = _intervals(per_image, resamples, seed)
+            for ref, suffix in REFERENCES.items():
+                base = by_method.get(ref, [])
+                for key, ratio in (("mae", "mae_vs_"), ("heldout_mae", "heldout_vs_")):
+                    row[ratio + suffix] = _ratio(row[key], _mean([r.get(key) for r in base]))
+                    ci[ratio + suffix] = _ratio_ci(per_image, base, key, resamples, seed)
+            row["ci"] = ci
             rows.append(row)
     return rows
 
 
 def _intervals(
-    per_image: list[dict[str, float]], base: list[dict[str, float]], resamples: int, seed: int
+    per_image: list[dict[str, float]], resamples: int, seed: int
 ) -> dict[str, list[float] | None]:
     out: dict[str, list[float] | None] = {}
-    paired = len(base) == len(per_image)
-    for key, base_key in (("mae", "mae_vs_delaunay"), ("heldout_mae", "heldout_vs_delaunay")):
-        values = [r.get(key) for r in per_image]
-        ci = bootstrap.mean_ci(values, resamples, seed)
+    for key in ("mae", "heldout_mae"):
+        ci = bootstrap.mean_ci([r.get(key) for r in per_image], resamples, seed)
         out[key] = list(ci) if ci else None
-        den = [r.get(key) for r in base]
-        rci = bootstrap.ratio_ci(values, den, resamples, seed) if paired else None
-        out[base_key] = list(rci) if rci else None
     return out
+
+
+def _ratio_ci(
+    per_image: list[dict[str, float]],
+    base: list[dict[str, float]],
+    key: str,
+    resamples: int,
+    seed: int,
+) -> list[float] | None:
+    """Paired bootstrap interval of mean(key) / mean(the reference's key); None unpaired."""
+    if len(base) != len(per_image):
+        return None
+    values, den = [r.get(key) for r in per_image], [r.get(key) for r in base]
+    rci = bootstrap.ratio_ci(values, den, resamples, seed)
+    return list(rci) if rci else None
 
 
 def _mean(values: list[float | None]) -> float | None:
@@ -92,11 +110,13 @@ def fmt_ci(row: dict[str, Any], key: str, digits: int = 3) -> str:
 
 
 def table_md(rows: list[dict[str, Any]], order: list[str]) -> str:
-    """Table I layout: per count, one line per method (µm; iMAE/iRMSE in 1/µm)."""
+    """Table I layout: per count, one line per method (µm; iMAE/iRMSE in 1/µm), MAE and
+    held-out MAE each followed by their ratios to Delaunay and to the edge-aware fill."""
     head = (
         "| contacts | method | MAE µm [95 % CI] | RMSE µm | iMAE 1/µm | iRMSE 1/µm "
-        "| × Delaunay MAE [95 % CI] | held-out MAE µm [95 % CI] | held-out × Delaunay [95 % CI] "
-        "| held-out RMSE µm |\n|---|---|---|---|---|---|---|---|---|---|\n"
+        "| × Delaunay MAE [95 % CI] | × edge-aware MAE [95 % CI] | held-out MAE µm [95 % CI] "
+        "| held-out × Delaunay [95 % CI] | held-out × edge-aware [95 % CI] | held-out RMSE µm |"
+        f"\n|{'---|' * 12}\n"
     )
     rank = {m: i for i, m in enumerate(order)}
     lines = []
@@ -104,7 +124,8 @@ def table_md(rows: list[dict[str, Any]], order: list[str]) -> str:
         lines.append(
             f"| {r['count']} | {r['method']} | {fmt_ci(r, 'mae')} | {fmt(r['rmse'])} | "
             f"{fmt(r['imae'])} | {fmt(r['irmse'])} | {fmt_ci(r, 'mae_vs_delaunay', 2)} | "
-            f"{fmt_ci(r, 'heldout_mae')} | {fmt_ci(r, 'heldout_vs_delaunay', 2)} | "
+            f"{fmt_ci(r, 'mae_vs_edge_aware', 2)} | {fmt_ci(r, 'heldout_mae')} | "
+            f"{fmt_ci(r, 'heldout_vs_delaunay', 2)} | {fmt_ci(r, 'heldout_vs_edge_aware', 2)} | "
             f"{fmt(r['heldout_rmse'])} |"
         )
     return head + "\n".join(lines) + "\n"

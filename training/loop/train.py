@@ -13,12 +13,14 @@ from __future__ import annotations
 
 import argparse
 import shlex
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from celldepth.training import fields
 from celldepth.training.config import TrainConfig, build_config, load_config_file
+from celldepth.training.eval.manifest import TestSetError
 from celldepth.training.loop.runner import contact_offsets
 from celldepth.training.loop.trainer import resumed_values, train
 
@@ -75,5 +77,9 @@ def command_line(
 def run(args: argparse.Namespace) -> int:
     base = resumed_values(args.out) if args.resume else None
     cfg = config_from_args(args, base)
-    train(cfg, args.data, args.out, init=args.init, resume=args.resume)
+    try:
+        train(cfg, args.data, args.out, init=args.init, resume=args.resume)
+    except TestSetError as exc:  # the test-set guard refused the data: one line, exit 2
+        print(f"train: {exc}", file=sys.stderr)
+        return 2
     return 0

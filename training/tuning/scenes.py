@@ -1,11 +1,11 @@
 """Development scenes for the tuning sweeps: held-out contacts only, never a test set.
 
 Every sweep reads its scenes through :func:`dev_scenes`: the folders are refused if any is
-a frozen test set (celldepth.training.eval.manifest.refuse_test_sets), and each scene yields only
-its
-image and its contacts split into input and held-out (celldepth.training.data.split.heldout_scenes),
-so dense ``depth/`` is never read: a choice made here is safe on real rig data and leaks
-nothing from a test set.
+a frozen test set or holds a scene of one, recognised by content
+(celldepth.training.eval.guard.refuse_test_scenes), and each scene yields only its image and its
+contacts split into input and held-out (celldepth.training.data.split.heldout_scenes), so dense
+``depth/`` is never read: a choice made here is safe on real rig data and leaks nothing from a
+test set.
 """
 
 from __future__ import annotations
@@ -18,13 +18,14 @@ import numpy as np
 
 from celldepth.training.data.split import heldout_scenes
 from celldepth.training.data.union import SceneSource, open_datasets
-from celldepth.training.eval.manifest import refuse_test_sets
+from celldepth.training.eval.guard import refuse_test_scenes
 from celldepth.training.eval.progress import bar
 
 
 def open_dev(data: Path | list[Path], who: str) -> SceneSource:
-    """The folder(s) as one dataset (celldepth.training.data.union); TestSetError for a test set."""
-    refuse_test_sets(data, who)
+    """The folder(s) as one dataset (celldepth.training.data.union); TestSetError for a test set
+    or a folder holding test scenes."""
+    refuse_test_scenes(data, who)
     return open_datasets(data)
 
 
