@@ -119,7 +119,8 @@ def sweep(scenes: list[Scene], counts: list[int]) -> list[dict[str, Any]]:
     variants = [("chosen", edge_fill.PARAMS)]
     for name, values in SWEEP.items():
         for value in values:
-            typed = type(getattr(edge_fill.PARAMS, name))(value)
+            current = dataclasses.asdict(edge_fill.PARAMS)[name]
+            typed = type(current)(value)
             params = dataclasses.replace(edge_fill.PARAMS, **{name: typed})
             variants.append((f"{name}={typed:g}", params))
     out = []

@@ -1,7 +1,8 @@
 """Transport-free inference: decode, validate, augment, ONNX Runtime, crop; plus the classical
 fills and the contact planner. REST and gRPC receive one Engine and only translate. Beside it:
-celldepth.engine_inputs (the request field checks), celldepth.engine_plan (planning),
-celldepth.engine_types (requests and results).
+celldepth.engine_inputs (the request field checks), celldepth.engine_selfcheck (every answer's
+check against its own held-out contacts, and ``method=auto``), celldepth.engine_plan
+(planning), celldepth.engine_types (requests and results).
 
 All CPU work runs on the engine's own thread pool behind bounded admission (``submit``), so the
 event loop stays free and a full server refuses at once instead of queueing forever.
@@ -19,16 +20,22 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 
 from celldepth import engine_inputs as inputs
-from celldepth import engine_plan
+from celldepth import engine_plan, engine_selfcheck
 from celldepth.admission import Admission
 from celldepth.core import baselines, contacts, uncertainty
 from celldepth.core.errors import CellDepthError, FieldError, ModelError, NoNetworkModel, NotReady
-from celldepth.core.timing import stage
 from celldepth.core.warnings import input_in_doubt, request_warnings
-from celldepth.engine_inputs import CLASSICAL, METHODS, PIXEL_SIZE_RANGE_UM, STRATEGIES
+from celldepth.engine_inputs import (
+    AUTO,
+    CLASSICAL,
+    METHODS,
+    NETWORK,
+    PIXEL_SIZE_RANGE_UM,
+    STRATEGIES,
+)
 from celldepth.engine_types import CompleteRequest, CompleteResult, PlanRequest, PlanResult
 from celldepth.metrics import Metrics
-from celldepth.runtime.predictor import Prediction
+from celldepth.runtime.predictor import Prediction, RunOptions
 from celldepth.served import ModelSlot, ServedModel
 from celldepth.settings import Settings
 
@@ -39,6 +46,7 @@ log = logging.getLogger("celldepth.engine")
 T = TypeVar("T")
 R = TypeVar("R")
 __all__ = [
+    "AUTO",
     "CLASSICAL",
     "METHODS",
     "PIXEL_SIZE_RANGE_UM",
@@ -62,6 +70,8 @@ class Engine:
         self.metrics.track_inflight(lambda: float(self.admission.inflight))
         self.serving = ModelSlot(settings, self.metrics)  # the served model, swapped whole
         self._pool = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine")
+        # one answer pass per running request beside its self-check (celldepth.engine_selfcheck)
+        self._helpers = ThreadPoolExecutor(settings.workers, thread_name_prefix="engine-pass")
         self._warm = threading.Event()
         self._draining = False
         self.capture: Capture | None = None
@@ -135,6 +145,7 @@ class Engine:
         self.admission.close()
         done = self.admission.wait_idle(grace_s)
         self._pool.shutdown(wait=done, cancel_futures=not done)
+        self._helpers.shutdown(wait=done, cancel_futures=not done)
         if self.capture is not None:
             self.capture.close()
         return done
@@ -172,48 +183,66 @@ class Engine:
     # -- work (run on the pool) --------------------------------------------------------------
     def complete(self, req: CompleteRequest, model: ServedModel) -> CompleteResult:
         """Dense depth for one image + contacts with ``model`` (the snapshot the request was
-        admitted with); raises core errors naming the bad field."""
+        admitted with), checked against its own held-out contacts (celldepth.engine_selfcheck);
+        raises core errors naming the bad field."""
         t: dict[str, float] = {}
         method = inputs.method(req.method)
+        folds = inputs.folds(req.folds)
         px = inputs.pixel_size(req.pixel_size_um, model.pixel_size_um)
         image = inputs.image(req.image, self.settings, t)
         cset = inputs.contact_set(req.contacts, image.shape[:2], self.settings, t)
-        tta = inputs.tta(req.tta, model.tta) if method == "network" else "none"
-        if method == "network":
-            pred = self._network(model, image, cset, px, t, tta, full=True)
-        else:
-            with stage(t, "fill"):
-                filled = baselines.fill(
-                    method, cset.points, image.shape[:2], image, pixel_size_um=px
-                )
-                pred = Prediction(filled, None)
+        if method in (NETWORK, AUTO) and model.predictor is not None:
+            model.predictor.check_size(image.shape[:2], px, self.settings.max_pixels)
+        elif method == NETWORK:
+            raise _no_network()
+        tta = inputs.tta(req.tta, model.tta) if method in (NETWORK, AUTO) else "none"
+        notes = request_warnings(cset.points, image.shape[:2], px, req.pixel_size_um is not None)
+        checked = engine_selfcheck.answer(
+            engine_selfcheck.Request(
+                image,
+                cset,
+                px,
+                method,
+                folds,
+                model.predictor,
+                tta,
+                lambda c, times, norm: self._network(model, image, c, px, times, tta, norm),
+                self._helpers,
+                notes,
+            ),
+            t,
+        )
+        pred = checked.prediction
         depth = np.ascontiguousarray(pred.depth, dtype=np.float32)
-        self.metrics.observe_stages(method, t)
+        self.metrics.observe_stages(checked.method, t)
         if self.capture is not None:
             self.capture.submit(image, cset.points, cset.kinds, px, req.request_id)
-        notes = request_warnings(cset.points, image.shape[:2], px, req.pixel_size_um is not None)
-        if method == "network" and pred.uncertainty is None:
+        if checked.method == NETWORK and pred.uncertainty is None:
             notes.append(uncertainty.omitted_warning(depth.shape, self.answer_limit_bytes))
         if notes:
             codes = [n.code for n in notes]
             fields = {"request_id": req.request_id, "warnings": codes}
             log.warning("request warnings: %s", ", ".join(codes), extra={"fields": fields})
+        held = checked.heldout
         # σ cannot see a mistake that puts the input in doubt: no confident frame estimate then
         mae = None if input_in_doubt(notes) else pred.expected_mae_um
         return CompleteResult(
             depth=depth,
-            method=method,
+            method=checked.method,
             contacts_used=len(cset.points),
             contacts_merged=int(cset.merged),
             pixel_size_um=px,
             model=model.ref(),
             request_id=req.request_id,
             timings_ms=t,
-            tta=tta,
+            tta=checked.tta,
             warnings=notes,
             uncertainty=pred.uncertainty,
             uncertainty_source=pred.source,
-            expected_mae_um=mae,
+            expected_mae_um=mae if held is None else held.mae_um,
+            heldout_mae_um=None if held is None else held.mae_um,
+            heldout_mae_ci_um=None if held is None else (held.low_um, held.high_um),
+            self_check=checked.report,
         )
 
     def plan(self, req: PlanRequest, model: ServedModel) -> PlanResult:
@@ -234,21 +263,26 @@ class Engine:
         px: float,
         t: dict[str, float],
         tta: str,
-        full: bool = False,
+        normalized: np.ndarray | None = None,
     ) -> Prediction:
-        """The model's map float32 (H, W) µm (celldepth.runtime.predictor), stages timed into t;
-        with ``full`` also its uncertainty σ (predict_full), unless depth + σ (8 bytes per
-        pixel) exceed :attr:`answer_limit_bytes`."""
+        """The model's map float32 (H, W) µm (celldepth.runtime.predictor), stages timed into t,
+        with its uncertainty σ (predict_full) unless depth + σ (8 bytes per pixel) exceed
+        :attr:`answer_limit_bytes`; ``normalized``: the model-scale image normalized already
+        (celldepth.core.preprocess.normalize_image), or None."""
         predictor = model.predictor
         if predictor is None:
-            raise NoNetworkModel(
-                f"no network model bundled; use method={CLASSICAL[0]} "
-                f"(or {', '.join(CLASSICAL[1:])})",
-                [FieldError("method", "network model not available on this server")],
-            )
+            raise _no_network()
         h, w = image.shape[:2]
-        limit = self.settings.max_pixels
-        if full and 8 * h * w <= self.answer_limit_bytes:
-            return predictor.predict_full(image, cset, px, tta=tta, timings=t, max_pixels=limit)
-        depth = predictor.predict(image, cset, px, tta=tta, timings=t, max_pixels=limit)
-        return Prediction(depth, None)
+        options: RunOptions = {"tta": tta, "timings": t, "max_pixels": self.settings.max_pixels}
+        if normalized is not None:
+            options["normalized"] = normalized
+        if 8 * h * w <= self.answer_limit_bytes:
+            return predictor.predict_full(image, cset, px, **options)
+        return Prediction(predictor.predict(image, cset, px, **options), None)
+
+
+def _no_network() -> NoNetworkModel:
+    return NoNetworkModel(
+        f"no network model bundled; use method={AUTO} (the fills) or {', '.join(CLASSICAL)}",
+        [FieldError("method", "network model not available on this server")],
+    )

@@ -1,6 +1,6 @@
-"""The engine's checks of one request's fields: method, tta, strategy, count, seed, pixel size,
-tip diameter, the contacts and the image. Each raises a core error naming the field; user values
-quoted in a message go through :func:`celldepth.core.fields.show` (at most 40 characters).
+"""The engine's checks of one request's fields: method, folds, tta, strategy, count, seed, pixel
+size, tip diameter, the contacts and the image. Each raises a core error naming the field; user
+values quoted in a message go through :func:`celldepth.core.fields.show` (at most 40 characters).
 Numbers must be real numbers (not bool; count and seed integers) of any size: NaN, ±inf and
 ints beyond float range are refused, not failed on.
 
@@ -15,7 +15,16 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from celldepth.core import baselines, contacts, fields, imageio, planner, planner_next, symmetry
+from celldepth.core import (
+    baselines,
+    contacts,
+    fields,
+    imageio,
+    planner,
+    planner_next,
+    selfcheck,
+    symmetry,
+)
 from celldepth.core.errors import FieldError, InvalidInput, PayloadTooLarge
 from celldepth.core.timing import stage
 from celldepth.engine_types import ContactsIn
@@ -23,9 +32,10 @@ from celldepth.settings import Settings
 
 # The name lists of a request (tests/service/test_name_lists.py holds the transports, the SDK's
 # CLI and the docs to them); the tta modes are celldepth.core.symmetry.MODES.
+AUTO = "auto"  # the default: chosen per request from its held-out contacts (engine_selfcheck)
 NETWORK = "network"  # the method of the served model (celldepth.runtime.predictor)
 CLASSICAL = tuple(baselines.FILLS)  # the fills that need no model
-METHODS = (NETWORK, *CLASSICAL)
+METHODS = (AUTO, NETWORK, *CLASSICAL)
 STRATEGIES = (*planner.STRATEGIES, planner_next.STRATEGY)  # next: needs the network model
 PIXEL_SIZE_RANGE_UM = fields.RANGES["pixel_size_um"][:2]  # µm per pixel, as the transports
 
@@ -36,9 +46,9 @@ def _unknown(field: str, value: object, known: Iterable[str]) -> InvalidInput:
 
 
 def method(value: str | None) -> str:
-    """A request's method, stripped and lower-cased (absent: ``network``); InvalidInput if it
+    """A request's method, stripped and lower-cased (absent: ``auto``); InvalidInput if it
     is not one of :data:`METHODS`."""
-    name = (value or NETWORK).strip().lower()
+    name = (value or AUTO).strip().lower()
     if name not in METHODS:
         raise _unknown("method", value, METHODS)
     return name
@@ -53,6 +63,19 @@ def tta(value: str | None, default: str) -> str:
         return symmetry.check_mode(value, "tta")
     except ValueError:
         raise _unknown("tta", value, symmetry.MODES) from None
+
+
+def folds(value: int | None) -> int:
+    """A request's fold count (absent: celldepth.core.selfcheck.DEFAULT_FOLDS): 0 (no
+    self-check) or an integer in celldepth.core.selfcheck.FOLDS_RANGE; InvalidInput naming
+    ``folds`` if not."""
+    if value is None:
+        return selfcheck.DEFAULT_FOLDS
+    lo, hi = selfcheck.FOLDS_RANGE
+    if not _real(value, integer=True) or not (value == 0 or lo <= value <= hi):
+        reason = f"must be 0 (no self-check) or an integer from {lo} to {hi}"
+        raise InvalidInput(f"folds {fields.show(value)} {reason}", [FieldError("folds", reason)])
+    return int(value)
 
 
 def strategy(value: str) -> str:

@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from celldepth.core import contacts, planner
+from celldepth.core.selfcheck import SelfCheck
 from celldepth.core.warnings import RequestWarning
 
 ContactsIn = bytes | str | Sequence[contacts.Contact] | np.ndarray
@@ -26,6 +27,7 @@ class CompleteRequest:
     method: str | None = None
     request_id: str = ""
     tta: str | None = None  # test-time ensemble for this request; None: the server's
+    folds: int | None = None  # self-check folds (0: none); None: celldepth.core.selfcheck's
 
 
 @dataclass(kw_only=True)
@@ -34,9 +36,12 @@ class CompleteResult:
     used (µm per pixel, the request's or the default); warnings: likely mistakes in the request
     (celldepth.core.warnings), also logged; uncertainty: float32 (H, W) µm, the per-pixel Laplace
     scale σ of the error (E|error| = σ; celldepth.core.uncertainty) or None, uncertainty_source
-    where it came from ("head", "ensemble-spread" or "none"), expected_mae_um the mean of σ
-    over the frame (None without σ, and when a warning doubts the input:
-    celldepth.core.warnings.KINDS)."""
+    where it came from ("head", "ensemble-spread" or "none"); heldout_mae_um: the map's MAE
+    (µm) measured at the request's own held-out contacts with its 95 % interval
+    heldout_mae_ci_um (low, high) (both None unless the self-check measured it and no warning
+    doubts the input: celldepth.core.selfcheck, celldepth.core.warnings.KINDS); self_check: the
+    check's report; expected_mae_um: heldout_mae_um when measured, else the mean of σ over the
+    frame (None without σ, and when a warning doubts the input)."""
 
     depth: np.ndarray
     method: str
@@ -51,6 +56,9 @@ class CompleteResult:
     uncertainty: np.ndarray | None = None
     uncertainty_source: str = "none"
     expected_mae_um: float | None = None
+    heldout_mae_um: float | None = None
+    heldout_mae_ci_um: tuple[float, float] | None = None
+    self_check: SelfCheck = field(default_factory=lambda: SelfCheck("off"))
 
 
 @dataclass

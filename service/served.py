@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from celldepth.core.errors import ModelError, SwapInProgress
-from celldepth.engine_inputs import CLASSICAL, METHODS
+from celldepth.engine_inputs import AUTO, CLASSICAL, METHODS
 from celldepth.metrics import Metrics
 from celldepth.runtime.card import DEFAULT_PIXEL_SIZE_UM, DEFAULT_TIP_DIAMETER_UM, ModelCard
 from celldepth.runtime.predictor import Predictor
@@ -49,7 +49,7 @@ class ServedModel:
 
     def methods(self) -> list[str]:
         """The methods a request may name with this model (the network only when present)."""
-        return list(METHODS) if self.network_available else list(CLASSICAL)
+        return list(METHODS) if self.network_available else [AUTO, *CLASSICAL]
 
     @property
     def version(self) -> str:

@@ -10,6 +10,7 @@ Maps travel as little-endian float32, row-major (H, W) µm: raw bytes in gRPC, b
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import asdict
 from types import ModuleType
 from typing import TYPE_CHECKING, Any, Final
 
@@ -17,10 +18,12 @@ from celldepth.api.rest.schemas import (
     CompleteResponse,
     ModelRef,
     PlanResponse,
+    SelfCheckOut,
     TargetOut,
     WarningOut,
 )
 from celldepth.core.depthio import encode_f32, encode_f32_b64
+from celldepth.core.selfcheck import STATUSES, SelfCheck
 from celldepth.core.warnings import to_header
 from celldepth.engine_types import CompleteResult, PlanResult
 
@@ -58,11 +61,24 @@ def complete_to_rest(r: CompleteResult) -> dict[str, Any]:
         uncertainty_b64=None if r.uncertainty is None else encode_f32_b64(r.uncertainty),
         uncertainty_source=r.uncertainty_source,
         expected_mae_um=r.expected_mae_um,
+        heldout_mae_um=r.heldout_mae_um,
+        heldout_mae_ci_um=None if r.heldout_mae_ci_um is None else list(r.heldout_mae_ci_um),
+        self_check=SelfCheckOut(**asdict(r.self_check)),
     ).model_dump()
 
 
-def _mae_header(r: CompleteResult) -> str | None:
-    return None if r.expected_mae_um is None else f"{r.expected_mae_um:.6g}"
+def _number(value: float | None) -> str | None:
+    return None if value is None else f"{value:.6g}"
+
+
+def _interval(r: CompleteResult) -> str | None:
+    ci = r.heldout_mae_ci_um
+    return None if ci is None else f"{ci[0]:.6g},{ci[1]:.6g}"
+
+
+def _candidates(r: CompleteResult) -> str | None:
+    pairs = r.self_check.candidates.items()
+    return ", ".join(f"{name}={mae:.6g}" for name, mae in pairs) if pairs else None
 
 
 HEADERS: dict[str, Callable[[CompleteResult], str | None]] = {
@@ -76,7 +92,11 @@ HEADERS: dict[str, Callable[[CompleteResult], str | None]] = {
     "X-Warnings": lambda r: ", ".join(w.code for w in r.warnings) if r.warnings else None,
     "X-Warning-Messages": lambda r: to_header(r.warnings) if r.warnings else None,
     "X-Uncertainty-Source": lambda r: r.uncertainty_source,
-    "X-Expected-MAE-Um": _mae_header,
+    "X-Expected-MAE-Um": lambda r: _number(r.expected_mae_um),
+    "X-Heldout-MAE-Um": lambda r: _number(r.heldout_mae_um),
+    "X-Heldout-MAE-CI-Um": _interval,
+    "X-Heldout-Candidates": _candidates,
+    "X-Self-Check": lambda r: r.self_check.status,
 }
 """The headers of every /v1/complete answer (binary and JSON): name -> its value (None: the
 header is left out). CORS exposes them all (celldepth.api.rest.origin)."""
@@ -104,9 +124,27 @@ HEADER_DOCS: dict[str, dict[str, Any]] = {
         },
     },
     "X-Expected-MAE-Um": {
-        "description": "expected_mae_um, µm; absent without σ and when a warning doubts the "
-        "input (contacts_look_like_um)",
+        "description": "expected_mae_um, µm; absent without it (no self-check and no σ) and "
+        "when a warning doubts the input (contacts_look_like_um)",
         "schema": {"type": "string", "examples": ["0.213"]},
+    },
+    "X-Heldout-MAE-Um": {
+        "description": "heldout_mae_um, µm: the map's error measured on its own held-out "
+        "contacts; absent unless the self-check measured it (X-Self-Check: measured)",
+        "schema": {"type": "string", "examples": ["0.231"]},
+    },
+    "X-Heldout-MAE-CI-Um": {
+        "description": "heldout_mae_ci_um: its 95 % interval, low,high in µm; absent with it",
+        "schema": {"type": "string", "examples": ["0.198,0.268"]},
+    },
+    "X-Heldout-Candidates": {
+        "description": "self_check.candidates: method=held-out MAE (µm) of each method compared, "
+        "joined by ', '; absent unless measured",
+        "schema": {"type": "string", "examples": ["network=0.231, delaunay=0.342"]},
+    },
+    "X-Self-Check": {
+        "description": "self_check.status: measured, withheld, skipped or off",
+        "schema": {"type": "string", "enum": list(STATUSES)},
     },
 }
 """The OpenAPI description of those of :data:`HEADERS` a client reads the answer's facts from."""
@@ -140,7 +178,27 @@ def complete_to_grpc(r: CompleteResult, pb2: ModuleType) -> celldepth_pb2.Comple
         uncertainty=b"" if r.uncertainty is None else encode_f32(r.uncertainty),
         uncertainty_source=r.uncertainty_source,
         expected_mae_um=r.expected_mae_um,
+        heldout_mae_um=r.heldout_mae_um,
+        heldout_mae_ci_um=[] if r.heldout_mae_ci_um is None else list(r.heldout_mae_ci_um),
+        self_check=_self_check_to_grpc(r.self_check, pb2),
     )
+
+
+def _self_check_to_grpc(c: SelfCheck, pb2: ModuleType) -> celldepth_pb2.SelfCheck:
+    msg = pb2.SelfCheck(
+        status=c.status,
+        reason=c.reason or "",
+        folds=c.folds,
+        contacts_scored=c.contacts_scored,
+        block_px=c.block_px,
+        candidates=c.candidates,
+        chosen_by=c.chosen_by,
+    )
+    for name in ("distance_factor", "raw_mae_um", "sigma_scale"):
+        value = getattr(c, name)
+        if value is not None:
+            setattr(msg, name, value)
+    return msg
 
 
 # -- POST /v1/plan -------------------------------------------------------------------------

@@ -38,6 +38,7 @@ def _target(
 def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
     """Each performance target with measured value, limit, met and gap."""
     rest = get(res, "e2e", "rest_npy", "median")
+    one_pass = get(res, "e2e", "rest_npy_one_pass", "median")
     cpu_ms = get(res, "e2e", "rest_npy", "server_cpu_ms_per_request")
     cores = get(res, "machine", "cores_available")
     ideal = cores / (cpu_ms / 1000.0) if cpu_ms and cores else None
@@ -53,10 +54,11 @@ def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
             "ms",
         ),
         _target("REST /v1/complete at 300 contacts (PNG in, npy out), median", rest, 100.0, "ms"),
+        _target("the same with one pass (tta=none), median", one_pass, 100.0, "ms"),
         _target(
-            "the same with one pass (tta=none), median",
-            get(res, "e2e", "rest_npy_one_pass", "median"),
-            100.0,
+            "default answer (method=auto, self-check) median ≤ 2 × the one-pass median",
+            get(res, "e2e", "rest_npy_auto", "median"),
+            2 * one_pass if one_pass else None,
             "ms",
         ),
         _target("gRPC median ≤ REST median", get(res, "e2e", "grpc", "median"), rest, "ms"),

@@ -122,15 +122,19 @@ def rest_call(
     client: httpx.Client,
     frame: Frame,
     accept: str,
-    method: str = "network",
+    method: str | None = "network",
     tta: str | None = None,
+    folds: int | None = 0,
 ) -> httpx.Response:
-    """POST /v1/complete as multipart (PNG image + JSON contacts); tta None: the server's."""
+    """POST /v1/complete as multipart (PNG image + JSON contacts). None sends no field (the
+    server's default: method auto, tta the server's, folds 5); folds 0 (default here): no
+    self-check, the one-pass answer."""
     files = {
         "image": ("frame.png", frame.png, "image/png"),
         "contacts": ("contacts.json", frame.contacts_json, JSON),
     }
-    data = {"method": method, **({"tta": tta} if tta else {})}
+    fields = {"method": method, "tta": tta, "folds": None if folds is None else str(folds)}
+    data = {k: v for k, v in fields.items() if v}
     return client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
 
 
@@ -138,14 +142,15 @@ def rest_caller(
     client: httpx.Client,
     frame: Frame,
     accept: str,
-    method: str = "network",
+    method: str | None = "network",
     tta: str | None = None,
+    folds: int | None = 0,
 ) -> Callable[[], None]:
-    """One timed client call: POST /v1/complete, fail on an error status, decode the answer
-    (npy / npz with numpy, else JSON) as a client would."""
+    """One timed client call: POST /v1/complete (arguments as :func:`rest_call`), fail on an
+    error status, decode the answer (npy / npz with numpy, else JSON) as a client would."""
 
     def call() -> None:
-        response = rest_call(client, frame, accept, method, tta)
+        response = rest_call(client, frame, accept, method, tta, folds)
         response.raise_for_status()
         if accept in (NPY, NPZ):
             np.load(io.BytesIO(response.content))
@@ -177,28 +182,30 @@ def take_turns(
 
 
 def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) -> dict[str, Any]:
-    """Sequential latency (ms, client side, answer decoded) per transport and answer type,
-    with method=delaunay beside method=network (the server's test-time ensemble, and one pass:
-    tta=none), and the server's CPU ms per request.
+    """Sequential latency (ms, client side, answer decoded) per transport and answer type:
+    method=network without the self-check (folds=0: the server's test-time ensemble, and one
+    pass: tta=none), method=delaunay likewise, the default answer (``*_auto``: method=auto with
+    the self-check, nothing but image and contacts sent) and method=network with the
+    self-check, and the server's CPU ms per request.
 
     The variants take turns call by call, so drift in a shared machine's load hits all alike.
     """
     from celldepth.client.grpc_transport import GrpcTransport
 
     grpc = GrpcTransport(server.grpc_target, None, 60.0, 64 * 1024 * 1024)
+    png, contacts = frame.png, frame.contacts_json
     with httpx.Client(base_url=server.url, timeout=60.0) as client:
         variants: dict[str, Callable[[], object]] = {
             "rest_npy": rest_caller(client, frame, NPY, "network"),
             "rest_json": rest_caller(client, frame, JSON, "network"),
-            "grpc": partial(grpc.complete, frame.png, frame.contacts_json, None, "network"),
+            "grpc": partial(grpc.complete, png, contacts, None, "network", None, 0),
             "rest_npy_one_pass": rest_caller(client, frame, NPY, "network", "none"),
-            "grpc_one_pass": partial(
-                grpc.complete, frame.png, frame.contacts_json, None, "network", "none"
-            ),
+            "grpc_one_pass": partial(grpc.complete, png, contacts, None, "network", "none", 0),
             "rest_npy_delaunay": rest_caller(client, frame, NPY, "delaunay"),
-            "grpc_delaunay": lambda: grpc.complete(
-                frame.png, frame.contacts_json, None, "delaunay"
-            ),
+            "grpc_delaunay": partial(grpc.complete, png, contacts, None, "delaunay", None, 0),
+            "rest_npy_auto": rest_caller(client, frame, NPY, None, None, None),
+            "grpc_auto": partial(grpc.complete, png, contacts, None, None, None, None),
+            "rest_npy_network_checked": rest_caller(client, frame, NPY, "network", None, None),
         }
         times, cpu = take_turns(variants, runs, warmup, server.cpu_s)
     grpc.close()
@@ -210,8 +217,9 @@ def one_client(server: ServerProcess, frame: Frame, runs: int, warmup: int = 3) 
 
 
 def memory_probe(server: ServerProcess, max_pixels: int, seed: int = 0) -> dict[str, Any]:
-    """The image size where the pixel limit starts rejecting: one network request at the
-    largest accepted size (side × side with side² ≤ max_pixels) and one a row larger."""
+    """The image size where the pixel limit starts rejecting: one default request (method=auto
+    with the self-check: two network passes and the folds' maps) at the largest accepted size
+    (side × side with side² ≤ max_pixels) and one a row larger."""
     from celldepth.bench.common import synthetic_frame
 
     side = int(np.sqrt(max_pixels))
@@ -220,7 +228,7 @@ def memory_probe(server: ServerProcess, max_pixels: int, seed: int = 0) -> dict[
         for w, h in ((side, side), (side, side + 1)):
             frame = synthetic_frame(300, seed, (h, w))
             t0 = time.perf_counter()
-            status = rest_call(client, frame, NPY).status_code
+            status = rest_call(client, frame, NPY, None, None, None).status_code
             probes.append(
                 {
                     "width": w,

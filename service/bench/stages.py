@@ -61,11 +61,21 @@ def _stage_fns(frame: Frame, engine: Engine) -> dict[str, Callable[[], object]]:
     }
 
 
-def _engine_fn(engine: Engine, frame: Frame, method: str) -> Callable[[], object]:
+def _engine_fn(
+    engine: Engine, frame: Frame, method: str | None, folds: int | None
+) -> Callable[[], object]:
     req = CompleteRequest(
-        image=frame.png, contacts=frame.contacts_json, method=method, request_id="bench"
+        image=frame.png,
+        contacts=frame.contacts_json,
+        method=method,
+        request_id="bench",
+        folds=folds,
     )
     return lambda: engine.complete(req, engine.model)
+
+
+# engine totals: the one-pass answers (folds 0) and the default, method=auto with the self-check
+ENGINE_ROWS = {"network": ("network", 0), "delaunay": ("delaunay", 0), "auto": (None, None)}
 
 
 def stage_timings(
@@ -76,8 +86,9 @@ def stage_timings(
     for n in counts:
         frame = synthetic_frame(n, seed)
         rows = {name: time_ms(fn, runs) for name, fn in _stage_fns(frame, engine).items()}
-        for method in ("network", "delaunay"):
-            rows[f"engine_complete_{method}"] = time_ms(_engine_fn(engine, frame, method), runs)
+        for name, (method, folds) in ENGINE_ROWS.items():
+            fn = _engine_fn(engine, frame, method, folds)
+            rows[f"engine_complete_{name}"] = time_ms(fn, runs)
         out[str(n)] = rows
     return out
 

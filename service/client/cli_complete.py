@@ -52,7 +52,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=Path,
         help="also write the per-pixel uncertainty σ (µm) here: .tif (default), .npy or .png",
     )
-    parser.add_argument("--method", help="network (default), delaunay, nearest, bilinear, ellipse")
+    parser.add_argument(
+        "--method",
+        help="auto (default), network, delaunay, nearest, bilinear, ellipse, edge-aware",
+    )
+    parser.add_argument(
+        "--folds",
+        type=int,
+        help="self-check folds, 2-10 (default: the server's, 5); 0 = no self-check",
+    )
     parser.add_argument("--pixel-size-um", type=float, help="µm per pixel (default: the model's)")
     parser.add_argument(
         "--tta",
@@ -116,7 +124,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with client_from(args) as client:
             result = client.complete(
-                args.image, args.contacts, args.pixel_size_um, args.method, args.tta
+                args.image, args.contacts, args.pixel_size_um, args.method, args.tta, args.folds
             )
         write_depth(args.output, result, args.force)
         if args.uncertainty is not None:
@@ -143,11 +151,32 @@ def run(args: argparse.Namespace) -> int:
         f"{result.contacts_used} contacts, request {result.request_id}",
         file=sys.stderr,
     )
-    if result.expected_mae_um is not None:
-        where = f", σ map in {args.uncertainty}" if args.uncertainty is not None else ""
+    print(self_check_line(result), file=sys.stderr)
+    if result.uncertainty is not None and args.uncertainty is not None:
         print(
-            f"expected MAE {result.expected_mae_um:.3f} µm (uncertainty from "
-            f"{result.uncertainty_source}){where}",
+            f"σ map ({result.uncertainty_source}) in {args.uncertainty}",
             file=sys.stderr,
         )
     return 0
+
+
+def self_check_line(result: DepthResult) -> str:
+    """One line on how the answer checked itself: the held-out MAE with its interval and the
+    candidates compared, or why there is none."""
+    check = result.self_check
+    if result.heldout_mae_um is not None and result.heldout_mae_ci_um is not None:
+        low, high = result.heldout_mae_ci_um
+        others = ", ".join(f"{name} {mae:.3f}" for name, mae in check.candidates.items())
+        chose = f"; method=auto compared {others} µm" if check.chosen_by == "auto" else ""
+        return (
+            f"held-out MAE {result.heldout_mae_um:.3f} µm (95 % {low:.3f}-{high:.3f}), "
+            f"{check.contacts_scored} contacts in {check.folds} folds{chose}"
+        )
+    if check.status == "withheld":
+        return f"held-out MAE withheld: warning {check.reason} doubts the input"
+    if result.expected_mae_um is not None:
+        return (
+            f"no self-check ({check.status}); expected MAE {result.expected_mae_um:.3f} µm "
+            f"(uncertainty from {result.uncertainty_source})"
+        )
+    return f"no self-check ({check.status})"

@@ -82,11 +82,17 @@ class DepthClient:
         pixel_size_um: float | None = None,
         method: str | None = None,
         tta: str | None = None,
+        folds: int | None = None,
     ) -> DepthResult:
-        """Dense height map (float32 (H, W) µm) of ``image`` from ``contacts``.
+        """Dense height map (float32 (H, W) µm) of ``image`` from ``contacts``, checked against
+        its own contacts (``r.heldout_mae_um``, ``r.self_check``).
 
+        method: None or "auto" (the server's default: the method that measures best on these
+        contacts), "network" or a classical fill (``model()["methods"]``).
         tta: method=network's test-time ensemble, "none" (one pass, fastest), "hflip",
         "flip4" or "d4" (8 passes); None: the server's default (``model()["default_tta"]``).
+        folds: the self-check's folds, 2-10 (None: the server's, 5); 0 skips the check (no
+        heldout_mae_um, and method=auto answers with its default method).
 
         image: ndarray (H, W[, C]) uint8/uint16, encoded file bytes, or a path.
         contacts: (N, 3) array x, y, height_um; dicts; (x, y, h[, kind]) tuples; JSON/CSV
@@ -95,7 +101,7 @@ class DepthClient:
         img = image_bytes(image)
         body, _ = contacts_payload(contacts)
         return self._retrying(
-            lambda: self._transport.complete(img, body, pixel_size_um, method, tta)
+            lambda: self._transport.complete(img, body, pixel_size_um, method, tta, folds)
         )
 
     def plan(

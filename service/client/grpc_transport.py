@@ -100,6 +100,7 @@ class GrpcTransport:
         pixel_size_um: float | None,
         method: str | None,
         tta: str | None = None,
+        folds: int | None = None,
     ) -> DepthResult:
         req = self.pb2.CompleteRequest(
             image=image, contacts_text=contacts.decode("utf-8", "replace")
@@ -108,6 +109,8 @@ class GrpcTransport:
             req.pixel_size_um = float(pixel_size_um)
         req.method = method or ""
         req.tta = tta or ""
+        if folds is not None:
+            req.folds = int(folds)
         return DepthResult.from_grpc(self._call("Complete", req))
 
     def plan(

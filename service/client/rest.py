@@ -79,6 +79,7 @@ class RestTransport:
         pixel_size_um: float | None,
         method: str | None,
         tta: str | None = None,
+        folds: int | None = None,
     ) -> DepthResult:
         data: dict[str, str] = {}
         if pixel_size_um is not None:
@@ -87,6 +88,8 @@ class RestTransport:
             data["method"] = method
         if tta:
             data["tta"] = tta
+        if folds is not None:
+            data["folds"] = str(int(folds))
         files = {
             "image": ("image", image, "application/octet-stream"),
             "contacts": ("contacts", contacts, "text/plain"),

@@ -22,8 +22,10 @@ class Transport(Protocol):
         pixel_size_um: float | None,
         method: str | None,
         tta: str | None = None,
+        folds: int | None = None,
     ) -> DepthResult:
-        """One /v1/complete (gRPC Complete): the dense map of ``image`` from ``contacts``."""
+        """One /v1/complete (gRPC Complete): the dense map of ``image`` from ``contacts``;
+        ``folds``: the self-check's (None: the server's default, 0: none)."""
         ...
 
     def plan(

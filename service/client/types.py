@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import io
 import json
 from collections.abc import Iterable, Mapping, Sequence
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from celldepth.core.depthio import decode_f32, encode_f32_b64
+from celldepth.core.selfcheck import SelfCheck
 from celldepth.core.warnings import RequestWarning
 
 if TYPE_CHECKING:
@@ -35,8 +37,13 @@ class DepthResult:
     celldepth.core.warnings), empty when it looks right; uncertainty: float32 (H, W) µm, the
     per-pixel Laplace scale σ of the error (E|error| = σ; ±0.69σ holds half the errors, ±2.3σ
     nine in ten) or None (classical methods); uncertainty_source: "head", "ensemble-spread" or
-    "none"; expected_mae_um: the mean of σ over the frame, the map's expected MAE (None without σ,
-    and when a warning doubts the input, ``w.doubts_input``: σ cannot see that mistake).
+    "none"; heldout_mae_um: the map's MAE (µm) measured on its own contacts (each fold held out,
+    the map made from the rest and scored there; docs/uncertainty.md) and heldout_mae_ci_um its
+    95 % interval (low, high), both None unless ``self_check.status == "measured"``;
+    self_check: how the answer checked itself (folds, candidates' held-out MAE, whether
+    method=auto chose the method, the σ scale); expected_mae_um: the map's expected MAE,
+    heldout_mae_um when measured, else the mean of σ (None without either, and when a warning
+    doubts the input, ``w.doubts_input``: σ and the contacts cannot see that mistake).
     """
 
     depth: np.ndarray
@@ -52,13 +59,17 @@ class DepthResult:
     uncertainty: np.ndarray | None = None
     uncertainty_source: str = "none"
     expected_mae_um: float | None = None
+    heldout_mae_um: float | None = None
+    heldout_mae_ci_um: tuple[float, float] | None = None
+    self_check: SelfCheck = field(default_factory=lambda: SelfCheck("off"))
 
     @classmethod
     def from_rest(cls, body: Mapping[str, Any]) -> DepthResult:
         """The JSON answer of /v1/complete (absent optional keys take the defaults)."""
         shape = (body["height"], body["width"])
         unc = body.get("uncertainty_b64")
-        mae = body.get("expected_mae_um")
+        mae, held = body.get("expected_mae_um"), body.get("heldout_mae_um")
+        ci = body.get("heldout_mae_ci_um")
         return cls(
             depth=decode_f32(base64.b64decode(body["depth_b64"]), *shape),
             model=dict(body["model"]),
@@ -77,11 +88,16 @@ class DepthResult:
             uncertainty=decode_f32(base64.b64decode(unc), *shape) if unc else None,
             uncertainty_source=str(body.get("uncertainty_source", "none")),
             expected_mae_um=None if mae is None else float(mae),
+            heldout_mae_um=None if held is None else float(held),
+            heldout_mae_ci_um=None if not ci else (float(ci[0]), float(ci[1])),
+            self_check=_self_check(body.get("self_check")),
         )
 
     @classmethod
     def from_grpc(cls, r: celldepth_pb2.CompleteResponse) -> DepthResult:
         """A celldepth.v1.CompleteResponse message (empty strings read as the defaults)."""
+        from google.protobuf.json_format import MessageToDict
+
         return cls(
             depth=decode_f32(r.depth, r.height, r.width),
             model={"name": r.model.name, "version": r.model.version, "sha256": r.model.sha256},
@@ -96,6 +112,13 @@ class DepthResult:
             uncertainty=decode_f32(r.uncertainty, r.height, r.width) if r.uncertainty else None,
             uncertainty_source=r.uncertainty_source or "none",
             expected_mae_um=r.expected_mae_um if r.HasField("expected_mae_um") else None,
+            heldout_mae_um=r.heldout_mae_um if r.HasField("heldout_mae_um") else None,
+            heldout_mae_ci_um=(
+                (r.heldout_mae_ci_um[0], r.heldout_mae_ci_um[1])
+                if len(r.heldout_mae_ci_um) == 2
+                else None
+            ),
+            self_check=_self_check(MessageToDict(r.self_check, preserving_proto_field_name=True)),
         )
 
     def to_rest(self) -> dict[str, Any]:
@@ -121,7 +144,36 @@ class DepthResult:
             ),
             "uncertainty_source": self.uncertainty_source,
             "expected_mae_um": self.expected_mae_um,
+            "heldout_mae_um": self.heldout_mae_um,
+            "heldout_mae_ci_um": (
+                None if self.heldout_mae_ci_um is None else list(self.heldout_mae_ci_um)
+            ),
+            "self_check": dataclasses.asdict(self.self_check),
         }
+
+
+def _self_check(data: object) -> SelfCheck:
+    """The self_check object of an answer (REST JSON, or a gRPC SelfCheck as a dict); a server
+    without one reads as status "off"."""
+    if not isinstance(data, Mapping) or not data.get("status"):
+        return SelfCheck("off")
+
+    def number(key: str) -> float | None:
+        value = data.get(key)
+        return None if value is None else float(value)
+
+    return SelfCheck(
+        status=str(data["status"]),
+        reason=str(data["reason"]) if data.get("reason") else None,
+        folds=int(data.get("folds", 0)),
+        contacts_scored=int(data.get("contacts_scored", 0)),
+        block_px=int(data.get("block_px", 0)),
+        distance_factor=number("distance_factor"),
+        raw_mae_um=number("raw_mae_um"),
+        candidates={str(k): float(v) for k, v in (data.get("candidates") or {}).items()},
+        chosen_by=str(data.get("chosen_by") or "request"),
+        sigma_scale=number("sigma_scale"),
+    )
 
 
 @dataclass(frozen=True)

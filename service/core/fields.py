@@ -2,15 +2,16 @@
 
 One rule per field, whatever carries it:
 
-- numbers (:data:`RANGES`): ``count`` and ``seed`` are integers (as in JSON Schema: a number
-  without a fractional part, so ``300.0`` and ``3e2`` count, ``2.5`` does not), ``pixel_size_um``
-  and ``tip_diameter_um`` finite numbers, each within its range. Text forms of them (multipart
-  form fields) must be plain ASCII decimal numbers (:data:`NUMBER`): no ``nan``, ``inf``,
-  ``0x10``, ``1_000`` or non-ASCII digits. JSON bodies must carry JSON numbers (``true`` and
-  ``"12"`` are refused). A number of any length is read and range-checked exactly (a 5000-digit
-  ``count`` is out of range, not a failure of Python's 4300-digit ``int()`` limit), and JSON is
-  read by :func:`loads`, whose integers of more than :data:`JSON_INT_DIGITS` digits become the
-  float they round to (``inf`` beyond ~309 digits), outside every range.
+- numbers (:data:`RANGES`): ``count``, ``folds`` and ``seed`` are integers (as in JSON Schema:
+  a number without a fractional part, so ``300.0`` and ``3e2`` count, ``2.5`` does not),
+  ``pixel_size_um`` and ``tip_diameter_um`` finite numbers, each within its range. Text forms
+  of them (multipart form fields) must be plain ASCII decimal numbers (:data:`NUMBER`): no
+  ``nan``, ``inf``, ``0x10``, ``1_000`` or non-ASCII digits. JSON bodies must carry JSON
+  numbers (``true`` and ``"12"`` are refused). A number of any length is read and range-checked
+  exactly (a 5000-digit ``count`` is out of range, not a failure of Python's 4300-digit
+  ``int()`` limit), and JSON is read by :func:`loads`, whose integers of more than
+  :data:`JSON_INT_DIGITS` digits become the float they round to (``inf`` beyond ~309 digits),
+  outside every range.
 - names (``method``, ``tta``, ``strategy``): at most :data:`MAX_NAME_CHARS` characters; longer
   values are refused without being echoed. Whether a name is known is the engine's check (a
   contact ``kind`` is :func:`celldepth.core.contacts.parse_kinds`').
@@ -41,6 +42,7 @@ NUMBER = re.compile(r"[+-]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][+-]?[0-9]+)?")
 # field -> (low, high, low is exclusive, integer)
 RANGES: dict[str, tuple[float, float, bool, bool]] = {
     "count": (1, 20_000, False, True),
+    "folds": (0, 10, False, True),  # 1 is refused by the engine (celldepth.engine_inputs.folds)
     "seed": (0, 2**63 - 1, False, True),
     "pixel_size_um": (0.01, 10.0, False, False),
     "tip_diameter_um": (0.0, 50.0, True, False),

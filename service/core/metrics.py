@@ -70,7 +70,7 @@ def sample_bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     Pixel centres are at integers; points beyond the outer centres are clamped to them.
     Returns (M,) float64.
     """
-    img = np.asarray(image, dtype=np.float64)
+    img = np.asarray(image)  # only the sampled values are converted to float64
     h, w = img.shape
     x = np.clip(xy[:, 0], 0.0, w - 1.0)
     y = np.clip(xy[:, 1], 0.0, h - 1.0)
@@ -78,8 +78,12 @@ def sample_bilinear(image: np.ndarray, xy: np.ndarray) -> np.ndarray:
     y0 = np.minimum(np.floor(y).astype(np.int64), max(h - 2, 0))
     x1, y1 = np.minimum(x0 + 1, w - 1), np.minimum(y0 + 1, h - 1)
     fx, fy = x - x0, y - y0
-    top = img[y0, x0] * (1 - fx) + img[y0, x1] * fx
-    bottom = img[y1, x0] * (1 - fx) + img[y1, x1] * fx
+
+    def at(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+        return np.asarray(img[rows, cols], np.float64)
+
+    top = at(y0, x0) * (1 - fx) + at(y0, x1) * fx
+    bottom = at(y1, x0) * (1 - fx) + at(y1, x1) * fx
     return top * (1 - fy) + bottom * fy
 
 

@@ -151,24 +151,53 @@ def network_inputs(
     pixel_size_um: float,
     use_local: bool = True,
     use_global: bool = True,
+    normalized: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """The ONNX inputs, in order ``image, sparse, weight, fill``, each float32 (1, 1, H, W).
 
-    image: :func:`normalize_image`; sparse/weight: :func:`local_spread` (µm, [0, 1]) or,
-    with ``use_local=False`` (ablation), each contact on its nearest pixel only with weight
-    1; fill: :func:`global_fill` (µm) or zeros with ``use_global=False`` (ablation).
+    image: :func:`normalize_image` (``normalized``: that of ``image``, computed before);
+    sparse/weight: :func:`local_spread` (µm, [0, 1]) or, with ``use_local=False``
+    (ablation), each contact on its nearest pixel only with weight 1; fill:
+    :func:`global_fill` (µm) or zeros with ``use_global=False`` (ablation).
     """
-    norm = normalize_image(image)
+    norm = normalize_image(image) if normalized is None else normalized
     shape = (int(norm.shape[0]), int(norm.shape[1]))
-    if use_local:
-        sparse, weight = local_spread(
-            points, shape, tip_diameter_um=tip_diameter_um, pixel_size_um=pixel_size_um
-        )
-    else:  # a vanishing tip: each contact on its own pixel only
-        sparse, weight = local_spread(points, shape, tip_diameter_um=1e-6, pixel_size_um=1.0)
-    fill = global_fill(points, shape) if use_global else np.zeros(shape, np.float32)
+    sparse, weight, fill = contact_inputs(
+        points, shape, tip_diameter_um, pixel_size_um, use_local, use_global
+    )
     arrays = {"image": norm, "sparse": sparse, "weight": weight, "fill": fill}
     return {k: np.ascontiguousarray(arrays[k][None, None], dtype=np.float32) for k in INPUT_NAMES}
+
+
+def contact_inputs(
+    points: np.ndarray,
+    shape: tuple[int, int],
+    tip_diameter_um: float,
+    pixel_size_um: float,
+    use_local: bool = True,
+    use_global: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The contacts' three inputs of :func:`network_inputs` (sparse µm, weight [0, 1], fill µm),
+    each float32 (H, W) for ``shape``; the flags as there."""
+    sparse, weight = local_spread_inputs(points, shape, tip_diameter_um, pixel_size_um, use_local)
+    fill = global_fill(points, shape) if use_global else np.zeros(shape, np.float32)
+    return sparse, weight, fill
+
+
+def local_spread_inputs(
+    points: np.ndarray,
+    shape: tuple[int, int],
+    tip_diameter_um: float,
+    pixel_size_um: float,
+    use_local: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ``sparse, weight`` inputs of :func:`network_inputs`: :func:`local_spread`, or with
+    ``use_local=False`` each contact on its own pixel only (a vanishing tip)."""
+    if use_local:
+        return local_spread(
+            points, shape, tip_diameter_um=tip_diameter_um, pixel_size_um=pixel_size_um
+        )
+    return local_spread(points, shape, tip_diameter_um=1e-6, pixel_size_um=1.0)
 
 
 _PAD_MODES = {"image": "reflect", "sparse": "zero", "weight": "zero", "fill": "edge"}

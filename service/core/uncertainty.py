@@ -23,6 +23,10 @@ Calibration (:class:`Calibration`) comes from the model's ONNX metadata key ``un
 beside the model that names the model's sha256. It is fitted on held-out contacts of a
 development set only (celldepth.training.tuning.calibrate): never on test sets, never on dense
 truth.
+
+Per request the self-check (celldepth.engine_selfcheck) rescales σ once more from the request's
+own held-out contacts by split conformal prediction (:func:`conformal_quantile`,
+:func:`conformal_scale`): the factor that makes the 90 % interval hold there.
 """
 
 from __future__ import annotations
@@ -220,6 +224,25 @@ def interval_half_width(sigma: np.ndarray | float, coverage: float) -> np.ndarra
     if not 0.0 < coverage < 1.0:
         raise ValueError(f"coverage: must be in (0, 1), got {coverage}")
     return np.asarray(sigma) * -math.log(1.0 - coverage)
+
+
+def conformal_quantile(scores: np.ndarray, coverage: float) -> float:
+    """The split-conformal quantile of ``scores`` (n,) at ``coverage`` p: the k-th smallest
+    score with k = ceil((n + 1)·p) (the finite-sample rule), +inf when k > n (too few scores
+    to promise p). For a new score exchangeable with these, P(score <= quantile) >= p."""
+    if not 0.0 < coverage < 1.0:
+        raise ValueError(f"coverage: must be in (0, 1), got {coverage}")
+    z = np.sort(np.asarray(scores, np.float64).reshape(-1))
+    k = math.ceil((len(z) + 1) * coverage)
+    return float(z[k - 1]) if 1 <= k <= len(z) else math.inf
+
+
+def conformal_scale(errors: np.ndarray, sigma: np.ndarray, coverage: float) -> float:
+    """The factor c that makes the Laplace interval ±c·σ·ln(1/(1−p)) of coverage p hold by
+    split conformal prediction: errors (n,) µm, σ (n,) µm at the same points, c = the
+    :func:`conformal_quantile` of |error|/σ divided by ln(1/(1−p)) (+inf with too few)."""
+    ratio = np.abs(np.asarray(errors, np.float64)) / np.maximum(sigma, SIGMA_FLOOR_UM)
+    return conformal_quantile(ratio, coverage) / float(interval_half_width(1.0, coverage))
 
 
 def omitted_warning(shape: tuple[int, int], limit_bytes: int) -> RequestWarning:

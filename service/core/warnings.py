@@ -14,13 +14,18 @@ rules, on validated contacts (x = column, y = row in pixels) in an (H, W) frame:
 - ``pixel_size_default``: the request named no ``pixel_size_um``; the model's (or the server's)
   default was used, both for resampling to the network's scale and for the answer's calibration.
 - ``uncertainty_omitted`` (celldepth.core.uncertainty): the answer would be too large with σ.
+- ``self_check_skipped`` (celldepth.engine_selfcheck): fewer contacts than the self-check needs
+  (celldepth.core.selfcheck.MIN_CONTACTS); the answer is the method's map without held-out
+  numbers (``method=auto``: the default method's), as with ``folds=0``.
 
 A kind of warning whose ``doubts_input`` is true (:data:`KINDS`: only ``contacts_look_like_um``)
 says the input is probably not what it claims to be. σ is calibrated on valid input and cannot
 see such a mistake, so an answer with one carries no ``expected_mae_um`` (the engine drops it):
-the σ of a map made from µm read as pixels claims a fraction of its true error. Clustered
-contacts (σ grows away from them), a default pixel size (the model's own scale) and an omitted
-σ do not doubt the input.
+the σ of a map made from µm read as pixels claims a fraction of its true error. Nor does it
+carry ``heldout_mae_um`` and the candidates' held-out errors: they measure the map against the
+contacts as sent, which is not its error if they are misread (the self-check's status is then
+``withheld``, naming the code). Clustered contacts (σ grows away from them), a default pixel
+size (the model's own scale), an omitted σ and a skipped self-check do not doubt the input.
 
 On binary REST answers, where there is no JSON ``warnings``, the header ``X-Warnings`` lists the
 codes and ``X-Warning-Messages`` the warnings themselves (:func:`to_header`, :func:`from_header`).
@@ -59,6 +64,7 @@ KINDS: dict[str, WarningKind] = {
         WarningKind("contacts_clustered", doubts_input=False),
         WarningKind("pixel_size_default", doubts_input=False),
         WarningKind("uncertainty_omitted", doubts_input=False),
+        WarningKind("self_check_skipped", doubts_input=False),
     )
 }
 """Every warning code the service sends, with its kind."""
@@ -81,6 +87,21 @@ class RequestWarning:
 def input_in_doubt(warnings: Iterable[RequestWarning]) -> bool:
     """Whether any of ``warnings`` puts the request's input in doubt (module doc)."""
     return any(w.doubts_input for w in warnings)
+
+
+def doubting_code(warnings: Iterable[RequestWarning]) -> str | None:
+    """The code of the first of ``warnings`` that doubts the input, None if none does."""
+    return next((w.code for w in warnings if w.doubts_input), None)
+
+
+def self_check_skipped(contacts: int, needed: int) -> RequestWarning:
+    """``self_check_skipped``: ``contacts`` (after merging) are fewer than ``needed``."""
+    return RequestWarning(
+        "self_check_skipped",
+        f"{contacts} contacts: the self-check needs at least {needed} to hold some out, so "
+        "this answer carries no held-out error (heldout_mae_um); method=auto, if asked for, "
+        "answered with its default method",
+    )
 
 
 def _encode(message: str) -> str:

@@ -51,6 +51,7 @@ class RunOptions(TypedDict, total=False):
     timings: dict[str, float]  # ms per stage are added here
     max_pixels: int | None  # refuse a model-scale frame over this many pixels (before resampling)
     uncertainty: bool  # also keep the ensemble's spread and the head's σ (predict_full sets it)
+    normalized: np.ndarray  # the model-scale image, normalized before (reused, not recomputed)
 
 
 @dataclass
@@ -160,7 +161,13 @@ class Predictor:
             )
         with stage(t, "augment"):
             inputs = preprocess.network_inputs(
-                img, pts, card.tip_diameter_um, card.pixel_size_um, card.use_local, card.use_global
+                img,
+                pts,
+                card.tip_diameter_um,
+                card.pixel_size_um,
+                card.use_local,
+                card.use_global,
+                options.get("normalized"),
             )
         spread = head = None
         with stage(t, "infer"):

@@ -19,7 +19,8 @@ import tifffile
 
 # A tilted plane (µm) over the image: linear interpolation reproduces it exactly inside the hull.
 PLANE = (1.0, 0.01, 0.02)  # height_um = a + b·x + c·y
-CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse")  # the service's non-network methods
+# the service's non-network methods
+CLASSICAL = ("delaunay", "nearest", "bilinear", "ellipse", "edge-aware")
 SHAPE = (48, 64)  # (H, W) pixels: small, so that every request is cheap
 
 

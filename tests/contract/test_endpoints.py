@@ -171,13 +171,12 @@ def test_complete_duplicates_are_merged_and_reported(
     assert body["contacts_used"] == len(contacts)
 
 
-@pytest.mark.parametrize(
-    "fields", [{}, {"method": "network"}, {"method": "network", "tta": "none"}], ids=str
-)
+@pytest.mark.parametrize("fields", [{"method": "network"}, {"method": "network", "tta": "none"}])
 def test_complete_network_answers_with_the_bundled_model(
     client: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], fields: dict[str, str]
 ) -> None:
-    """method=network (also the default) answers 200 with the bundled model's map."""
+    """method=network answers 200 with the bundled model's map (the default, method=auto, is
+    test_self_check.py's)."""
     bundled = bundled_model()
     resp = complete_ok(client, scene, form=fields)
     body = resp.json()

@@ -95,7 +95,8 @@ def test_model_is_the_bundled_one_in_short(client: httpx.Client) -> None:
         bundled["sha256"],
     )
     assert card["network_available"] is True
-    assert card["methods"] == ["network", *P.CLASSICAL] and card["default_method"] == "network"
+    assert card["methods"] == ["auto", "network", *P.CLASSICAL]
+    assert card["default_method"] == "auto"
     assert card["pixel_size_um"] == pytest.approx(bundled["pixel_size_um"])
     assert card["tip_diameter_um"] == pytest.approx(bundled["tip_diameter_um"])
     assert resp.headers["x-model-version"] == card["version"]

@@ -181,7 +181,11 @@ def test_network_answers_or_is_unavailable(
 ) -> None:
     """method=network: OK with a model bundled, else UNAVAILABLE (REST's documented 503)."""
     rng = np.random.default_rng(14)
-    body = {"image": P.b64(P.png_bytes(rng)), "contacts": P.plane_contacts(rng)}
+    body = {
+        "image": P.b64(P.png_bytes(rng)),
+        "contacts": P.plane_contacts(rng),
+        "method": "network",
+    }
     card = call_json(channel, pool, "GetModel", {}, metadata)
     try:
         answer = call_json(channel, pool, "Complete", body, metadata)

@@ -216,10 +216,8 @@ def test_example_request_file(grpcurl: str, server: Server) -> None:
     body = json.loads(path.read_text())
     card = answer(run(grpcurl, server, f"{SERVICE}/GetModel", flags=("-emit-defaults",)))
     done = run(grpcurl, server, f"{SERVICE}/Complete", flags=("-emit-defaults",), data=body)
-    if not card["network_available"]:  # the file asks for the default method, network
-        assert "Code: Unavailable" in failure(done, UNAVAILABLE)
-        return
-    out = answer(done)
+    out = answer(done)  # the file asks for the default, method=auto: also without a model
+    assert out["method"] in card["methods"] and out["self_check"]["status"] == "measured"
     image = cv2.imdecode(np.frombuffer(base64.b64decode(body["image"]), np.uint8), -1)
     assert image is not None, "examples/brightfield-grpc.json: image is not decodable"
     h, w = image.shape[:2]

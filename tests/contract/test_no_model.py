@@ -37,12 +37,11 @@ def scene() -> tuple[bytes, list[dict[str, Any]]]:
     return P.png_bytes(rng), P.plane_contacts(rng)
 
 
-@pytest.mark.parametrize("fields", [{}, {"method": "network"}], ids=str)
 def test_network_is_a_documented_permanent_503(
-    bare: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]], fields: dict[str, str]
+    bare: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
 ) -> None:
     image, contacts = scene
-    resp = post_complete(bare, image, P.contacts_json(contacts), form=fields)
+    resp = post_complete(bare, image, P.contacts_json(contacts), method="network")
     problem = assert_problem(resp, 503, "method")
     assert problem["title"] == "No network model"
     assert "retry-after" not in resp.headers  # permanent here: clients must not retry
@@ -60,10 +59,19 @@ def test_classical_methods_answer(
     assert resp.json()["model"]["name"] == "none"
 
 
+def test_the_default_compares_the_fills(
+    bare: httpx.Client, scene: tuple[bytes, list[dict[str, Any]]]
+) -> None:
+    body = complete_ok(bare, scene).json()  # method=auto without the network: Delaunay's
+    assert body["method"] == "delaunay" and body["self_check"]["status"] == "measured"
+    assert list(body["self_check"]["candidates"]) == ["delaunay"]
+
+
 def test_model_and_readiness_say_there_is_no_network(bare: httpx.Client) -> None:
     card = bare.get("/v1/model").json()
     assert card["network_available"] is False and card["name"] == "none"
-    assert card["methods"] == list(P.CLASSICAL) and card["headline_metrics"] == []
+    assert card["methods"] == ["auto", *P.CLASSICAL] and card["headline_metrics"] == []
+    assert card["default_method"] == "auto"
     assert bare.get("/v1/model/card").json()["metadata"] == {}
     ready = bare.get("/readyz")
     assert ready.status_code == 200

@@ -6,7 +6,8 @@ real uploads (tests.contract.uploads): an encoded image (PNG 8/16-bit, TIFF, JPE
 or RGBA; 8–64 px a side), contacts inside it and, where the case sends one, an objective's pixel
 size. Negative mode keeps schemathesis' own invalid data. test_schemathesis_cli runs the stock
 CLI against servers with and without a token. The server has its bundled model, so
-method=network (the default) is held to the schema like every other method: a 503 fails.
+method=network is held to the schema like every other method (and the default, method=auto):
+a 503 fails.
 
 ``CELLDEPTH_SCHEMATHESIS_EXAMPLES`` sets the examples per operation and mode (default 25);
 ``CELLDEPTH_SCHEMATHESIS_SHRINK=1`` shrinks a failing example (more requests, a smaller case).

@@ -75,8 +75,8 @@ def test_clustered_contacts_are_warned_about(
         for x in range(30, 37, 2)
         for y in range(20, 25, 2)
     ]
-    resp = post_complete(
-        client, image, P.contacts_json(patch), method="delaunay", pixel_size_um=str(PX)
+    resp = post_complete(  # folds=0: 8 contacts are too few for the self-check (its warning)
+        client, image, P.contacts_json(patch), method="delaunay", pixel_size_um=str(PX), folds="0"
     )
     assert resp.status_code == 200, resp.text
     assert warning_codes(resp) == ["contacts_clustered"]

@@ -10,10 +10,12 @@ from celldepth.core.warnings import (
     KINDS,
     RequestWarning,
     box_fraction,
+    doubting_code,
     from_header,
     input_in_doubt,
     look_like_um,
     request_warnings,
+    self_check_skipped,
     to_header,
 )
 
@@ -89,8 +91,10 @@ def test_every_warning_has_a_kind_and_only_um_as_pixels_doubts_the_input() -> No
         *request_warnings(um, SHAPE, 0.293, False),
         *request_warnings(pts * [0.1, 0.1, 1] + [300, 200, 0], SHAPE, 0.293, True),  # clustered
         uncertainty.omitted_warning(SHAPE, 1000),
+        self_check_skipped(12, 20),
     ]
     assert {w.code for w in sent} == set(KINDS)
+    assert doubting_code(sent) == "contacts_look_like_um" and doubting_code(sent[1:]) is None
     assert [w.code for w in sent if w.doubts_input] == ["contacts_look_like_um"]
     assert input_in_doubt(sent) and not input_in_doubt(sent[1:])
     assert not RequestWarning("from_a_newer_server", "m").doubts_input

@@ -26,6 +26,7 @@ from celldepth.client import (
 from celldepth.client.cli_complete import add_arguments as complete_args
 from celldepth.client.cli_complete import run as complete_run
 from celldepth.client.exceptions import TransportError
+from celldepth.core import baselines
 from tests.service.conftest import CONTACTS, Live, make_image, png
 
 Factory = Callable[..., Live]
@@ -50,7 +51,7 @@ def test_both_transports_give_the_same_depth(live_factory: Factory) -> None:
             tuples = [(c["x"], c["y"], c["height_um"]) for c in CONTACTS]
             again = client.complete(png(image), tuples, pixel_size_um=0.293, method="delaunay")
             np.testing.assert_array_equal(again.depth, results[-1].depth)
-            assert client.model()["methods"] == ["delaunay", "nearest", "bilinear", "ellipse"]
+            assert client.model()["methods"] == ["auto", *baselines.FILLS]
             targets = client.plan(make_image(96, 128), count=8, strategy="uniform")
             assert 0 < len(targets) <= 8
     rest, grpc_ = results
@@ -70,7 +71,7 @@ def test_typed_errors_carry_the_field_violations(live_factory: Factory) -> None:
             client.complete(make_image(), bad, method="delaunay")
         assert (info.value.errors[0].field, info.value.errors[0].index) == ("contacts.height_um", 3)
         with pytest.raises(NotReady):
-            client.complete(make_image(), CONTACTS)  # no network model bundled here
+            client.complete(make_image(), CONTACTS, method="network")  # no model here
         client.close()
     for client in clients(live, token="wrong", retries=0):
         with client, pytest.raises(Unauthorized):
@@ -220,9 +221,9 @@ def test_sdk_results_carry_warnings_and_the_pixel_size(live_factory: Factory) ->
     um = [{**c, "x": c["x"] * 0.293, "y": c["y"] * 0.293} for c in CONTACTS]
     for client in clients(live):
         with client:
-            good = client.complete(make_image(), CONTACTS, pixel_size_um=0.1465, method="delaunay")
+            good = client.complete(make_image(), CONTACTS, 0.1465, "delaunay", folds=0)
             assert good.warnings == [] and good.pixel_size_um == pytest.approx(0.1465)
-            bad = client.complete(make_image(), um, method="delaunay")
+            bad = client.complete(make_image(), um, method="delaunay", folds=0)
             assert [w.code for w in bad.warnings] == ["contacts_look_like_um", "pixel_size_default"]
             assert all(isinstance(w, RequestWarning) and w.message for w in bad.warnings)
             assert bad.pixel_size_um == pytest.approx(client.model()["pixel_size_um"])

@@ -63,9 +63,12 @@ def test_ellipse_segments_cells_at_the_request_pixel_size(
 
 def test_network_without_model_is_not_ready(engine_factory: Callable[..., Engine]) -> None:
     engine = engine_factory()
-    assert engine.model.methods() == ["delaunay", "nearest", "bilinear", "ellipse"]
+    assert engine.model.methods() == ["auto", *baselines.FILLS]
+    request = CompleteRequest(png(make_image()), contacts_json(), method="network")
     with pytest.raises(NotReady, match="no network model"):
-        engine.complete(CompleteRequest(png(make_image()), contacts_json()), engine.model)
+        engine.complete(request, engine.model)
+    answer = engine.complete(CompleteRequest(png(make_image()), contacts_json()), engine.model)
+    assert answer.method == "delaunay"  # auto without the network: the fills, Delaunay first
 
 
 def test_network_runs_the_model_on_padded_inputs(

@@ -40,7 +40,8 @@ def test_complete_matches_the_engine(running: Any) -> None:
 def test_network_model_and_get_model(running: Any, tiny_model: Path) -> None:
     r = running(model=tiny_model)
     card = r.stub.GetModel(pb2.GetModelRequest(), timeout=10)
-    assert card.name == "tiny-test" and card.network_available and card.methods[0] == "network"
+    assert card.name == "tiny-test" and card.network_available and card.methods[1] == "network"
+    assert card.default_method == "auto"
     answer = r.stub.Complete(complete_request(), timeout=30)
     assert answer.method == "network" and answer.model.version == "0.0.1"
 
@@ -48,7 +49,7 @@ def test_network_model_and_get_model(running: Any, tiny_model: Path) -> None:
 def test_network_without_model_is_unavailable(running: Any) -> None:
     r = running()
     with pytest.raises(grpc.RpcError) as info:
-        r.stub.Complete(complete_request(), timeout=30)
+        r.stub.Complete(complete_request(method="network"), timeout=30)
     assert info.value.code() == grpc.StatusCode.UNAVAILABLE
     assert "no network model" in info.value.details()
 

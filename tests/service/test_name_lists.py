@@ -1,6 +1,7 @@
 """Every name list a request or an answer uses has one home, where its names are implemented:
 
-- methods: celldepth.engine_inputs.METHODS (``network`` and celldepth.core.baselines.FILLS),
+- methods: celldepth.engine_inputs.METHODS (``auto``, ``network`` and
+  celldepth.core.baselines.FILLS),
 - test-time ensembles: celldepth.core.symmetry.MODES,
 - plan strategies: celldepth.engine_inputs.STRATEGIES (celldepth.core.planner.STRATEGIES and
   planner_next.STRATEGY),
@@ -51,7 +52,7 @@ def _ticked(text: str) -> list[str]:
 
 
 def test_the_homes_agree_with_each_other() -> None:
-    assert list(METHODS) == ["network", *baselines.FILLS]
+    assert list(METHODS) == ["auto", "network", *baselines.FILLS]
     assert list(CLASSICAL) == list(baselines.FILLS)
     assert list(STRATEGIES) == [*planner.STRATEGIES, planner_next.STRATEGY]
     assert list(TTA_CHOICES) == ["model", *MODES]

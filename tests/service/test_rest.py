@@ -177,17 +177,18 @@ def test_model_card_and_readiness(rest: Rest, tiny_model: Path) -> None:
     client = rest(model=tiny_model)
     card = client.get("/v1/model").json()
     assert card["name"] == "tiny-test" and card["network_available"] is True
-    assert card["methods"][0] == "network" and card["headline_metrics"] == []
+    assert card["methods"][:2] == ["auto", "network"] and card["headline_metrics"] == []
+    assert card["default_method"] == "auto"
     assert client.get("/v1/model/card").json()["metrics"] == {"mae": 0.1}
     ready = client.get("/readyz").json()
     assert ready["status"] == "ready" and "network" in ready["methods"]
-    r = post(client, data={})
+    r = post(client, data={})  # 4 contacts: too few for the self-check, so auto's default
     assert r.status_code == 200 and r.json()["method"] == "network"
     assert r.headers["x-model-version"] == "0.0.1"
 
 
 def test_no_network_model_is_a_permanent_503(rest: Rest) -> None:
-    r = post(rest(), data={})
+    r = post(rest(), data={"method": "network"})
     assert r.status_code == 503 and "retry-after" not in r.headers
     assert r.json()["title"] == "No network model" and r.json()["errors"][0]["field"] == "method"
 

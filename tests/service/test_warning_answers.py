@@ -21,9 +21,12 @@ Rest = Callable[..., TestClient]
 PX = 0.293  # µm per pixel, the tiny model's
 IN_UM = [{**c, "x": c["x"] * PX, "y": c["y"] * PX} for c in CONTACTS]  # the rig's mistake
 BINARY = ("application/x-npy", "image/tiff", "image/png", "application/x-npz")
+# folds=0 throughout: these answers are about the input's warnings; the self-check's own
+# (self_check_skipped, 4 contacts here) is tests/service/test_self_check_api.py's
 
 
 def post(client: TestClient, contacts: list[dict[str, Any]], accept: str, **data: str) -> Any:
+    data.setdefault("folds", "0")
     files = {"image": ("a.png", png(make_image())), "contacts": ("c", json.dumps(contacts))}
     r = client.post("/v1/complete", files=files, data=data, headers={"Accept": accept})
     assert r.status_code == 200, r.text
@@ -89,11 +92,15 @@ def test_grpc_withholds_the_expected_mae_and_sends_the_messages(
 ) -> None:
     r = running(model=tiny_model)
     contacts = [pb2.Contact(x=c["x"], y=c["y"], height_um=c["height_um"]) for c in IN_UM]
-    req = pb2.CompleteRequest(image=png(make_image()), contacts=contacts, pixel_size_um=PX)
+    req = pb2.CompleteRequest(
+        image=png(make_image()), contacts=contacts, pixel_size_um=PX, method="network", folds=0
+    )
     answer = r.stub.Complete(req, timeout=30)
     assert [w.code for w in answer.warnings] == ["contacts_look_like_um"]
     assert not answer.HasField("expected_mae_um") and answer.uncertainty
-    rest_answer = post(rest(model=tiny_model), IN_UM, "application/json", pixel_size_um=str(PX))
+    rest_answer = post(
+        rest(model=tiny_model), IN_UM, "application/json", pixel_size_um=str(PX), method="network"
+    )
     assert [RequestWarning(w.code, w.message) for w in answer.warnings] == json_warnings(
         rest_answer
     )
@@ -105,8 +112,8 @@ def test_sdk_says_none_on_both_transports(
     live = live_factory(model=tiny_model)
     for url, transport in ((live.http_url, "rest"), (live.grpc_target, "grpc")):
         with DepthClient(url, transport=transport) as client:  # type: ignore[arg-type]
-            doubted = client.complete(make_image(), IN_UM, pixel_size_um=PX)
-            good = client.complete(make_image(), CONTACTS, pixel_size_um=PX)
+            doubted = client.complete(make_image(), IN_UM, pixel_size_um=PX, folds=0)
+            good = client.complete(make_image(), CONTACTS, pixel_size_um=PX, folds=0)
         assert [w.code for w in doubted.warnings] == ["contacts_look_like_um"], transport
         assert doubted.warnings[0].doubts_input and "µm" in doubted.warnings[0].message
         assert doubted.expected_mae_um is None and doubted.uncertainty is not None

@@ -19,6 +19,7 @@ from celldepth.api.rest.schemas import CompleteResponse, PlanResponse
 from celldepth.client.rest import warnings_from_headers
 from celldepth.client.types import DepthResult
 from celldepth.core.planner import Target
+from celldepth.core.selfcheck import SelfCheck
 from celldepth.core.warnings import RequestWarning
 from celldepth.engine_types import CompleteResult, PlanResult
 
@@ -42,6 +43,11 @@ SAMPLE: dict[str, Any] = {
     "uncertainty": np.abs(DEPTH) + 0.125,
     "uncertainty_source": "ensemble-spread",
     "expected_mae_um": 0.25,
+    "heldout_mae_um": 0.375,
+    "heldout_mae_ci_um": (0.3125, 0.4375),
+    "self_check": SelfCheck(
+        "measured", None, 5, 7, 2, 0.75, 0.5, {"network": 0.375, "nearest": 0.625}, "auto", 1.25
+    ),
 }
 # field -> (header, its value read back), or None: the field travels in the body only
 HEADER_OF: dict[str, tuple[str, Any] | None] = {
@@ -58,6 +64,11 @@ HEADER_OF: dict[str, tuple[str, Any] | None] = {
     "uncertainty": None,  # binary answers: in the application/x-npz body
     "uncertainty_source": ("X-Uncertainty-Source", str),
     "expected_mae_um": ("X-Expected-MAE-Um", float),
+    "heldout_mae_um": ("X-Heldout-MAE-Um", float),
+    "heldout_mae_ci_um": ("X-Heldout-MAE-CI-Um", lambda v: tuple(map(float, v.split(",")))),
+    # in the body; its status and candidates also in X-Self-Check, X-Heldout-Candidates
+    # (tests/service/test_self_check_api.py)
+    "self_check": None,
 }
 PLAN_SAMPLE: dict[str, Any] = {
     "targets": [Target(3, 4, 1), Target(10, 2, 0)],
@@ -145,16 +156,30 @@ def test_the_headers_carry_every_field_they_can() -> None:
 
 
 def test_absent_values_stay_absent_on_every_wire() -> None:
-    r = result(warnings=[], uncertainty=None, uncertainty_source="none", expected_mae_um=None)
+    r = result(
+        warnings=[],
+        uncertainty=None,
+        uncertainty_source="none",
+        expected_mae_um=None,
+        heldout_mae_um=None,
+        heldout_mae_ci_um=None,
+        self_check=SelfCheck("off"),
+    )
     headers = wire.complete_headers(r)
-    assert not {"X-Warnings", "X-Warning-Messages", "X-Expected-MAE-Um"} & set(headers)
+    absent = {"X-Warnings", "X-Warning-Messages", "X-Expected-MAE-Um", "X-Heldout-MAE-Um"}
+    assert not (absent | {"X-Heldout-MAE-CI-Um", "X-Heldout-Candidates"}) & set(headers)
+    assert headers["X-Self-Check"] == "off"
     body = wire.complete_to_rest(r)
     assert body["uncertainty_b64"] is None and body["expected_mae_um"] is None
+    assert body["heldout_mae_um"] is None and body["heldout_mae_ci_um"] is None
     msg = pb2.CompleteResponse.FromString(wire.complete_to_grpc(r, pb2).SerializeToString())
     assert msg.uncertainty == b"" and not msg.HasField("expected_mae_um")
+    assert not msg.HasField("heldout_mae_um") and list(msg.heldout_mae_ci_um) == []
     for back in (DepthResult.from_rest(body), DepthResult.from_grpc(msg)):
         assert back.uncertainty is None and back.expected_mae_um is None and back.warnings == []
         assert back.uncertainty_source == "none"
+        assert back.heldout_mae_um is None and back.heldout_mae_ci_um is None
+        assert back.self_check == SelfCheck("off")
 
 
 def test_every_plan_field_reaches_the_json_and_the_grpc_message() -> None:

@@ -2,11 +2,16 @@
 
 Two implementations with one set of semantics:
 
-- ``impl="torch"``: pure-torch bilinear sampling (gather of the 4 corners), differentiable, for
-  training and as the reference.
-- ``impl="onnx"``: an ``autograd.Function`` whose forward is the torch reference and whose
+- ``impl="torch"``: :func:`deform_conv2d_sampled`, differentiable, for training: one
+  ``grid_sample`` per layer reads every tap of every output pixel, one batched matmul contracts
+  them with the weight (about 2× faster forward + backward than the reference on the network's
+  1/16-scale layers; benchmarks/train_step.py).
+- ``impl="onnx"``: an ``autograd.Function`` whose forward is the reference and whose
   ``symbolic`` emits the native ONNX ``DeformConv`` op (opset ≥ 19) for the TorchScript
   exporter (``torch.onnx.export(..., dynamo=False)``).
+
+:func:`deform_conv2d_torch` is the reference: an explicit gather of the 4 bilinear corners
+(tests compare the other two with it and with ONNX Runtime).
 
 Semantics (the ONNX ``DeformConv`` / torchvision ``deform_conv2d`` convention):
 
@@ -23,9 +28,11 @@ Only ``group = offset_group = 1`` is supported (all this project needs).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Protocol
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 from torch._C import TensorType, Value
 from torch.autograd.function import FunctionCtx
@@ -34,7 +41,7 @@ IMPLS = ("torch", "onnx")
 
 
 def _sampling_points(
-    offset: Tensor, kernel: tuple[int, int], stride: int, padding: int, dilation: int
+    offset: Tensor, kernel: Sequence[int], stride: int, padding: int, dilation: int
 ) -> tuple[Tensor, Tensor]:
     """Absolute sampling rows and columns (B, K, oH, oW) of every tap, in input pixels."""
     b, _, oh, ow = offset.shape
@@ -45,7 +52,7 @@ def _sampling_points(
     tx = (torch.arange(kw, device=dev, dtype=dt) * dilation).repeat(kh)
     oy = torch.arange(oh, device=dev, dtype=dt) * stride - padding  # (oH,)
     ox = torch.arange(ow, device=dev, dtype=dt) * stride - padding
-    off = offset.view(b, k, 2, oh, ow)
+    off = offset.reshape(b, k, 2, oh, ow)
     py = off[:, :, 0] + (ty.view(1, k, 1, 1) + oy.view(1, 1, oh, 1))
     px = off[:, :, 1] + (tx.view(1, k, 1, 1) + ox.view(1, 1, 1, ow))
     return py, px
@@ -68,9 +75,9 @@ def bilinear_sample(x: Tensor, py: Tensor, px: Tensor) -> Tensor:
         for dx, wx in ((0, 1.0 - fx), (1, fx)):
             xi = x0 + dx
             inside = (yi >= 0) & (yi <= h - 1) & (xi >= 0) & (xi <= w - 1)
-            idx = (yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1)).long().view(b, 1, -1)
+            idx = (yi.clamp(0, h - 1) * w + xi.clamp(0, w - 1)).long().reshape(b, 1, -1)
             vals = torch.gather(flat, 2, idx.expand(b, c, -1))
-            out = out + vals * (wy * wx * inside).view(b, 1, -1)
+            out = out + vals * (wy * wx * inside).reshape(b, 1, -1)
     return out.view(b, c, *py.shape[1:])
 
 
@@ -84,22 +91,68 @@ def deform_conv2d_torch(
     padding: int = 0,
     dilation: int = 1,
 ) -> Tensor:
-    """Reference deformable convolution.
+    """Reference deformable convolution (explicit corner gather, :func:`bilinear_sample`).
 
     x (B, C, H, W); offset (B, 2K, oH, oW); weight (O, C, kh, kw); bias (O,) or None;
     mask (B, K, oH, oW) or None. Returns (B, O, oH, oW), same dtype as x.
     """
-    b, c = x.shape[:2]
-    o, _, kh, kw = weight.shape
-    k = kh * kw
-    oh, ow = offset.shape[-2:]
-    py, px = _sampling_points(offset, (kh, kw), stride, padding, dilation)
-    cols = bilinear_sample(x, py, px)  # (B, C, K, oH, oW)
+    (b, c), o = x.shape[:2], weight.shape[0]
+    py, px = _sampling_points(offset, weight.shape[-2:], stride, padding, dilation)
+    k, oh, ow = py.shape[1:]
+    cols = bilinear_sample(x.contiguous(), py, px)  # (B, C, K, oH, oW)
     if mask is not None:
-        cols = cols * mask.view(b, 1, k, oh, ow)
+        cols = cols * mask.reshape(b, 1, k, oh, ow)
     out = torch.einsum("bckhw,ock->bohw", cols, weight.reshape(o, c, k))
     if bias is not None:
         out = out + bias.view(1, o, 1, 1)
+    return out
+
+
+def pow2_canvas(x: Tensor) -> tuple[Tensor, float, float]:
+    """x (B, C, H, W) zero-padded at the bottom and right to (2^m + 1, 2^n + 1), the smallest
+    such size ≥ (H, W), and the half-extents (2^(m-1), 2^(n-1)) in pixels.
+
+    ``grid_sample(align_corners=True)`` maps a normalized g to the pixel (g + 1)·(S − 1)/2;
+    with (S − 1)/2 a power of two that is exact for integer pixels, so an integer sampling
+    point (every tap of an untrained layer) reads exactly one pixel, as the reference's
+    floor() does. The padding reads zero, as pixels outside the input do.
+    """
+    h, w = x.shape[-2:]
+    sh, sw = 1 << max(h - 2, 0).bit_length(), 1 << max(w - 2, 0).bit_length()  # ≥ H−1, W−1
+    return F.pad(x, (0, sw + 1 - w, 0, sh + 1 - h)), sh / 2.0, sw / 2.0
+
+
+def deform_conv2d_sampled(
+    x: Tensor,
+    offset: Tensor,
+    weight: Tensor,
+    bias: Tensor | None = None,
+    mask: Tensor | None = None,
+    stride: int = 1,
+    padding: int = 0,
+    dilation: int = 1,
+) -> Tensor:
+    """Deformable convolution as one ``grid_sample`` and one batched matmul (the training path).
+
+    Same arguments, semantics and shapes as :func:`deform_conv2d_torch`; agrees with it to
+    float32 rounding (≈ 1e-6 relative), exactly at integer sampling points. The output has
+    x's memory format (channels-last in, channels-last out).
+    """
+    (b, c), o = x.shape[:2], weight.shape[0]
+    py, px = _sampling_points(offset, weight.shape[-2:], stride, padding, dilation)
+    k, oh, ow = py.shape[1:]  # py, px: (B, K, oH, oW)
+    canvas, half_h, half_w = pow2_canvas(x)
+    grid = torch.stack((px / half_w - 1.0, py / half_h - 1.0), dim=-1).view(b, k * oh, ow, 2)
+    cols = F.grid_sample(canvas, grid, mode="bilinear", padding_mode="zeros", align_corners=True)
+    cols = cols.view(b, c, k, oh * ow)  # channel-major, tap-minor: weight.reshape(o, c·k) order
+    if mask is not None:
+        cols = cols * mask.reshape(b, 1, k, oh * ow)
+    flat = weight.reshape(o, c * k).expand(b, o, c * k)
+    out = torch.bmm(flat, cols.view(b, c * k, oh * ow)).view(b, o, oh, ow)
+    if bias is not None:
+        out = out + bias.view(1, o, 1, 1)
+    if x.is_contiguous(memory_format=torch.channels_last) and not x.is_contiguous():
+        return out.contiguous(memory_format=torch.channels_last)
     return out
 
 
@@ -177,7 +230,7 @@ def deform_conv2d(
 ) -> Tensor:
     """Deformable convolution with the chosen implementation (see module docstring)."""
     if impl == "torch":
-        return deform_conv2d_torch(x, offset, weight, bias, mask, stride, padding, dilation)
+        return deform_conv2d_sampled(x, offset, weight, bias, mask, stride, padding, dilation)
     if impl != "onnx":
         raise ValueError(f"deform impl must be one of {IMPLS}, got {impl!r}")
     o, _, kh, kw = weight.shape

@@ -140,7 +140,9 @@ class NSPN(nn.Module):
 
     def coefficients(self, guide: Tensor) -> tuple[Ring, Tensor, Tensor]:
         """Guidance (B, C, H, W) -> ring footprints, affinities (B, 8, H·W), centre (B, 1, H·W)."""
-        raw = self.head(guide)
+        # the coefficients are slices and reshapes of raw's channels: views in the default
+        # layout, copies (and slower gradients) in the channels-last one of the decoder's maps
+        raw = self.head(guide.contiguous())
         b = raw.shape[0]
         ring = ring_footprint(raw[:, : 2 * NEIGHBOURS])
         logits = raw[:, 2 * NEIGHBOURS : 3 * NEIGHBOURS].reshape(b, NEIGHBOURS, -1)

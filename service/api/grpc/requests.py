@@ -1,7 +1,7 @@
 """celldepth.v1 request messages -> engine requests, checked by the rules REST applies too.
 
 Names (method, tta, strategy) go through :func:`celldepth.core.fields.name` (bounded length),
-numbers (count, seed, pixel_size_um, tip_diameter_um) through
+numbers (count, seed, folds, pixel_size_um, tip_diameter_um) through
 :func:`celldepth.core.fields.check_range`, the kinds of structured contacts through
 :func:`celldepth.core.contacts.parse_kinds` (the reading JSON and CSV contacts get). The engine
 checks the rest (image, contact values, whether a name is known). Errors name the proto field
@@ -28,8 +28,7 @@ DEFAULT_STRATEGY = "regions"
 
 
 def optional(msg: Message, name: str) -> float | None:
-    """The value of a proto3 ``optional`` number field (all of celldepth.v1's are double), None
-    when it is unset."""
+    """The value of a proto3 ``optional`` double field, None when it is unset."""
     return getattr(msg, name) if msg.HasField(name) else None
 
 
@@ -57,6 +56,9 @@ def complete_request(msg: celldepth_pb2.CompleteRequest, request_id: str) -> Com
     pixel_size_um = optional(msg, "pixel_size_um")
     if pixel_size_um is not None:
         fields.check_range("pixel_size_um", pixel_size_um)
+    folds = int(msg.folds) if msg.HasField("folds") else None
+    if folds is not None:
+        fields.check_range("folds", folds)
     return CompleteRequest(
         image=bytes(msg.image),
         contacts=_contacts(msg),
@@ -64,6 +66,7 @@ def complete_request(msg: celldepth_pb2.CompleteRequest, request_id: str) -> Com
         method=method,
         request_id=request_id,
         tta=tta,
+        folds=folds,
     )
 
 

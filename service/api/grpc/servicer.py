@@ -15,7 +15,7 @@ import grpc
 from celldepth.api import wire
 from celldepth.api.grpc.gateway import REQUEST_ID
 from celldepth.api.grpc.requests import complete_request, plan_request
-from celldepth.engine import CompleteRequest, Engine, PlanRequest
+from celldepth.engine import AUTO, CompleteRequest, Engine, PlanRequest
 from celldepth.runtime.card import DEFAULT_PAD_MULTIPLE
 from celldepth.served import ServedModel
 
@@ -88,7 +88,7 @@ class DepthCompletionServicer:
             inputs=card.inputs if card else [],
             outputs=card.outputs if card else [],
             methods=model.methods(),
-            default_method="network",
+            default_method=AUTO,
             network_available=model.network_available,
             default_tta=model.tta,
             metrics_json=json.dumps(card.metrics if card else {}, default=str),

@@ -109,7 +109,7 @@ def _form_text(form: FormData, name: str) -> str | None:
 
 
 @overload
-def _number(form: FormData, name: Literal["count", "seed"]) -> int | None: ...
+def _number(form: FormData, name: Literal["count", "seed", "folds"]) -> int | None: ...
 @overload
 def _number(form: FormData, name: Literal["pixel_size_um", "tip_diameter_um"]) -> float | None: ...
 def _number(form: FormData, name: str) -> int | float | None:
@@ -157,7 +157,13 @@ async def complete_request(request: Request, max_bytes: int, rid: str) -> Comple
         text = await _file_bytes(form, "contacts")
         px, method, tta = _number(form, "pixel_size_um"), _name(form, "method"), _name(form, "tta")
         return CompleteRequest(
-            image=image, contacts=text, pixel_size_um=px, method=method, request_id=rid, tta=tta
+            image=image,
+            contacts=text,
+            pixel_size_um=px,
+            method=method,
+            request_id=rid,
+            tta=tta,
+            folds=_number(form, "folds"),
         )
     if media == "application/json":
         body = await _json(request, CompleteJSONRequest)
@@ -171,6 +177,7 @@ async def complete_request(request: Request, max_bytes: int, rid: str) -> Comple
             method=method,
             request_id=rid,
             tta=tta,
+            folds=body.folds,
         )
     raise _unsupported(request)
 

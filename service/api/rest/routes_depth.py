@@ -25,7 +25,9 @@ from celldepth.api.rest.representations import (
     encode_npz,
 )
 from celldepth.api.rest.schemas import (
+    FOLDS_DOC,
     NEXT_NEEDS_CONTACTS,
+    NOT_ONE,
     CompleteResponse,
     PlanResponse,
     integer_bounds,
@@ -60,8 +62,15 @@ COMPLETE_BODY: dict[str, Any] = {
                     },
                     "contacts": {"type": "string", "format": "binary", "description": CONTACTS_DOC},
                     "pixel_size_um": PIXEL_SIZE,
-                    "method": {"type": "string", "enum": list(METHODS)},
+                    "method": {"type": "string", "enum": list(METHODS), "default": "auto"},
                     "tta": {"type": "string", "enum": list(symmetry.MODES)},
+                    "folds": {
+                        "type": "integer",
+                        **integer_bounds("folds"),
+                        **NOT_ONE,
+                        "default": 5,
+                        "description": FOLDS_DOC,
+                    },
                 },
             },
             "encoding": PARTS,

@@ -11,6 +11,7 @@ from celldepth.api.rest.deps import EngineDep, require_token
 from celldepth.api.rest.errors import CROSS_SITE_READ, problem_responses
 from celldepth.api.rest.schemas import HeadlineMetric, Health, ModelCardOut, ModelSummaryOut
 from celldepth.core.errors import FieldError, InvalidInput, NotReady
+from celldepth.engine_inputs import AUTO
 from celldepth.runtime.card import DEFAULT_PAD_MULTIPLE, ModelCard
 from celldepth.served import ServedModel
 
@@ -51,7 +52,7 @@ def _summary(model: ServedModel) -> dict[str, Any]:
         "pixel_size_um": model.pixel_size_um,
         "tip_diameter_um": model.tip_diameter_um,
         "methods": model.methods(),
-        "default_method": "network",
+        "default_method": AUTO,
         "network_available": model.network_available,
         "default_tta": model.tta,
         "headline_metrics": _headline(card),

@@ -14,7 +14,7 @@ from pydantic import (
     WithJsonSchema,
 )
 
-from celldepth.core import symmetry, uncertainty
+from celldepth.core import selfcheck, symmetry, uncertainty
 from celldepth.core.fields import RANGES, integral
 from celldepth.engine_inputs import METHODS, STRATEGIES
 
@@ -28,6 +28,11 @@ def one_of(names: Iterable[str]) -> WithJsonSchema:
 Method = Annotated[str, one_of(METHODS)]
 Strategy = Annotated[str, one_of(STRATEGIES)]  # next: needs contacts + network
 TTA = Annotated[str, one_of(symmetry.MODES)]
+NOT_ONE: dict[str, Any] = {"not": {"const": 1}}  # folds: 0 or 2-10 (one fold holds all out)
+FOLDS_DOC = (
+    "self-check folds: the contacts are split into this many spatially blocked folds, each held "
+    "out once (0: no self-check, the answer as without one); 1 is refused; default 5"
+)
 
 
 class FieldErrorOut(BaseModel):
@@ -76,6 +81,13 @@ def integer_bounds(name: str) -> dict[str, int]:
     return {"minimum": int(low), **{k: int(v) for k, v in top.items()}}
 
 
+def _bounds(name: str, **extra: Any) -> Any:
+    """Field() bounds of an integer field of RANGES, for an optional integer (the bounds sit
+    inside the optional, before the integral check, so the schema states them)."""
+    low, high, _, _ = RANGES[name]
+    return Field(ge=int(low), le=int(high), json_schema_extra=extra or None)
+
+
 def _ranged(name: str, default: float | None, **kwargs: Any) -> Any:
     """Field() of a number field bounded by the one table celldepth.core.fields.RANGES."""
     low, high, exclusive, integer = RANGES[name]
@@ -117,11 +129,16 @@ class CompleteJSONRequest(BaseModel):
     pixel_size_um: float | None = _ranged(
         "pixel_size_um", None, description="µm per pixel; default: the model's"
     )
-    method: SkipValidation[Method | None] = Field(None, description="default: network")
+    method: SkipValidation[Method | None] = Field(
+        None, description="default: auto (chosen per request from its held-out contacts)"
+    )
     tta: SkipValidation[TTA | None] = Field(
         None,
         description="test-time flip ensemble of method=network (1/2/4/8 passes); "
         "default: the server's (GET /v1/model default_tta)",
+    )
+    folds: Annotated[int, _bounds("folds", **NOT_ONE), BeforeValidator(integral)] | None = Field(
+        None, description=FOLDS_DOC
     )
 
 
@@ -130,6 +147,38 @@ class WarningOut(BaseModel):
 
     code: str = Field(examples=["contacts_look_like_um", "contacts_clustered"])
     message: str
+
+
+class SelfCheckOut(BaseModel):
+    """How an answer checked itself against its own contacts (docs/uncertainty.md)."""
+
+    status: str = Field(
+        json_schema_extra={"enum": list(selfcheck.STATUSES)},
+        description="measured; withheld (a warning doubts the input: the numbers are left out); "
+        "skipped (too few contacts, warning self_check_skipped); off (folds=0)",
+    )
+    reason: str | None = Field(None, description="the warning code when withheld or skipped")
+    folds: int = Field(0, description="folds the contacts were split into")
+    contacts_scored: int = Field(0, description="contacts held out and scored (all of them)")
+    block_px: int = Field(0, description="side (px) of the blocks the folds hold out whole")
+    distance_factor: float | None = Field(
+        None,
+        description="mean(d_pix^0.5) / mean(d_contact^0.5): carries the held-out contacts' "
+        "error to the pixels' distances from their nearest contact",
+    )
+    raw_mae_um: float | None = Field(
+        None, description="plain mean |error| at the held-out contacts (µm)"
+    )
+    candidates: dict[str, float] = Field(
+        default_factory=dict,
+        description="held-out MAE (µm) of each method compared (method=auto), or of the method",
+    )
+    chosen_by: Literal["auto", "request"] = Field(
+        "request", description="auto: method=auto chose the answer's method"
+    )
+    sigma_scale: float | None = Field(
+        None, description="split-conformal factor applied to σ (90 % level); null without σ"
+    )
 
 
 class CompleteResponse(BaseModel):
@@ -156,7 +205,8 @@ class CompleteResponse(BaseModel):
     uncertainty_b64: str | None = Field(
         None,
         description="per-pixel uncertainty σ (µm), the Laplace scale of the error (E|error| = "
-        "σ), laid out as depth_b64; null for classical methods",
+        "σ), laid out as depth_b64, rescaled per request by the self-check "
+        "(self_check.sigma_scale); null for classical methods",
     )
     uncertainty_source: str = Field(
         "none",
@@ -165,9 +215,24 @@ class CompleteResponse(BaseModel):
     )
     expected_mae_um: float | None = Field(
         None,
-        description="mean of σ over the frame: the expected MAE of this map, µm; null without σ "
-        "and when a warning doubts the input (contacts_look_like_um: σ cannot see that mistake)",
+        description="the expected MAE of this map, µm: heldout_mae_um when measured, else the "
+        "mean of σ over the frame; null without either and when a warning doubts the input "
+        "(contacts_look_like_um: σ and the contacts cannot see that mistake)",
     )
+    heldout_mae_um: float | None = Field(
+        None,
+        description="this map's MAE (µm) measured on its own contacts: each fold of them held "
+        "out, the map made from the rest and scored there, carried to the frame's pixels' "
+        "distances from their nearest contact; null when self_check.status is not measured",
+    )
+    heldout_mae_ci_um: list[float] | None = Field(
+        None,
+        min_length=2,
+        max_length=2,
+        description="95 % interval [low, high] of heldout_mae_um (µm), bootstrap over the folds' "
+        "blocks; null with it",
+    )
+    self_check: SelfCheckOut = Field(description="how the answer checked itself")
 
 
 NEXT_NEEDS_CONTACTS: dict[str, Any] = {

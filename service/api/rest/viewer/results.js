@@ -8,7 +8,7 @@ import { drawColorbar, drawProfile } from "./plots.js";
 import { $, redrawOverlays, scene, setSize, state, views } from "./state.js";
 import { drawSurface } from "./surface.js";
 import { refreshViews } from "./toolbar.js";
-import { readoutText, status } from "./ui.js";
+import { readoutText, selfCheckText, status } from "./ui.js";
 
 /** Show the values at pixel (x, y) in the read-out (text and data-* attributes). */
 export function hover(x, y) {
@@ -46,6 +46,12 @@ export function showResult(body, ms) {
   $("height-note").textContent = `${width}×${height} px at ${body.pixel_size_um} µm/px · ` +
     `${body.method}, tta ${body.tta} · ${body.contacts_used} contacts used` +
     (body.contacts_merged ? ` (${body.contacts_merged} merged)` : "");
+  const check = $("self-check-note");
+  check.textContent = selfCheckText(body);
+  check.dataset.status = (body.self_check || {}).status || "off";
+  if (body.heldout_mae_um !== null && body.heldout_mae_um !== undefined) {
+    check.dataset.heldout = String(body.heldout_mae_um);
+  } else delete check.dataset.heldout;
   const warnings = (body.warnings || []).map((w) => w.message).join("; ");
   status(`Done in ${ms.toFixed(0)} ms (engine ${engine.toFixed(0)} ms) · request ` +
     `${body.request_id}${warnings ? ` · warning: ${warnings}` : ""}`);

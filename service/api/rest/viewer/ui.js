@@ -42,6 +42,25 @@ export function readoutText({ x, y, height, uncertainty, truth }) {
   return parts.join(" · ");
 }
 
+/** How an answer checked itself: its held-out MAE with the 95 % interval and, for
+ * method=auto, the candidates it compared; or why it has none. */
+export function selfCheckText(body) {
+  const c = body.self_check || { status: "off" };
+  if (body.heldout_mae_um !== null && body.heldout_mae_um !== undefined) {
+    const [lo, hi] = body.heldout_mae_ci_um || [NaN, NaN];
+    let text = `held-out MAE ${um(body.heldout_mae_um)} (95 % ${lo.toFixed(3)}–${hi.toFixed(3)})` +
+      ` on ${c.contacts_scored} contacts in ${c.folds} folds`;
+    if (c.chosen_by === "auto") {
+      const all = Object.entries(c.candidates || {}).map(([m, v]) => `${m} ${v.toFixed(3)}`);
+      text += ` · auto chose ${body.method} (${all.join(", ")} µm)`;
+    }
+    return text;
+  }
+  if (c.status === "withheld") return `held-out MAE withheld: ${c.reason} doubts the input`;
+  if (c.status === "skipped") return "no self-check: too few contacts";
+  return "no self-check (folds=0)";
+}
+
 /** Disable the request buttons while a request runs (and mark the page busy). */
 export function setBusy(busy) {
   document.body.dataset.state = busy ? "busy" : document.body.dataset.state;
