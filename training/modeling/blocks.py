@@ -5,9 +5,10 @@ given. They export to ONNX with dynamic H and W (no adaptive pooling to fixed bi
 
 Convolution weights are stored channels-last (:func:`channels_last`): a convolution whose
 weight is channels-last returns channels-last maps, so from the first conv on the network's
-features are channels-last, which oneDNN convolves and BatchNorm normalizes faster on the CPU
-than the default layout (benchmarks/train_step.py; docs/performance.md, "Training step"). The
-layout changes no value and no state_dict key: checkpoints load either way.
+features are channels-last, which oneDNN convolves faster on the CPU than the default layout
+(BatchNorm's and ReLU's backward give part of that back at 12 channels; benchmarks/train_step.py,
+docs/performance.md "Training step"). The layout changes no value and no state_dict key:
+checkpoints load either way, and the ONNX export is the same graph.
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ Two implementations with one set of semantics:
 
 - ``impl="torch"``: :func:`deform_conv2d_sampled`, differentiable, for training: one
   ``grid_sample`` per layer reads every tap of every output pixel, one batched matmul contracts
-  them with the weight (about 2× faster forward + backward than the reference on the network's
-  1/16-scale layers; benchmarks/train_step.py).
+  them with the weight (the network's deformable blocks take about 1.5× less CPU time forward +
+  backward than with the reference; docs/performance.md, "Training step").
 - ``impl="onnx"``: an ``autograd.Function`` whose forward is the reference and whose
   ``symbolic`` emits the native ONNX ``DeformConv`` op (opset ≥ 19) for the TorchScript
   exporter (``torch.onnx.export(..., dynamo=False)``).
