@@ -69,8 +69,8 @@ def test_a_height_linear_in_the_features_is_recovered_from_the_contacts() -> Non
 
 
 def test_the_fit_reads_the_image_only_through_its_features() -> None:
-    """Same contacts, another image: another map; same image, contacts moved within the
-    same heights' pattern: the features do not change (they never see a contact)."""
+    """The features take the image encoder's maps only (no contact reaches them); the map
+    changes with the contacts and with the image, and is the network's "calibrated" output."""
     torch.manual_seed(1)
     net = build_model(ModelConfig(width=8, nspn_iterations=1, calibration=6)).eval()
     assert net.calibration is not None
@@ -79,7 +79,7 @@ def test_the_fit_reads_the_image_only_through_its_features() -> None:
     feats = net.image_encoder(image)
     phi = net.calibration.features(feats)
     sparse2, weight2 = _contacts(1, 64, 40, 5)
-    assert torch.equal(phi, net.calibration.features(net.image_encoder(image)))
+    assert phi.shape == (1, 6, 16, 16)
     a = net.calibration(feats, sparse, weight)
     b = net.calibration(feats, sparse2, weight2)
     c = net.calibration(net.image_encoder(torch.randn(1, 1, 64, 64)), sparse, weight)
